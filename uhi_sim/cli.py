@@ -1,0 +1,104 @@
+"""The ``uhi-sim`` command: run | validate | rank | bench.
+
+Every :class:`~uhi_sim.errors.UhiSimError` becomes one line on stderr and exit status 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+import warnings
+from pathlib import Path
+
+import click
+
+from uhi_sim import __version__
+from uhi_sim.errors import UhiSimError
+
+
+def _fail(message: str) -> None:
+    click.echo(f"uhi-sim: error: {message}", err=True)
+    sys.exit(2)
+
+
+def reports_errors(fn):
+    """Turn package errors into one line and exit status 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except UhiSimError as exc:
+            _fail(str(exc))
+
+    return wrapper
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    click.echo(f"uhi-sim: warning: {message}", err=True)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="uhi-sim")
+def cli() -> None:
+    """Rank tree-planting scenarios by the shade they cast (pvlib sun, moderngl sun views, NetCDF)."""
+    warnings.showwarning = _show_warning
+
+
+config_arg = click.argument("config", type=click.Path(path_type=Path))
+
+
+@cli.command()
+@config_arg
+@click.option("--resume", is_flag=True, help="Keep finished configurations whose inputs are unchanged.")
+@click.option("--no-progress", is_flag=True, help="No progress bar.")
+@reports_errors
+def run(config: Path, resume: bool, no_progress: bool) -> None:
+    """Simulate every configuration of CONFIG (YAML) and write NetCDF results plus a ranking."""
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import prepare, run as run_pipeline
+
+    cfg = load_config(config)
+    scene = prepare(cfg)
+    for w in scene.warnings:
+        click.echo(f"uhi-sim: warning: {w}", err=True)
+    summary = run_pipeline(cfg, resume=resume, progress=not no_progress, scene=scene, echo=click.echo)
+    click.echo("")
+    for line in summary.lines():
+        click.echo(line)
+
+
+@cli.command()
+@config_arg
+@reports_errors
+def validate(config: Path) -> None:
+    """Check CONFIG and every input file it names, without rendering."""
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import prepare
+
+    cfg = load_config(config)
+    scene = prepare(cfg)
+    for w in scene.warnings:
+        click.echo(f"uhi-sim: warning: {w}", err=True)
+    n_trees = sum(m.n_faces for m in scene.trees.values())
+    click.echo(f"{config}: OK: DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells at {scene.dsm.cell_size:g} m "
+               f"({scene.terrain.n_faces} faces), {len(cfg.configurations)} configurations ({n_trees} tree faces), "
+               f"{len(scene.sun)} sun positions ({int(scene.sun.up.sum())} with the sun up)")
+
+
+@cli.command()
+@click.argument("folder", type=click.Path(path_type=Path))
+@reports_errors
+def rank(folder: Path) -> None:
+    """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
+    from uhi_sim.ranking import format_table, rank_folder
+
+    click.echo(format_table(rank_folder(folder)))
+
+
+def main() -> None:
+    cli(prog_name="uhi-sim")
+
+
+if __name__ == "__main__":
+    main()

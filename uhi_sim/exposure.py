@@ -1,0 +1,97 @@
+"""Index-map counts -> sunlit fraction per face -> sums per face and per cell.
+
+Per face and sun position (see README, "Sampling conventions"):
+
+* ``lit_fraction`` in [0, 1]: visible pixels / all fragments of the face (0 when the sun is down or
+  behind the face, n.s <= 0; faces covering no pixel centre use the centroid probe);
+* ``sun_hours += lit_fraction * step`` [h];
+* ``direct_irradiation += DNI * max(0, n.s) * lit_fraction * step`` [Wh m-2], per m2 of the face's own
+  (inclined) surface.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from uhi_sim.scene.mesh import TOP, TriangleMesh
+
+
+def lit_fraction(visible: np.ndarray, total: np.ndarray, probe: np.ndarray, cos_incidence: np.ndarray,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """Sunlit fraction of each face.
+
+    Parameters
+    ----------
+    visible, total, probe : (n,) integer
+        Counts for the faces (background slot already dropped).
+    cos_incidence : (n,) float64
+        n.s per face; faces with n.s <= 0 get 0.
+    out : (n,) float64, optional
+        Written in place (no per-frame allocation).
+
+    Returns
+    -------
+    (n,) float64 in [0, 1]
+    """
+    if out is None:
+        out = np.empty(len(total), dtype=np.float64)
+    np.divide(visible, total, out=out, where=total > 0)
+    small = total == 0
+    out[small] = probe[small] > 0
+    out[cos_incidence <= 0] = 0.0
+    return out
+
+
+@dataclass
+class FaceAccumulator:
+    """Running per-face sums for one configuration.
+
+    Attributes
+    ----------
+    sun_hours : (n,) float64
+        [h]
+    direct : (n,) float64
+        [Wh m-2] direct irradiation per m2 of the face's own surface.
+    """
+
+    sun_hours: np.ndarray
+    direct: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int) -> "FaceAccumulator":
+        return cls(np.zeros(n), np.zeros(n))
+
+    def add(self, lit: np.ndarray, cos_incidence: np.ndarray, dni: float, hours: float) -> None:
+        """Add one sun position: ``lit`` and ``cos_incidence`` (n,) float64, dni [W m-2], hours [h]."""
+        self.sun_hours += lit * hours
+        self.direct += lit * np.maximum(cos_incidence, 0.0) * (dni * hours)
+
+
+def cell_values(mesh: TriangleMesh, per_face: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Area-weighted mean of a per-face quantity over each cell's own TOP faces.
+
+    Parameters
+    ----------
+    mesh : TriangleMesh
+        The DSM mesh (faces ``0 .. mesh.n_faces-1`` of ``per_face``).
+    per_face : (n_faces_total,) float64
+        Values for the DSM's faces first (tree faces after them are ignored).
+    shape : (rows, cols)
+
+    Returns
+    -------
+    (rows, cols) float64, NaN where the cell has no TOP face (nodata).
+    """
+    top = mesh.kind == TOP
+    cells = mesh.cell[top]
+    w = mesh.area[top]
+    vals = per_face[: mesh.n_faces][top]
+    n = shape[0] * shape[1]
+    num = np.bincount(cells, weights=w * vals, minlength=n)
+    den = np.bincount(cells, weights=w, minlength=n)
+    out = np.full(n, np.nan)
+    ok = den > 0
+    out[ok] = num[ok] / den[ok]
+    return out.reshape(shape)

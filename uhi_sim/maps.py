@@ -1,0 +1,57 @@
+"""PNG maps of a run: each configuration's direct irradiation and its change against the baseline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from uhi_sim.ranking import BASELINE, result_files
+
+
+def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None) -> Path:
+    """Write ``folder/maps.png``: one column per configuration (sun hours, direct, change vs baseline).
+
+    ``names`` picks the configurations (default: every result file in the folder).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    out = out or folder / "maps.png"
+    files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
+    data = []
+    for p in files:
+        with xr.open_dataset(p) as ds:
+            data.append((ds.attrs.get("configuration", p.stem), ds["sun_hours"].values,
+                         ds["direct_irradiation"].values / 1000.0, ds["x"].values, ds["y"].values))
+    base = next((d for d in data if d[0] == BASELINE), None)
+    rows = 3 if base is not None else 2
+    n = len(data)
+    fig, axes = plt.subplots(rows, n, figsize=(3.6 * n + 0.8, 3.3 * rows), squeeze=False, constrained_layout=True)
+    sh_max = max(np.nanmax(d[1]) for d in data) or 1.0
+    di_max = max(np.nanmax(d[2]) for d in data) or 1.0
+    deltas = [d[2] - base[2] for d in data] if base is not None else []
+    dmax = max((np.nanmax(np.abs(x)) for x in deltas), default=1.0) or 1.0
+    for j, (name, sh, di, x, y) in enumerate(data):
+        ext = (x[0] - (x[1] - x[0]) / 2, x[-1] + (x[1] - x[0]) / 2, y[-1] - (y[0] - y[1]) / 2, y[0] + (y[0] - y[1]) / 2) \
+            if len(x) > 1 and len(y) > 1 else None
+        im0 = axes[0, j].imshow(sh, cmap="inferno", vmin=0, vmax=sh_max, extent=ext)
+        axes[0, j].set_title(f"{name}: sun hours [h]", fontsize=9)
+        im1 = axes[1, j].imshow(di, cmap="magma", vmin=0, vmax=di_max, extent=ext)
+        axes[1, j].set_title(f"{name}: direct [kWh m-2]", fontsize=9)
+        if base is not None:
+            im2 = axes[2, j].imshow(deltas[j], cmap="RdBu_r", vmin=-dmax, vmax=dmax, extent=ext)
+            axes[2, j].set_title(f"{name} - baseline [kWh m-2]", fontsize=9)
+        for ax in axes[:, j]:
+            ax.tick_params(labelsize=6)
+    fig.colorbar(im0, ax=axes[0, :].tolist(), shrink=0.8)
+    fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
+    if base is not None:
+        fig.colorbar(im2, ax=axes[2, :].tolist(), shrink=0.8)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,394 @@
+"""The configuration-major loop (the paper's Algorithm 2), with checkpoints and a summary.
+
+``prepare`` does every check that needs no GL (config, DSM, OBJ files, sun path) so a run never dies
+on a typo after an hour; ``run`` then uploads the DSM once into static buffers and, for each
+configuration, streams its trees into the orphaned dynamic buffers once and renders every sun
+position with them. Each configuration's NetCDF is written atomically as soon as it is done.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import logging
+import os
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from uhi_sim import __version__
+from uhi_sim.config import Configuration, RunConfig
+from uhi_sim.errors import OutputError
+from uhi_sim.exposure import FaceAccumulator, cell_values, lit_fraction
+from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_atomic
+from uhi_sim.scene.dsm import Dsm, read_dsm
+from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
+from uhi_sim.scene.trees import load_configuration
+from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
+
+log = logging.getLogger(__name__)
+
+LOCK_NAME = ".uhi-sim.lock"
+
+
+class UhiSimWarning(UserWarning):
+    """Something a user should know about the run (it still runs)."""
+
+
+@dataclass
+class Scene:
+    """Everything a run needs, checked, before any GL work.
+
+    Attributes
+    ----------
+    dsm : Dsm
+    terrain : TriangleMesh
+        The DSM's triangles (static data).
+    site : SiteInfo
+    sun : SunPath
+    trees : dict name -> TriangleMesh
+        Each configuration's merged tree mesh (dynamic data).
+    origin : (3,) float64
+        [m] scene centre, subtracted before the float32 upload.
+    hashes : dict name -> str
+        sha256 of the inputs behind each configuration's result.
+    """
+
+    config: RunConfig
+    dsm: Dsm
+    terrain: TriangleMesh
+    site: SiteInfo
+    sun: SunPath
+    trees: dict[str, TriangleMesh]
+    origin: np.ndarray
+    hashes: dict[str, str]
+    geometry_keys: dict[str, str]
+    warnings: list[str] = field(default_factory=list)
+
+
+def _file_digest(path: Path, h: "hashlib._Hash") -> None:
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+
+
+def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
+    """(result hash, geometry key) per configuration.
+
+    The result hash covers the software version, every setting that changes values, the DSM's bytes and
+    the configuration's OBJ bytes; the geometry key covers only the configuration's OBJ bytes (two
+    configurations with the same key give the same result and are computed once).
+    """
+    common = hashlib.sha256()
+    common.update(__version__.encode())
+    settings = config.model_dump(mode="json", exclude={"configurations", "output", "base_dir", "name"})
+    settings.get("dsm", {}).pop("path", None)
+    common.update(json.dumps(settings, sort_keys=True, default=str).encode())
+    _file_digest(config.dsm.path, common)
+    out, keys = {}, {}
+    for c in config.configurations:
+        g = hashlib.sha256()
+        for p in c.obj:
+            fh = hashlib.sha256()
+            _file_digest(p, fh)
+            g.update(fh.digest())
+        keys[c.name] = g.hexdigest()
+        h = common.copy()
+        h.update(g.digest())
+        out[c.name] = h.hexdigest()
+    return out, keys
+
+
+def prepare(config: RunConfig) -> Scene:
+    """Read and check every input (no GL). Raises :class:`~uhi_sim.errors.UhiSimError` subclasses."""
+    notes: list[str] = []
+    dsm = read_dsm(config.dsm.path, config.dsm.band)
+    site = resolve_site(config, dsm)
+    sun = sun_path(config, site)
+    n_nodata = int((~dsm.valid).sum())
+    if n_nodata:
+        notes.append(f"DSM: {n_nodata} nodata cells ({100 * n_nodata / dsm.valid.size:.1f}%) are holes: "
+                     "no geometry, no shadow, NaN in the results")
+    if abs(site.grid_north_offset) > 0.5:
+        notes.append(f"grid north differs from true north by {site.grid_north_offset:.2f} deg at the site; "
+                     "sun azimuths are turned into the grid's frame")
+    terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
+    trees: dict[str, TriangleMesh] = {}
+    x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
+    y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
+    for c in config.configurations:
+        mesh = load_configuration(list(c.obj))
+        trees[c.name] = mesh
+        if mesh.n_faces:
+            v = mesh.vertices
+            inside = (v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)
+            if not inside.any():
+                notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
+                             f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
+            elif not inside.all():
+                notes.append(f"configuration {c.name!r}: {100 * (1 - inside.mean()):.1f}% of its tree "
+                             "vertices lie outside the DSM")
+    cx, cy = dsm.centre
+    origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
+    hashes, keys = input_hashes(config)
+    check_view_size(config, terrain, trees, sun, site, origin)
+    return Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, notes)
+
+
+def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, TriangleMesh], sun: SunPath,
+                    site: SiteInfo, origin: np.ndarray) -> None:
+    """Refuse pixel sizes whose largest sun view would not fit (config key ``render.pixel_size``)."""
+    from uhi_sim.errors import ConfigError
+    from uhi_sim.render.projection import image_size
+
+    verts = [terrain.vertices] + [m.vertices for m in trees.values() if m.n_faces]
+    lo = np.min([v.min(axis=0) for v in verts], axis=0) - origin
+    hi = np.max([v.max(axis=0) for v in verts], axis=0) - origin
+    dirs = sun.directions(site.grid_north_offset)[sun.up]
+    if not len(dirs):
+        return
+    worst = dirs[np.argmin(dirs[:, 2])]
+    w, h = image_size(lo, hi, worst, config.render.pixel_size)
+    if w * h > config.render.max_pixels:
+        raise ConfigError(
+            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px sun view at the lowest sun "
+            f"({np.degrees(np.arcsin(worst[2])):.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
+            "use a larger pixel_size")
+
+
+@contextlib.contextmanager
+def run_lock(folder: Path) -> Iterator[None]:
+    """Hold an exclusive lock on a results folder (released even when the process is killed)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    fh = open(folder / LOCK_NAME, "a+")
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"{folder}: another uhi-sim run is writing to this folder (lock {LOCK_NAME}); "
+                              "wait for it or choose another output.dir") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        yield
+    finally:
+        fh.close()
+
+
+@dataclass
+class RunSummary:
+    """What a run did: counts, time per phase [s], warnings."""
+
+    configurations: int = 0
+    computed: list[str] = field(default_factory=list)
+    reused: list[str] = field(default_factory=list)
+    resumed: list[str] = field(default_factory=list)
+    sun_positions: int = 0
+    sun_up: int = 0
+    renders: int = 0
+    tiles: int = 0
+    phases: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+    renderer: str = ""
+    output_dir: Path | None = None
+
+    def lines(self) -> list[str]:
+        out = [f"configurations: {self.configurations} (computed {len(self.computed)}, "
+               f"identical geometry reused {len(self.reused)}, kept from an earlier run {len(self.resumed)})",
+               f"sun positions: {self.sun_positions} ({self.sun_up} with the sun up), renders: {self.renders} "
+               f"({self.tiles} tiles)"]
+        if self.phases:
+            out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
+                       + f"; wall {self.wall_s:.1f}")
+        if self.renderer:
+            out.append(f"renderer: {self.renderer}")
+        out.append(f"warnings: {len(self.warnings)}")
+        out += [f"  - {w}" for w in self.warnings]
+        if self.output_dir is not None:
+            out.append(f"results: {self.output_dir}")
+        return out
+
+
+def _attrs(scene: Scene, conf: Configuration) -> dict:
+    cfg = scene.config
+    a = {
+        "title": f"uhi-sim result: run {cfg.name!r}, configuration {conf.name!r}",
+        "run": cfg.name,
+        "configuration": conf.name,
+        "tree_files": ", ".join(str(p) for p in conf.obj) or "(none)",
+        "site_latitude_deg": scene.site.latitude,
+        "site_longitude_deg": scene.site.longitude,
+        "site_altitude_m": scene.site.altitude,
+        "grid_north_offset_deg": scene.site.grid_north_offset,
+        "pixel_size_m": cfg.render.pixel_size,
+        "wall_angle_deg": cfg.mesh.wall_angle,
+        "sun_positions": len(scene.sun),
+        "sun_positions_up": int(scene.sun.up.sum()),
+        "sampling": "each interval [t, t+step) is represented by the sun at t + step/2 (pvlib apparent "
+                    "elevation > 0 = sun up); DNI from pvlib Ineichen clear sky",
+        "input_hash": scene.hashes[conf.name],
+        "software": f"uhi-sim {__version__}",
+    }
+    if cfg.period is not None:
+        a.update(period_start=cfg.period.start.isoformat(), period_end=cfg.period.end.isoformat(),
+                 period_step=str(cfg.period.step), time_reference="UTC")
+    else:
+        a.update(period="design-sun positions (config key 'sun.positions')")
+    return a
+
+
+def existing_hash(path: Path) -> str | None:
+    """The input hash recorded in a finished result file, or None."""
+    if not path.is_file():
+        return None
+    try:
+        with xr.open_dataset(path) as ds:
+            return str(ds.attrs.get("input_hash"))
+    except (OSError, ValueError):
+        return None
+
+
+def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None):
+    """Render every sun position with the configuration currently in ``store``.
+
+    Returns
+    -------
+    FaceAccumulator
+        Per-face sums over all faces (DSM faces first, then this configuration's trees).
+    """
+    normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
+    n = len(normals)
+    acc = FaceAccumulator.zeros(n)
+    lit = np.empty(n)
+    cos = np.empty(n)
+    sun = scene.sun
+    dirs = sun.directions(scene.site.grid_north_offset)
+    for i in np.flatnonzero(sun.up):
+        counts = renderer.render(store, dirs[i])
+        t0 = time.perf_counter()
+        np.matmul(normals, dirs[i], out=cos)
+        lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], cos, out=lit)
+        acc.add(lit, cos, float(sun.dni[i]), float(sun.hours[i]))
+        renderer.times.accumulate += time.perf_counter() - t0
+        if progress is not None:
+            progress.update(1)
+    return acc
+
+
+def result_dataset(scene: Scene, conf: Configuration, acc: FaceAccumulator, trees: TriangleMesh) -> xr.Dataset:
+    shape = scene.dsm.shape
+    cells = {"sun_hours": cell_values(scene.terrain, acc.sun_hours, shape),
+             "direct_irradiation": cell_values(scene.terrain, acc.direct, shape)}
+    ds = grid_dataset(scene.dsm, cells, _attrs(scene, conf))
+    if scene.config.output.faces:
+        allm = TriangleMesh.concatenate([scene.terrain, trees]) if trees.n_faces else scene.terrain
+        ds = add_faces(ds, {"face_sun_hours": acc.sun_hours, "face_direct_irradiation": acc.direct},
+                       allm.centroids, allm.kind, KIND_NAMES)
+    return ds
+
+
+def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: Scene | None = None,
+        echo=print) -> RunSummary:
+    """Run a whole configuration file: every configuration, every sun position; write results.
+
+    Parameters
+    ----------
+    config : RunConfig
+    resume : bool
+        Keep finished configurations whose recorded input hash matches; recompute the rest.
+    progress : bool
+        Show a progress bar (configurations x sun positions, with ETA) on stderr.
+    """
+    from tqdm import tqdm
+
+    from uhi_sim.maps import plot_run
+    from uhi_sim.ranking import format_table, rank_folder
+    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.context import describe, gl_context
+    from uhi_sim.render.sunview import SunViewRenderer
+
+    t_start = time.perf_counter()
+    scene = scene or prepare(config)
+    summary = RunSummary(configurations=len(config.configurations), sun_positions=len(scene.sun),
+                         sun_up=int(scene.sun.up.sum()), warnings=list(scene.warnings))
+    out_dir = config.output_dir
+    summary.output_dir = out_dir
+    todo: list[Configuration] = []
+    with run_lock(out_dir):
+        for c in config.configurations:
+            path = out_dir / f"{c.name}.nc"
+            old = existing_hash(path) if resume else None
+            if old is not None and old == scene.hashes[c.name]:
+                summary.resumed.append(c.name)
+            else:
+                if resume and old is not None:
+                    summary.warnings.append(f"configuration {c.name!r}: inputs changed since {path.name} was "
+                                            "written; recomputing it")
+                todo.append(c)
+        if resume and summary.resumed:
+            echo(f"resuming: keeping {len(summary.resumed)} finished configuration(s) "
+                 f"({', '.join(summary.resumed)}), computing {len(todo)}")
+        unique_keys = {scene.geometry_keys[c.name] for c in todo}
+        n_renders = len(unique_keys) * summary.sun_up
+        done: dict[str, FaceAccumulator] = {}
+        if todo:
+            with gl_context() as ctx:
+                summary.renderer = describe(ctx)
+                renderer = SunViewRenderer(ctx, config.render.pixel_size, config.render.max_tile)
+                t0 = time.perf_counter()
+                store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
+                renderer.times.upload += time.perf_counter() - t0
+                bar = tqdm(total=n_renders, unit="render", disable=not progress, dynamic_ncols=True,
+                           desc="uhi-sim")
+                try:
+                    for c in todo:  # Algorithm 2: configuration-major
+                        key = scene.geometry_keys[c.name]
+                        trees = scene.trees[c.name]
+                        if key in done:
+                            summary.reused.append(c.name)
+                            acc = done[key]
+                        else:
+                            bar.set_description(f"{c.name}")
+                            t0 = time.perf_counter()
+                            store.load_configuration(trees)
+                            renderer.times.upload += time.perf_counter() - t0
+                            acc = compute_configuration(renderer, store, scene, trees, bar)
+                            done[key] = acc
+                            summary.computed.append(c.name)
+                        ds = result_dataset(scene, c, acc, trees)
+                        write_atomic(ds, out_dir / f"{c.name}.nc")
+                finally:
+                    bar.close()
+                    store.release()
+                    renderer.release()
+                t = renderer.times
+                summary.renders = t.frames
+                summary.tiles = t.tiles
+                summary.phases = {"upload": t.upload, "setup": t.setup, "render": t.render,
+                                  "readback": t.readback, "accumulate": t.accumulate}
+                if t.tiles > t.frames:
+                    summary.warnings.append(f"{t.tiles - t.frames} sun views were split into tiles "
+                                            f"(render.max_tile = {config.render.max_tile} px)")
+        table = rank_folder_for(out_dir, config)
+        write_text_atomic(table.to_csv(index=False, float_format="%.6g"), out_dir / "ranking.csv")
+        if config.output.maps:
+            plot_run(out_dir, names=[c.name for c in config.configurations])
+    summary.wall_s = time.perf_counter() - t_start
+    echo(format_table(table))
+    return summary
+
+
+def rank_folder_for(out_dir: Path, config: RunConfig):
+    """Rank exactly this run's configurations (other .nc files in the folder are left out)."""
+    from uhi_sim.ranking import metrics, rank_table
+
+    return rank_table([metrics(out_dir / f"{c.name}.nc") for c in config.configurations])

@@ -1,0 +1,84 @@
+"""Scenario metrics and ranking from the NetCDF files of a run.
+
+Ranked by mean direct irradiation over valid cells, lowest (most shade) first. When a configuration
+named ``baseline`` exists, each row also gives the change against it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from uhi_sim.errors import InputFileError
+from uhi_sim.output import write_text_atomic
+
+BASELINE = "baseline"
+COLUMNS = ["rank", "name", "mean_sun_hours_h", "mean_direct_irradiation_Wh_m2",
+           "delta_sun_hours_h", "delta_direct_irradiation_Wh_m2", "delta_direct_irradiation_pct"]
+
+
+def result_files(folder: Path) -> list[Path]:
+    """The configuration NetCDF files of a run folder (written by uhi-sim)."""
+    return sorted(p for p in Path(folder).glob("*.nc") if not p.name.startswith("."))
+
+
+def metrics(path: Path) -> dict:
+    """Mean sun hours [h] and direct irradiation [Wh m-2] over the valid cells of one result file."""
+    try:
+        with xr.open_dataset(path) as ds:
+            name = ds.attrs.get("configuration", path.stem)
+            sh = ds["sun_hours"].values.astype(np.float64)
+            di = ds["direct_irradiation"].values.astype(np.float64)
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputFileError(f"{path}: not a uhi-sim result ({exc})") from None
+    return {"name": str(name), "mean_sun_hours_h": float(np.nanmean(sh)),
+            "mean_direct_irradiation_Wh_m2": float(np.nanmean(di))}
+
+
+def rank_table(rows: list[dict]) -> pd.DataFrame:
+    """Rank configuration metrics (lowest mean direct irradiation first)."""
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return pd.DataFrame(columns=COLUMNS)
+    df = df.sort_values(["mean_direct_irradiation_Wh_m2", "name"], kind="stable").reset_index(drop=True)
+    df.insert(0, "rank", np.arange(1, len(df) + 1))
+    base = df[df["name"] == BASELINE]
+    if len(base):
+        b = base.iloc[0]
+        df["delta_sun_hours_h"] = df["mean_sun_hours_h"] - b["mean_sun_hours_h"]
+        df["delta_direct_irradiation_Wh_m2"] = df["mean_direct_irradiation_Wh_m2"] - b["mean_direct_irradiation_Wh_m2"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            df["delta_direct_irradiation_pct"] = (100.0 * df["delta_direct_irradiation_Wh_m2"]
+                                                  / b["mean_direct_irradiation_Wh_m2"])
+    else:
+        for c in COLUMNS[4:]:
+            df[c] = np.nan
+    return df[COLUMNS]
+
+
+def rank_folder(folder: Path, write: bool = True) -> pd.DataFrame:
+    """Rank every result in ``folder``; writes ``folder/ranking.csv`` when ``write``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputFileError(f"{folder}: no such results folder")
+    files = result_files(folder)
+    if not files:
+        raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
+    df = rank_table([metrics(p) for p in files])
+    if write:
+        write_text_atomic(df.to_csv(index=False, float_format="%.6g"), folder / "ranking.csv")
+    return df
+
+
+def format_table(df: pd.DataFrame) -> str:
+    """A fixed-width text table of a ranking."""
+    shown = df.rename(columns={
+        "mean_sun_hours_h": "sun hours [h]", "mean_direct_irradiation_Wh_m2": "direct [Wh m-2]",
+        "delta_sun_hours_h": "d sun hours [h]", "delta_direct_irradiation_Wh_m2": "d direct [Wh m-2]",
+        "delta_direct_irradiation_pct": "d direct [%]"})
+    if df["delta_sun_hours_h"].isna().all():
+        shown = shown.drop(columns=["d sun hours [h]", "d direct [Wh m-2]", "d direct [%]"])
+    return shown.to_string(index=False, float_format=lambda v: f"{v:,.2f}")

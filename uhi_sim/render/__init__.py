@@ -1,0 +1,1 @@
+"""Headless OpenGL rendering of sun views (moderngl on EGL)."""

@@ -1,0 +1,62 @@
+"""The one place that creates the OpenGL context.
+
+Every GL resource in uhi-sim comes from the context made here. The context is headless (EGL):
+Mesa llvmpipe on a machine without a GPU, the vendor driver (NVIDIA, ...) where one is present.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+
+from uhi_sim.errors import GLUnavailableError
+
+#: GL 4.3 core is needed for shader storage buffers and atomics in fragment shaders.
+REQUIRED_GL = 430
+
+_HINT = ("install Mesa's EGL/GL drivers: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri "
+         "(or the GPU vendor's EGL driver)")
+
+
+def create_context(require: int = REQUIRED_GL):
+    """A standalone moderngl context through EGL.
+
+    Raises
+    ------
+    GLUnavailableError
+        No EGL/GL could be loaded, or its version is below ``require``; the message names the
+        Debian packages to install.
+    """
+    try:
+        import moderngl
+    except ImportError as exc:  # pragma: no cover - moderngl is a hard dependency
+        raise GLUnavailableError(f"moderngl is not installed ({exc})") from None
+    backend = os.environ.get("UHI_SIM_GL_BACKEND", "egl")
+    try:
+        ctx = moderngl.create_standalone_context(require=require, backend=backend)
+    except Exception as exc:  # glcontext raises plain Exceptions
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise GLUnavailableError(f"no usable OpenGL {require // 100}.{require % 100 // 10} context through "
+                                 f"{backend.upper()} ({first}); {_HINT}") from None
+    if ctx.version_code < require:
+        version = ctx.version_code
+        ctx.release()
+        raise GLUnavailableError(f"OpenGL {version / 100:.1f} found, {require / 100:.1f} needed; {_HINT}")
+    return ctx
+
+
+@contextlib.contextmanager
+def gl_context(require: int = REQUIRED_GL) -> Iterator:
+    """``with gl_context() as ctx:`` a context released on exit."""
+    ctx = create_context(require)
+    try:
+        yield ctx
+    finally:
+        ctx.release()
+
+
+def describe(ctx) -> str:
+    """One line naming the renderer, e.g. 'llvmpipe (LLVM 15.0.6, 256 bits), OpenGL 4.5'."""
+    info = ctx.info
+    return f"{info.get('GL_RENDERER', '?')}, OpenGL {info.get('GL_VERSION', '?')}"

@@ -1,0 +1,159 @@
+"""Sun-view geometry: an orthographic projection along the sun direction, fitted to the scene.
+
+The image plane has two axes: ``u``, horizontal and perpendicular to the sun's azimuth, and ``w``,
+in the vertical plane through the sun. A horizontal ground step ``d`` toward the sun shows up as
+``d * sin(elevation)`` along ``w``, so pixels are ``pixel_size`` [m] along ``u`` and
+``pixel_size * sin(elevation)`` along ``w`` (an anisotropic orthographic scale): every ground cell
+keeps the same number of pixels whatever the sun's elevation, and a flat plane under a 3 deg sun is
+resolved as well as under a noon sun. The image grows like ``relief / (pixel_size * tan(elevation))``
+along ``w``; views larger than ``max_tile`` pixels are split into tiles.
+
+All maths in float64; only the final matrices are cast to float32.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ViewBasis:
+    """Orthonormal sun-view basis in the scene's local frame.
+
+    Attributes
+    ----------
+    u : (3,) float64
+        Image x axis (horizontal).
+    w : (3,) float64
+        Image y axis (vertical plane through the sun).
+    s : (3,) float64
+        Toward the sun; larger ``s`` is nearer the sun (smaller depth).
+    """
+
+    u: np.ndarray
+    w: np.ndarray
+    s: np.ndarray
+
+    @classmethod
+    def from_sun(cls, sun: np.ndarray) -> "ViewBasis":
+        s = np.asarray(sun, dtype=np.float64)
+        s = s / np.linalg.norm(s)
+        horiz = math.hypot(s[0], s[1])
+        if horiz < 1e-12:  # sun at the zenith: any horizontal u will do
+            u = np.array([1.0, 0.0, 0.0])
+        else:
+            u = np.array([s[1] / horiz, -s[0] / horiz, 0.0])  # (cos az, -sin az, 0)
+        w = np.cross(s, u)
+        return cls(u, w / np.linalg.norm(w), s)
+
+
+@dataclass(frozen=True)
+class Tile:
+    """One render of a sun view: its pixel size and the matrix mapping the scene into it."""
+
+    width: int
+    height: int
+    matrix: np.ndarray  # (4, 4) float64, row-major (apply to column vectors)
+
+    @property
+    def pixels(self) -> int:
+        return self.width * self.height
+
+
+@dataclass(frozen=True)
+class SunView:
+    """A sun view fitted to a scene, split into tiles.
+
+    Attributes
+    ----------
+    basis : ViewBasis
+    pixel_u, pixel_w : float
+        [m] pixel size along the image axes (``pixel_w = pixel_size * sin(elevation)``).
+    width, height : int
+        [px] full image size.
+    tiles : list of Tile
+    """
+
+    basis: ViewBasis
+    pixel_u: float
+    pixel_w: float
+    width: int
+    height: int
+    tiles: list[Tile]
+
+    @property
+    def pixels(self) -> int:
+        return self.width * self.height
+
+    @property
+    def tiled(self) -> bool:
+        return len(self.tiles) > 1
+
+
+def view_extent(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray,
+                pixel_size: float) -> tuple[ViewBasis, float, float, np.ndarray]:
+    """Basis, pixel sizes and the ranges (3, 2) of the scene's box along (u, w, s)."""
+    basis = ViewBasis.from_sun(sun)
+    lo, hi = np.asarray(bounds_min, np.float64), np.asarray(bounds_max, np.float64)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    axes = np.stack([basis.u, basis.w, basis.s])
+    proj = corners @ axes.T
+    ranges = np.stack([proj.min(axis=0), proj.max(axis=0)], axis=1)
+    sin_el = max(float(basis.s[2]), 1e-6)
+    return basis, pixel_size, pixel_size * sin_el, ranges
+
+
+def image_size(bounds_min, bounds_max, sun, pixel_size: float) -> tuple[int, int]:
+    """[px] (width, height) of the whole sun view, before tiling."""
+    _, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size)
+    return int(math.ceil((r[0, 1] - r[0, 0]) / pu)) + 2, int(math.ceil((r[1, 1] - r[1, 0]) / pw)) + 2
+
+
+def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pixel_size: float,
+             max_tile: int) -> SunView:
+    """Fit an anisotropic orthographic sun view to the box ``[bounds_min, bounds_max]``.
+
+    Parameters
+    ----------
+    bounds_min, bounds_max : (3,) float64
+        Scene box [m] in the local (recentred) frame.
+    sun : (3,) float64
+        Unit vector toward the sun, local frame.
+    pixel_size : float
+        [m] ground size of a pixel.
+    max_tile : int
+        [px] largest tile side.
+    """
+    basis, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size)
+    width = int(math.ceil((r[0, 1] - r[0, 0]) / pu)) + 2
+    height = int(math.ceil((r[1, 1] - r[1, 0]) / pw)) + 2
+    u0 = r[0, 0] - pu  # one pixel margin on each side
+    w0 = r[1, 0] - pw
+    depth_pad = 1e-3 * max(r[2, 1] - r[2, 0], 1.0) + 1.0
+    s_near, s_far = r[2, 1] + depth_pad, r[2, 0] - depth_pad
+    rot = np.eye(4)
+    rot[0, :3], rot[1, :3], rot[2, :3] = basis.u, basis.w, basis.s
+    tiles = []
+    for ty in range(0, height, max_tile):
+        th = min(max_tile, height - ty)
+        for tx in range(0, width, max_tile):
+            tw = min(max_tile, width - tx)
+            ua, ub = u0 + tx * pu, u0 + (tx + tw) * pu
+            wa, wb = w0 + ty * pw, w0 + (ty + th) * pw
+            ortho = np.array([
+                [2 / (ub - ua), 0, 0, -(ub + ua) / (ub - ua)],
+                # nearer the sun (larger s) -> smaller depth
+                [0, 2 / (wb - wa), 0, -(wb + wa) / (wb - wa)],
+                [0, 0, -2 / (s_near - s_far), (s_near + s_far) / (s_near - s_far)],
+                [0, 0, 0, 1],
+            ])
+            tiles.append(Tile(tw, th, ortho @ rot))
+    return SunView(basis, pu, pw, width, height, tiles)
+
+
+def gl_matrix(m: np.ndarray) -> bytes:
+    """Column-major float32 bytes of a (4, 4) float64 matrix, for a GLSL ``mat4`` uniform."""
+    return np.ascontiguousarray(np.asarray(m, dtype=np.float64).T, dtype=np.float32).tobytes()

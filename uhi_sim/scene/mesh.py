@@ -1,0 +1,323 @@
+"""DSM raster -> triangle mesh: a continuous surface on slopes, vertical walls at height jumps.
+
+The rule
+--------
+Each valid cell is a *top* quad over its own footprint, split into two triangles along its NW-SE
+diagonal. The height of a cell's corner is the mean height of the cells around that corner that lie
+within ``jump = cell_size * tan(wall_angle)`` of the cell's own height (the cell itself included):
+
+* neighbours closer in height than ``jump`` share their corners, so a smooth slope (60 deg at the
+  default 75 deg ``wall_angle``) stays a smooth, continuous surface;
+* a neighbour further away (a building edge) is left out, so the ground beside a building stays flat
+  and the step becomes a vertical *wall* along the shared cell edge.
+
+Wherever the two cells' corner heights along a shared edge differ, a vertical wall closes the gap
+(a trapezoid, or two triangles where the two edges cross), oriented towards the lower cell. At the
+raster border and around nodata cells a vertical *skirt* runs from the edge down to 1 m below the
+lowest valid height, so a building at the edge of the data still casts its shadow; nodata cells
+themselves have no geometry, never occlude and get no value.
+
+A cell's value is the area-weighted mean of its own two top triangles; walls and skirts are faces of
+their own (per-face results) and are never mixed into cell values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from uhi_sim.scene.dsm import Dsm
+
+#: face kinds
+TOP, WALL, SKIRT, TREE = 0, 1, 2, 3
+KIND_NAMES = {TOP: "top", WALL: "wall", SKIRT: "skirt", TREE: "tree"}
+
+
+@dataclass
+class TriangleMesh:
+    """Indexed triangles in scene coordinates.
+
+    Attributes
+    ----------
+    vertices : (n_vertices, 3) float64
+        Positions [m] in the DSM's CRS (x east, y north, z up).
+    faces : (n_faces, 3) int64
+        Vertex indices, counter-clockwise seen from the side the face's normal points to.
+    kind : (n_faces,) uint8
+        TOP, WALL, SKIRT or TREE.
+    cell : (n_faces,) int64
+        Linear raster index (row * cols + col) of the cell a TOP face covers; -1 otherwise.
+    material : (n_faces,) int16
+        Index into ``material_names`` (trees); -1 where none.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    kind: np.ndarray
+    cell: np.ndarray
+    material: np.ndarray = None  # type: ignore[assignment]
+    material_names: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.material is None:
+            self.material = np.full(len(self.faces), -1, dtype=np.int16)
+
+    @property
+    def n_faces(self) -> int:
+        return int(len(self.faces))
+
+    @cached_property
+    def triangles(self) -> np.ndarray:
+        """(n_faces, 3, 3) float64: corner positions [m]."""
+        return self.vertices[self.faces]
+
+    @cached_property
+    def _cross(self) -> np.ndarray:
+        t = self.triangles
+        return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+
+    @cached_property
+    def area(self) -> np.ndarray:
+        """(n_faces,) float64: surface area [m2] of each (possibly inclined) face."""
+        return 0.5 * np.linalg.norm(self._cross, axis=1)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(n_faces, 3) float64: unit normals; zero for degenerate faces."""
+        c = self._cross
+        n = np.linalg.norm(c, axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.where(n > 0, c / np.where(n > 0, n, 1), 0.0)
+        return out
+
+    @cached_property
+    def centroids(self) -> np.ndarray:
+        """(n_faces, 3) float64: face centroids [m]."""
+        return self.triangles.mean(axis=1)
+
+    @classmethod
+    def concatenate(cls, meshes: list["TriangleMesh"]) -> "TriangleMesh":
+        """Join meshes; vertex indices are rebased, material names merged."""
+        if not meshes:
+            return empty_mesh()
+        names: list[str] = []
+        verts, faces, kinds, cells, mats = [], [], [], [], []
+        offset = 0
+        for m in meshes:
+            remap = np.array([_index_of(names, n) for n in m.material_names] + [-1], dtype=np.int16)
+            verts.append(m.vertices)
+            faces.append(m.faces + offset)
+            kinds.append(m.kind)
+            cells.append(m.cell)
+            mats.append(remap[m.material])  # -1 maps to the appended -1
+            offset += len(m.vertices)
+        return cls(np.concatenate(verts), np.concatenate(faces), np.concatenate(kinds),
+                   np.concatenate(cells), np.concatenate(mats), names)
+
+
+def _index_of(names: list[str], name: str) -> int:
+    if name not in names:
+        names.append(name)
+    return names.index(name)
+
+
+def empty_mesh() -> TriangleMesh:
+    return TriangleMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.uint8),
+                        np.zeros(0, dtype=np.int64))
+
+
+def jump_height(cell_size: float, wall_angle: float) -> float:
+    """Height difference [m] above which two neighbouring cells are separated by a wall."""
+    return cell_size * math.tan(math.radians(wall_angle))
+
+
+def dsm_to_mesh(dsm: Dsm, wall_angle: float = 75.0) -> TriangleMesh:
+    """Triangulate a DSM (see the module docstring for the rule).
+
+    Parameters
+    ----------
+    dsm : Dsm
+        Heights [m], NaN = nodata.
+    wall_angle : float
+        [deg] slope above which a step between neighbouring cells becomes a vertical wall.
+
+    Returns
+    -------
+    TriangleMesh
+        TOP faces first (two per valid cell, in row-major cell order), then WALL, then SKIRT faces.
+    """
+    h = dsm.heights
+    rows, cols = h.shape
+    cs = dsm.cell_size
+    jump = jump_height(cs, wall_angle)
+    valid = np.isfinite(h)
+    hp = np.full((rows + 2, cols + 2), np.nan)
+    hp[1:-1, 1:-1] = h
+
+    # corner heights per cell: index 0 NW, 1 NE, 2 SW, 3 SE  ->  corner grid (rows+1, cols+1)
+    # the 4 cells around corner (i, j) are padded (i, j), (i, j+1), (i+1, j), (i+1, j+1)
+    corner_offsets = {0: (0, 0), 1: (0, 1), 2: (1, 0), 3: (1, 1)}
+    cz = np.empty((rows, cols, 4))
+    r_idx, c_idx = np.mgrid[0:rows, 0:cols]
+    for k, (dr, dc) in corner_offsets.items():
+        i, j = r_idx + dr, c_idx + dc  # corner coordinates
+        num = np.zeros((rows, cols))
+        den = np.zeros((rows, cols))
+        for (ar, ac) in ((0, 0), (0, 1), (1, 0), (1, 1)):  # fixed order -> identical sums for equal groups
+            nb = hp[i + ar, j + ac]
+            ok = np.isfinite(nb) & (np.abs(nb - h) <= jump)
+            num += np.where(ok, nb, 0.0)
+            den += ok
+        with np.errstate(invalid="ignore"):
+            cz[..., k] = num / den
+    corner_id = np.stack([r_idx * (cols + 1) + c_idx, r_idx * (cols + 1) + c_idx + 1,
+                          (r_idx + 1) * (cols + 1) + c_idx, (r_idx + 1) * (cols + 1) + c_idx + 1], axis=-1)
+
+    # ---- vertices: unique (corner, z) pairs of valid cells
+    vcell = valid.ravel()
+    cid = corner_id.reshape(-1, 4)[vcell].ravel()
+    zz = cz.reshape(-1, 4)[vcell].ravel()
+    order = np.lexsort((zz, cid))
+    cid_s, zz_s = cid[order], zz[order]
+    new = np.ones(len(cid_s), dtype=bool)
+    new[1:] = (cid_s[1:] != cid_s[:-1]) | (zz_s[1:] != zz_s[:-1])
+    uniq = np.cumsum(new) - 1
+    inverse = np.empty(len(cid), dtype=np.int64)
+    inverse[order] = uniq
+    vert_corner = cid_s[new]
+    vert_z = zz_s[new]
+    cell_vert = np.full((rows * cols, 4), -1, dtype=np.int64)
+    cell_vert[vcell] = inverse.reshape(-1, 4)
+
+    def corner_xy(corner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ci, cj = np.divmod(corner, cols + 1)
+        return dsm.x0 + cj * cs, dsm.y0 - ci * cs
+
+    vx, vy = corner_xy(vert_corner)
+    vertices = [np.column_stack([vx, vy, vert_z])]
+    n_vert = len(vert_z)
+
+    # ---- top faces: (NW, SW, SE) and (NW, SE, NE), CCW seen from above
+    cv = cell_vert[vcell]
+    top = np.empty((len(cv) * 2, 3), dtype=np.int64)
+    top[0::2] = cv[:, [0, 2, 3]]
+    top[1::2] = cv[:, [0, 3, 1]]
+    top_cell = np.repeat(np.flatnonzero(vcell), 2)
+    faces = [top]
+    kinds = [np.full(len(top), TOP, np.uint8)]
+    cells = [top_cell]
+
+    # ---- walls between valid neighbours whose shared edge heights differ
+    cvg = cell_vert.reshape(rows, cols, 4)
+    wall_tris: list[np.ndarray] = []
+    wall_dirs: list[np.ndarray] = []
+    extra_vertices: list[np.ndarray] = []
+
+    def add_walls(a_ok, b_ok, a_v0, a_v1, b_v0, b_v1, za0, za1, zb0, zb1, p0, p1, face_dir):
+        """Walls along edges p0->p1 between cell a (corner verts a_v0, a_v1) and cell b."""
+        nonlocal n_vert
+        m = a_ok & b_ok
+        d0 = (za0 - zb0)[m]
+        d1 = (za1 - zb1)[m]
+        a0, a1, b0, b1 = a_v0[m], a_v1[m], b_v0[m], b_v1[m]
+        q0, q1 = p0[m], p1[m]
+        s0, s1 = np.sign(d0), np.sign(d1)
+        # same side (or one end closed): a quad, dropped where fully closed
+        same = (s0 * s1 >= 0) & ((s0 != 0) | (s1 != 0))
+        sgn = np.where(s0 != 0, s0, s1)[same]
+        for tri, keep in (((a0, a1, b1), s1 != 0), ((a0, b1, b0), s0 != 0)):
+            sel = same & keep
+            wall_tris.append(np.column_stack([t[sel] for t in tri]))
+            wall_dirs.append(face_dir[None, :] * np.where(s0 != 0, s0, s1)[sel][:, None])
+        del sgn
+        # crossing: two triangles meeting where the corner heights are equal
+        cross = s0 * s1 < 0
+        if cross.any():
+            t = (d0 / (d0 - d1))[cross]
+            za0c, za1c = za0[m][cross], za1[m][cross]
+            xp = q0[cross] + t[:, None] * (q1[cross] - q0[cross])
+            zx = za0c + t * (za1c - za0c)
+            ids = n_vert + np.arange(cross.sum())
+            n_vert += int(cross.sum())
+            extra_vertices.append(np.column_stack([xp, zx]))
+            wall_tris.append(np.column_stack([a0[cross], b0[cross], ids]))
+            wall_dirs.append(face_dir[None, :] * s0[cross][:, None])
+            wall_tris.append(np.column_stack([a1[cross], b1[cross], ids]))
+            wall_dirs.append(face_dir[None, :] * s1[cross][:, None])
+
+    # east-west neighbours: a = (r, c), b = (r, c+1); edge from corner (r, c+1) [N] to (r+1, c+1) [S]
+    if cols > 1:
+        a = (slice(None), slice(0, -1))
+        b = (slice(None), slice(1, None))
+        rr, cc = np.mgrid[0:rows, 0:cols - 1]
+        ex = dsm.x0 + (cc + 1) * cs
+        p0 = np.stack([ex, dsm.y0 - rr * cs], -1).reshape(-1, 2)
+        p1 = np.stack([ex, dsm.y0 - (rr + 1) * cs], -1).reshape(-1, 2)
+        add_walls(valid[a].ravel(), valid[b].ravel(),
+                  cvg[a][..., 1].ravel(), cvg[a][..., 3].ravel(), cvg[b][..., 0].ravel(), cvg[b][..., 2].ravel(),
+                  cz[a][..., 1].ravel(), cz[a][..., 3].ravel(), cz[b][..., 0].ravel(), cz[b][..., 2].ravel(),
+                  p0, p1, np.array([1.0, 0.0, 0.0]))
+    # north-south neighbours: a = (r, c) north, b = (r+1, c); edge from corner (r+1, c) [W] to (r+1, c+1) [E]
+    if rows > 1:
+        a = (slice(0, -1), slice(None))
+        b = (slice(1, None), slice(None))
+        rr, cc = np.mgrid[0:rows - 1, 0:cols]
+        ey = dsm.y0 - (rr + 1) * cs
+        p0 = np.stack([dsm.x0 + cc * cs, ey], -1).reshape(-1, 2)
+        p1 = np.stack([dsm.x0 + (cc + 1) * cs, ey], -1).reshape(-1, 2)
+        add_walls(valid[a].ravel(), valid[b].ravel(),
+                  cvg[a][..., 2].ravel(), cvg[a][..., 3].ravel(), cvg[b][..., 0].ravel(), cvg[b][..., 1].ravel(),
+                  cz[a][..., 2].ravel(), cz[a][..., 3].ravel(), cz[b][..., 0].ravel(), cz[b][..., 1].ravel(),
+                  p0, p1, np.array([0.0, -1.0, 0.0]))
+
+    # ---- skirts on open edges (raster border, nodata neighbours)
+    base = float(np.nanmin(h)) - 1.0
+    skirt_tris: list[np.ndarray] = []
+    skirt_dirs: list[np.ndarray] = []
+    vpad = np.zeros((rows + 2, cols + 2), dtype=bool)
+    vpad[1:-1, 1:-1] = valid
+    # (neighbour offset, corner pair along the edge, outward direction)
+    sides = (((0, -1), (0, 2), (-1.0, 0.0)), ((0, 1), (1, 3), (1.0, 0.0)),
+             ((-1, 0), (0, 1), (0.0, 1.0)), ((1, 0), (2, 3), (0.0, -1.0)))
+    for (dr, dc), (k0, k1), (ox, oy) in sides:
+        open_edge = valid & ~vpad[1 + dr:rows + 1 + dr, 1 + dc:cols + 1 + dc]
+        if not open_edge.any():
+            continue
+        v0 = cvg[..., k0][open_edge]
+        v1 = cvg[..., k1][open_edge]
+        c0 = corner_id[..., k0][open_edge]
+        c1 = corner_id[..., k1][open_edge]
+        n = len(v0)
+        x0_, y0_ = corner_xy(c0)
+        x1_, y1_ = corner_xy(c1)
+        bottom = np.column_stack([np.concatenate([x0_, x1_]), np.concatenate([y0_, y1_]), np.full(2 * n, base)])
+        ids0 = n_vert + np.arange(n)
+        ids1 = n_vert + n + np.arange(n)
+        n_vert += 2 * n
+        extra_vertices.append(bottom)
+        skirt_tris.append(np.column_stack([v0, v1, ids1]))
+        skirt_tris.append(np.column_stack([v0, ids1, ids0]))
+        d = np.array([ox, oy, 0.0])
+        skirt_dirs.append(np.tile(d, (2 * n, 1)))
+
+    all_vertices = np.concatenate(vertices + extra_vertices) if extra_vertices else vertices[0]
+    for tris, dirs, kind in ((wall_tris, wall_dirs, WALL), (skirt_tris, skirt_dirs, SKIRT)):
+        if not tris:
+            continue
+        t = np.concatenate(tris).astype(np.int64)
+        d = np.concatenate(dirs)
+        p = all_vertices[t]
+        nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        area2 = np.linalg.norm(nrm, axis=1)
+        keep = area2 > 1e-12 * cs * cs
+        flip = np.einsum("ij,ij->i", nrm, d) < 0
+        t[flip] = t[flip][:, [0, 2, 1]]
+        t = t[keep]
+        faces.append(t)
+        kinds.append(np.full(len(t), kind, np.uint8))
+        cells.append(np.full(len(t), -1, np.int64))
+
+    return TriangleMesh(all_vertices, np.concatenate(faces), np.concatenate(kinds), np.concatenate(cells))

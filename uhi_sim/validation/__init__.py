@@ -1,0 +1,1 @@
+"""Independent CPU references (Embree ray casting, raster ray marching) used to validate the GL path."""
