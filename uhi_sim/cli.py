@@ -96,6 +96,11 @@ def rank(folder: Path) -> None:
     click.echo(format_table(rank_folder(folder)))
 
 
+@cli.group()
+def bench() -> None:
+    """Benchmarks (print a table, write CSV/JSON/PNG under outputs/bench/)."""
+
+
 def main() -> None:
     cli(prog_name="uhi-sim")
 
