@@ -147,6 +147,15 @@ class Render(_Model):
     pixel_size: float = Field(default=0.5, gt=0, description="[m] ground size of a sun-view pixel")
     max_tile: int = Field(default=4096, ge=64, le=16384, description="[px] largest render target side; larger views are tiled")
     max_pixels: float = Field(default=2.0e9, gt=0, description="[px] refuse sun views larger than this")
+    refine: int = Field(
+        default=4, ge=1, le=16,
+        description="faces too small or too thin for the sun view are counted again in a view with pixels "
+        "this many times smaller, rendered only around them; 1 = off",
+    )
+    refine_below: float = Field(
+        default=1.0, ge=0,
+        description="[px] a sun-facing face whose projection covers fewer pixels than this is refined",
+    )
 
 
 class Output(_Model):

@@ -230,6 +230,8 @@ def _attrs(scene: Scene, conf: Configuration) -> dict:
         "site_altitude_m": scene.site.altitude,
         "grid_north_offset_deg": scene.site.grid_north_offset,
         "pixel_size_m": cfg.render.pixel_size,
+        "refine": cfg.render.refine,
+        "refine_below_px": cfg.render.refine_below,
         "wall_angle_deg": cfg.mesh.wall_angle,
         "sun_positions": len(scene.sun),
         "sun_positions_up": int(scene.sun.up.sum()),
@@ -343,7 +345,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         if todo:
             with gl_context() as ctx:
                 summary.renderer = describe(ctx)
-                renderer = SunViewRenderer(ctx, config.render.pixel_size, config.render.max_tile)
+                renderer = SunViewRenderer(ctx, config.render.pixel_size, config.render.max_tile,
+                                           refine=config.render.refine, refine_below=config.render.refine_below)
                 t0 = time.perf_counter()
                 store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
                 renderer.times.upload += time.perf_counter() - t0

@@ -28,13 +28,57 @@ class Draw:
     id_base: int
 
 
+@dataclass
+class FaceTable:
+    """CPU-side geometry of the faces in a store, in id order (row ``i`` is face id ``i + 1``).
+
+    Attributes
+    ----------
+    centroids : (n, 3) float64
+        [m] face centroids in the local (recentred) frame.
+    normals : (n, 3) float64
+        Unit normals (zero for degenerate faces).
+    area : (n,) float64
+        [m2]
+    edges : (n, 2, 3) float32
+        [m] ``v1 - v0`` and ``v2 - v0`` (the corners are ``centroid - (e1 + e2) / 3 + (0, e1, e2)``).
+    duplicates : (2, d) int64
+        Rows (``face``, ``first``): faces that exactly repeat an earlier face
+        (:attr:`TriangleMesh.duplicate_of`), as table rows.
+    """
+
+    centroids: np.ndarray
+    normals: np.ndarray
+    area: np.ndarray
+    edges: np.ndarray
+    duplicates: np.ndarray
+
+    @classmethod
+    def of(cls, mesh: TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
+        t = mesh.triangles
+        edges = np.stack([t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]], axis=1).astype(np.float32)
+        d = mesh.duplicate_of
+        dup = np.flatnonzero(d != np.arange(len(d)))
+        return cls(mesh.centroids - origin, mesh.normals, mesh.area, edges, np.stack([dup, d[dup]]) + offset)
+
+    @classmethod
+    def join(cls, parts: list["FaceTable"]) -> "FaceTable":
+        keys = ("centroids", "normals", "area", "edges")
+        return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in keys),
+                   np.concatenate([p.duplicates for p in parts], axis=1))
+
+
 def _upload_arrays(mesh: TriangleMesh, origin: np.ndarray, id_base: int) -> dict[str, np.ndarray]:
     """Float32 / uint32 arrays for a mesh, recentred on ``origin`` (float64 subtraction first)."""
     local = (mesh.vertices - origin).astype(np.float32)
     cent = (mesh.centroids - origin).astype(np.float32)
-    probe = np.empty(mesh.n_faces, dtype=[("c", "f4", 3), ("n", "f4", 3), ("id", "u4")])
+    probe = np.empty(mesh.n_faces, dtype=[("c", "f4", 3), ("n", "f4", 3), ("e1", "f4", 3), ("e2", "f4", 3),
+                                          ("id", "u4")])
     probe["c"] = cent
     probe["n"] = mesh.normals.astype(np.float32)
+    t = mesh.triangles
+    probe["e1"] = t[:, 1] - t[:, 0]
+    probe["e2"] = t[:, 2] - t[:, 0]
     probe["id"] = np.arange(id_base, id_base + mesh.n_faces, dtype=np.uint32)
     return {"vertices": np.ascontiguousarray(local), "indices": mesh.faces.astype(np.uint32).ravel(),
             "probes": probe}
@@ -59,6 +103,9 @@ class GeometryStore:
         self.programs = programs
         self.origin = np.asarray(origin, dtype=np.float64)
         self.n_static = terrain.n_faces
+        self._static_mesh = terrain
+        self._dyn_mesh: TriangleMesh | None = None
+        self._face_tables: dict[str, FaceTable] = {}
         self.bytes_uploaded = 0
         arr = _upload_arrays(terrain, self.origin, 1)
         # static data: written exactly once
@@ -82,7 +129,8 @@ class GeometryStore:
         vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, "3f", "in_position")],
                                     index_buffer=ibo, index_element_size=4)
         pvao = self.ctx.vertex_array(self.programs["probe"],
-                                     [(pbo, "3f 3f u", "in_centroid", "in_normal", "in_slot")])
+                                     [(pbo, "3f 3f 3f 3f u", "in_centroid", "in_normal", "in_e1", "in_e2",
+                                       "in_slot")])
         return Draw(vao, pvao, n_indices, n_faces, id_base)
 
     def load_configuration(self, trees: TriangleMesh) -> None:
@@ -93,6 +141,8 @@ class GeometryStore:
             self._dyn_draw = None
         self.n_dynamic = trees.n_faces
         self.dynamic_bytes = 0
+        self._dyn_mesh = trees
+        self._face_tables.pop("all", None)
         if trees.n_faces == 0:
             self._dyn_bounds = None
             return
@@ -112,6 +162,18 @@ class GeometryStore:
     def n_ids(self) -> int:
         """Size of the id space: background 0, then static faces, then dynamic faces."""
         return 1 + self.n_static + self.n_dynamic
+
+    @property
+    def faces(self) -> FaceTable:
+        """Geometry of every face drawn, static then dynamic (built on first use, kept per configuration)."""
+        if "all" not in self._face_tables:
+            if "static" not in self._face_tables:
+                self._face_tables["static"] = FaceTable.of(self._static_mesh, self.origin)
+            parts = [self._face_tables["static"]]
+            if self._dyn_mesh is not None and self._dyn_mesh.n_faces:
+                parts.append(FaceTable.of(self._dyn_mesh, self.origin, self.n_static))
+            self._face_tables["all"] = FaceTable.join(parts)
+        return self._face_tables["all"]
 
     @property
     def draws(self) -> list[Draw]:

@@ -75,6 +75,10 @@ class SunView:
     width, height : int
         [px] full image size.
     tiles : list of Tile
+    u0, w0 : float
+        [m] image-plane coordinates of the lower-left corner of pixel (0, 0).
+    s_near, s_far : float
+        [m] depth range along ``s`` (depth 0 at ``s_near``, 1 at ``s_far``).
     """
 
     basis: ViewBasis
@@ -83,10 +87,30 @@ class SunView:
     width: int
     height: int
     tiles: list[Tile]
+    u0: float = 0.0
+    w0: float = 0.0
+    s_near: float = 1.0
+    s_far: float = -1.0
 
     @property
     def pixels(self) -> int:
         return self.width * self.height
+
+    def tile(self, x: int, y: int, width: int, height: int) -> Tile:
+        """The sub-rectangle of pixels ``[x, x + width) x [y, y + height)`` as a render :class:`Tile`."""
+        ua, ub = self.u0 + x * self.pixel_u, self.u0 + (x + width) * self.pixel_u
+        wa, wb = self.w0 + y * self.pixel_w, self.w0 + (y + height) * self.pixel_w
+        sn, sf = self.s_near, self.s_far
+        ortho = np.array([
+            [2 / (ub - ua), 0, 0, -(ub + ua) / (ub - ua)],
+            [0, 2 / (wb - wa), 0, -(wb + wa) / (wb - wa)],
+            # nearer the sun (larger s) -> smaller depth
+            [0, 0, -2 / (sn - sf), (sn + sf) / (sn - sf)],
+            [0, 0, 0, 1],
+        ])
+        rot = np.eye(4)
+        rot[0, :3], rot[1, :3], rot[2, :3] = self.basis.u, self.basis.w, self.basis.s
+        return Tile(int(width), int(height), ortho @ rot)
 
     @property
     def tiled(self) -> bool:
@@ -134,24 +158,20 @@ def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pi
     w0 = r[1, 0] - pw
     depth_pad = 1e-3 * max(r[2, 1] - r[2, 0], 1.0) + 1.0
     s_near, s_far = r[2, 1] + depth_pad, r[2, 0] - depth_pad
-    rot = np.eye(4)
-    rot[0, :3], rot[1, :3], rot[2, :3] = basis.u, basis.w, basis.s
-    tiles = []
-    for ty in range(0, height, max_tile):
-        th = min(max_tile, height - ty)
-        for tx in range(0, width, max_tile):
-            tw = min(max_tile, width - tx)
-            ua, ub = u0 + tx * pu, u0 + (tx + tw) * pu
-            wa, wb = w0 + ty * pw, w0 + (ty + th) * pw
-            ortho = np.array([
-                [2 / (ub - ua), 0, 0, -(ub + ua) / (ub - ua)],
-                # nearer the sun (larger s) -> smaller depth
-                [0, 2 / (wb - wa), 0, -(wb + wa) / (wb - wa)],
-                [0, 0, -2 / (s_near - s_far), (s_near + s_far) / (s_near - s_far)],
-                [0, 0, 0, 1],
-            ])
-            tiles.append(Tile(tw, th, ortho @ rot))
-    return SunView(basis, pu, pw, width, height, tiles)
+    view = SunView(basis, pu, pw, width, height, [], u0, w0, s_near, s_far)
+    tiles = [view.tile(tx, ty, min(max_tile, width - tx), min(max_tile, height - ty))
+             for ty in range(0, height, max_tile) for tx in range(0, width, max_tile)]
+    return SunView(basis, pu, pw, width, height, tiles, u0, w0, s_near, s_far)
+
+
+def refine_view(view: SunView, factor: int) -> SunView:
+    """The same view (basis, origin, depth range) with pixels ``factor`` times smaller along both axes.
+
+    It has no tiles: the refine pass renders only sub-rectangles of it (:meth:`SunView.tile`).
+    """
+    k = int(factor)
+    return SunView(view.basis, view.pixel_u / k, view.pixel_w / k, view.width * k, view.height * k, [],
+                   view.u0, view.w0, view.s_near, view.s_far)
 
 
 def gl_matrix(m: np.ndarray) -> bytes:

@@ -21,7 +21,20 @@ from importlib import resources
 import numpy as np
 
 from uhi_sim.render.buffers import GeometryStore
-from uhi_sim.render.projection import SunView, fit_view, gl_matrix
+from uhi_sim.render.projection import SunView, Tile, fit_view, gl_matrix, refine_view
+
+
+#: probe points per face (the pattern in probe.vert); a face with no fragment gets total = PROBE_POINTS
+#: and visible = the points that passed
+PROBE_POINTS = 7
+
+#: [px of the finer view] the finer view is rendered as the bounding rectangle of the refined faces
+#: in each block of this size (smaller blocks: fewer pixels, more draws)
+REFINE_BLOCK = 1024
+
+#: [depth units, 0..1] how far fragments of faces seen from behind are pushed back: 2**-20, sixteen
+#: steps of a 24-bit depth buffer (about 0.1 mm per 100 m of scene depth)
+BACK_FACE_BIAS = 2.0**-20
 
 
 def shader_source(name: str) -> str:
@@ -48,12 +61,15 @@ class FrameCounts:
     visible, total, probe : (n_ids,) uint32 / int64
         Pixels in the index map; fragments before the depth test; centroid probes that passed.
     view : SunView
+    refined : (m,) int64
+        Ids whose three counts come from the finer view (small faces, see ``SunViewRenderer.refine``).
     """
 
     visible: np.ndarray
     total: np.ndarray
     probe: np.ndarray
     view: SunView
+    refined: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 @dataclass
@@ -68,12 +84,25 @@ class PhaseTimes:
     frames: int = 0
     tiles: int = 0
     pixels: int = 0
+    refined_faces: int = 0
+    fine_tiles: int = 0
+    fine_pixels: int = 0
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"upload_s": self.upload, "setup_s": self.setup, "render_s": self.render,
                 "readback_s": self.readback, "accumulate_s": self.accumulate, "frames": self.frames,
-                "tiles": self.tiles, "pixels": self.pixels}
+                "tiles": self.tiles, "pixels": self.pixels, "refined_faces": self.refined_faces,
+                "fine_tiles": self.fine_tiles, "fine_pixels": self.fine_pixels}
+
+
+def _extent(edges: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (m,) float32: the span of a triangle's corners along ``axis``, relative to corner v0."""
+    a = axis.astype(np.float32)
+    e1 = edges[:, 0, 0] * a[0] + edges[:, 0, 1] * a[1] + edges[:, 0, 2] * a[2]
+    e2 = edges[:, 1, 0] * a[0] + edges[:, 1, 1] * a[1] + edges[:, 1, 2] * a[2]
+    zero = np.float32(0.0)
+    return np.minimum(np.minimum(e1, e2), zero), np.maximum(np.maximum(e1, e2), zero)
 
 
 class SunViewRenderer:
@@ -86,12 +115,20 @@ class SunViewRenderer:
         [m] ground size of a pixel.
     max_tile : int
         [px] largest render target side.
+    refine : int
+        Faces smaller than ``refine_below`` pixels are counted again in a view with pixels ``refine``
+        times smaller (rendered only where such faces are); 1 = off.
+    refine_below : float
+        [px] projected area (in pixels of the normal view) below which a sun-facing face is refined.
     """
 
-    def __init__(self, ctx, pixel_size: float, max_tile: int = 4096):
+    def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, refine: int = 1,
+                 refine_below: float = 1.0):
         self.ctx = ctx
         self.pixel_size = float(pixel_size)
         self.max_tile = int(max_tile)
+        self.refine = int(refine)
+        self.refine_below = float(refine_below)
         self.programs = make_programs(ctx)
         self._fbo = None
         self._fbo_size = (0, 0)
@@ -137,6 +174,8 @@ class SunViewRenderer:
         self._total_arr = np.empty(cap, dtype=np.uint32)
         self._hit_arr = np.empty(cap, dtype=np.uint32)
         self._visible = np.zeros(cap, dtype=np.int64)
+        self._fine_arrays = (np.zeros(cap, dtype=np.int64), np.empty(cap, dtype=np.uint32),
+                             np.empty(cap, dtype=np.uint32))
 
     def view_for(self, store: GeometryStore, sun_local: np.ndarray) -> SunView:
         lo, hi = store.bounds
@@ -155,31 +194,64 @@ class SunViewRenderer:
         probes : bool
             Run the centroid probe pass for faces that cover no pixel centre.
         """
+        t0 = time.perf_counter()
+        n_ids = store.n_ids
+        view = self.view_for(store, sun_local)
+        self._ensure_counters(n_ids)
+        prog, probe_prog = self.programs["sunview"], self.programs["probe"]
+        probe_prog["u_sun"].value = tuple(float(v) for v in sun_local)
+        prog["u_back_bias"].value = BACK_FACE_BIAS
+        visible = self._visible[:n_ids]
+        total = self._total_arr[:n_ids]
+        hits = self._hit_arr[:n_ids]
+        self.times.setup += time.perf_counter() - t0
+        probe_prog["u_axis_u"].value = tuple(float(v) for v in view.basis.u)
+        probe_prog["u_axis_w"].value = tuple(float(v) for v in view.basis.w)
+        self._draw_tiles(store, view.tiles, (view.pixel_u, view.pixel_w), probes, visible, total, hits)
+        self.times.tiles += len(view.tiles)
+        self.times.pixels += sum(t.pixels for t in view.tiles)
+        refined = np.zeros(0, dtype=np.int64)
+        if self.refine > 1:
+            ta = time.perf_counter()
+            refined, fine = self._refine_plan(store, view, sun_local, total)
+            self.times.setup += time.perf_counter() - ta
+            if refined.size:
+                fv, ft, fh = (a[:n_ids] for a in self._fine_arrays)
+                k = self.refine
+                self._draw_tiles(store, fine, (view.pixel_u / k, view.pixel_w / k), probes, fv, ft, fh)
+                visible[refined], total[refined], hits[refined] = fv[refined], ft[refined], fh[refined]
+                self.times.refined_faces += int(refined.size)
+                self.times.fine_tiles += len(fine)
+                self.times.fine_pixels += sum(t.pixels for t in fine)
+        none = total == 0  # faces without a fragment: their probe points stand in for fragments
+        visible[none], total[none] = hits[none], PROBE_POINTS
+        dup, first = store.faces.duplicates + 1
+        if dup.size:  # exact duplicates tie in the depth test: each gets its first copy's counts
+            visible[dup], total[dup], hits[dup] = visible[first], total[first], hits[first]
+        self.times.frames += 1
+        return FrameCounts(visible, total, hits, view, refined)
+
+    def _draw_tiles(self, store: GeometryStore, tiles: list[Tile], pixel: tuple[float, float], probes: bool,
+                    visible: np.ndarray, total: np.ndarray, hits: np.ndarray) -> None:
+        """Render ``tiles``; fill ``visible`` (index-map pixels), ``total`` (fragments), ``hits`` (probes)."""
         import moderngl
 
         t0 = time.perf_counter()
         ctx = self.ctx
-        n_ids = store.n_ids
-        view = self.view_for(store, sun_local)
-        tw = max(t.width for t in view.tiles)
-        th = max(t.height for t in view.tiles)
-        self._ensure_target(tw, th)
-        self._ensure_counters(n_ids)
+        n_ids = len(visible)
+        self._ensure_target(max(t.width for t in tiles), max(t.height for t in tiles))
         self._totals.clear(size=n_ids * 4)
         self._hits.clear(size=n_ids * 4)
         self._totals.bind_to_storage_buffer(0)
         self._hits.bind_to_storage_buffer(1)
-        visible = self._visible[:n_ids]
         visible[:] = 0
         prog, probe_prog = self.programs["sunview"], self.programs["probe"]
-        probe_prog["u_sun"].value = tuple(float(v) for v in sun_local)
-        probe_prog["u_pixel"].value = self.pixel_size
+        probe_prog["u_pixel"].value = tuple(float(p) for p in pixel)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE)
         fbo = self._fbo
-        t1 = time.perf_counter()
-        self.times.setup += t1 - t0
-        for tile in view.tiles:
+        self.times.setup += time.perf_counter() - t0
+        for tile in tiles:
             ta = time.perf_counter()
             fbo.use()
             fbo.viewport = (0, 0, tile.width, tile.height)
@@ -195,12 +267,14 @@ class SunViewRenderer:
                 d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices)
             if probes:
                 probe_prog["u_view_proj"].write(mat)
+                probe_prog["u_viewport"].value = (float(tile.width), float(tile.height))
                 fbo.color_mask = (False, False, False, False)
                 fbo.depth_mask = False
                 fbo.use()  # moderngl applies the masks when the framebuffer is bound
                 ctx.depth_func = "<="
+                ctx.memory_barrier()  # the probes read the totals the geometry pass just wrote
                 for d in store.draws:
-                    d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces)
+                    d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, instances=PROBE_POINTS)
                 fbo.color_mask = (True, True, True, True)
                 fbo.depth_mask = True
             ctx.finish()
@@ -213,17 +287,66 @@ class SunViewRenderer:
             self.times.render += tb - ta
             self.times.readback += tc - tb
             self.times.accumulate += td - tc
-            self.times.tiles += 1
-            self.times.pixels += tile.pixels
         ta = time.perf_counter()
         fbo.scissor = None
-        total = self._total_arr[:n_ids]
-        hits = self._hit_arr[:n_ids]
         self._totals.read_into(total, size=n_ids * 4)
         self._hits.read_into(hits, size=n_ids * 4)
         self.times.readback += time.perf_counter() - ta
-        self.times.frames += 1
-        return FrameCounts(visible, total, hits, view)
+
+    # -- refinement of small faces ------------------------------------------------------------
+    def _refine_plan(self, store: GeometryStore, view: SunView, sun_local: np.ndarray, total: np.ndarray
+                     ) -> tuple[np.ndarray, list[Tile]]:
+        """Ids of the faces to re-render in the finer view, and the tiles of that view that hold them.
+
+        A sun-facing face is refined when its projection covers less than ``refine_below`` pixels of
+        the normal view, or when it got no fragment in it at all (a sliver along a pixel row or column
+        can miss every pixel centre however long it is). The finer view (pixels ``refine`` times
+        smaller) is rendered only over the bounding rectangles of those faces, one per
+        ``REFINE_BLOCK``-sized block of it; a face that crosses a block edge is counted in both
+        rectangles, which together hold all of it.
+        """
+        faces = store.faces
+        cos = faces.normals @ np.asarray(sun_local, dtype=np.float64)
+        idx = np.flatnonzero(cos > 0)
+        b = view.basis
+        e = faces.edges[idx]
+        lo_u, hi_u = _extent(e, b.u)  # corners relative to v0 along u [m]
+        lo_w, hi_w = _extent(e, b.w)
+        px = faces.area[idx] * cos[idx] / (view.pixel_u * view.pixel_w)
+        small = px < self.refine_below
+        if not small.any():
+            return idx[:0], []
+        idx, lo_u, hi_u, lo_w, hi_w = idx[small], lo_u[small], hi_u[small], lo_w[small], hi_w[small]
+        fine = refine_view(view, self.refine)
+        c = faces.centroids[idx]
+        e = faces.edges[idx].astype(np.float64).sum(axis=1) / 3.0
+        v0u, v0w = c @ b.u - e @ b.u, c @ b.w - e @ b.w  # corner v0 along u, w [m]
+        x0 = np.floor((v0u + lo_u - fine.u0) / fine.pixel_u).astype(np.int64) - 1
+        x1 = np.ceil((v0u + hi_u - fine.u0) / fine.pixel_u).astype(np.int64) + 1
+        y0 = np.floor((v0w + lo_w - fine.w0) / fine.pixel_w).astype(np.int64) - 1
+        y1 = np.ceil((v0w + hi_w - fine.w0) / fine.pixel_w).astype(np.int64) + 1
+        x0, y0 = np.maximum(x0, 0), np.maximum(y0, 0)
+        x1, y1 = np.minimum(x1, fine.width), np.minimum(y1, fine.height)
+        t = min(self.max_tile, REFINE_BLOCK)
+        nbx = -(-fine.width // t)
+        bx0, bx1, by0, by1 = x0 // t, (x1 - 1) // t, y0 // t, (y1 - 1) // t
+        one = (bx0 == bx1) & (by0 == by1)
+        keys = [by0[one] * nbx + bx0[one]]
+        for i in np.flatnonzero(~one & (x1 > x0) & (y1 > y0)):  # faces over several blocks (long slivers)
+            gy, gx = np.mgrid[by0[i]:by1[i] + 1, bx0[i]:bx1[i] + 1]
+            keys.append((gy * nbx + gx).ravel())
+        keys = np.unique(np.concatenate(keys))
+        tiles = []
+        for by, bx in zip(*np.divmod(keys, nbx)):  # the blocks a face's box touches, row-major
+            ax0, ax1, ay0, ay1 = bx * t, (bx + 1) * t, by * t, (by + 1) * t
+            m = (x0 < ax1) & (x1 > ax0) & (y0 < ay1) & (y1 > ay0)
+            if not m.any():
+                continue
+            rx0, rx1 = max(int(x0[m].min()), ax0), min(int(x1[m].max()), ax1)
+            ry0, ry1 = max(int(y0[m].min()), ay0), min(int(y1[m].max()), ay1)
+            if rx1 > rx0 and ry1 > ry0:
+                tiles.append(fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0))
+        return idx + 1, tiles
 
     def release(self) -> None:
         for p in self.programs.values():

@@ -35,6 +35,9 @@ from uhi_sim.scene.dsm import Dsm
 TOP, WALL, SKIRT, TREE = 0, 1, 2, 3
 KIND_NAMES = {TOP: "top", WALL: "wall", SKIRT: "skirt", TREE: "tree"}
 
+#: [m2] faces smaller than this (one square millimetre) are degenerate: zero normal, never sunlit
+DEGENERATE_AREA = 1e-6
+
 
 @dataclass
 class TriangleMesh:
@@ -86,17 +89,49 @@ class TriangleMesh:
 
     @cached_property
     def normals(self) -> np.ndarray:
-        """(n_faces, 3) float64: unit normals; zero for degenerate faces."""
+        """(n_faces, 3) float64: unit normals; zero for degenerate faces (area < DEGENERATE_AREA).
+
+        A degenerate face has no direction worth the name (its cross product is rounding noise), so it
+        never faces the sun: it gets no sun and no irradiation, and it still occludes.
+        """
         c = self._cross
         n = np.linalg.norm(c, axis=1, keepdims=True)
+        ok = 0.5 * n >= DEGENERATE_AREA
         with np.errstate(invalid="ignore", divide="ignore"):
-            out = np.where(n > 0, c / np.where(n > 0, n, 1), 0.0)
+            out = np.where(ok, c / np.where(ok, n, 1), 0.0)
         return out
 
     @cached_property
     def centroids(self) -> np.ndarray:
         """(n_faces, 3) float64: face centroids [m]."""
         return self.triangles.mean(axis=1)
+
+    @cached_property
+    def duplicate_of(self) -> np.ndarray:
+        """(n_faces,) int64: the first face with the same three corner positions in the same cyclic
+        order (the same surface, the same side), or the face itself.
+
+        Exact duplicates tie in any depth test; the renderer gives each the first one's counts. Faces
+        with the same corners in the opposite order are the two sides of one surface, not duplicates.
+        """
+        n = self.n_faces
+        out = np.arange(n, dtype=np.int64)
+        if n < 2:
+            return out
+        _, vid = np.unique(self.vertices, axis=0, return_inverse=True)
+        f = vid.reshape(-1)[self.faces]
+        k = np.argmin(f, axis=1)  # rotate each face so its smallest corner comes first (keeps the order)
+        rot = np.stack([f[np.arange(n), (k + j) % 3] for j in range(3)], axis=1)
+        order = np.lexsort((rot[:, 2], rot[:, 1], rot[:, 0]))
+        r = rot[order]
+        same = np.zeros(n, dtype=bool)
+        same[1:] = (r[1:] == r[:-1]).all(axis=1)
+        if not same.any():
+            return out
+        group_start = np.maximum.accumulate(np.where(~same, np.arange(n), 0))
+        first = order[group_start]  # lexsort is stable: the group's first entry has the lowest index
+        out[order] = first
+        return out
 
     @classmethod
     def concatenate(cls, meshes: list["TriangleMesh"]) -> "TriangleMesh":

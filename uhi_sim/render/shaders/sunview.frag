@@ -2,12 +2,19 @@
 // Writes face id + 1 into the R32UI index map (0 = background) and counts every fragment of the
 // face, occluded or not, into totals[id]. No early fragment tests: the shader has a side effect,
 // so it runs for every rasterised fragment and the depth test comes after it.
-uniform uint u_id_base;  // id of the draw's first face (already + 1)
+//
+// Faces seen from behind (n.s <= 0, gl_FrontFacing false: the view looks along -s with x = u,
+// y = w, a right-handed frame, and faces are counter-clockwise seen from their normal side) are
+// pushed back by u_back_bias in depth, so a sun-facing face wins the depth tie against a
+// coincident back face (double-sided leaves, a wall's two sides): it is the surface the sun sees.
+uniform uint u_id_base;     // id of the draw's first face (already + 1)
+uniform float u_back_bias;  // [depth units] push of back-facing fragments
 layout(std430, binding = 0) buffer Totals { uint totals[]; };
 out uint out_id;
 
 void main() {
     uint id = u_id_base + uint(gl_PrimitiveID);
     atomicAdd(totals[id], 1u);
+    gl_FragDepth = gl_FrontFacing ? gl_FragCoord.z : min(gl_FragCoord.z + u_back_bias, 1.0);
     out_id = id;
 }
