@@ -101,6 +101,25 @@ def bench() -> None:
     """Benchmarks (print a table, write CSV/JSON/PNG under outputs/bench/)."""
 
 
+@bench.command("gothenburg")
+@click.option("--data", type=click.Path(path_type=Path), default=None,
+              help="Folder with the Gothenburg files (default: ../shared/real-data/gothenburg-kronenhuset).")
+@click.option("--step", default="10min", show_default=True, help="Time step of the day's run.")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/gothenburg"), show_default=True)
+@reports_errors
+def bench_gothenburg(data: Path | None, step: str, out: Path) -> None:
+    """Real 1 m DSM of Gothenburg: station direct-sun timing vs measurements, shadows vs the ray march."""
+    from uhi_sim.bench import gothenburg
+
+    found = gothenburg.find_data(data)
+    if found is None:
+        where = data if data is not None else gothenburg.DATA
+        click.echo(f"uhi-sim bench gothenburg: skipped: the Gothenburg data is not in {where} "
+                   f"(needs {', '.join(gothenburg.FILES)}; it does not ship with uhi-sim, see its SOURCE.md)")
+        return
+    gothenburg.run_bench(found, out, step, echo=click.echo)
+
+
 def main() -> None:
     cli(prog_name="uhi-sim")
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uhi_sim.config import Render
 from uhi_sim.exposure import lit_fraction
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
 from uhi_sim.validation.reference import embree_sunlit_fraction
@@ -33,8 +34,7 @@ SIZE_BINS = ((0.0, 0.25), (0.25, 1.0), (1.0, 4.0), (4.0, 16.0), (16.0, np.inf))
 
 
 def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_dirs: np.ndarray,
-           pixel_size: float, refine: int = 1, refine_below: float = 1.0, max_tile: int = 4096,
-           ctx=None) -> tuple[np.ndarray, dict]:
+           render: Render = Render(), faces: np.ndarray | None = None, ctx=None) -> tuple[np.ndarray, dict]:
     """Sunlit fraction of every face by the GL sun-view path.
 
     Parameters
@@ -45,14 +45,16 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
         [m] recentring origin.
     sun_dirs : (k, 3) float64
         Unit vectors toward the sun.
-    pixel_size, refine, refine_below, max_tile
-        :class:`~uhi_sim.render.sunview.SunViewRenderer` settings.
+    render : Render
+        The renderer settings (config key ``render``; default: the defaults).
+    faces : (m,) int, optional
+        Return only these faces (default: all).
     ctx : moderngl.Context, optional
         An existing context (default: a new one for this call).
 
     Returns
     -------
-    lit : (k, n) float64
+    lit : (k, n) or (k, m) float64
     times : dict
         The renderer's phase times (``PhaseTimes.as_dict``) plus ``wall_s`` for the frames.
     """
@@ -62,16 +64,20 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
 
     sun_dirs = np.atleast_2d(np.asarray(sun_dirs, dtype=np.float64))
     normals = np.concatenate([terrain.normals, trees.normals]) if trees.n_faces else terrain.normals
-    out = np.zeros((len(sun_dirs), len(normals)))
+    lit = np.zeros(len(normals))
+    sel = np.arange(len(normals)) if faces is None else np.asarray(faces)
+    out = np.zeros((len(sun_dirs), len(sel)))
     with gl_context() if ctx is None else contextlib.nullcontext(ctx) as c:
-        renderer = SunViewRenderer(c, pixel_size, max_tile, refine=refine, refine_below=refine_below)
+        renderer = SunViewRenderer(c, render.pixel_size, render.max_tile, refine=render.refine,
+                                   refine_below=render.refine_below)
         store = GeometryStore(c, renderer.programs, terrain, origin)
         try:
             store.load_configuration(trees)
             t0 = time.perf_counter()
             for i, d in enumerate(sun_dirs):
                 counts = renderer.render(store, d)
-                lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], normals @ d, out=out[i])
+                lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], normals @ d, out=lit)
+                out[i] = lit[sel]
             wall = time.perf_counter() - t0
         finally:
             store.release()
@@ -169,9 +175,8 @@ def format_rows(rows: list[dict]) -> str:
 
 
 def compare(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_dirs: np.ndarray,
-            dni: np.ndarray | None = None, hours: np.ndarray | None = None, pixel_size: float = 0.5,
-            refine: int = 1, refine_below: float = 1.0, samples: int = 64, ref: np.ndarray | None = None,
-            ctx=None) -> LitComparison:
+            dni: np.ndarray | None = None, hours: np.ndarray | None = None, render: Render = Render(),
+            samples: int = 64, ref: np.ndarray | None = None, ctx=None) -> LitComparison:
     """Render ``sun_dirs`` with the GL path and the Embree reference and pair the results.
 
     ``ref`` (k, n) may be passed in to reuse a reference computed before (it does not depend on
@@ -180,12 +185,12 @@ def compare(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_
     sun_dirs = np.atleast_2d(np.asarray(sun_dirs, dtype=np.float64))
     k = len(sun_dirs)
     mesh = TriangleMesh.concatenate([terrain, trees]) if trees.n_faces else terrain
-    gl, times = gl_lit(terrain, trees, origin, sun_dirs, pixel_size, refine, refine_below, ctx=ctx)
+    gl, times = gl_lit(terrain, trees, origin, sun_dirs, render, ctx=ctx)
     if ref is None:
         ref = embree_lit(mesh, sun_dirs, samples)
     cos = sun_dirs @ mesh.normals.T
     sin_el = np.maximum(sun_dirs[:, 2], 1e-6)[:, None]
-    pixels = mesh.area[None, :] * np.maximum(cos, 0.0) / (pixel_size**2 * sin_el)
+    pixels = mesh.area[None, :] * np.maximum(cos, 0.0) / (render.pixel_size**2 * sin_el)
     dni = np.full(k, 1000.0) if dni is None else np.asarray(dni, np.float64)
     hours = np.ones(k) if hours is None else np.asarray(hours, np.float64)
     return LitComparison(gl, ref, cos, pixels, mesh.area, mesh.kind, dni, hours, times)
