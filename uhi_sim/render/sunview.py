@@ -354,4 +354,8 @@ class SunViewRenderer:
         for b in (self._totals, self._hits):
             if b is not None:
                 b.release()
+        if self._fbo is not None:
+            # unbind our target before it goes: moderngl rebinds the last bound framebuffer when it
+            # makes a new one, and a deleted name is GL_INVALID_OPERATION
+            self.ctx.detect_framebuffer(0).use()
         self._release_target()
