@@ -101,6 +101,17 @@ def bench() -> None:
     """Benchmarks (print a table, write CSV/JSON/PNG under outputs/bench/)."""
 
 
+@bench.command("accuracy")
+@click.option("--quick", is_flag=True, help="Small scene, fewer values, 16 rays per face in the reference (about a minute).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/accuracy"), show_default=True)
+@reports_errors
+def bench_accuracy(quick: bool, out: Path) -> None:
+    """Error against an Embree reference vs wall time, sweeping pixel size, refinement and time step."""
+    from uhi_sim.bench import accuracy
+
+    accuracy.run_bench(accuracy.QUICK if quick else accuracy.FULL, out, echo=click.echo)
+
+
 @bench.command("gothenburg")
 @click.option("--data", type=click.Path(path_type=Path), default=None,
               help="Folder with the Gothenburg files (default: ../shared/real-data/gothenburg-kronenhuset).")

@@ -1,0 +1,223 @@
+"""``uhi-sim bench accuracy``: what accuracy costs in time.
+
+On a synthetic scene with hills, buildings and trees (:func:`~uhi_sim.validation.scenes.synthetic_scene`),
+over one clear day, each accuracy knob is swept on its own from the baseline (pixel 0.5 m, refine 4,
+step 30 min):
+
+* ``pixel_size`` [m]: the sun view's ground pixel (``render.pixel_size``);
+* ``refine`` [-]: how much finer the view for faces under ``refine_below`` pixels is (``render.refine``);
+* ``step``: the time step of the period (``period.step``).
+
+Every configuration is scored against one reference: the Embree ray caster (64 rays per face) at
+a 5 min step, on the cells' own faces. Errors are per cell (the model's output) over the day: mean
+absolute error of sun hours [h] and of direct irradiation [Wh m-2], and the share of cells off by
+more than 5 % of their reference value. Time is the measured wall time per sun position (the
+frame loop: render, read back, accumulate) and, extrapolated from it, a season: the number of
+sun-up positions from June to August at the configuration's step times the time per position.
+That extrapolation is stated as such in the table. ``--quick`` runs a smaller scene, fewer values
+and 16 rays per face in the reference, in about a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from uhi_sim.config import Period, Render
+from uhi_sim.sun import SiteInfo, SunPath, solar_path
+
+SITE = SiteInfo(52.0, 0.0, 20.0)  #: a mid-latitude site (London's latitude)
+DAY = "2026-06-21"
+SEASON = ("2026-06-01", "2026-09-01")  #: June-August, for the extrapolated season time
+BASELINE = {"pixel_size": 0.5, "refine": 4, "step": "30min"}
+
+
+@dataclass
+class Plan:
+    """Scene size and the values each knob takes."""
+
+    size: float
+    n_trees: int
+    n_buildings: int
+    reference_step: str
+    samples: int
+    pixel_size: tuple[float, ...]
+    refine: tuple[int, ...]
+    step: tuple[str, ...]
+
+
+FULL = Plan(120.0, 300, 8, "5min", 64, (1.0, 0.7, 0.5, 0.35, 0.25), (1, 2, 4, 8),
+            ("2h", "1h", "30min", "20min", "10min"))
+QUICK = Plan(60.0, 40, 4, "5min", 16, (1.0, 0.5, 0.25), (1, 4), ("2h", "1h", "30min", "10min"))
+
+
+@dataclass
+class Row:
+    knob: str
+    pixel_size: float
+    refine: int
+    step: str
+    positions: int
+    mae_sun_hours: float
+    mae_direct: float
+    mae_direct_rel: float
+    cells_off_5pct: float
+    bias_sun_hours: float
+    ms_per_position: float
+    season_positions: int
+    season_min: float
+    refined_per_position: float
+    fine_pixels_per_position: float
+    pixels_per_position: float
+
+
+def day_path(step: str) -> SunPath:
+    day = pd.Timestamp(DAY, tz="UTC")
+    return solar_path(Period(start=day, end=day + pd.Timedelta("1D"), step=step), SITE)
+
+
+def season_positions(step: str) -> int:
+    """Sun-up positions June-August at ``step`` (for the season extrapolation)."""
+    a, b = (pd.Timestamp(t, tz="UTC") for t in SEASON)
+    return int(solar_path(Period(start=a, end=b, step=step), SITE).up.sum())
+
+
+def cell_sums(terrain, faces: np.ndarray, lit: np.ndarray, path: SunPath, shape) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell sun hours [h] and direct irradiation [Wh m-2] from per-position sunlit fractions of ``faces``."""
+    from uhi_sim.exposure import FaceAccumulator, cell_values
+
+    up = np.flatnonzero(path.up)
+    dirs = path.directions()[up]
+    normals = terrain.normals[faces]
+    acc = FaceAccumulator.zeros(len(faces))
+    for i, k in enumerate(up):
+        acc.add(lit[i], normals @ dirs[i], float(path.dni[k]), float(path.hours[k]))
+    full = np.zeros((2, terrain.n_faces))
+    full[0, faces], full[1, faces] = acc.sun_hours, acc.direct
+    return cell_values(terrain, full[0], shape), cell_values(terrain, full[1], shape)
+
+
+def score(sun: np.ndarray, direct: np.ndarray, ref_sun: np.ndarray, ref_direct: np.ndarray) -> dict:
+    ok = np.isfinite(ref_sun)
+    d_sun, d_dir = (sun - ref_sun)[ok], (direct - ref_direct)[ok]
+    floor_sun = 0.05 * np.nanmean(ref_sun)  # cells with (almost) no sun: judged against 5 % of the mean
+    floor_dir = 0.05 * np.nanmean(ref_direct)
+    off = (np.abs(d_sun) > 0.05 * np.maximum(ref_sun[ok], floor_sun)) | \
+          (np.abs(d_dir) > 0.05 * np.maximum(ref_direct[ok], floor_dir))
+    return {"mae_sun_hours": float(np.abs(d_sun).mean()), "mae_direct": float(np.abs(d_dir).mean()),
+            "mae_direct_rel": float(np.abs(d_dir).mean() / np.nanmean(ref_direct)),
+            "cells_off_5pct": float(off.mean()), "bias_sun_hours": float(d_sun.mean())}
+
+
+def configurations(plan: Plan) -> list[tuple[str, dict]]:
+    """(knob, settings) for every swept value; the baseline once, under the knob 'baseline'."""
+    out = [("baseline", dict(BASELINE))]
+    for knob in ("pixel_size", "refine", "step"):
+        for v in getattr(plan, knob):
+            cfg = {**BASELINE, knob: v}
+            if cfg != BASELINE:
+                out.append((knob, cfg))
+    return out
+
+
+def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
+    from uhi_sim.render.context import describe, gl_context
+    from uhi_sim.scene.mesh import TOP
+    from uhi_sim.validation.compare import embree_lit, gl_lit
+    from uhi_sim.validation.scenes import synthetic_scene
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scene = synthetic_scene(size=plan.size, n_trees=plan.n_trees, n_buildings=plan.n_buildings)
+    terrain, shape = scene.terrain, scene.dsm.shape
+    faces = np.flatnonzero(terrain.kind == TOP)
+    mesh = scene.mesh
+    echo(f"scene: {plan.size:g} m, {plan.n_buildings} buildings, {plan.n_trees} trees; {terrain.n_faces} DSM faces "
+         f"+ {scene.trees.n_faces} tree faces; {DAY}, {SITE.latitude:g} N")
+    ref_path = day_path(plan.reference_step)
+    t0 = time.perf_counter()
+    ref_lit = embree_lit(mesh, ref_path.directions()[ref_path.up], plan.samples)[:, faces]
+    echo(f"reference: Embree, {plan.samples} rays per face, step {plan.reference_step} "
+         f"({int(ref_path.up.sum())} positions), {time.perf_counter() - t0:.0f} s")
+    ref_sun, ref_direct = cell_sums(terrain, faces, ref_lit, ref_path, shape)
+    rows: list[Row] = []
+    with gl_context() as ctx:
+        echo(f"renderer: {describe(ctx)}")
+        for knob, c in configurations(plan):
+            path = day_path(c["step"])
+            dirs = path.directions()[path.up]
+            lit, times = gl_lit(terrain, scene.trees, scene.origin, dirs,
+                                Render(pixel_size=c["pixel_size"], refine=c["refine"]), faces=faces, ctx=ctx)
+            sun, direct = cell_sums(terrain, faces, lit, path, shape)
+            k = len(dirs)
+            per = times["wall_s"] / k
+            n_season = season_positions(c["step"])
+            rows.append(Row(knob, c["pixel_size"], c["refine"], c["step"], k,
+                            **score(sun, direct, ref_sun, ref_direct), ms_per_position=1000 * per,
+                            season_positions=n_season, season_min=per * n_season / 60,
+                            refined_per_position=times["refined_faces"] / k,
+                            fine_pixels_per_position=times["fine_pixels"] / k,
+                            pixels_per_position=times["pixels"] / k))
+            r = rows[-1]
+            echo(f"  {knob:<10} pixel {r.pixel_size:<4g} refine {r.refine} step {r.step:<6} "
+                 f"MAE {r.mae_sun_hours:.3f} h, {100 * r.cells_off_5pct:.1f}% off, {r.ms_per_position:.0f} ms/position")
+    table = pd.DataFrame([asdict(r) for r in rows])
+    table.to_csv(out_dir / "accuracy.csv", index=False, float_format="%.5g")
+    (out_dir / "accuracy.json").write_text(json.dumps({"plan": asdict(plan), "baseline": BASELINE, "site": asdict(SITE),
+                                                       "day": DAY, "season": SEASON,
+                                                       "rows": table.to_dict(orient="records")}, indent=1))
+    plot(table, out_dir / "accuracy.png", f"Embree, {plan.reference_step} step")
+    echo("")
+    echo(format_table(table, ref_sun))
+    echo("")
+    echo("season time = measured time per sun position x sun-up positions June-August at that step "
+         "(an extrapolation, not a measured season run); one tree configuration")
+    echo(f"wrote {out_dir}/accuracy.csv, accuracy.json, accuracy.png")
+    return table
+
+
+def format_table(table: pd.DataFrame, ref_sun: np.ndarray | None = None) -> str:
+    head = (f"{'knob':<10} {'pixel [m]':>9} {'refine':>6} {'step':>6} {'MAE sun [h]':>11} {'MAE direct':>10} "
+            f"{'(% mean)':>8} {'off >5%':>7} {'ms/pos':>7} {'season [min]':>12}")
+    lines = [head, "-" * len(head)]
+    for r in table.itertuples():
+        lines.append(f"{r.knob:<10} {r.pixel_size:>9g} {r.refine:>6d} {r.step:>6} {r.mae_sun_hours:>11.3f} "
+                     f"{r.mae_direct:>10.1f} {100 * r.mae_direct_rel:>7.2f}% {100 * r.cells_off_5pct:>6.1f}% "
+                     f"{r.ms_per_position:>7.0f} {r.season_min:>12.1f}")
+    if ref_sun is not None:
+        lines.append(f"(reference mean sun hours per cell: {np.nanmean(ref_sun):.2f} h; direct in Wh m-2)")
+    return "\n".join(lines)
+
+
+def plot(table: pd.DataFrame, path: Path, reference: str = "Embree") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    base = table[table["knob"] == "baseline"].iloc[0]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
+    for ax, col, label in ((axes[0], "mae_sun_hours", "MAE sun hours per cell [h]"),
+                           (axes[1], "cells_off_5pct", "cells off by > 5 % [-]")):
+        for knob, marker in (("pixel_size", "o"), ("refine", "s"), ("step", "^")):
+            t = pd.concat([table[table["knob"] == knob], table[table["knob"] == "baseline"]])
+            t = t.sort_values("season_min")
+            ax.plot(t["season_min"], t[col], marker + "-", label=knob)
+            for r in t.itertuples():
+                val = {"pixel_size": f"{r.pixel_size:g} m", "refine": f"x{r.refine}", "step": r.step}[knob]
+                ax.annotate(val, (r.season_min, getattr(r, col)), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
+        ax.plot([base["season_min"]], [base[col]], "k*", ms=12, label="baseline")
+        ax.set_xscale("log")
+        ax.set_xlabel("wall time for a season (June-August), extrapolated [min]")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"uhi-sim bench accuracy: error against the reference ({reference}) vs time; one knob at a time")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
