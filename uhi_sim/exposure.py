@@ -3,7 +3,8 @@
 Per face and sun position (see README, "Sampling conventions"):
 
 * ``lit_fraction`` in [0, 1]: visible pixels / all fragments of the face (0 when the sun is down or
-  behind the face, n.s <= 0; faces covering no pixel centre use the centroid probe);
+  behind the face, n.s <= 0; a face covering no pixel centre is counted by its probe points, see
+  :mod:`uhi_sim.render.sunview`);
 * ``sun_hours += lit_fraction * step`` [h];
 * ``direct_irradiation += DNI * max(0, n.s) * lit_fraction * step`` [Wh m-2], per m2 of the face's own
   (inclined) surface.

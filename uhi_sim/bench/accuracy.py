@@ -140,7 +140,7 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
          f"+ {scene.trees.n_faces} tree faces; {DAY}, {SITE.latitude:g} N")
     ref_path = day_path(plan.reference_step)
     t0 = time.perf_counter()
-    ref_lit = embree_lit(mesh, ref_path.directions()[ref_path.up], plan.samples)[:, faces]
+    ref_lit = embree_lit(mesh, ref_path.directions()[ref_path.up], plan.samples, faces=faces)
     echo(f"reference: Embree, {plan.samples} rays per face, step {plan.reference_step} "
          f"({int(ref_path.up.sum())} positions), {time.perf_counter() - t0:.0f} s")
     ref_sun, ref_direct = cell_sums(terrain, faces, ref_lit, ref_path, shape)

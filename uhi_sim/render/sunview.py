@@ -5,11 +5,25 @@ One pass per tile gives, for every face,
 * ``visible``: pixels of the read-back index map that hold the face (depth-tested), via ``np.bincount``;
 * ``total``: every fragment the face rasterised to, occluded or not (an atomic counter per face id in
   a shader storage buffer, incremented before the depth test);
-* ``probe``: for faces that cover no pixel centre at all, whether a point at the face centroid
-  (biased toward the sun) passes the depth test against the finished depth buffer.
+* ``probe``: for faces without a fragment in the view, how many of their ``PROBE_POINTS`` probe
+  points (spread over the face, each moved in the face's plane to its nearest pixel centre, see
+  ``shaders/probe.vert``) pass the depth test against the finished depth buffer.
 
 ``visible / total`` is the face's sunlit fraction: an unshaded face gets exactly 1, whatever its
-size in pixels, because both counts see the same rasterisation.
+size in pixels, because both counts see the same rasterisation. A face without a fragment gets
+``total = PROBE_POINTS`` and ``visible = probe``, so :func:`~uhi_sim.exposure.lit_fraction` needs no
+special case.
+
+Three rules keep the counts right where the index map alone would not:
+
+* **front faces win depth ties**: fragments of faces seen from behind are pushed back by
+  ``BACK_FACE_BIAS``, so a sun-facing face coincident with a back face (a double-sided leaf) is the
+  one the sun sees;
+* **exact duplicates share counts**: a face that repeats an earlier one corner for corner gets the
+  earlier one's counts (they tie in the depth test, the first drawn takes every pixel);
+* **small faces are counted in a finer view**: sun-facing faces whose projection covers fewer than
+  ``refine_below`` pixels are counted again in a view with pixels ``refine`` times smaller, rendered
+  only around them (the whole scene is drawn into those rectangles, so every occluder is there).
 """
 
 from __future__ import annotations
@@ -58,8 +72,9 @@ class FrameCounts:
 
     Attributes
     ----------
-    visible, total, probe : (n_ids,) uint32 / int64
-        Pixels in the index map; fragments before the depth test; centroid probes that passed.
+    visible, total, probe : (n_ids,) int64 / uint32 / uint32
+        Pixels in the index map; fragments before the depth test; probe points that passed. For a
+        face without a fragment, ``total`` is ``PROBE_POINTS`` and ``visible`` the points that passed.
     view : SunView
     refined : (m,) int64
         Ids whose three counts come from the finer view (small faces, see ``SunViewRenderer.refine``).

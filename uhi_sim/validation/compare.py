@@ -85,10 +85,14 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     return out, {**renderer.times.as_dict(), "wall_s": wall}
 
 
-def embree_lit(mesh: TriangleMesh, sun_dirs: np.ndarray, samples: int = 64) -> np.ndarray:
-    """(k, n) float64: the Embree reference for every face of ``mesh`` (0 where n.s <= 0)."""
-    lit = embree_sunlit_fraction(mesh.triangles, np.atleast_2d(sun_dirs), samples=samples)
-    lit[(np.atleast_2d(sun_dirs) @ mesh.normals.T) <= 0] = 0.0  # the mesh's own degenerate-face rule
+def embree_lit(mesh: TriangleMesh, sun_dirs: np.ndarray, samples: int = 64,
+               faces: np.ndarray | None = None) -> np.ndarray:
+    """(k, n) or (k, m) float64: the Embree reference for every face of ``mesh`` or for ``faces``
+    (every face still occludes); 0 where n.s <= 0 by the mesh's normals (its degenerate-face rule)."""
+    dirs = np.atleast_2d(sun_dirs)
+    lit = embree_sunlit_fraction(mesh.triangles, dirs, faces=faces, samples=samples)
+    normals = mesh.normals if faces is None else mesh.normals[faces]
+    lit[(dirs @ normals.T) <= 0] = 0.0
     return lit
 
 

@@ -1,0 +1,39 @@
+"""The accuracy and Gothenburg benchmarks: their pieces and the CLI's clean skip."""
+
+from __future__ import annotations
+
+import numpy as np
+from click.testing import CliRunner
+
+from uhi_sim.bench import accuracy, gothenburg
+from uhi_sim.cli import cli
+
+
+def test_gothenburg_skips_cleanly_without_data(tmp_path):
+    res = CliRunner().invoke(cli, ["bench", "gothenburg", "--data", str(tmp_path / "absent"),
+                                   "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0
+    assert "skipped" in res.output and "absent" in res.output
+    assert not (tmp_path / "out").exists()
+    assert gothenburg.find_data(tmp_path) is None
+
+
+def test_accuracy_sweeps_one_knob_at_a_time():
+    confs = accuracy.configurations(accuracy.QUICK)
+    assert confs[0] == ("baseline", accuracy.BASELINE)
+    assert sum(1 for _, c in confs if c == accuracy.BASELINE) == 1
+    for knob, c in confs[1:]:
+        changed = [k for k in c if c[k] != accuracy.BASELINE[k]]
+        assert changed == [knob]
+    assert {c["step"] for k, c in confs if k == "step"} == set(accuracy.QUICK.step) - {accuracy.BASELINE["step"]}
+
+
+def test_accuracy_score():
+    ref = np.array([[8.0, 4.0], [0.0, np.nan]])
+    ref_d = np.array([[4000.0, 2000.0], [0.0, np.nan]])
+    s = accuracy.score(ref, ref_d, ref, ref_d)
+    assert s["mae_sun_hours"] == 0 and s["cells_off_5pct"] == 0
+    s = accuracy.score(ref * 1.1, ref_d, ref, ref_d)  # 10 % too much sun everywhere
+    assert abs(s["mae_sun_hours"] - 1.2 / 3) < 1e-12  # (0.8 + 0.4 + 0) / 3 cells
+    assert s["cells_off_5pct"] == 2 / 3  # the cell without sun stays right
+    assert accuracy.season_positions("1h") > 92 * 12  # long summer days at 52 N
