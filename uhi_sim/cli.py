@@ -43,6 +43,9 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 def cli() -> None:
     """Rank tree-planting scenarios by the shade they cast (pvlib sun, moderngl sun views, NetCDF)."""
     warnings.showwarning = _show_warning
+    # library deprecation notices are for developers, not for the people running simulations
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", category=FutureWarning)
 
 
 config_arg = click.argument("config", type=click.Path(path_type=Path))

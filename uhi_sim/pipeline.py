@@ -392,3 +392,54 @@ def rank_folder_for(out_dir: Path, config: RunConfig):
     from uhi_sim.ranking import metrics, rank_table
 
     return rank_table([metrics(out_dir / f"{c.name}.nc") for c in config.configurations])
+
+
+def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_size: float = 0.5,
+             wall_angle: float = 75.0, grid_north_offset: float = 0.0, ctx=None,
+             max_tile: int = 4096) -> dict[str, np.ndarray]:
+    """Library entry point: one configuration over arrays, no files.
+
+    Parameters
+    ----------
+    dsm : Dsm
+    sun : SunPath
+        e.g. :func:`uhi_sim.sun.design_path` or :func:`uhi_sim.sun.solar_path`.
+    trees : TriangleMesh, optional
+        The configuration's trees (scene coordinates).
+    pixel_size : float
+        [m] sun-view pixel size.
+    ctx : moderngl.Context, optional
+        Reuse a context (tests); else one is created and released.
+
+    Returns
+    -------
+    dict
+        ``sun_hours``, ``direct_irradiation``: (rows, cols) float64 [h], [Wh m-2];
+        ``face_sun_hours``, ``face_direct_irradiation``: (n_faces,) float64 (DSM faces, then trees);
+        ``mesh``: the DSM's TriangleMesh.
+    """
+    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.context import gl_context
+    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.scene.mesh import empty_mesh
+
+    trees = trees if trees is not None else empty_mesh()
+    terrain = dsm_to_mesh(dsm, wall_angle)
+    cx, cy = dsm.centre
+    origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
+    site = SiteInfo(0.0, 0.0, 0.0, grid_north_offset)
+    cfg_stub = None
+    scene = Scene(cfg_stub, dsm, terrain, site, sun, {"_": trees}, origin, {}, {})  # type: ignore[arg-type]
+    with contextlib.ExitStack() as stack:
+        if ctx is None:
+            ctx = stack.enter_context(gl_context())
+        renderer = SunViewRenderer(ctx, pixel_size, max_tile)
+        stack.callback(renderer.release)
+        store = GeometryStore(ctx, renderer.programs, terrain, origin)
+        stack.callback(store.release)
+        store.load_configuration(trees)
+        acc = compute_configuration(renderer, store, scene, trees)
+    return {"sun_hours": cell_values(terrain, acc.sun_hours, dsm.shape),
+            "direct_irradiation": cell_values(terrain, acc.direct, dsm.shape),
+            "face_sun_hours": acc.sun_hours, "face_direct_irradiation": acc.direct, "mesh": terrain,
+            "renders": renderer.times.frames}

@@ -110,7 +110,9 @@ class SunViewRenderer:
         color = self.ctx.renderbuffer((w, h), components=1, dtype="u4")
         depth = self.ctx.depth_renderbuffer((w, h))
         fbo = self.ctx.framebuffer(color_attachments=[color], depth_attachment=depth)
+        old, self._fbo = self._fbo, None
         fbo.use()  # bind the new target before the old one goes (GL keeps no binding to a deleted name)
+        self._fbo = old
         self._release_target()
         self._fbo = fbo
         self._fbo_size = (w, h)
@@ -118,6 +120,8 @@ class SunViewRenderer:
 
     def _release_target(self) -> None:
         if self._fbo is not None:
+            if self.ctx.fbo is self._fbo:  # never leave a deleted framebuffer bound
+                self.ctx.detect_framebuffer(0).use()
             attachments = (*self._fbo.color_attachments, self._fbo.depth_attachment)
             self._fbo.release()  # the framebuffer first, then what was attached to it
             for a in attachments:
@@ -224,6 +228,14 @@ class SunViewRenderer:
         self.times.readback += time.perf_counter() - ta
         self.times.frames += 1
         return FrameCounts(visible, total, hits, view)
+
+    def last_index_map(self, tile) -> np.ndarray:
+        """(height, width) uint32 copy of the last tile's index map, row 0 = top of the image (+w).
+
+        Valid right after :meth:`render` for its last tile (``view.tiles[-1]``).
+        """
+        ids = self._ids[: tile.width * tile.height].reshape(tile.height, tile.width)
+        return ids[::-1].copy()
 
     def release(self) -> None:
         for p in self.programs.values():

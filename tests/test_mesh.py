@@ -1,0 +1,71 @@
+"""The DSM mesh rule: smooth slopes stay continuous, building edges become vertical walls."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.mesh import SKIRT, TOP, WALL, dsm_to_mesh
+
+
+def _top_normals(mesh, shape):
+    top = mesh.kind == TOP
+    n = np.zeros((shape[0] * shape[1], 3))
+    np.add.at(n, mesh.cell[top], mesh.normals[top] * mesh.area[top, None])
+    return (n / np.linalg.norm(n, axis=1, keepdims=True)).reshape(*shape, 3)
+
+
+def test_smooth_60_degree_slope_has_no_walls():
+    x = np.arange(12) + 0.5
+    h = np.tile(math.tan(math.radians(60.0)) * x, (8, 1))
+    mesh = dsm_to_mesh(Dsm.from_array(h))
+    assert not (mesh.kind == WALL).any()
+    n = _top_normals(mesh, h.shape)[1:-1, 1:-1]
+    tilt = np.degrees(np.arccos(n[..., 2]))
+    np.testing.assert_allclose(tilt, 60.0, atol=1e-6)
+
+
+def test_building_edge_is_a_wall_and_the_ground_beside_it_stays_flat():
+    h = np.zeros((10, 10))
+    h[3:7, 3:7] = 8.0
+    mesh = dsm_to_mesh(Dsm.from_array(h))
+    walls = mesh.kind == WALL
+    # 4 sides x 4 cells, one quad (2 triangles) each, 8 m high
+    assert walls.sum() == 32
+    assert mesh.area[walls].sum() == pytest.approx(16 * 8.0)
+    assert np.allclose(mesh.normals[walls][:, 2], 0.0)
+    # walls face away from the building
+    c = mesh.centroids[walls][:, :2] - np.array([5.0, 5.0])
+    assert (np.einsum("ij,ij->i", c, mesh.normals[walls][:, :2]) > 0).all()
+    # every TOP face is horizontal: no smoothed, tilted cells beside the building
+    n = _top_normals(mesh, h.shape)
+    np.testing.assert_allclose(n[..., 2], 1.0)
+
+
+def test_the_surface_is_closed_and_outward():
+    """Tops + walls + skirts close up to the skirts' flat bottom rim: the vector area sum(A n)
+    equals the valid footprint with a downward cap removed, (0, 0, valid area). A gap in a wall or a
+    wrongly oriented face would leave a horizontal component or change the vertical one."""
+    rng = np.random.default_rng(1)
+    h = rng.choice([0.0, 0.5, 6.0, 20.0], size=(9, 11)) + rng.normal(0, 0.3, (9, 11))
+    h[4, 4] = np.nan
+    h[0, 7] = np.nan
+    for cs in (1.0, 0.5):
+        mesh = dsm_to_mesh(Dsm.from_array(h, cell_size=cs))
+        vec = (mesh.normals * mesh.area[:, None]).sum(axis=0)
+        valid_area = np.isfinite(h).sum() * cs * cs
+        np.testing.assert_allclose(vec, [0.0, 0.0, valid_area], atol=1e-9 * valid_area * 100)
+        assert (mesh.kind == SKIRT).any() and (mesh.kind == WALL).any()
+
+
+def test_nodata_cells_have_no_faces_and_cells_map_back():
+    h = np.arange(20.0).reshape(4, 5)
+    h[1, 2] = np.nan
+    mesh = dsm_to_mesh(Dsm.from_array(h))
+    top = mesh.kind == TOP
+    assert (mesh.cell[top] != 1 * 5 + 2).all()
+    assert np.bincount(mesh.cell[top], minlength=20).tolist() == [2] * 7 + [0] + [2] * 12
+    assert (mesh.cell[~top] == -1).all()
