@@ -14,6 +14,7 @@ import hashlib
 import json
 import logging
 import os
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -348,7 +349,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
                 renderer.times.upload += time.perf_counter() - t0
                 bar = tqdm(total=n_renders, unit="render", disable=not progress, dynamic_ncols=True,
-                           desc="uhi-sim")
+                           desc="uhi-sim", mininterval=0.1 if sys.stderr.isatty() else 5.0)
                 try:
                     for c in todo:  # Algorithm 2: configuration-major
                         key = scene.geometry_keys[c.name]
