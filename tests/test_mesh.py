@@ -69,3 +69,17 @@ def test_nodata_cells_have_no_faces_and_cells_map_back():
     assert (mesh.cell[top] != 1 * 5 + 2).all()
     assert np.bincount(mesh.cell[top], minlength=20).tolist() == [2] * 7 + [0] + [2] * 12
     assert (mesh.cell[~top] == -1).all()
+
+
+def test_a_low_step_on_level_ground_is_a_wall_but_a_slope_foot_is_not():
+    """A 2 m garden wall (below the 3.7 m steepness limit) between flat areas becomes a wall; the foot
+    and crest of a smooth 45 deg ramp between flat areas stay continuous."""
+    h = np.zeros((6, 12))
+    h[:, 6:] = 2.0
+    mesh = dsm_to_mesh(Dsm.from_array(h))
+    walls = mesh.kind == WALL
+    assert mesh.area[walls].sum() == pytest.approx(6 * 2.0)
+    np.testing.assert_allclose(_top_normals(mesh, h.shape)[..., 2], 1.0)
+    ramp = np.tile(np.clip(np.arange(12) - 3.0, 0, 5), (6, 1))  # flat, 45 deg ramp, flat
+    mesh = dsm_to_mesh(Dsm.from_array(ramp))
+    assert not (mesh.kind == WALL).any()

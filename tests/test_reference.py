@@ -262,12 +262,13 @@ def block_raster(n=101, H=10.0, lo=45, hi=56):
 @pytest.mark.parametrize("cell_size", [1.0, 0.5])
 @pytest.mark.parametrize("elevation", [30.0, 45.0, 20.0])
 @pytest.mark.parametrize("azimuth", [0.0, 90.0, 180.0, 225.0])
-def test_raymarch_block_shadow_length(azimuth, elevation, cell_size):
+@pytest.mark.parametrize("sample", ["nearest", "centre"])
+def test_raymarch_block_shadow_length(azimuth, elevation, cell_size, sample):
     H = 10.0
     # a 101 m raster with an 11 m block in the middle, whatever the cell size
     n, lo, hi = (int(round(v / cell_size)) for v in (101, 45, 56))
     h = block_raster(n=n, H=H, lo=lo, hi=hi)
-    lit = raymarch_lit(h, cell_size, azimuth, elevation)
+    lit = raymarch_lit(h, cell_size, azimuth, elevation, sample=sample)
     L = H / math.tan(math.radians(elevation))  # [m]
     mid = (lo + hi) // 2
     if azimuth == 0.0:  # sun north -> shadow south (increasing row)
@@ -290,7 +291,10 @@ def test_raymarch_block_shadow_length(azimuth, elevation, cell_size):
     # shadow is one contiguous run starting at the block
     n_dark = int(np.argmax(line)) if line.any() else line.size
     assert not np.any(~line[n_dark:]), "dark cells after the first lit one"
-    assert abs(n_dark * pitch - L) <= pitch
+    if sample == "nearest":  # each cell a block: exact up to the cell pitch
+        assert abs(n_dark * pitch - L) <= pitch
+    else:  # heights stand at cell centres: a block's shadow comes out up to half a cell shorter
+        assert -1.5 * pitch - 1e-9 <= n_dark * pitch - L <= pitch
     assert np.all(sunny), "cells on the sun side of the block must be lit"
     # the block top is lit
     assert np.all(lit[lo:hi, lo:hi])
@@ -370,3 +374,17 @@ def test_raymarch_agrees_with_embree_on_block():
     clear = outside & ((cell_frac == 0) | (cell_frac == 1))
     assert clear.sum() > 0.9 * outside.sum()
     np.testing.assert_array_equal(lit_r[clear], cell_frac[clear] == 1)
+
+
+@pytest.mark.parametrize("theta", [20.0, 35.0, 50.0])
+def test_raymarch_centre_sampling_on_a_slope_rising_toward_the_sun(theta):
+    """A plane rising toward the sun at theta faces away from it: lit exactly when elevation > theta
+    (centre sampling); nearest-cell sampling turns the slope into self-shading stairs."""
+    rows = 60
+    h = np.tile((math.tan(math.radians(theta)) * (rows - np.arange(rows)))[:, None], (1, 20))  # rises to the north
+    inner = (slice(5, -5), slice(5, -5))
+    for el in (theta - 3.0, theta + 3.0):
+        lit = raymarch_lit(h, 1.0, 0.0, el)[inner]
+        assert lit.all() == (el > theta) and (~lit).all() == (el < theta)
+    stairs = raymarch_lit(h, 1.0, 0.0, theta + 3.0, sample="nearest")[inner]
+    assert not stairs.any()

@@ -3,13 +3,18 @@
 The rule
 --------
 Each valid cell is a *top* quad over its own footprint, split into two triangles along its NW-SE
-diagonal. The height of a cell's corner is the mean height of the cells around that corner that lie
-within ``jump = cell_size * tan(wall_angle)`` of the cell's own height (the cell itself included):
+diagonal. Two edge neighbours belong to one continuous surface (they are *linked*) unless the height
+difference ``d`` between them is a wall (:func:`edge_links`):
 
-* neighbours closer in height than ``jump`` share their corners, so a smooth slope (60 deg at the
-  default 75 deg ``wall_angle``) stays a smooth, continuous surface;
-* a neighbour further away (a building edge) is left out, so the ground beside a building stays flat
-  and the step becomes a vertical *wall* along the shared cell edge.
+* ``d > cell_size * tan(wall_angle)``: too steep for a slope (3.7 m at 1 m cells and the default
+  75 deg), or
+* a *step*: ``d > 0.25 * cell_size`` and ``d`` more than twice both neighbouring differences along
+  the same line, i.e. a jump between flatter surfaces (a 2 m garden wall on level ground). A smooth
+  slope has equal differences along it, so a 60 deg slope stays smooth, its foot and crest included.
+
+A cell's corner height is the mean height of the cells linked to it around that corner. Linked
+neighbours therefore share their corners (a continuous surface); the ground beside a building is not
+linked to the roof, stays flat, and the step becomes a vertical *wall* along the shared cell edge.
 
 Wherever the two cells' corner heights along a shared edge differ, a vertical wall closes the gap
 (a trapezoid, or two triangles where the two edges cross), oriented towards the lower cell. At the
@@ -134,6 +139,43 @@ def jump_height(cell_size: float, wall_angle: float) -> float:
     return cell_size * math.tan(math.radians(wall_angle))
 
 
+def edge_links(hp: np.ndarray, cell_size: float, wall_angle: float, step_ratio: float = 2.0,
+               min_step: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """Which edge neighbours belong to one continuous surface.
+
+    Two valid neighbours are linked unless the height difference ``d`` between them is a wall:
+    ``d > cell_size * tan(wall_angle)`` (too steep for a slope), or a *step*: ``d > min_step *
+    cell_size`` and ``d > step_ratio`` times both neighbouring differences along the same line (a
+    jump where the surface on either side is flatter, e.g. a 2 m garden wall on level ground).
+    A smooth slope has equal differences along it, so it never counts as a step.
+
+    Parameters
+    ----------
+    hp : (rows, cols) float64
+        Heights [m], NaN = nodata.
+
+    Returns
+    -------
+    link_x : (rows, cols - 1) bool
+        Between (i, j) and (i, j + 1).
+    link_y : (rows - 1, cols) bool
+        Between (i, j) and (i + 1, j).
+    """
+    jump = jump_height(cell_size, wall_angle)
+
+    def links(d: np.ndarray) -> np.ndarray:  # d: differences along axis 1
+        dn = np.nan_to_num(d, nan=0.0)
+        before = np.pad(dn, ((0, 0), (1, 0)))[:, :-1]
+        after = np.pad(dn, ((0, 0), (0, 1)))[:, 1:]
+        with np.errstate(invalid="ignore"):
+            step = (d > min_step * cell_size) & (d > step_ratio * np.maximum(before, after))
+            return np.isfinite(d) & (d <= jump) & ~step
+
+    link_x = links(np.abs(np.diff(hp, axis=1)))
+    link_y = links(np.abs(np.diff(hp, axis=0)).T).T
+    return link_x, link_y
+
+
 def dsm_to_mesh(dsm: Dsm, wall_angle: float = 75.0) -> TriangleMesh:
     """Triangulate a DSM (see the module docstring for the rule).
 
@@ -157,22 +199,38 @@ def dsm_to_mesh(dsm: Dsm, wall_angle: float = 75.0) -> TriangleMesh:
     hp = np.full((rows + 2, cols + 2), np.nan)
     hp[1:-1, 1:-1] = h
 
-    # corner heights per cell: index 0 NW, 1 NE, 2 SW, 3 SE  ->  corner grid (rows+1, cols+1)
-    # the 4 cells around corner (i, j) are padded (i, j), (i, j+1), (i+1, j), (i+1, j+1)
-    corner_offsets = {0: (0, 0), 1: (0, 1), 2: (1, 0), 3: (1, 1)}
-    cz = np.empty((rows, cols, 4))
+    # continuity of each pair of edge neighbours, on the NaN-padded grid
+    link_x, link_y = edge_links(hp, cs, wall_angle)
+    # corner heights per cell: index 0 NW, 1 NE, 2 SW, 3 SE  ->  corner grid (rows+1, cols+1).
+    # Around corner (i, j) the padded cells a=(i, j), b=(i, j+1), c=(i+1, j), d=(i+1, j+1) are linked
+    # by ab, cd (east-west) and ac, bd (north-south); a cell's corner height is the mean over the
+    # cells connected to it around that corner (itself included).
+    ci_, cj_ = np.mgrid[0:rows + 1, 0:cols + 1]
+    hq = [hp[ci_, cj_], hp[ci_, cj_ + 1], hp[ci_ + 1, cj_], hp[ci_ + 1, cj_ + 1]]
+    ab, cd = link_x[ci_, cj_], link_x[ci_ + 1, cj_]
+    ac, bd = link_y[ci_, cj_], link_y[ci_, cj_ + 1]
+    true = np.ones_like(ab)
+    member = {  # member[p][q]: the cell at position q is in the component of the cell at position p
+        0: (true, ab, ac, (ab & bd) | (ac & cd)),
+        1: (ab, true, (ab & ac) | (bd & cd), bd),
+        2: (ac, (ac & ab) | (cd & bd), true, cd),
+        3: ((bd & ab) | (cd & ac), bd, cd, true),
+    }
+    corner_height = {}
+    for pos, m in member.items():
+        num = np.zeros(ab.shape)
+        den = np.zeros(ab.shape)
+        for q in range(4):  # fixed order -> identical sums for identical components
+            num += np.where(m[q], np.nan_to_num(hq[q]), 0.0)
+            den += m[q]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corner_height[pos] = num / den
+    # a cell's NW corner is corner (r, c), where the cell sits at position d (3); its NE corner is
+    # (r, c+1), position c (2); SW (r+1, c), position b (1); SE (r+1, c+1), position a (0)
+    cz = np.stack([corner_height[3][:-1, :-1], corner_height[2][:-1, 1:],
+                   corner_height[1][1:, :-1], corner_height[0][1:, 1:]], axis=-1)
+    cz[~valid] = np.nan
     r_idx, c_idx = np.mgrid[0:rows, 0:cols]
-    for k, (dr, dc) in corner_offsets.items():
-        i, j = r_idx + dr, c_idx + dc  # corner coordinates
-        num = np.zeros((rows, cols))
-        den = np.zeros((rows, cols))
-        for (ar, ac) in ((0, 0), (0, 1), (1, 0), (1, 1)):  # fixed order -> identical sums for equal groups
-            nb = hp[i + ar, j + ac]
-            ok = np.isfinite(nb) & (np.abs(nb - h) <= jump)
-            num += np.where(ok, nb, 0.0)
-            den += ok
-        with np.errstate(invalid="ignore"):
-            cz[..., k] = num / den
     corner_id = np.stack([r_idx * (cols + 1) + c_idx, r_idx * (cols + 1) + c_idx + 1,
                           (r_idx + 1) * (cols + 1) + c_idx, (r_idx + 1) * (cols + 1) + c_idx + 1], axis=-1)
 
@@ -236,7 +294,8 @@ def dsm_to_mesh(dsm: Dsm, wall_angle: float = 75.0) -> TriangleMesh:
         # crossing: two triangles meeting where the corner heights are equal
         cross = s0 * s1 < 0
         if cross.any():
-            t = (d0 / (d0 - d1))[cross]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (d0 / (d0 - d1))[cross]
             za0c, za1c = za0[m][cross], za1[m][cross]
             xp = q0[cross] + t[:, None] * (q1[cross] - q0[cross])
             zx = za0c + t * (za1c - za0c)

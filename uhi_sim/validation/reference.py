@@ -248,16 +248,26 @@ def embree_sunlit_fraction(
 # ----------------------------------------------------------------------------------------
 # raster ray-march reference
 # ----------------------------------------------------------------------------------------
-def raymarch_lit(heights, cell_size, azimuth, elevation, step=0.25, eps=0.01) -> np.ndarray:
+def raymarch_lit(heights, cell_size, azimuth, elevation, step=0.25, eps=0.01,
+                 sample: str = "centre") -> np.ndarray:
     """Which raster cells see the sun, by marching a ray from each cell centre (CPU reference).
 
     From each cell centre at its own height plus ``eps``, the ray climbs toward the sun at
     ``tan(elevation)`` while moving horizontally toward the sun's azimuth in steps of
     ``step * cell_size``. At each step the height of the cell that contains the sample point
-    (nearest cell, no interpolation) is compared with the ray height there; the cell is
-    shadowed as soon as a sample height exceeds the ray height. Samples that fall in the
-    starting cell itself are skipped. A ray stops (lit) when it leaves the raster or rises
-    above the raster's maximum height. Vectorised over cells; the loop is over steps.
+    (nearest cell, no interpolation) is compared with the ray height; the cell is shadowed as
+    soon as a cell's height exceeds it. Samples that fall in the starting cell itself are
+    skipped. A ray stops (lit) when it leaves the raster or rises above the raster's maximum
+    height. Vectorised over cells; the loop is over steps.
+
+    ``sample`` says where the ray's height is taken for that comparison:
+
+    * ``"centre"`` (default): at the ray's closest approach to the hit cell's centre. A cell
+      height stands for the surface at the cell's centre, so a plane sloping up toward the sun
+      at angle ``theta`` is lit exactly when ``elevation > theta``; a flat-topped block's shadow
+      comes out at most half a cell short.
+    * ``"nearest"``: at the sample point (each cell a flat-topped block: exact for blocks, but a
+      smooth slope becomes stairs that shade themselves up to ``atan(1.33 tan(theta))``).
 
     Parameters
     ----------
@@ -284,6 +294,8 @@ def raymarch_lit(heights, cell_size, azimuth, elevation, step=0.25, eps=0.01) ->
     h = np.asarray(heights, dtype=np.float64)
     if h.ndim != 2:
         raise ValueError(f"heights must be 2-D, got shape {h.shape}")
+    if sample not in ("centre", "nearest"):
+        raise ValueError(f"sample must be 'centre' or 'nearest', got {sample!r}")
     cell_size = float(cell_size)
     step = float(step)
     if not cell_size > 0 or not step > 0:
@@ -323,6 +335,10 @@ def raymarch_lit(heights, cell_size, azimuth, elevation, step=0.25, eps=0.01) ->
         if not active.size:
             break
         other = (ri != i0[active]) | (ci != j0[active])
+        if sample == "centre":
+            # distance along the ray [steps] of the hit cell centre's projection onto it
+            t = ((ci + 0.5 - c_start[active]) * dcol + (ri + 0.5 - r_start[active]) * drow) / (step * step)
+            z = z0[active] + np.maximum(t, 0.0) * rise
         hit = other & (h[ri, ci] > z)  # NaN > z is False: nodata never occludes
         shadow[active[hit]] = True
         active = active[~hit]
