@@ -10,7 +10,7 @@ from __future__ import annotations
 import difflib
 import os
 import re
-from datetime import datetime
+from datetime import date
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -20,6 +20,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
@@ -31,8 +32,23 @@ from uhi_sim.errors import ConfigError
 SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}$")
 
 
+#: the most sun positions one period may have (a year at 1 min steps is 525,600)
+MAX_STEPS = 1_000_000
+
+
+def duration_text(td: pd.Timedelta) -> str:
+    """A duration the way a config writes it: '1h', '30min', '90s', '1d12h'."""
+    secs = int(round(td.total_seconds()))
+    parts = []
+    for unit, n in (("d", 86400), ("h", 3600), ("min", 60), ("s", 1)):
+        if secs >= n:
+            parts.append(f"{secs // n}{unit}")
+            secs %= n
+    return "".join(parts) or str(td)
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True, allow_inf_nan=False)
 
 
 class Site(_Model):
@@ -40,7 +56,7 @@ class Site(_Model):
 
     latitude: float = Field(ge=-90, le=90, description="[deg] north positive")
     longitude: float = Field(ge=-180, le=180, description="[deg] east positive")
-    altitude: float | None = Field(default=None, description="[m] default: mean DSM height")
+    altitude: float | None = Field(default=None, ge=-500, le=9000, description="[m] default: mean DSM height")
 
 
 class DsmSource(_Model):
@@ -61,22 +77,30 @@ class Period(_Model):
     @field_validator("start", "end", mode="before")
     @classmethod
     def _parse_time(cls, v: Any) -> pd.Timestamp:
-        if isinstance(v, (datetime, str, pd.Timestamp)):
+        hint = "an ISO 8601 date/time like '2026-06-01' or '2026-06-01T12:00:00Z'"
+        if isinstance(v, (date, str, pd.Timestamp)) and not isinstance(v, bool):
             try:
-                return pd.Timestamp(v)
-            except (ValueError, TypeError) as exc:
-                raise ValueError(f"not an ISO 8601 date/time: {v!r}") from exc
-        raise ValueError(f"not an ISO 8601 date/time: {v!r}")
+                t = pd.Timestamp(v)
+            except (ValueError, TypeError, OverflowError) as exc:
+                raise ValueError(f"not {hint}: {v!r}") from exc
+            if not pd.isna(t):
+                return t
+        raise ValueError(f"not {hint}: {v!r}")
 
     @field_validator("step", mode="before")
     @classmethod
     def _parse_step(cls, v: Any) -> pd.Timedelta:
+        hint = "a duration with a unit like '1h', '30min', '15min'"
+        if isinstance(v, (bool, int, float)):
+            raise ValueError(f"needs a unit: {hint}, got the bare number {v!r}")
         try:
             td = pd.Timedelta(str(v)) if not isinstance(v, pd.Timedelta) else v
-        except (ValueError, TypeError) as exc:
-            raise ValueError(f"not a duration like '1h', '30min', '15min': {v!r}") from exc
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise ValueError(f"not {hint}: {v!r}") from exc
         if pd.isna(td) or td <= pd.Timedelta(0):
             raise ValueError(f"must be > 0, got {v!r}")
+        if td < pd.Timedelta(seconds=1):
+            raise ValueError(f"must be at least 1s, got {v!r}")
         return td
 
     @field_validator("timezone")
@@ -90,17 +114,31 @@ class Period(_Model):
 
     @model_validator(mode="after")
     def _utc_and_order(self) -> "Period":
-        start, end = (self._to_utc(t) for t in (self.start, self.end))
+        start, end = (self._to_utc(t, k) for t, k in ((self.start, "start"), (self.end, "end")))
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "end", end)
         if end <= start:
             raise ValueError(f"end ({end}) must be after start ({start})")
+        if end - start < self.step:
+            raise ValueError(f"the period from {start} to {end} is shorter than one step ({duration_text(self.step)}): "
+                             "no sun position to simulate; make end later or step shorter")
+        n = (end - start) / self.step
+        if n > MAX_STEPS:
+            raise ValueError(f"{int(n):,} steps of {duration_text(self.step)} from start to end, more than {MAX_STEPS:,}; "
+                             "use a longer step or a shorter period")
         return self
 
-    def _to_utc(self, t: pd.Timestamp) -> pd.Timestamp:
+    def _to_utc(self, t: pd.Timestamp, key: str) -> pd.Timestamp:
         if t.tzinfo is None:
-            t = t.tz_localize(self.timezone, nonexistent="raise", ambiguous="raise")
-        return t.tz_convert("UTC")
+            try:
+                t = t.tz_localize(self.timezone, nonexistent="raise", ambiguous="raise")
+            except Exception as exc:  # pytz NonExistentTimeError / AmbiguousTimeError, zoneinfo ValueError
+                raise ValueError(f"{key}: {t} does not exist or is ambiguous in {self.timezone} (a clock change); "
+                                 f"give a UTC offset, e.g. '{t.isoformat()}+00:00'") from exc
+        try:
+            return t.tz_convert("UTC")
+        except Exception as exc:  # out of pandas' datetime range after the conversion
+            raise ValueError(f"{key}: {t} is out of range") from exc
 
 
 class SunPosition(_Model):
@@ -108,9 +146,10 @@ class SunPosition(_Model):
 
     azimuth: float = Field(ge=0, le=360, description="[deg] clockwise from true north")
     elevation: float = Field(gt=0, le=90, description="[deg] above the horizon")
-    hours: float = Field(default=1.0, gt=0, description="[h] duration this position stands for")
-    dni: float = Field(default=1000.0, ge=0, description="[W m-2] direct normal irradiance")
-    dhi: float = Field(default=0.0, ge=0, description="[W m-2] diffuse horizontal irradiance")
+    hours: float = Field(default=1.0, gt=0, le=8784, description="[h] duration this position stands for")
+    dni: float = Field(default=1000.0, ge=0, le=1500, description="[W m-2] direct normal irradiance (at most "
+                       "about the solar constant, 1361)")
+    dhi: float = Field(default=0.0, ge=0, le=1000, description="[W m-2] diffuse horizontal irradiance")
 
 
 class DesignSun(_Model):
@@ -144,7 +183,7 @@ class Mesh(_Model):
 
 
 class Render(_Model):
-    pixel_size: float = Field(default=0.5, gt=0, description="[m] ground size of a sun-view pixel")
+    pixel_size: float = Field(default=0.5, ge=1e-4, le=1000, description="[m] ground size of a sun-view pixel")
     max_tile: int = Field(default=4096, ge=64, le=16384, description="[px] largest render target side; larger views are tiled")
     max_pixels: float = Field(default=2.0e9, gt=0, description="[px] refuse sun views larger than this")
 
@@ -169,6 +208,13 @@ class RunConfig(_Model):
     output: Output = Output()
     #: folder of the config file; relative paths were resolved against it
     base_dir: Path = Path(".")
+    #: the config file's name, for messages (not a key, not hashed)
+    _source: str = PrivateAttr(default="<config>")
+
+    @property
+    def source(self) -> str:
+        """The config file (or ``<config>``), for messages that name a key."""
+        return self._source
 
     @field_validator("name")
     @classmethod
@@ -184,11 +230,14 @@ class RunConfig(_Model):
     def _checks(self) -> "RunConfig":
         if (self.period is None) == (self.sun is None):
             raise ValueError("give exactly one of 'period' (a sun path from pvlib) or 'sun' (design-sun positions)")
-        seen: set[str] = set()
+        seen: dict[str, str] = {}
         for i, c in enumerate(self.configurations):
-            if c.name in seen:
-                raise ValueError(f"configurations[{i}].name: duplicate configuration name {c.name!r}")
-            seen.add(c.name)
+            key = c.name.casefold()  # the result files <name>.nc must differ on case-insensitive disks too
+            if key in seen:
+                same = "" if seen[key] == c.name else f" (same file name as {seen[key]!r} on case-insensitive disks)"
+                raise ValueError(f"configurations[{i}].name: duplicate configuration name {c.name!r}{same}; "
+                                 "names must be unique")
+            seen[key] = c.name
         return self
 
     @property
@@ -198,6 +247,10 @@ class RunConfig(_Model):
 
 # ----------------------------------------------------------------------------------------------
 # loading
+
+
+#: RunConfig fields that are not configuration keys
+_INTERNAL = ("base_dir",)
 
 
 def _loc(loc: tuple[Any, ...]) -> str:
@@ -223,7 +276,7 @@ def _known_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
         cur = _first_model(ann)
         if cur is None:
             return []
-    return [k for k in cur.model_fields if k != "base_dir"] if hasattr(cur, "model_fields") else []
+    return [k for k in cur.model_fields if k not in _INTERNAL] if hasattr(cur, "model_fields") else []
 
 
 def _first_model(ann: Any) -> type[BaseModel] | None:
@@ -238,7 +291,7 @@ def _first_model(ann: Any) -> type[BaseModel] | None:
 
 def _format_error(err: dict[str, Any], source: str) -> str:
     loc = tuple(err.get("loc", ()))
-    where = _loc(loc) or "(top level)"
+    where = _loc(loc)
     if err["type"] == "extra_forbidden":
         key = str(loc[-1])
         valid = _known_keys(RunConfig, loc)
@@ -251,15 +304,14 @@ def _format_error(err: dict[str, Any], source: str) -> str:
         return msg
     if err["type"] == "missing":
         return f"{source}: missing required key '{where}'"
-    text = err.get("msg", "invalid value")
-    text = text.removeprefix("Value error, ")
-    if err["type"] in ("literal_error", "enum"):
-        text = f"{text}"
+    text = err.get("msg", "invalid value").removeprefix("Value error, ")
+    text = re.sub(r"a valid dictionary or instance of \w+", "a mapping of keys ({key: value, ...})", text)
+    text = text.replace("Input is not a valid path for <class 'pathlib.Path'>", "Input should be a file path (text)")
     value = err.get("input")
     shown = "" if isinstance(value, (dict, list)) or value is None else f" (got {value!r})"
-    if "(got" in text:
-        shown = ""
-    return f"{source}: {where}: {text}{shown}"
+    if "(got" in text or "got " in text or (shown and re.search(rf"(^|[\s:]){re.escape(repr(value))}($|[\s),;])", text)):
+        shown = ""  # the message shows the value already
+    return f"{source}: {where}: {text}{shown}" if where else f"{source}: {text}"
 
 
 def _resolve_paths(data: dict[str, Any], base: Path) -> None:
@@ -306,15 +358,50 @@ def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>"
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the configuration must be a YAML mapping of keys (name, dsm, period, configurations, ...)")
     data = dict(data)
-    if "base_dir" in data:
-        raise ConfigError(f"{source}: unknown key 'base_dir'")
-    _resolve_paths(data, Path(base_dir))
+    for key in _INTERNAL:
+        if key in data:
+            raise ConfigError(f"{source}: unknown key '{key}'")
+    bad = [k for k in data if not isinstance(k, str)]
+    if bad:
+        raise ConfigError(f"{source}: the key {bad[0]!r} is not a name (keys are words like 'name', 'dsm', 'period')")
+    try:
+        _resolve_paths(data, Path(base_dir))
+    except (TypeError, ValueError, AttributeError):
+        pass  # odd path values: pydantic reports them by key below
     data["base_dir"] = Path(base_dir)
     try:
-        return RunConfig.model_validate(data)
+        config = RunConfig.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors()
         raise ConfigError(_format_error(errors[0], source)) from None
+    config._source = source
+    return config
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe YAML without implicit timestamps (dates stay text for pandas; no datetime.date surprises)
+    and with duplicate keys refused (PyYAML would silently keep the last one)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: set = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    dup = key in seen
+                    seen.add(key)
+                except TypeError:  # unhashable key: SafeLoader reports it
+                    continue
+                if dup:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (each key may appear once)", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
+
+
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:timestamp"]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
 
 
 def load_config(path: str | Path) -> RunConfig:
@@ -331,12 +418,14 @@ def load_config(path: str | Path) -> RunConfig:
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config file ({exc})") from None
+        raise ConfigError(f"{path}: cannot read config file as UTF-8 text ({exc})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
         problem = getattr(exc, "problem", None) or "invalid YAML"
         raise ConfigError(f"{where}: {problem}") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:  # a constructor on odd text
+        raise ConfigError(f"{path}: invalid YAML value ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
     return parse_config(data, base_dir=path.resolve().parent, source=str(path))

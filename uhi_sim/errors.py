@@ -22,3 +22,7 @@ class GLUnavailableError(UhiSimError, RuntimeError):
 
 class OutputError(UhiSimError, OSError):
     """The output folder cannot be written, is locked by another run, or holds incompatible results."""
+
+
+class UhiSimWarning(UserWarning):
+    """Something a user should know about the run (it still runs): nodata, small faces, tiles, ..."""

@@ -97,6 +97,13 @@ def _encoding(ds: xr.Dataset) -> dict[str, dict]:
     return enc
 
 
+def _file_mode() -> int:
+    """The mode a plain ``open(path, "w")`` would give a new file (0o666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_atomic(ds: xr.Dataset, path: Path) -> Path:
     """Write ``ds`` as NetCDF4 to ``path`` atomically (temporary file, fsync, rename).
 
@@ -108,6 +115,7 @@ def write_atomic(ds: xr.Dataset, path: Path) -> Path:
     os.close(fd)
     try:
         ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=_encoding(ds))
+        os.chmod(tmp, _file_mode())  # mkstemp's 0600 would hide the results from colleagues
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -133,6 +141,7 @@ def write_text_atomic(text: str, path: Path) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

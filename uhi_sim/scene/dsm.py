@@ -84,6 +84,12 @@ class Dsm:
         return cls(heights=h, x0=float(x0), y0=float(y0), cell_size=float(cell_size), crs_wkt=crs_wkt)
 
 
+#: [m] heights outside this range are not a surface on Earth: an undeclared nodata value (-9999, -3.4e38)
+HEIGHT_RANGE = (-500.0, 9000.0)
+
+_METRES = {"metre", "meter", "metres", "meters", "m"}
+
+
 def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
     """Read band ``band`` of a GDAL raster as a :class:`Dsm`.
 
@@ -97,43 +103,77 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
     Raises
     ------
     InputFileError
-        Missing or unreadable file, multi-band raster without ``band``, rotated or non-square grid,
-        or a raster with no valid cell.
+        Missing or unreadable file, multi-band raster without ``band``, a raster without
+        georeferencing, rotated or non-square grid, a CRS not in metres, heights outside
+        :data:`HEIGHT_RANGE` (an undeclared nodata value) or a raster with no valid cell.
     """
+    import warnings
+
     import rasterio
-    from rasterio.errors import RasterioError
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
     path = Path(path)
     if not path.is_file():
-        raise InputFileError(f"{path}: DSM file not found (key 'dsm')")
+        what = "is a folder, not a raster file" if path.is_dir() else "DSM file not found"
+        raise InputFileError(f"{path}: {what} (key 'dsm')")
     try:
-        with rasterio.open(path) as src:
-            if band is None:
-                if src.count != 1:
-                    raise InputFileError(
-                        f"{path}: the DSM has {src.count} bands; say which one with 'dsm: {{path: ..., band: N}}' (1..{src.count})"
-                    )
-                band = 1
-            if not 1 <= band <= src.count:
-                raise InputFileError(f"{path}: band {band} does not exist (the raster has {src.count})")
-            t = src.transform
-            if abs(t.b) > 1e-12 or abs(t.d) > 1e-12:
-                raise InputFileError(f"{path}: rotated rasters are not supported; warp it north-up first (gdalwarp)")
-            if t.e >= 0:
-                raise InputFileError(f"{path}: the raster is not north-up (row 0 must be the north edge)")
-            if not math.isclose(t.a, -t.e, rel_tol=1e-6):
-                raise InputFileError(f"{path}: cells must be square, got {t.a} x {-t.e}")
-            masked = src.read(band, masked=True)
-            crs = src.crs
-            crs_wkt = crs.to_wkt() if crs is not None else None
-            geographic = bool(crs is not None and crs.is_geographic)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with rasterio.open(path) as src:
+                if band is None:
+                    if src.count != 1:
+                        raise InputFileError(
+                            f"{path}: the DSM has {src.count} bands; say which one with "
+                            f"'dsm: {{path: ..., band: N}}' (N = 1..{src.count})")
+                    band = 1
+                if not 1 <= band <= src.count:
+                    raise InputFileError(f"{path}: band {band} does not exist (key 'dsm.band'; the raster has "
+                                         f"{src.count}: 1..{src.count})")
+                dtype = src.dtypes[band - 1]
+                if np.dtype(dtype).kind not in "iuf":
+                    raise InputFileError(f"{path}: band {band} holds {dtype} values; a DSM needs real heights [m]")
+                t = src.transform
+                crs = src.crs
+                if t.is_identity and crs is None and not src.gcps[0]:
+                    raise InputFileError(f"{path}: the raster has no georeferencing (no geotransform, no CRS); "
+                                         "a DSM needs its grid in a projected CRS in metres (gdal_translate -a_srs "
+                                         "EPSG:... -a_ullr ...)")
+                if abs(t.b) > 1e-12 or abs(t.d) > 1e-12:
+                    raise InputFileError(f"{path}: rotated rasters are not supported; warp it north-up first (gdalwarp)")
+                if t.e >= 0:
+                    raise InputFileError(f"{path}: the raster is not north-up (row 0 must be the north edge; "
+                                         "gdalwarp makes it so)")
+                if not math.isclose(t.a, -t.e, rel_tol=1e-6):
+                    raise InputFileError(f"{path}: cells must be square, got {t.a} x {-t.e} (resample with gdalwarp -tr)")
+                if not (math.isfinite(t.a) and t.a > 0 and math.isfinite(t.c) and math.isfinite(t.f)):
+                    raise InputFileError(f"{path}: invalid geotransform {tuple(t)[:6]}")
+                geographic = bool(crs is not None and crs.is_geographic)
+                if crs is not None and not geographic:
+                    units = (crs.linear_units or "").lower()
+                    if units and units not in _METRES and units != "unknown":
+                        raise InputFileError(f"{path}: the DSM's CRS is in {crs.linear_units}, uhi-sim needs metres "
+                                             "(reproject with gdalwarp -t_srs EPSG:<a metric CRS>)")
+                masked = src.read(band, masked=True)
+                crs_wkt = crs.to_wkt() if crs is not None else None
     except InputFileError:
         raise
-    except (RasterioError, OSError, ValueError) as exc:
-        raise InputFileError(f"{path}: cannot read the DSM as a raster ({str(exc).splitlines()[0]})") from None
+    except MemoryError:
+        raise InputFileError(f"{path}: the DSM does not fit in memory; clip it (gdal_translate -projwin)") from None
+    except (RasterioError, OSError, ValueError, TypeError, RuntimeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputFileError(f"{path}: cannot read the DSM as a raster ({first}); it must be a GDAL raster "
+                             "such as a GeoTIFF") from None
     heights = np.ma.filled(masked.astype(np.float64), np.nan)
     heights[~np.isfinite(heights)] = np.nan
     if not np.isfinite(heights).any():
-        raise InputFileError(f"{path}: every cell of the DSM is nodata")
+        raise InputFileError(f"{path}: every cell of the DSM is nodata; nothing to simulate")
+    lo, hi = HEIGHT_RANGE
+    with np.errstate(invalid="ignore"):
+        odd = (heights < lo) | (heights > hi)
+    if odd.any():
+        example = heights[odd].flat[0]
+        raise InputFileError(
+            f"{path}: {int(odd.sum())} cells have heights outside {lo:g}..{hi:g} m (e.g. {example:g}): an undeclared "
+            f"nodata value? declare it (gdal_edit.py -a_nodata {example:g} {path.name}) or fix the heights")
     return Dsm(heights=heights, x0=float(t.c), y0=float(t.f), cell_size=float(t.a), crs_wkt=crs_wkt,
                crs_is_geographic=geographic, path=path)

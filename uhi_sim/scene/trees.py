@@ -2,19 +2,245 @@
 
 OBJ vertices are in the DSM's CRS, z up, metres. Polygons are triangulated (fan) by PyWavefront;
 materials (``usemtl``) are kept per face so that leaves and trunks can be told apart.
+
+PyWavefront reports malformed files poorly (an ``IndexError`` without a line) or not at all (a face
+whose texture index is out of range shifts every later coordinate), so :func:`scan_obj` first reads
+the text and reports ``file:line`` for every problem PyWavefront would trip over.
 """
 
 from __future__ import annotations
 
+import gzip
 import logging
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from uhi_sim.errors import InputFileError
+from uhi_sim.errors import InputFileError, UhiSimWarning
 from uhi_sim.scene.mesh import TREE, TriangleMesh, empty_mesh
 
 log = logging.getLogger(__name__)
+
+#: OBJ statements that carry no triangle geometry and are ignored without a word
+_QUIET = {"o", "g", "s", "usemtl", "usemat", "mtllib", "vp", "cstype", "deg", "bmat", "step", "parm", "trim",
+          "hole", "scrv", "sp", "end", "con", "mg", "bevel", "c_interp", "d_interp", "lod", "shadow_obj",
+          "trace_obj", "ctech", "stech", "maplib", "usemap", "call", "csh"}
+#: geometry uhi-sim does not render (lines, points, free-form surfaces): ignored with a warning
+_IGNORED = {"l": "polylines", "p": "points", "curv": "curves", "curv2": "curves", "surf": "free-form surfaces"}
+
+
+def _warn_default(message: str) -> None:
+    warnings.warn(message, UhiSimWarning, stacklevel=3)
+
+
+@dataclass
+class ObjScan:
+    """What :func:`scan_obj` found in an OBJ file that PyWavefront can read.
+
+    Attributes
+    ----------
+    n_vertices : int
+        ``v`` lines.
+    n_triangles : int
+        Triangles after fan triangulation (a polygon of k corners gives k - 2).
+    n_polygons : int
+        Faces with more than three corners (triangulated, not rejected).
+    material_libraries : list of Path
+        ``mtllib`` files that exist.
+    notes : list of str
+        Warnings (missing material library, ignored statements, non-convex polygons), each naming file:line.
+    """
+
+    n_vertices: int = 0
+    n_triangles: int = 0
+    n_polygons: int = 0
+    material_libraries: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def _obj_text(path: Path) -> str:
+    """The OBJ file's text (``.gz`` unpacked), lines split like Python's universal newlines."""
+    try:
+        data = path.read_bytes()
+        if path.suffix == ".gz":
+            data = gzip.decompress(data)
+    except (OSError, EOFError) as exc:
+        raise InputFileError(f"{path}: cannot read OBJ file ({exc})") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise InputFileError(f"{path}:{line}: not UTF-8 text (byte {exc.start}); is it an OBJ file?") from None
+
+
+def material_libraries(path: str | Path) -> list[Path]:
+    """The ``mtllib`` files an OBJ names that exist next to it (PyWavefront's reading: the rest of
+    the line is one file name). For hashing; no other check."""
+    path = Path(path)
+    try:
+        text = _obj_text(path)
+    except InputFileError:
+        return []
+    libs = []
+    for line in text.replace("\r\n", "\n").replace("\r", "\n").split("\n"):
+        values = line.split()
+        if len(values) > 1 and values[0] == "mtllib":
+            lib = path.parent / " ".join(values[1:])
+            if lib.is_file() and lib not in libs:
+                libs.append(lib)
+    return libs
+
+
+def _numbers(values: list[str], path: Path, n: int, what: str, counts: tuple[int, ...]) -> list[float]:
+    try:
+        nums = [float(v) for v in values[1:]]
+    except ValueError:
+        nums = None
+    if nums is None or len(nums) not in counts or not all(math.isfinite(x) for x in nums):
+        raise InputFileError(f"{path}:{n}: malformed '{values[0]}' line {' '.join(values)[:60]!r}: need {what}")
+    return nums
+
+
+def _index(token: str, count: int, kind: str, path: Path, n: int, line: str) -> int:
+    """0-based index of a 1-based (or negative, relative) OBJ index, checked against ``count``."""
+    try:
+        k = int(token)
+    except ValueError:
+        raise InputFileError(f"{path}:{n}: malformed face {line[:60]!r}: {token!r} is not a {kind} index "
+                             "(corners are v, v/vt, v//vn or v/vt/vn with whole numbers)") from None
+    if k == 0:
+        raise InputFileError(f"{path}:{n}: face {line[:60]!r} has {kind} index 0; OBJ indices start at 1 "
+                             f"(or count back from -1); valid here: 1..{count} or -1..-{count}")
+    i = k - 1 if k > 0 else count + k
+    if not 0 <= i < count:
+        valid = f"1..{count} or -1..-{count}" if count else f"none: no {kind} is defined before this line"
+        raise InputFileError(f"{path}:{n}: face {line[:60]!r} refers to {kind} {k}, but {count} are defined "
+                             f"before it (valid: {valid})")
+    return i
+
+
+def _convex(points: list[tuple[float, ...]]) -> bool:
+    """Every fan triangle of the polygon turns the same way as the polygon (Newell normal)."""
+    p = np.asarray([q[:3] for q in points], dtype=np.float64)
+    nxt = np.roll(p, -1, axis=0)
+    normal = np.array([np.sum((p[:, 1] - nxt[:, 1]) * (p[:, 2] + nxt[:, 2])),
+                       np.sum((p[:, 2] - nxt[:, 2]) * (p[:, 0] + nxt[:, 0])),
+                       np.sum((p[:, 0] - nxt[:, 0]) * (p[:, 1] + nxt[:, 1]))])
+    fan = np.cross(p[1:-1] - p[0], p[2:] - p[0])
+    return bool((fan @ normal >= -1e-12 * max(float(normal @ normal), 1e-300)).all())
+
+
+def scan_obj(path: str | Path) -> ObjScan:
+    """Check an OBJ file's text before PyWavefront parses it.
+
+    Reports ``file:line`` for malformed ``v``/``vt``/``vn``/``f`` lines, face indices that are 0 or
+    out of range (negative relative indices are valid OBJ), faces with fewer than three corners,
+    mixed corner formats within a material and mixed vertex formats (with and without colours);
+    collects warnings for a missing material library, ignored statements and non-convex polygons.
+
+    Raises
+    ------
+    InputFileError
+        The first problem, as ``file:line: what is wrong; what would be valid``.
+    """
+    path = Path(path)
+    text = _obj_text(path)
+    scan = ObjScan()
+    verts: list[tuple[float, ...]] = []
+    n_vt = n_vn = 0
+    coloured: tuple[bool, int] | None = None  # (vertices have colours, line of the first vertex)
+    formats: dict[str | None, tuple[tuple[bool, bool], int]] = {}
+    material: str | None = None
+    ignored: dict[str, list[int]] = {}
+    concave: list[int] = []
+    for n, line in enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), start=1):
+        values = line.split()
+        if not values or line[0] == "#" or values[0].startswith("#"):
+            continue
+        key = values[0]
+        if key == "v":
+            nums = _numbers(values, path, n, "'v x y z' (optional w, or r g b) with finite numbers", (3, 4, 6, 7))
+            has_colour = len(nums) == 6  # PyWavefront reads exactly six numbers as x y z r g b
+            if coloured is None:
+                coloured = (has_colour, n)
+            elif coloured[0] != has_colour:
+                raise InputFileError(f"{path}:{n}: this vertex {'has' if has_colour else 'has no'} colours (x y z r g b) "
+                                     f"but the one at line {coloured[1]} {'has' if coloured[0] else 'has none'}; "
+                                     "use one vertex format in a file")
+            verts.append(tuple(nums))
+        elif key == "vt":
+            _numbers(values, path, n, "'vt u v' (optional w) with finite numbers", (2, 3))
+            n_vt += 1
+        elif key == "vn":
+            _numbers(values, path, n, "'vn x y z' with finite numbers", (3,))
+            n_vn += 1
+        elif key == "f":
+            corners = values[1:]
+            if len(corners) < 3:
+                raise InputFileError(f"{path}:{n}: face {line.strip()[:60]!r} has {len(corners)} corners; a face needs "
+                                     "at least 3 ('f 1 2 3')")
+            fmt = None
+            points = []
+            for c in corners:
+                parts = c.split("/")
+                if len(parts) > 3 or parts[0] == "" or (len(parts) == 2 and parts[1] == "") or \
+                        (len(parts) == 3 and parts[2] == ""):
+                    raise InputFileError(f"{path}:{n}: malformed face corner {c!r} in {line.strip()[:60]!r}: "
+                                         "corners are v, v/vt, v//vn or v/vt/vn")
+                has_vt = len(parts) >= 2 and parts[1] != ""
+                has_vn = len(parts) == 3
+                points.append(verts[_index(parts[0], len(verts), "vertex", path, n, line.strip())])
+                if has_vt:
+                    _index(parts[1], n_vt, "texture coordinate (vt)", path, n, line.strip())
+                if has_vn:
+                    _index(parts[2], n_vn, "normal (vn)", path, n, line.strip())
+                if fmt is None:
+                    fmt = (has_vt, has_vn)
+                elif fmt != (has_vt, has_vn):
+                    raise InputFileError(f"{path}:{n}: face {line.strip()[:60]!r} mixes corner formats; "
+                                         "use one of v, v/vt, v//vn, v/vt/vn for all its corners")
+            earlier = formats.setdefault(material, (fmt, n))
+            if earlier[0] != fmt:
+                names = {(False, False): "v", (True, False): "v/vt", (False, True): "v//vn", (True, True): "v/vt/vn"}
+                raise InputFileError(
+                    f"{path}:{n}: face corners {names[fmt]} differ from {names[earlier[0]]} of the earlier faces of "
+                    f"material {material or '(none)'!r} (line {earlier[1]}); use one corner format per material")
+            scan.n_triangles += len(corners) - 2
+            if len(corners) > 3:
+                scan.n_polygons += 1
+                if not _convex(points):
+                    concave.append(n)
+        elif key in ("usemtl", "usemat"):
+            if len(values) > 1:
+                material = " ".join(values[1:])
+        elif key == "mtllib":
+            if len(values) > 1:
+                lib = path.parent / " ".join(values[1:])
+                if lib.is_file():
+                    scan.material_libraries.append(lib)
+                else:
+                    scan.notes.append(f"{path}:{n}: material library {' '.join(values[1:])!r} not found next to "
+                                      "the OBJ; faces keep their usemtl names, without colours")
+        elif key in _IGNORED:
+            ignored.setdefault(_IGNORED[key], []).append(n)
+        elif key not in _QUIET:
+            ignored.setdefault(f"unknown statements '{key}'", []).append(n)
+    scan.n_vertices = len(verts)
+    for what, lines in ignored.items():
+        more = f" and {len(lines) - 1} more" if len(lines) > 1 else ""
+        scan.notes.append(f"{path}:{lines[0]}: {what} ignored (line {lines[0]}{more}); only faces (f) are rendered")
+    if concave:
+        more = f" and {len(concave) - 1} more" if len(concave) > 1 else ""
+        scan.notes.append(f"{path}:{concave[0]}: a polygon that is not convex (line {concave[0]}{more}); its fan "
+                          "triangulation covers the wrong area: triangulate it in the modelling tool")
+    if scan.n_triangles == 0:
+        raise InputFileError(f"{path}: the OBJ file has no faces ({len(verts)} vertices, no 'f' lines); "
+                             "a tree needs faces like 'f 1 2 3'")
+    return scan
 
 
 def _positions(vertex_format: str, data: list[float]) -> np.ndarray:
@@ -30,13 +256,16 @@ def _positions(vertex_format: str, data: list[float]) -> np.ndarray:
     return arr[:, offset:offset + 3]
 
 
-def read_obj(path: str | Path) -> TriangleMesh:
+def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> TriangleMesh:
     """Read one Wavefront OBJ file as TREE faces.
 
     Parameters
     ----------
     path : path-like
-        OBJ file; vertices in the DSM's CRS [m], z up.
+        OBJ file; vertices in the DSM's CRS [m], z up. Polygons are fan-triangulated.
+    warn : callable, optional
+        Receives each warning (missing material library, ignored statements, ...); default:
+        :class:`~uhi_sim.errors.UhiSimWarning` through :mod:`warnings`.
 
     Returns
     -------
@@ -46,26 +275,36 @@ def read_obj(path: str | Path) -> TriangleMesh:
     Raises
     ------
     InputFileError
-        Missing, unreadable or malformed file, or a file without faces.
+        Missing, unreadable or malformed file (``file:line``), or a file without faces.
     """
     import pywavefront
 
+    warn = warn or _warn_default
     path = Path(path)
     if not path.is_file():
-        raise InputFileError(f"{path}: OBJ file not found")
+        raise InputFileError(f"{path}: {'is a folder, not an OBJ file' if path.is_dir() else 'OBJ file not found'}")
+    scan = scan_obj(path)
+    for note in scan.notes:
+        warn(note)
     logging.getLogger("pywavefront").setLevel(logging.ERROR)
     try:
-        scene = pywavefront.Wavefront(str(path), collect_faces=False, create_materials=True, parse=True)
+        scene = pywavefront.Wavefront(str(path), collect_faces=False, create_materials=True, parse=True,
+                                      encoding="utf-8-sig")
     except Exception as exc:  # PyWavefront raises bare Exceptions, IndexError, ValueError ...
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputFileError(f"{path}: cannot read OBJ ({msg})") from None
+        libs = ", ".join(p.name for p in scan.material_libraries)
+        where = f" or its material library ({libs})" if libs else ""
+        raise InputFileError(f"{path}: cannot read OBJ{where} ({msg})") from None
     tris: list[np.ndarray] = []
     mats: list[np.ndarray] = []
     names: list[str] = []
     for mat in scene.materials.values():
         if not mat.vertices:
             continue
-        pos = _positions(mat.vertex_format, mat.vertices)
+        try:
+            pos = _positions(mat.vertex_format, mat.vertices)
+        except (ValueError, TypeError, IndexError):
+            pos = np.zeros((1, 3))  # reported as incomplete below
         if len(pos) % 3:
             raise InputFileError(f"{path}: material {mat.name!r} has an incomplete triangle")
         name = mat.name or "default"
@@ -76,6 +315,9 @@ def read_obj(path: str | Path) -> TriangleMesh:
     if not tris:
         raise InputFileError(f"{path}: the OBJ file has no faces")
     triangles = np.concatenate(tris)
+    if len(triangles) != scan.n_triangles:
+        raise InputFileError(f"{path}: PyWavefront read {len(triangles)} triangles where the file has "
+                             f"{scan.n_triangles}; the file is not plain OBJ")
     if not np.isfinite(triangles).all():
         raise InputFileError(f"{path}: the OBJ file has non-finite vertex coordinates")
     return mesh_from_triangles(triangles, np.concatenate(mats), names)
@@ -102,8 +344,8 @@ def mesh_from_triangles(triangles: np.ndarray, material: np.ndarray | None = Non
                         list(material_names or []))
 
 
-def load_configuration(paths: list[Path]) -> TriangleMesh:
+def load_configuration(paths: list[Path], warn: Callable[[str], None] | None = None) -> TriangleMesh:
     """All OBJ files of one configuration merged into one mesh (one draw call). No files: no faces."""
     if not paths:
         return empty_mesh()
-    return TriangleMesh.concatenate([read_obj(p) for p in paths])
+    return TriangleMesh.concatenate([read_obj(p, warn) for p in paths])
