@@ -22,20 +22,29 @@ def _fail(message: str) -> None:
 
 
 def reports_errors(fn):
-    """Turn package errors into one line and exit status 2."""
+    """Turn package errors into one line and exit status 2 (Ctrl-C: one line, exit status 130)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except UhiSimError as exc:
-            _fail(str(exc))
+            _fail(" ".join(str(exc).split("\n")))
+        except KeyboardInterrupt:
+            click.echo("\nuhi-sim: interrupted; finished configurations are kept, `uhi-sim run CONFIG --resume` "
+                       "computes the rest", err=True)
+            sys.exit(130)
 
     return wrapper
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None):
+def _warn(message: str) -> None:
+    """Show one warning, once, on stderr."""
     click.echo(f"uhi-sim: warning: {message}", err=True)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    _warn(str(message))
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -59,13 +68,11 @@ config_arg = click.argument("config", type=click.Path(path_type=Path))
 def run(config: Path, resume: bool, no_progress: bool) -> None:
     """Simulate every configuration of CONFIG (YAML) and write NetCDF results plus a ranking."""
     from uhi_sim.config import load_config
-    from uhi_sim.pipeline import prepare, run as run_pipeline
+    from uhi_sim.pipeline import run as run_pipeline
 
     cfg = load_config(config)
-    scene = prepare(cfg)
-    for w in scene.warnings:
-        click.echo(f"uhi-sim: warning: {w}", err=True)
-    summary = run_pipeline(cfg, resume=resume, progress=not no_progress, scene=scene, echo=click.echo)
+    # every check first (prepare, GL, the folder's lock); then the warnings, each once; then the renders
+    summary = run_pipeline(cfg, resume=resume, progress=not no_progress, echo=click.echo, warn=_warn)
     click.echo("")
     for line in summary.lines():
         click.echo(line)
@@ -73,20 +80,25 @@ def run(config: Path, resume: bool, no_progress: bool) -> None:
 
 @cli.command()
 @config_arg
+@click.option("--no-gl", is_flag=True, help="Skip the OpenGL check (to validate on a machine that will not render).")
 @reports_errors
-def validate(config: Path) -> None:
-    """Check CONFIG and every input file it names, without rendering."""
+def validate(config: Path, no_gl: bool) -> None:
+    """Every check of a run (CONFIG, every input file it names, the output folder, GL) without rendering
+    or writing anything."""
     from uhi_sim.config import load_config
     from uhi_sim.pipeline import prepare
+    from uhi_sim.render.context import check_gl
 
     cfg = load_config(config)
     scene = prepare(cfg)
+    renderer = "not checked" if no_gl else check_gl(cfg.render.max_tile)
     for w in scene.warnings:
-        click.echo(f"uhi-sim: warning: {w}", err=True)
+        _warn(w)
     n_trees = sum(m.n_faces for m in scene.trees.values())
     click.echo(f"{config}: OK: DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells at {scene.dsm.cell_size:g} m "
                f"({scene.terrain.n_faces} faces), {len(cfg.configurations)} configurations ({n_trees} tree faces), "
-               f"{len(scene.sun)} sun positions ({int(scene.sun.up.sum())} with the sun up)")
+               f"{len(scene.sun)} sun positions ({int(scene.sun.up.sum())} with the sun up); GL: {renderer}; "
+               f"{len(scene.warnings)} warning(s)")
 
 
 @cli.command()

@@ -14,6 +14,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import sys
 import time
 import warnings
@@ -24,23 +25,19 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from uhi_sim import __version__
+from uhi_sim import __version__, checks
 from uhi_sim.config import Configuration, RunConfig
-from uhi_sim.errors import OutputError
+from uhi_sim.errors import ConfigError, OutputError, UhiSimWarning
 from uhi_sim.exposure import FaceAccumulator, cell_values, lit_fraction
 from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_atomic
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.trees import load_configuration
+from uhi_sim.scene.trees import load_configuration, material_libraries
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
 log = logging.getLogger(__name__)
 
 LOCK_NAME = ".uhi-sim.lock"
-
-
-class UhiSimWarning(UserWarning):
-    """Something a user should know about the run (it still runs)."""
 
 
 @dataclass
@@ -60,6 +57,10 @@ class Scene:
         [m] scene centre, subtracted before the float32 upload.
     hashes : dict name -> str
         sha256 of the inputs behind each configuration's result.
+    warnings : list of str
+        What a user should know (the run still goes ahead); whoever calls :func:`prepare` shows them.
+    prepare_s : float
+        [s] time spent reading and checking the inputs.
     """
 
     config: RunConfig
@@ -72,6 +73,7 @@ class Scene:
     hashes: dict[str, str]
     geometry_keys: dict[str, str]
     warnings: list[str] = field(default_factory=list)
+    prepare_s: float = 0.0
 
 
 def _file_digest(path: Path, h: "hashlib._Hash") -> None:
@@ -91,6 +93,7 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
     common.update(__version__.encode())
     settings = config.model_dump(mode="json", exclude={"configurations", "output", "base_dir", "name"})
     settings.get("dsm", {}).pop("path", None)
+    settings["output_faces"] = config.output.faces  # changes what the file holds
     common.update(json.dumps(settings, sort_keys=True, default=str).encode())
     _file_digest(config.dsm.path, common)
     out, keys = {}, {}
@@ -99,6 +102,9 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
         for p in c.obj:
             fh = hashlib.sha256()
             _file_digest(p, fh)
+            for lib in material_libraries(p):  # the materials the OBJ names are part of its content
+                fh.update(lib.name.encode())
+                _file_digest(lib, fh)
             g.update(fh.digest())
         keys[c.name] = g.hexdigest()
         h = common.copy()
@@ -108,11 +114,23 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
 
 
 def prepare(config: RunConfig) -> Scene:
-    """Read and check every input (no GL). Raises :class:`~uhi_sim.errors.UhiSimError` subclasses."""
+    """Read and check every input (no GL, nothing written).
+
+    Order: every input file exists, the output folder can be written, the DSM, the site, the sun
+    path, the OBJ files, the view size; then the warnings that need the whole scene. Raises
+    :class:`~uhi_sim.errors.UhiSimError` subclasses with one line naming the key or file.
+    """
+    t_start = time.perf_counter()
     notes: list[str] = []
+    checks.check_input_files(config)
+    checks.check_output_dir(config)
     dsm = read_dsm(config.dsm.path, config.dsm.band)
     site = resolve_site(config, dsm)
     sun = sun_path(config, site)
+    notes += checks.period_notes(config, sun.up)
+    if dsm.crs_wkt is None:
+        notes.append(f"DSM: {dsm.path} has no CRS: its y axis is taken as true north and the results carry no "
+                     "CRS (assign one with gdal_edit.py -a_srs EPSG:...)")
     n_nodata = int((~dsm.valid).sum())
     if n_nodata:
         notes.append(f"DSM: {n_nodata} nodata cells ({100 * n_nodata / dsm.valid.size:.1f}%) are holes: "
@@ -125,7 +143,7 @@ def prepare(config: RunConfig) -> Scene:
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
     for c in config.configurations:
-        mesh = load_configuration(list(c.obj))
+        mesh = load_configuration(list(c.obj), warn=notes.append)
         trees[c.name] = mesh
         if mesh.n_faces:
             v = mesh.vertices
@@ -139,8 +157,29 @@ def prepare(config: RunConfig) -> Scene:
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     hashes, keys = input_hashes(config)
-    check_view_size(config, terrain, trees, sun, site, origin)
-    return Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, notes)
+    try:
+        check_view_size(config, terrain, trees, sun, site, origin)
+    except ConfigError as exc:
+        outside = [n for n in notes if "lie outside the DSM" in n]
+        raise ConfigError(f"{config.source}: {exc}" + (f" (note: {outside[0]})" if outside else "")) from None
+    except (OverflowError, ValueError):
+        raise ConfigError(f"{config.source}: render.pixel_size: {config.render.pixel_size} m gives a sun view too "
+                          "large to compute; use a larger pixel_size") from None
+    notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size)
+    lo, hi = scene_box(terrain, trees, origin)
+    notes += checks.tile_notes(lo, hi, sun.directions(site.grid_north_offset)[sun.up], config.render.pixel_size,
+                               config.render.max_tile)
+    scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, list(dict.fromkeys(notes)))
+    scene.prepare_s = time.perf_counter() - t_start
+    return scene
+
+
+def scene_box(terrain: TriangleMesh, trees: dict[str, TriangleMesh], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (3,) float64 [m]: the box around the terrain and every configuration's trees, local frame."""
+    verts = [terrain.vertices] + [m.vertices for m in trees.values() if m.n_faces]
+    lo = np.min([v.min(axis=0) for v in verts], axis=0) - origin
+    hi = np.max([v.max(axis=0) for v in verts], axis=0) - origin
+    return lo, hi
 
 
 def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, TriangleMesh], sun: SunPath,
@@ -166,15 +205,26 @@ def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, T
 
 @contextlib.contextmanager
 def run_lock(folder: Path) -> Iterator[None]:
-    """Hold an exclusive lock on a results folder (released even when the process is killed)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    fh = open(folder / LOCK_NAME, "a+")
+    """Hold an exclusive lock on a results folder (released even when the process is killed).
+
+    The first thing a run creates: the folder and ``folder/.uhi-sim.lock`` (an ``fcntl.flock`` lock
+    the kernel drops with the process). A second run on a locked folder gets an
+    :class:`~uhi_sim.errors.OutputError` and changes nothing there.
+    """
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fh = open(folder / LOCK_NAME, "a+")
+    except OSError as exc:
+        raise OutputError(f"{folder}: cannot create the results folder or its lock file ({exc})") from None
     try:
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise OutputError(f"{folder}: another uhi-sim run is writing to this folder (lock {LOCK_NAME}); "
-                              "wait for it or choose another output.dir") from None
+            fh.seek(0)
+            pid = fh.read().strip()
+            who = f" (pid {pid})" if pid.isdigit() else ""
+            raise OutputError(f"{folder}: another uhi-sim run{who} is writing to this folder (lock {LOCK_NAME}); "
+                              "wait for it to finish or choose another output.dir") from None
         fh.seek(0)
         fh.truncate()
         fh.write(f"{os.getpid()}\n")
@@ -203,6 +253,7 @@ class RunSummary:
     output_dir: Path | None = None
 
     def lines(self) -> list[str]:
+        """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
         out = [f"configurations: {self.configurations} (computed {len(self.computed)}, "
                f"identical geometry reused {len(self.reused)}, kept from an earlier run {len(self.resumed)})",
                f"sun positions: {self.sun_positions} ({self.sun_up} with the sun up), renders: {self.renders} "
@@ -212,8 +263,7 @@ class RunSummary:
                        + f"; wall {self.wall_s:.1f}")
         if self.renderer:
             out.append(f"renderer: {self.renderer}")
-        out.append(f"warnings: {len(self.warnings)}")
-        out += [f"  - {w}" for w in self.warnings]
+        out.append(f"warnings: {len(self.warnings)}" + (" (shown above as 'uhi-sim: warning:')" if self.warnings else ""))
         if self.output_dir is not None:
             out.append(f"results: {self.output_dir}")
         return out
@@ -247,15 +297,86 @@ def _attrs(scene: Scene, conf: Configuration) -> dict:
     return a
 
 
+#: temporary files of :func:`~uhi_sim.output.write_atomic` / ``write_text_atomic``: ``.<name>.<random>.tmp``
+_TEMPORARY = re.compile(r"^\.(?:.+\.nc|ranking\.csv)\.[^.]+\.tmp$")
+
+
+def remove_temporaries(folder: Path) -> list[str]:
+    """Delete the temporary files of writes a killed run left behind; returns their names.
+
+    Only call with the folder's lock held: a running writer's temporary file looks the same.
+    """
+    gone = []
+    for tmp in sorted(folder.iterdir()) if folder.is_dir() else []:
+        if _TEMPORARY.match(tmp.name) and tmp.is_file():
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+                gone.append(tmp.name)
+    return gone
+
+
+@dataclass
+class ResumePlan:
+    """Which configurations a run computes and which it keeps.
+
+    Attributes
+    ----------
+    todo : list of Configuration
+        To compute, in config order.
+    kept : list of str
+        Finished in an earlier run with the same input hash: left untouched.
+    changed : list of str
+        A result exists but was made from other inputs (or another uhi-sim version): recomputed.
+    unreadable : list of str
+        A result file exists but cannot be read (or has no hash): recomputed.
+    overwritten : list of str
+        Results that exist and are recomputed because ``resume`` is off.
+    """
+
+    todo: list[Configuration] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)
+    changed: list[str] = field(default_factory=list)
+    unreadable: list[str] = field(default_factory=list)
+    overwritten: list[str] = field(default_factory=list)
+
+
+def plan_resume(config: RunConfig, scene: Scene, resume: bool) -> ResumePlan:
+    """Compare each configuration's recorded input hash with the current one (reads, writes nothing).
+
+    With ``resume``, a result whose ``input_hash`` equals the current hash is kept; any other is
+    recomputed (results from different inputs are never mixed into one run). Without ``resume``
+    every configuration is computed.
+    """
+    out = ResumePlan()
+    for c in config.configurations:
+        path = config.output_dir / f"{c.name}.nc"
+        if not resume:
+            if path.exists():
+                out.overwritten.append(c.name)
+            out.todo.append(c)
+            continue
+        old = existing_hash(path)
+        if old is not None and old == scene.hashes[c.name]:
+            out.kept.append(c.name)
+            continue
+        if old is not None:
+            out.changed.append(c.name)
+        elif path.exists():
+            out.unreadable.append(c.name)
+        out.todo.append(c)
+    return out
+
+
 def existing_hash(path: Path) -> str | None:
     """The input hash recorded in a finished result file, or None."""
     if not path.is_file():
         return None
     try:
         with xr.open_dataset(path) as ds:
-            return str(ds.attrs.get("input_hash"))
-    except (OSError, ValueError):
+            value = ds.attrs.get("input_hash")
+    except Exception:  # noqa: BLE001 - a damaged file of any kind is simply not a finished result
         return None
+    return str(value) if value else None
 
 
 def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None):
@@ -297,9 +418,16 @@ def result_dataset(scene: Scene, conf: Configuration, acc: FaceAccumulator, tree
     return ds
 
 
+def _warn_default(message: str) -> None:
+    warnings.warn(message, UhiSimWarning, stacklevel=3)
+
+
 def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: Scene | None = None,
-        echo=print) -> RunSummary:
+        echo=print, warn=None) -> RunSummary:
     """Run a whole configuration file: every configuration, every sun position; write results.
+
+    Nothing is written before every check passed: :func:`prepare`, then a GL context is tried, then
+    the results folder is created and locked (:func:`run_lock`).
 
     Parameters
     ----------
@@ -308,36 +436,59 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         Keep finished configurations whose recorded input hash matches; recompute the rest.
     progress : bool
         Show a progress bar (configurations x sun positions, with ETA) on stderr.
+    scene : Scene, optional
+        From :func:`prepare` (the caller has shown its warnings); default: prepared here, its
+        warnings passed to ``warn`` once GL works and the folder is locked.
+    echo : callable
+        Receives the lines a user reads (resume decisions, the ranking).
+    warn : callable, optional
+        Receives each warning once, when it arises; default :class:`UhiSimWarning` via :mod:`warnings`.
     """
     from tqdm import tqdm
 
     from uhi_sim.maps import plot_run
     from uhi_sim.ranking import format_table, rank_folder
     from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import describe, gl_context
+    from uhi_sim.render.context import check_gl, describe, gl_context
     from uhi_sim.render.sunview import SunViewRenderer
 
     t_start = time.perf_counter()
+    warn = warn or _warn_default
+    own_scene = scene is None
     scene = scene or prepare(config)
     summary = RunSummary(configurations=len(config.configurations), sun_positions=len(scene.sun),
                          sun_up=int(scene.sun.up.sum()), warnings=list(scene.warnings))
     out_dir = config.output_dir
     summary.output_dir = out_dir
-    todo: list[Configuration] = []
+
+    def note(message: str) -> None:
+        summary.warnings.append(message)
+        warn(message)
+
+    if plan_resume(config, scene, resume).todo:
+        check_gl(config.render.max_tile)  # before anything is created: no GL, no folder
     with run_lock(out_dir):
-        for c in config.configurations:
-            path = out_dir / f"{c.name}.nc"
-            old = existing_hash(path) if resume else None
-            if old is not None and old == scene.hashes[c.name]:
-                summary.resumed.append(c.name)
-            else:
-                if resume and old is not None:
-                    summary.warnings.append(f"configuration {c.name!r}: inputs changed since {path.name} was "
-                                            "written; recomputing it")
-                todo.append(c)
-        if resume and summary.resumed:
-            echo(f"resuming: keeping {len(summary.resumed)} finished configuration(s) "
-                 f"({', '.join(summary.resumed)}), computing {len(todo)}")
+        if own_scene:  # shown once the run is sure to go ahead (a refused run prints its error alone)
+            for w in scene.warnings:
+                warn(w)
+        stale = remove_temporaries(out_dir)
+        if stale:
+            echo(f"removed {len(stale)} unfinished temporary file(s) of an interrupted run")
+        rp = plan_resume(config, scene, resume)  # again, under the lock
+        todo = rp.todo
+        summary.resumed = rp.kept
+        for name in rp.changed:
+            note(f"configuration {name!r}: {name}.nc was made from other inputs (config, DSM, OBJ or uhi-sim "
+                 "version changed); recomputing it")
+        for name in rp.unreadable:
+            note(f"configuration {name!r}: {name}.nc is damaged or has no input hash; recomputing it")
+        if resume:
+            echo(f"resuming: keeping {len(rp.kept)} finished configuration(s)"
+                 + (f" ({', '.join(rp.kept)})" if rp.kept else "") + f", computing {len(todo)}"
+                 + (f" ({', '.join(c.name for c in todo)})" if todo else ""))
+        elif rp.overwritten:
+            echo(f"overwriting {len(rp.overwritten)} earlier result(s) in {out_dir} "
+                 "(--resume keeps finished ones)")
         unique_keys = {scene.geometry_keys[c.name] for c in todo}
         n_renders = len(unique_keys) * summary.sun_up
         done: dict[str, FaceAccumulator] = {}
@@ -376,14 +527,13 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 summary.tiles = t.tiles
                 summary.phases = {"upload": t.upload, "setup": t.setup, "render": t.render,
                                   "readback": t.readback, "accumulate": t.accumulate}
-                if t.tiles > t.frames:
-                    summary.warnings.append(f"{t.tiles - t.frames} sun views were split into tiles "
-                                            f"(render.max_tile = {config.render.max_tile} px)")
+        t0 = time.perf_counter()
         table = rank_folder_for(out_dir, config)
         write_text_atomic(table.to_csv(index=False, float_format="%.6g"), out_dir / "ranking.csv")
         if config.output.maps:
             plot_run(out_dir, names=[c.name for c in config.configurations])
-    summary.wall_s = time.perf_counter() - t_start
+        summary.phases = {"prepare": scene.prepare_s, **summary.phases, "ranking+maps": time.perf_counter() - t0}
+    summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
     echo(format_table(table))
     return summary
 

@@ -56,6 +56,38 @@ def gl_context(require: int = REQUIRED_GL) -> Iterator:
         ctx.release()
 
 
+def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL) -> str:
+    """Create and release a context, so a run fails before it writes anything where GL is missing.
+
+    Parameters
+    ----------
+    max_tile : int, optional
+        [px] ``render.max_tile``; refused when larger than the driver's largest render target.
+
+    Returns
+    -------
+    str
+        The renderer (:func:`describe`).
+
+    Raises
+    ------
+    GLUnavailableError
+        No usable GL (the message names the Debian packages).
+    ConfigError
+        ``render.max_tile`` exceeds ``GL_MAX_RENDERBUFFER_SIZE`` or ``GL_MAX_VIEWPORT_DIMS``.
+    """
+    from uhi_sim.errors import ConfigError
+
+    with gl_context(require) as ctx:
+        info = ctx.info
+        dims = info.get("GL_MAX_VIEWPORT_DIMS") or (0, 0)
+        limit = min(int(info.get("GL_MAX_RENDERBUFFER_SIZE") or 0), *(int(d) for d in dims))
+        if max_tile is not None and 0 < limit < max_tile:
+            raise ConfigError(f"render.max_tile: {max_tile} px is more than this GL's largest render target "
+                              f"({limit} px, {describe(ctx)}); use render.max_tile <= {limit}")
+        return describe(ctx)
+
+
 def describe(ctx) -> str:
     """One line naming the renderer, e.g. 'llvmpipe (LLVM 15.0.6, 256 bits), OpenGL 4.5'."""
     info = ctx.info

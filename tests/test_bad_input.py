@@ -1,0 +1,258 @@
+"""Bad input through the CLI: exit status 2, one line on stderr naming the key, file or file:line and
+what would be valid, no traceback, and the output folder exactly as it was (listing, bytes, mtimes).
+
+Every case runs in-process through click's CliRunner (fast); the ones marked ``SUBPROCESS`` also run
+as a real ``python -m uhi_sim run`` subprocess.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from _builders import X0, Y0, box_obj_text, cli, dsm_file, one_error_line, small_project, snapshot, write_config
+from uhi_sim.cli import cli as cli_group
+
+
+@pytest.fixture
+def project(tmp_path: Path) -> Path:
+    """A valid project whose output folder already holds something that must survive untouched."""
+    small_project(tmp_path, configurations=2)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "notes.txt").write_text("an earlier file; must stay as it is\n")
+    return tmp_path
+
+
+def _cfg(folder: Path) -> dict:
+    return yaml.safe_load((folder / "run.yaml").read_text())
+
+
+def edit(change):
+    """A case: ``change(cfg, folder)`` edits the config dict (and files) in place."""
+    def apply(folder: Path) -> None:
+        cfg = _cfg(folder)
+        change(cfg, folder)
+        write_config(folder / "run.yaml", cfg)
+    return apply
+
+
+def text(replace_from: str, replace_to: str):
+    """A case that edits the YAML text itself."""
+    def apply(folder: Path) -> None:
+        p = folder / "run.yaml"
+        src = p.read_text()
+        assert replace_from in src
+        p.write_text(src.replace(replace_from, replace_to, 1))
+    return apply
+
+
+def obj(content: str | bytes, name: str = "t1.obj"):
+    """A case that replaces configuration c1's OBJ file."""
+    def apply(folder: Path) -> None:
+        p = folder / name
+        p.write_bytes(content if isinstance(content, bytes) else content.encode())
+    return apply
+
+
+def dsm(heights=None, **kw):
+    """A case that rewrites the DSM (default: the project's heights) with other properties."""
+    def apply(folder: Path) -> None:
+        h = np.full((40, 40), 500.0) if heights is None else heights
+        dsm_file(folder / "dsm.tif", h, **kw)
+    return apply
+
+
+def _set(path: str, value):
+    def change(cfg, folder):
+        keys = path.split(".")
+        d = cfg
+        for k in keys[:-1]:
+            d = d.setdefault(k, {})
+        d[keys[-1]] = value
+    return change
+
+
+def _files(fn):
+    def apply(folder: Path) -> None:
+        fn(folder)
+    return apply
+
+
+def _truncate_dsm(folder: Path) -> None:
+    p = folder / "dsm.tif"
+    p.write_bytes(p.read_bytes()[:600])
+
+
+BOX = box_obj_text(X0 + 3, X0 + 6, Y0 - 30, Y0 - 26, 502, 506)
+
+#: (id, how to break the project, regex the one error line must match, also as a real subprocess)
+CASES = [
+    ("unknown-key", edit(lambda c, f: c.update(perod=c.pop("period"))),
+     r"run\.yaml: unknown key 'perod' \(did you mean 'period'\?\); valid keys here: name, dsm", True),
+    ("unknown-nested-key", edit(lambda c, f: c["configurations"][1].update(objs=c["configurations"][1].pop("obj"))),
+     r"unknown key 'configurations\[1\]\.objs' \(did you mean 'obj'\?\); valid keys here: name, obj", False),
+    ("wrong-type", edit(_set("render.pixel_size", "fine")),
+     r"run\.yaml: render\.pixel_size: Input should be a valid number.*\(got 'fine'\)", True),
+    ("wrong-type-list", edit(_set("configurations", "c0")), r"configurations: Input should be a valid list", False),
+    ("wrong-type-mapping", edit(_set("site", "Munich")),
+     r"site: Input should be a mapping of keys \(\{key: value, \.\.\.\}\) \(got 'Munich'\)", False),
+    ("missing-key", edit(lambda c, f: c.pop("dsm")), r"run\.yaml: missing required key 'dsm'", False),
+    ("yaml-syntax", text("configurations:", "configurations: [\n"), r"run\.yaml:\d+: ", False),
+    ("yaml-duplicate-key", text("name: robust", "name: robust\nname: again"),
+     r"run\.yaml:2: duplicate key 'name' \(each key may appear once\)", False),
+    ("missing-dsm", edit(_set("dsm", "nope.tif")), r"run\.yaml: dsm: file not found: .*nope\.tif", True),
+    ("missing-obj", edit(lambda c, f: c["configurations"][1].update(obj=["missing.obj"])),
+     r"run\.yaml: configurations\[1\]\.obj\[0\]: file not found: .*missing\.obj", True),
+    ("dsm-is-folder", _files(lambda f: ((f / "dsm.tif").unlink(), (f / "dsm.tif").mkdir())),
+     r"dsm: .*dsm\.tif is a folder, not a file", False),
+    ("corrupt-geotiff", _files(lambda f: (f / "dsm.tif").write_bytes(b"II*\x00" + b"\x17" * 200)),
+     r"dsm\.tif: cannot read the DSM as a raster \(.*\); it must be a GDAL raster", True),
+    ("text-as-geotiff", _files(lambda f: (f / "dsm.tif").write_text("not a raster\n")),
+     r"dsm\.tif: cannot read the DSM as a raster", False),
+    ("truncated-geotiff", _files(_truncate_dsm), r"dsm\.tif: cannot read the DSM as a raster", False),
+    ("dsm-no-crs-no-site", dsm(crs=None),
+     r"dsm\.tif: the DSM has no CRS; give 'site: \{latitude: \.\.\., longitude: \.\.\.\}'", True),
+    ("dsm-geographic", dsm(crs="EPSG:4326", x0=11.5, y0=48.1, cell=1e-5),
+     r"dsm\.tif: the DSM's CRS is geographic \(degrees\); uhi-sim needs a projected CRS in metres", False),
+    ("dsm-in-feet", dsm(crs="EPSG:2227", x0=6e6, y0=2e6),
+     r"dsm\.tif: the DSM's CRS is in US survey foot, uhi-sim needs metres", False),
+    ("dsm-all-nodata", dsm(np.full((40, 40), np.nan)), r"dsm\.tif: every cell of the DSM is nodata", False),
+    ("dsm-undeclared-nodata", dsm(np.where(np.eye(40, dtype=bool), -9999.0, 500.0), nodata=None),
+     r"dsm\.tif: 40 cells have heights outside -500\.\.9000 m \(e\.g\. -9999\): an undeclared nodata value\?", False),
+    ("dsm-multiband", dsm(np.full((3, 40, 40), 500.0)),
+     r"dsm\.tif: the DSM has 3 bands; say which one with 'dsm: \{path: \.\.\., band: N\}' \(N = 1\.\.3\)", True),
+    ("dsm-band-out-of-range", edit(_set("dsm", {"path": "dsm.tif", "band": 4})),
+     r"band 4 does not exist .*the raster has 1: 1\.\.1", False),
+    ("period-reversed", edit(_set("period.end", "2026-06-20T00:00:00Z")),
+     r"run\.yaml: period: end \(2026-06-20.*\) must be after start \(2026-06-21.*\)", True),
+    ("period-empty", edit(_set("period.end", "2026-06-21T01:00:00Z")),
+     r"period: the period from .* is shorter than one step \(2h\): no sun position to simulate", False),
+    ("period-equal", edit(_set("period.end", "2026-06-21T00:00:00Z")), r"period: end .* must be after start", False),
+    ("step-zero", edit(_set("period.step", "0h")), r"run\.yaml: period\.step: must be > 0, got '0h'", False),
+    ("step-negative", edit(_set("period.step", "-1h")), r"period\.step: must be > 0, got '-1h'", False),
+    ("step-no-unit", edit(_set("period.step", 1)), r"period\.step: needs a unit: .*'1h'.*the bare number 1", False),
+    ("step-too-many", edit(lambda c, f: c["period"].update(end="2126-01-01", step="1min")),
+     r"period: 52,\d{3},\d{3} steps of 1min from start to end, more than 1,000,000", False),
+    ("latitude-out-of-range", edit(_set("site", {"latitude": 91, "longitude": 11})),
+     r"run\.yaml: site\.latitude: Input should be less than or equal to 90 \(got 91\)", False),
+    ("longitude-out-of-range", edit(_set("site", {"latitude": 48, "longitude": -181})),
+     r"site\.longitude: Input should be greater than or equal to -180 \(got -181\)", False),
+    ("latitude-nan", edit(_set("site", {"latitude": float("nan"), "longitude": 11})),
+     r"site\.latitude: Input should be a finite number", False),
+    ("unknown-timezone", edit(_set("period.timezone", "Mars/Olympus_Mons")),
+     r"period\.timezone: unknown timezone 'Mars/Olympus_Mons' \(use an IANA name like 'Europe/London' or 'UTC'\)", False),
+    ("unparsable-date", edit(_set("period.start", "midsummer")),
+     r"run\.yaml: period\.start: not an ISO 8601 date/time like '2026-06-01'.*: 'midsummer'", False),
+    ("impossible-date", text("2026-06-21T00:00:00Z", "2026-02-30"), r"period\.start: not an ISO 8601 date/time", False),
+    ("nonexistent-local-time", edit(lambda c, f: c["period"].update(start="2026-03-29T02:30", timezone="Europe/Berlin",
+                                                                     end="2026-03-30T00:00")),
+     r"period: start: 2026-03-29 02:30:00 does not exist or is ambiguous in Europe/Berlin .*UTC offset", False),
+    ("duplicate-names", edit(lambda c, f: c["configurations"][1].update(name="c0")),
+     r"configurations\[1\]\.name: duplicate configuration name 'c0'; names must be unique", False),
+    ("duplicate-names-case", edit(lambda c, f: c["configurations"][1].update(name="C0")),
+     r"duplicate configuration name 'C0' \(same file name as 'c0' on case-insensitive disks\)", False),
+    ("file-unsafe-name", edit(lambda c, f: c["configurations"][1].update(name="../evil")),
+     r"configurations\[1\]\.name: '\.\./evil' is not file-safe: use letters, digits", False),
+    ("pixel-size-zero", edit(_set("render.pixel_size", 0)),
+     r"render\.pixel_size: Input should be greater than or equal to 0\.0001 \(got 0\)", False),
+    ("pixel-size-negative", edit(_set("render.pixel_size", -0.5)),
+     r"render\.pixel_size: Input should be greater than or equal to 0\.0001", False),
+    ("pixel-size-too-small", edit(_set("render.pixel_size", 0.0001)),
+     r"run\.yaml: render\.pixel_size: 0\.0001 m makes a \d+ x \d+ px sun view .* over render\.max_pixels = 2e\+09; "
+     r"use a larger pixel_size", True),
+    ("period-and-sun", edit(_set("sun", {"positions": [{"azimuth": 180, "elevation": 45}]})),
+     r"run\.yaml: give exactly one of 'period' .* or 'sun'", False),
+    ("output-dir-is-a-file", edit(_set("output.dir", "out/notes.txt")),
+     r"output\.dir: .*notes\.txt exists and is not a folder", False),
+    ("obj-malformed-vertex", obj("v 1 2 3\nv 1 2\nv 1 2 3\nf 1 2 3\n"),
+     r"t1\.obj:2: malformed 'v' line 'v 1 2': need 'v x y z'", True),
+    ("obj-vertex-not-a-number", obj("v 1 2 3\nv 1 2 zero\nv 1 2 3\nf 1 2 3\n"), r"t1\.obj:2: malformed 'v' line", False),
+    ("obj-vertex-nan", obj("v 1 2 3\nv 1 2 nan\nv 1 2 3\nf 1 2 3\n"), r"t1\.obj:2: .*finite numbers", False),
+    ("obj-malformed-face", obj(BOX + "f 1 x 3\n"),
+     r"t1\.obj:16: malformed face 'f 1 x 3': 'x' is not a vertex index", False),
+    ("obj-face-two-corners", obj(BOX + "f 1 2\n"), r"t1\.obj:16: face 'f 1 2' has 2 corners; a face needs at least 3",
+     False),
+    ("obj-bad-corner", obj(BOX + "f 1/ 2/ 3/\n"), r"t1\.obj:16: malformed face corner '1/'", False),
+    ("obj-zero-index", obj(BOX + "f 0 1 2\n"),
+     r"t1\.obj:16: face 'f 0 1 2' has vertex index 0; OBJ indices start at 1 .*valid here: 1\.\.8 or -1\.\.-8", False),
+    ("obj-index-out-of-range", obj(BOX + "f 1 2 99\n"),
+     r"t1\.obj:16: face 'f 1 2 99' refers to vertex 99, but 8 are defined before it \(valid: 1\.\.8 or -1\.\.-8\)", True),
+    ("obj-negative-index-out-of-range", obj(BOX + "f -1 -2 -9\n"), r"t1\.obj:16: .*refers to vertex -9, but 8", False),
+    ("obj-forward-reference", obj("v 0 0 0\nf 1 2 3\nv 1 0 0\nv 0 1 0\n"),
+     r"t1\.obj:2: face 'f 1 2 3' refers to vertex 2, but 1 are defined before it", False),
+    ("obj-texture-index-out-of-range", obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/2 3/1\n"),
+     r"t1\.obj:5: .*refers to texture coordinate \(vt\) 2, but 1 are defined", False),
+    ("obj-mixed-corner-formats", obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\nf 1 2 3\n"),
+     r"t1\.obj:6: face corners v differ from v//vn of the earlier faces of material", False),
+    ("obj-mixed-vertex-colours", obj("v 0 0 0\nv 1 0 0 1 1 1\nv 0 1 0\nf 1 2 3\n"),
+     r"t1\.obj:2: this vertex has colours .* the one at line 1 has none", False),
+    ("obj-empty", obj(""), r"t1\.obj: the OBJ file has no faces \(0 vertices, no 'f' lines\)", True),
+    ("obj-only-comments", obj("# nothing\n# here\nv 0 0 0\n"), r"t1\.obj: the OBJ file has no faces \(1 vertices", False),
+    ("obj-binary", obj(b"v 0 0 0\n\xff\xfe\x00garbage\n"), r"t1\.obj:2: not UTF-8 text", False),
+    ("obj-is-folder", _files(lambda f: ((f / "t1.obj").unlink(), (f / "t1.obj").mkdir())),
+     r"configurations\[1\]\.obj\[0\]: .*t1\.obj is a folder, not a file", False),
+]
+
+
+def _check_refused(folder: Path, before: dict, stderr: str, pattern: str, exit_code: int) -> None:
+    assert exit_code == 2, stderr
+    line = one_error_line(stderr)
+    assert re.search(pattern, line), f"{line!r} does not match {pattern!r}"
+    assert snapshot(folder) == before, "the project or its output folder changed"
+
+
+@pytest.mark.parametrize("case, pattern", [(c[1], c[2]) for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input_in_process(project: Path, case, pattern):
+    case(project)
+    before = snapshot(project)
+    result = CliRunner().invoke(cli_group, ["run", str(project / "run.yaml"), "--no-progress"])
+    assert isinstance(result.exception, SystemExit), result.exception  # no other exception escaped
+    _check_refused(project, before, result.stderr, pattern, result.exit_code)
+
+
+SUBPROCESS = [c for c in CASES if c[3]]
+
+
+@pytest.mark.parametrize("case, pattern", [(c[1], c[2]) for c in SUBPROCESS], ids=[c[0] for c in SUBPROCESS])
+def test_bad_input_real_subprocess(project: Path, case, pattern):
+    case(project)
+    before = snapshot(project)
+    p = cli("run", project / "run.yaml", "--no-progress")
+    _check_refused(project, before, p.stderr, pattern, p.returncode)
+    assert p.stdout == ""
+
+
+def test_validate_reports_the_same_error_without_writing(project: Path):
+    CASES[0][1](project)
+    p = cli("validate", project / "run.yaml")
+    assert p.returncode == 2
+    assert "unknown key 'perod' (did you mean 'period'?)" in one_error_line(p.stderr)
+
+
+def test_no_output_folder_is_created_when_a_check_fails(tmp_path: Path):
+    small_project(tmp_path, configurations=2)
+    (tmp_path / "t1.obj").write_text(BOX + "f 1 2 99\n")  # the last input read, after the DSM and the sun
+    result = CliRunner().invoke(cli_group, ["run", str(tmp_path / "run.yaml"), "--no-progress"])
+    assert result.exit_code == 2
+    assert not (tmp_path / "out").exists()
+
+
+def test_gl_unavailable_names_the_debian_packages_and_writes_nothing(tmp_path: Path):
+    small_project(tmp_path, configurations=2)
+    before = snapshot(tmp_path)
+    p = cli("run", tmp_path / "run.yaml", "--no-progress", UHI_SIM_GL_BACKEND="nonexistent")
+    assert p.returncode == 2
+    line = one_error_line(p.stderr)
+    assert "no usable OpenGL 4.3 context through NONEXISTENT" in line
+    assert "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri" in line
+    assert not (tmp_path / "out").exists() and snapshot(tmp_path) == before
+    v = cli("validate", tmp_path / "run.yaml", UHI_SIM_GL_BACKEND="nonexistent")
+    assert v.returncode == 2 and "libegl-mesa0" in one_error_line(v.stderr)
+    ok = cli("validate", tmp_path / "run.yaml", "--no-gl", UHI_SIM_GL_BACKEND="nonexistent")
+    assert ok.returncode == 0, ok.stderr
+    assert "GL: not checked" in ok.stdout

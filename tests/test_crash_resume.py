@@ -1,0 +1,299 @@
+"""A crashed run loses nothing: atomic NetCDF writes, SIGKILL + ``--resume``, the folder lock, input
+hashes that keep old and new results apart, and the summary a run ends with."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+import yaml
+from click.testing import CliRunner
+
+from _builders import (REPO, X0, Y0, box_obj_text, cli, cli_command, cli_env, one_error_line, small_project,
+                       snapshot, write_config)
+from uhi_sim import output, pipeline
+from uhi_sim.cli import cli as cli_group
+from uhi_sim.config import load_config, parse_config
+
+N_CONF = 6
+#: 5 days at 1 h: 80 sun positions with the sun up per configuration (about 0.4 s each on llvmpipe)
+HEAVY_PERIOD = {"start": "2026-06-21T00:00:00Z", "end": "2026-06-26T00:00:00Z", "step": "1h"}
+
+
+def _dataset(value: float = 1.0) -> xr.Dataset:
+    return xr.Dataset({"a": (("y", "x"), np.full((3, 4), value, np.float32))}, attrs={"input_hash": "h"})
+
+
+# ------------------------------------------------------------------------------------------------
+# atomic writes
+
+
+def test_write_atomic_fsyncs_a_temporary_in_the_same_folder_then_renames(tmp_path, monkeypatch):
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"))),
+                                                 real_fsync(fd))[1])
+    monkeypatch.setattr(os, "replace", lambda a, b: (calls.append(("replace", str(a), str(b))), real_replace(a, b))[1])
+    target = tmp_path / "c.nc"
+    output.write_atomic(_dataset(), target)
+    (f1, tmp), (r, src, dst), (f2, folder) = calls
+    assert (f1, r, f2) == ("fsync", "replace", "fsync")
+    assert tmp == src and Path(src).parent == tmp_path and Path(src).name.startswith(".c.nc.")  # same file system
+    assert dst == str(target) and folder == str(tmp_path)  # the rename itself is made durable
+    assert list(tmp_path.iterdir()) == [target]
+    mask = os.umask(0)
+    os.umask(mask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~mask  # readable like any file the user writes
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    target = tmp_path / "c.nc"
+    output.write_atomic(_dataset(1.0), target)
+    before = snapshot(tmp_path)
+
+    def crash(a, b):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(output.OutputError, match=r"c\.nc: cannot write result .*No space left"):
+        output.write_atomic(_dataset(2.0), target)
+    assert snapshot(tmp_path) == before
+
+
+def test_sigkill_inside_the_write_leaves_the_old_file_intact(tmp_path):
+    """A real SIGKILL between writing the temporary file and the rename."""
+    target = tmp_path / "c.nc"
+    output.write_atomic(_dataset(1.0), target)
+    old = target.read_bytes()
+    script = textwrap.dedent(f"""
+        import os, signal, numpy as np, xarray as xr
+        from uhi_sim import output
+        os.replace = lambda a, b: os.kill(os.getpid(), signal.SIGKILL)
+        ds = xr.Dataset({{"a": (("y", "x"), np.full((3, 4), 2.0, np.float32))}})
+        output.write_atomic(ds, {str(target)!r})
+    """)
+    p = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=cli_env(), capture_output=True, timeout=120)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    assert target.read_bytes() == old
+    (tmp,) = [f for f in tmp_path.iterdir() if f != target]
+    assert tmp.name.startswith(".c.nc.") and tmp.name.endswith(".tmp")
+    # the next run (holding the lock) sweeps such leftovers away
+    assert pipeline.remove_temporaries(tmp_path) == [tmp.name]
+    assert list(tmp_path.iterdir()) == [target]
+
+
+# ------------------------------------------------------------------------------------------------
+# SIGKILL a real run, then --resume
+
+
+@pytest.fixture(scope="module")
+def heavy(tmp_path_factory) -> Path:
+    """Six configurations with distinct trees, 80 sun positions each, and their uninterrupted results in ref/."""
+    folder = tmp_path_factory.mktemp("heavy")
+    cfg = small_project(folder, configurations=N_CONF, period=HEAVY_PERIOD, render={"pixel_size": 0.2})
+    ref = yaml.safe_load(cfg.read_text())
+    ref["output"]["dir"] = "ref"
+    write_config(folder / "ref.yaml", ref)
+    p = cli("run", folder / "ref.yaml", "--no-progress")
+    assert p.returncode == 0, p.stderr
+    return folder
+
+
+def _start(cfg: Path) -> subprocess.Popen:
+    return subprocess.Popen(cli_command("run", cfg, "--no-progress"), cwd=REPO, env=cli_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(condition, proc: subprocess.Popen, what: str, timeout: float = 120.0) -> None:
+    end = time.monotonic() + timeout
+    while not condition():
+        if proc.poll() is not None:
+            pytest.fail(f"the run ended (rc {proc.returncode}) before {what}; make the scene heavier\n"
+                        f"{proc.stderr.read()}")
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.005)
+
+
+def test_sigkill_mid_run_then_resume_keeps_finished_and_matches_an_uninterrupted_run(heavy: Path):
+    cfg, out = heavy / "run.yaml", heavy / "out"
+    proc = _start(cfg)
+    try:
+        _wait_for(lambda: any(out.glob("*.nc")), proc, "the first configuration was written")
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.communicate()
+    assert proc.returncode == -signal.SIGKILL
+    done = sorted(p.stem for p in out.glob("*.nc"))
+    assert 1 <= len(done) < N_CONF, f"kill window missed: {done}"
+    assert done == [f"c{i}" for i in range(len(done))]  # configurations are written in config order
+    kept = {k: v for k, v in snapshot(out).items() if k.endswith(".nc") and not k.startswith(".")}
+
+    r = cli("run", cfg, "--resume", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    rest = [f"c{i}" for i in range(len(done), N_CONF)]
+    assert (f"resuming: keeping {len(done)} finished configuration(s) ({', '.join(done)}), computing "
+            f"{len(rest)} ({', '.join(rest)})") in r.stdout
+    assert (f"configurations: {N_CONF} (computed {len(rest)}, identical geometry reused 0, kept from an earlier "
+            f"run {len(done)})") in r.stdout
+    assert f"renders: {len(rest) * 80} " in r.stdout  # only the rest was rendered
+    after = snapshot(out)
+    for name, (digest, mtime) in kept.items():
+        assert after[name] == (digest, mtime), f"{name} was rewritten"  # same bytes, same mtime
+    assert not [n for n in after if n.endswith(".tmp")]
+    for i in range(N_CONF):
+        with xr.open_dataset(out / f"c{i}.nc") as got, xr.open_dataset(heavy / "ref" / f"c{i}.nc") as want:
+            xr.testing.assert_identical(got.load(), want.load())
+    assert (out / "ranking.csv").read_text() == (heavy / "ref" / "ranking.csv").read_text()
+
+
+def test_a_second_run_on_a_locked_folder_is_refused(heavy: Path):
+    cfg = yaml.safe_load((heavy / "run.yaml").read_text())
+    cfg["output"]["dir"] = "locked"
+    cfg["period"] = dict(HEAVY_PERIOD, end="2026-07-05T00:00:00Z")  # long enough to outlive the second run
+    write_config(heavy / "lock.yaml", cfg)
+    lock = heavy / "locked" / pipeline.LOCK_NAME
+    first = _start(heavy / "lock.yaml")
+    try:
+        _wait_for(lambda: lock.is_file() and lock.read_text().strip() == str(first.pid), first, "the lock was taken")
+        second = cli("run", heavy / "lock.yaml", "--no-progress")
+        assert first.poll() is None, "the first run ended before the second one was refused"
+        assert second.returncode == 2
+        line = one_error_line(second.stderr)
+        assert line == (f"uhi-sim: error: {heavy / 'locked'}: another uhi-sim run (pid {first.pid}) is writing to this "
+                        f"folder (lock {pipeline.LOCK_NAME}); wait for it to finish or choose another output.dir")
+        assert second.stdout == ""
+        assert lock.read_text().strip() == str(first.pid)
+    finally:
+        first.kill()
+        first.communicate()
+
+
+# ------------------------------------------------------------------------------------------------
+# input hashes
+
+
+def test_input_hash_covers_version_settings_dsm_obj_and_materials(tmp_path, monkeypatch):
+    cfg_path = small_project(tmp_path, configurations=3)
+    (tmp_path / "leaf.mtl").write_text("newmtl leaves\nKd 0.1 0.5 0.1\n")
+    (tmp_path / "t1.obj").write_text(box_obj_text(X0 + 3, X0 + 6, Y0 - 30, Y0 - 26, 502, 506, mtllib="leaf.mtl"))
+    data = yaml.safe_load(cfg_path.read_text())
+
+    def hashes(**changes):
+        d = yaml.safe_load(yaml.safe_dump(data))
+        for key, value in changes.items():
+            sect, _, k = key.partition("__")
+            if k:
+                d[sect][k] = value
+            else:
+                d[sect] = value
+        return pipeline.input_hashes(parse_config(d, base_dir=tmp_path))[0]
+
+    base = hashes()
+    assert len(set(base.values())) == 3
+    # what does not change a result does not change the hash
+    assert hashes(name="other") == base
+    assert hashes(output__dir="elsewhere") == base and hashes(output__maps=True) == base
+    # what does, does: settings, what the file holds, the software version
+    assert all(hashes(render__pixel_size=0.4)[n] != base[n] for n in base)
+    assert all(hashes(output__faces=True)[n] != base[n] for n in base)
+    monkeypatch.setattr(pipeline, "__version__", "99.0")
+    assert all(hashes()[n] != base[n] for n in base)
+    monkeypatch.undo()
+    # the bytes of the DSM, of a configuration's OBJ and of its material library
+    (tmp_path / "leaf.mtl").write_text("newmtl leaves\nKd 0.2 0.5 0.1\n")
+    h = hashes()
+    assert h["c1"] != base["c1"] and h["c0"] == base["c0"] and h["c2"] == base["c2"]
+    (tmp_path / "t2.obj").write_text((tmp_path / "t2.obj").read_text() + "# a comment\n")
+    h2 = hashes()
+    assert h2["c2"] != h["c2"] and h2["c0"] == base["c0"]
+    with open(tmp_path / "dsm.tif", "ab") as fh:
+        fh.write(b"\0")
+    assert all(hashes()[n] != h2[n] for n in base)
+
+
+def _run(cfg: Path, *args: str):
+    result = CliRunner().invoke(cli_group, ["run", str(cfg), "--no-progress", *args])
+    assert result.exit_code == 0, (result.output, result.exception)
+    return result
+
+
+def test_resume_recomputes_exactly_what_changed_and_never_mixes(tmp_path):
+    cfg = small_project(tmp_path, configurations=3)
+    out = tmp_path / "out"
+    _run(cfg)
+    first = snapshot(out)
+    # nothing changed: everything kept, nothing rendered
+    r = _run(cfg, "--resume")
+    assert "resuming: keeping 3 finished configuration(s) (c0, c1, c2), computing 0" in r.stdout
+    assert "renders: 0 " in r.stdout
+    assert {k: v for k, v in snapshot(out).items() if k.endswith(".nc")} == \
+        {k: v for k, v in first.items() if k.endswith(".nc")}
+    # one OBJ changed: only its configuration is recomputed, with a warning, and records the new hash
+    (tmp_path / "t2.obj").write_text(box_obj_text(X0 + 20, X0 + 24, Y0 - 30, Y0 - 26, 502, 509))
+    r = _run(cfg, "--resume")
+    assert "resuming: keeping 2 finished configuration(s) (c0, c1), computing 1 (c2)" in r.stdout
+    msg = ("uhi-sim: warning: configuration 'c2': c2.nc was made from other inputs (config, DSM, OBJ or uhi-sim "
+           "version changed); recomputing it")
+    assert r.stderr.count(msg) == 1
+    now = snapshot(out)
+    assert now["c0.nc"] == first["c0.nc"] and now["c1.nc"] == first["c1.nc"] and now["c2.nc"] != first["c2.nc"]
+    want = pipeline.prepare(load_config(cfg)).hashes
+    for name in ("c0", "c1", "c2"):
+        assert pipeline.existing_hash(out / f"{name}.nc") == want[name]
+    # a setting changed: every configuration is recomputed
+    d = yaml.safe_load(cfg.read_text())
+    d["render"]["pixel_size"] = 0.4
+    write_config(cfg, d)
+    r = _run(cfg, "--resume")
+    assert "resuming: keeping 0 finished configuration(s), computing 3 (c0, c1, c2)" in r.stdout
+    assert r.stderr.count("was made from other inputs") == 3
+    # a damaged result file is recomputed, never trusted
+    (out / "c1.nc").write_bytes((out / "c1.nc").read_bytes()[:500])
+    r = _run(cfg, "--resume")
+    assert "resuming: keeping 2 finished configuration(s) (c0, c2), computing 1 (c1)" in r.stdout
+    assert "configuration 'c1': c1.nc is damaged or has no input hash; recomputing it" in r.stderr
+    with xr.open_dataset(out / "c1.nc") as ds:
+        assert ds.attrs["input_hash"] == pipeline.prepare(load_config(cfg)).hashes["c1"]
+    # without --resume everything is recomputed, and the output says it overwrites
+    r = _run(cfg)
+    assert f"overwriting 3 earlier result(s) in {out} (--resume keeps finished ones)" in r.stdout
+    assert "computed 3" in r.stdout
+
+
+# ------------------------------------------------------------------------------------------------
+# the summary
+
+
+def test_run_ends_with_a_summary_and_shows_each_warning_once(tmp_path):
+    cfg = small_project(tmp_path, configurations=2)
+    d = yaml.safe_load(cfg.read_text())
+    d["configurations"].append({"name": "same", "obj": ["t1.obj"]})  # identical geometry: computed once
+    d["render"]["max_tile"] = 64  # tiled views: a warning
+    write_config(cfg, d)
+    p = cli("run", cfg, "--no-progress")
+    assert p.returncode == 0, p.stderr
+    warnings = [ln.removeprefix("uhi-sim: warning: ") for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(warnings) == 3 and all(ln.startswith("uhi-sim: warning: ") for ln in p.stderr.splitlines() if ln.strip())
+    assert warnings[0].startswith("DSM: 1 nodata cells") and warnings[1].startswith("grid north differs")
+    assert warnings[2].startswith("render: ") and "split into tiles" in warnings[2]
+    for w in warnings:
+        assert (p.stdout + p.stderr).count(w) == 1, f"shown more than once: {w}"
+    lines = p.stdout.splitlines()
+    i = lines.index("configurations: 3 (computed 2, identical geometry reused 1, kept from an earlier run 0)")
+    m = re.fullmatch(r"sun positions: 12 \(8 with the sun up\), renders: 16 \((\d+) tiles\)", lines[i + 1])
+    assert m and int(m[1]) > 16
+    assert re.fullmatch(r"time \[s\]: prepare \d+\.\d\d, upload \d+\.\d\d, setup \d+\.\d\d, render \d+\.\d\d, "
+                        r"readback \d+\.\d\d, accumulate \d+\.\d\d, ranking\+maps \d+\.\d\d; wall \d+\.\d", lines[i + 2])
+    assert lines[i + 3].startswith("renderer: ") and "OpenGL" in lines[i + 3]
+    assert lines[i + 4] == "warnings: 3 (shown above as 'uhi-sim: warning:')"
+    assert lines[i + 5] == f"results: {tmp_path / 'out'}"
