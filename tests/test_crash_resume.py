@@ -156,6 +156,28 @@ def test_sigkill_mid_run_then_resume_keeps_finished_and_matches_an_uninterrupted
     assert (out / "ranking.csv").read_text() == (heavy / "ref" / "ranking.csv").read_text()
 
 
+def test_ctrl_c_says_what_is_kept_and_the_ranking_waits_for_a_complete_run(heavy: Path):
+    cfg = yaml.safe_load((heavy / "run.yaml").read_text())
+    cfg["output"]["dir"] = "interrupted"
+    write_config(heavy / "int.yaml", cfg)
+    out = heavy / "interrupted"
+    out.mkdir()
+    (out / "ranking.csv").write_text("rank,name\n1,from-an-older-run\n")
+    proc = _start(heavy / "int.yaml")
+    try:
+        _wait_for(lambda: any(out.glob("*.nc")), proc, "the first configuration was written")
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    assert stderr.strip().splitlines()[-1] == ("uhi-sim: interrupted; finished configurations are kept, "
+                                               "`uhi-sim run CONFIG --resume` computes the rest")
+    assert "Traceback" not in stderr
+    assert not (out / "ranking.csv").exists()  # no stale ranking next to a half-new set of results
+    assert not [f for f in out.iterdir() if f.name.endswith(".tmp")]
+
+
 def test_a_second_run_on_a_locked_folder_is_refused(heavy: Path):
     cfg = yaml.safe_load((heavy / "run.yaml").read_text())
     cfg["output"]["dir"] = "locked"

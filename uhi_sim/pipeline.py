@@ -489,6 +489,10 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         elif rp.overwritten:
             echo(f"overwriting {len(rp.overwritten)} earlier result(s) in {out_dir} "
                  "(--resume keeps finished ones)")
+        if todo:  # the ranking and maps describe a complete run: none until this one is complete
+            for name in ("ranking.csv", "maps.png"):
+                with contextlib.suppress(FileNotFoundError):
+                    (out_dir / name).unlink()
         unique_keys = {scene.geometry_keys[c.name] for c in todo}
         n_renders = len(unique_keys) * summary.sun_up
         done: dict[str, FaceAccumulator] = {}
