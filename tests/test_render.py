@@ -7,7 +7,7 @@ import pytest
 
 from uhi_sim.exposure import lit_fraction
 from uhi_sim.render.buffers import GeometryStore
-from uhi_sim.render.projection import ViewBasis, fit_view
+from uhi_sim.render.projection import GRID_ANGLE, ViewBasis, fit_view
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
@@ -15,9 +15,9 @@ from uhi_sim.scene.trees import mesh_from_triangles
 from uhi_sim.sun import sun_vectors
 
 
-def _render(ctx, dsm, trees=None, sun=(0.0, 90.0), pixel=0.5):
+def _render(ctx, dsm, trees=None, sun=(0.0, 90.0), pixel=0.5, grid_angle=0.0):
     mesh = dsm_to_mesh(dsm)
-    r = SunViewRenderer(ctx, pixel)
+    r = SunViewRenderer(ctx, pixel, grid_angle=grid_angle)
     origin = np.array([*dsm.centre, float(np.nanmean(dsm.heights))])
     store = GeometryStore(ctx, r.programs, mesh, origin)
     store.load_configuration(trees if trees is not None else empty_mesh())
@@ -31,8 +31,9 @@ def _render(ctx, dsm, trees=None, sun=(0.0, 90.0), pixel=0.5):
 
 
 def test_zenith_index_map_exact_face_ids(ctx):
-    """A flat 2x2-cell DSM seen from the zenith at 0.5 m pixels: each cell's 2x2 pixel block holds
-    exactly that cell's two TOP face ids (+1), the margin is background (0)."""
+    """A flat 2x2-cell DSM seen from the zenith at 0.5 m pixels, pixel grid aligned with the DSM's:
+    each cell's 2x2 pixel block holds exactly that cell's two TOP face ids (+1), the margin is
+    background (0)."""
     dsm = Dsm.from_array(np.zeros((2, 2)), x0=0.0, y0=2.0, cell_size=1.0)
     out = _render(ctx, dsm)
     mesh, imap = out["mesh"], out["index_map"]
@@ -89,12 +90,13 @@ def test_occluded_face_counts_all_fragments_but_shows_none(ctx):
 def test_low_sun_keeps_ground_pixels():
     """The anisotropic scale keeps about (cell / pixel)^2 pixels per ground cell at any elevation."""
     lo, hi = np.array([-10.0, -10.0, 0.0]), np.array([10.0, 10.0, 0.0])
-    for az in (180.0, 200.0, 90.0):
-        ref = fit_view(lo, hi, sun_vectors(az, 60.0), 0.5, 1 << 20)
-        for el in (30.0, 3.0, 0.5):
-            v = fit_view(lo, hi, sun_vectors(az, el), 0.5, 1 << 20)
-            assert (v.width, v.height) == (ref.width, ref.height), (az, el)
-    assert fit_view(lo, hi, sun_vectors(180.0, 3.0), 0.5, 1 << 20).pixels == 43 * 43
+    for angle in (0.0, GRID_ANGLE):
+        for az in (180.0, 200.0, 90.0):
+            ref = fit_view(lo, hi, sun_vectors(az, 60.0), 0.5, 1 << 20, angle)
+            for el in (30.0, 3.0, 0.5):
+                v = fit_view(lo, hi, sun_vectors(az, el), 0.5, 1 << 20, angle)
+                assert (v.width, v.height) == (ref.width, ref.height), (az, el)
+    assert fit_view(lo, hi, sun_vectors(180.0, 3.0), 0.5, 1 << 20, 0.0).pixels == 43 * 43
 
 
 def test_view_basis_is_orthonormal_and_right_handed():

@@ -181,3 +181,22 @@ def test_sunpath_sampling_convention():
     np.testing.assert_allclose(sun.elevation, pos["apparent_elevation"].to_numpy())
     np.testing.assert_array_equal(sun.up, pos["apparent_elevation"].to_numpy() > 0)
     np.testing.assert_allclose(sun.hours, 0.5)
+
+
+@pytest.mark.parametrize("pixel", [0.5, 0.25])
+@pytest.mark.parametrize("offset", [0.0, 2.0, 5.37, 30.0])
+def test_thin_pole_shadow_area_whatever_the_grid_rotation(ctx, pixel, offset):
+    """A 1 m x 1 m x 20 m pole: its shadow on flat ground covers L (|cos a| + |sin a|) m2 for a grid
+    azimuth a. Vertical edges all project onto one image direction; with pixel columns along it the
+    shadow's width would be quantised to whole pixels (up to -27% at 0.5 m pixels): the pixel grid is
+    rotated (projection.GRID_ANGLE) so the error averages out along the edge."""
+    h = np.zeros((80, 80))
+    h[60, 40] = 20.0
+    dsm = Dsm.from_array(h)
+    res = simulate(dsm, _design(dict(azimuth=180.0, elevation=45.0)), pixel_size=pixel,
+                   grid_north_offset=offset, ctx=ctx)
+    shade = 1 - res["sun_hours"]
+    shade[60, 40] = 0.0
+    a = math.radians(180.0 + offset)
+    expected = 20.0 * (abs(math.cos(a)) + abs(math.sin(a)))
+    assert shade.sum() == pytest.approx(expected, rel=0.03)

@@ -93,27 +93,46 @@ class SunView:
         return len(self.tiles) > 1
 
 
+#: [deg] rotation of the pixel grid against the image's (u, w) axes: atan of the golden ratio's
+#: conjugate, so no family of straight edges in the scene (DSM cell edges, the vertical edges of
+#: walls, which all project onto w) runs along pixel rows or columns and rasterisation errors along
+#: an edge average out instead of adding up (an aligned 1.37 m shadow at 0.5 m pixels is 2 or 3
+#: columns wide: -27% or +10%).
+GRID_ANGLE = math.degrees(math.atan((math.sqrt(5.0) - 1.0) / 2.0))
+
+
+def pixel_axes(basis: ViewBasis, angle: float = GRID_ANGLE) -> np.ndarray:
+    """(2, 3) float64: image axes whose dot product with a point gives its ground-scaled image
+    coordinates [m]: ``(P.u, P.w / sin(el))`` rotated by ``angle`` (a ground step of 1 m is 1 m)."""
+    sin_el = max(float(basis.s[2]), 1e-6)
+    c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    return np.stack([c * basis.u - s * basis.w / sin_el, s * basis.u + c * basis.w / sin_el])
+
+
 def view_extent(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray,
-                pixel_size: float) -> tuple[ViewBasis, float, float, np.ndarray]:
-    """Basis, pixel sizes and the ranges (3, 2) of the scene's box along (u, w, s)."""
+                pixel_size: float, grid_angle: float = GRID_ANGLE) -> tuple[ViewBasis, float, float, np.ndarray]:
+    """Basis, pixel sizes and the ranges (3, 2) of the scene's box along (a, b, s).
+
+    ``a`` and ``b`` are the :func:`pixel_axes` (ground-scaled, rotated by :data:`GRID_ANGLE`), so
+    pixels are ``pixel_size`` along both.
+    """
     basis = ViewBasis.from_sun(sun)
     lo, hi = np.asarray(bounds_min, np.float64), np.asarray(bounds_max, np.float64)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    axes = np.stack([basis.u, basis.w, basis.s])
+    axes = np.concatenate([pixel_axes(basis, grid_angle), basis.s[None, :]])
     proj = corners @ axes.T
     ranges = np.stack([proj.min(axis=0), proj.max(axis=0)], axis=1)
-    sin_el = max(float(basis.s[2]), 1e-6)
-    return basis, pixel_size, pixel_size * sin_el, ranges
+    return basis, pixel_size, pixel_size, ranges
 
 
-def image_size(bounds_min, bounds_max, sun, pixel_size: float) -> tuple[int, int]:
+def image_size(bounds_min, bounds_max, sun, pixel_size: float, grid_angle: float = GRID_ANGLE) -> tuple[int, int]:
     """[px] (width, height) of the whole sun view, before tiling."""
-    _, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size)
+    _, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size, grid_angle)
     return int(math.ceil((r[0, 1] - r[0, 0]) / pu)) + 2, int(math.ceil((r[1, 1] - r[1, 0]) / pw)) + 2
 
 
 def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pixel_size: float,
-             max_tile: int) -> SunView:
+             max_tile: int, grid_angle: float = GRID_ANGLE) -> SunView:
     """Fit an anisotropic orthographic sun view to the box ``[bounds_min, bounds_max]``.
 
     Parameters
@@ -126,8 +145,10 @@ def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pi
         [m] ground size of a pixel.
     max_tile : int
         [px] largest tile side.
+    grid_angle : float
+        [deg] rotation of the pixel grid (:data:`GRID_ANGLE`; 0 aligns pixel columns with ``w``).
     """
-    basis, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size)
+    basis, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size, grid_angle)
     width = int(math.ceil((r[0, 1] - r[0, 0]) / pu)) + 2
     height = int(math.ceil((r[1, 1] - r[1, 0]) / pw)) + 2
     u0 = r[0, 0] - pu  # one pixel margin on each side
@@ -135,7 +156,8 @@ def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pi
     depth_pad = 1e-3 * max(r[2, 1] - r[2, 0], 1.0) + 1.0
     s_near, s_far = r[2, 1] + depth_pad, r[2, 0] - depth_pad
     rot = np.eye(4)
-    rot[0, :3], rot[1, :3], rot[2, :3] = basis.u, basis.w, basis.s
+    rot[:2, :3] = pixel_axes(basis, grid_angle)
+    rot[2, :3] = basis.s
     tiles = []
     for ty in range(0, height, max_tile):
         th = min(max_tile, height - ty)

@@ -21,7 +21,7 @@ from importlib import resources
 import numpy as np
 
 from uhi_sim.render.buffers import GeometryStore
-from uhi_sim.render.projection import SunView, fit_view, gl_matrix
+from uhi_sim.render.projection import GRID_ANGLE, SunView, fit_view, gl_matrix
 
 
 def shader_source(name: str) -> str:
@@ -88,8 +88,9 @@ class SunViewRenderer:
         [px] largest render target side.
     """
 
-    def __init__(self, ctx, pixel_size: float, max_tile: int = 4096):
+    def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE):
         self.ctx = ctx
+        self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
         self.max_tile = int(max_tile)
         self.programs = make_programs(ctx)
@@ -144,7 +145,7 @@ class SunViewRenderer:
 
     def view_for(self, store: GeometryStore, sun_local: np.ndarray) -> SunView:
         lo, hi = store.bounds
-        return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile)
+        return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
 
     # -- the frame ---------------------------------------------------------------------------
     def render(self, store: GeometryStore, sun_local: np.ndarray, probes: bool = True) -> FrameCounts:
