@@ -87,6 +87,37 @@ def validate(config: Path) -> None:
 
 
 @cli.command()
+@config_arg
+@click.option("--no-calibrate", is_flag=True, help="Skip the calibration renders (no GL; no time estimate).")
+@reports_errors
+def plan(config: Path, no_calibrate: bool) -> None:
+    """Print the passes CONFIG would run (effects, geometries, render counts, estimated time); render nothing
+    but a few calibration views."""
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import prepare
+    from uhi_sim.plan import calibrate, make_plan
+
+    cfg = load_config(config)
+    scene = prepare(cfg)
+    for w in scene.warnings:
+        click.echo(f"uhi-sim: warning: {w}", err=True)
+    p = make_plan(scene)
+    click.echo(f"plan for run {cfg.name!r} ({config}): {len(cfg.configurations)} configurations, "
+               f"DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells ({scene.terrain.n_faces} faces)")
+    for line in p.lines():
+        click.echo(line)
+    if no_calibrate:
+        return
+    cal = calibrate(scene, p)
+    if cal is None:
+        click.echo("estimated time: 0 s (nothing to render)")
+        return
+    est = cal.estimate(p, cfg.render.pixel_size)
+    click.echo(f"estimated time: {est:.1f} s for {p.n_renders} renders (calibration: {cal.samples} DSM-only renders on "
+               f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render)")
+
+
+@cli.command()
 @click.argument("folder", type=click.Path(path_type=Path))
 @reports_errors
 def rank(folder: Path) -> None:

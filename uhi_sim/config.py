@@ -117,11 +117,56 @@ class DesignSun(_Model):
     positions: list[SunPosition] = Field(min_length=1)
 
 
+#: the physical effects a run can simulate (see :mod:`uhi_sim.effects`)
+EffectName = Literal["direct", "transmission", "sky", "global"]
+#: the per-cell result variables (see :data:`uhi_sim.output.VARIABLES`)
+VariableName = Literal["sun_hours", "direct_irradiation", "transmitted_irradiation", "sky_view_factor",
+                       "diffuse_irradiation", "global_irradiation"]
+
+
+class Transmissivity(_Model):
+    """How much of the beam (and of the sky) passes through tree canopy (effect ``transmission``).
+
+    Defaults are SOLWEIG's: 3 % in leaf (Lindberg & Grimmond 2011), 50 % out of leaf, leaves on
+    after day 100 and before day 300 of the year. Faces whose OBJ material is a trunk material are
+    opaque; every other tree face (and every canopy-raster face) is canopy.
+    """
+
+    leaf_on: float = Field(default=0.03, ge=0, le=1, description="[1] canopy transmissivity in leaf")
+    leaf_off: float = Field(default=0.5, ge=0, le=1, description="[1] canopy transmissivity out of leaf")
+    first_leaf_day: int = Field(default=100, ge=1, le=366,
+                                description="[day of year] leaves are on after this day")
+    last_leaf_day: int = Field(default=300, ge=1, le=366,
+                               description="[day of year] leaves are on before this day")
+    evergreen: bool = Field(default=False, description="always in leaf (conifers)")
+    trunk_materials: tuple[str, ...] = Field(
+        default=("dirt", "tree", "trunk", "bark", "wood"),
+        description="OBJ material names (case-insensitive) of opaque tree parts: Kenney 'dirt', Quaternius 'Tree'")
+
+
+class CanopyRaster(_Model):
+    """A canopy height raster (SOLWEIG's CDSM) on the DSM's grid."""
+
+    path: Path
+    band: int | None = Field(default=None, ge=1, description="1-based band; required for multi-band rasters")
+    trunk_fraction: float = Field(default=0.25, ge=0, lt=1,
+                                  description="[1] trunk zone (open below the canopy) as a share of the height")
+
+
 class Configuration(_Model):
     """One tree configuration (scenario)."""
 
     name: str
     obj: list[Path] = Field(default_factory=list, description="Wavefront OBJ files, DSM CRS, z up [m]")
+    cdsm: CanopyRaster | None = Field(
+        default=None, description="vegetation height above ground [m] on the DSM grid (SOLWEIG CDSM)")
+    transmissivity: Transmissivity | None = Field(
+        default=None, description="overrides of the run's 'transmissivity' keys for this configuration")
+
+    @field_validator("cdsm", mode="before")
+    @classmethod
+    def _cdsm_str(cls, v: Any) -> Any:
+        return {"path": v} if isinstance(v, (str, Path)) else v
 
     @field_validator("name")
     @classmethod
@@ -153,6 +198,33 @@ class Output(_Model):
     dir: Path | None = None
     faces: bool = Field(default=False, description="also write per-face results (face dimension)")
     maps: bool = Field(default=True, description="write PNG maps next to the NetCDF files")
+    variables: list[VariableName] | None = Field(
+        default=None, description="write only these variables (they also turn on the effects they need)")
+
+
+class Sky(_Model):
+    """The isotropic sky (effect ``sky``)."""
+
+    directions: int = Field(default=145, ge=4, le=4096,
+                            description="hemisphere directions rendered for the sky view factor (accuracy knob)")
+
+
+class Irradiance(_Model):
+    """Where DNI and DHI come from."""
+
+    model: Literal["clearsky", "weather"] = Field(
+        default="clearsky", description="'clearsky' (pvlib Ineichen) or 'weather' (an EPW/TMY file)")
+    file: Path | None = Field(default=None, description="EPW file for model 'weather'")
+    sunshine_threshold: float = Field(
+        default=120.0, ge=0, description="[W m-2] weather: a step counts as sunshine when DNI >= this (WMO)")
+
+    @model_validator(mode="after")
+    def _file_for_weather(self) -> "Irradiance":
+        if self.model == "weather" and self.file is None:
+            raise ValueError("model 'weather' needs 'file: <weather file>.epw'")
+        if self.model == "clearsky" and self.file is not None:
+            raise ValueError("'file' is only read with model 'weather' (got model 'clearsky')")
+        return self
 
 
 class RunConfig(_Model):
@@ -167,6 +239,11 @@ class RunConfig(_Model):
     mesh: Mesh = Mesh()
     render: Render = Render()
     output: Output = Output()
+    effects: list[EffectName] = Field(default_factory=lambda: ["direct"], min_length=1,
+                                      description="physical effects to simulate")
+    transmissivity: Transmissivity = Transmissivity()
+    sky: Sky = Sky()
+    irradiance: Irradiance = Irradiance()
     #: folder of the config file; relative paths were resolved against it
     base_dir: Path = Path(".")
 
@@ -189,6 +266,8 @@ class RunConfig(_Model):
             if c.name in seen:
                 raise ValueError(f"configurations[{i}].name: duplicate configuration name {c.name!r}")
             seen.add(c.name)
+        if self.irradiance.model == "weather" and self.period is None:
+            raise ValueError("irradiance.model: 'weather' needs a 'period' (design-sun positions carry their own dni/dhi)")
         return self
 
     @property
@@ -281,9 +360,17 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
                     conf[key] = [res(p) for p in conf[key]]
                 elif isinstance(conf.get(key), str):
                     conf[key] = [res(conf[key])]
+            cdsm = conf.get("cdsm")
+            if isinstance(cdsm, str):
+                conf["cdsm"] = res(cdsm)
+            elif isinstance(cdsm, dict) and "path" in cdsm:
+                cdsm["path"] = res(cdsm["path"])
     out = data.get("output")
     if isinstance(out, dict) and isinstance(out.get("dir"), str):
         out["dir"] = res(out["dir"])
+    irr = data.get("irradiance")
+    if isinstance(irr, dict) and isinstance(irr.get("file"), str):
+        irr["file"] = res(irr["file"])
 
 
 def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>") -> RunConfig:

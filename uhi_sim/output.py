@@ -26,10 +26,26 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
     "direct_irradiation": (
         "Wh m-2", "direct (beam) irradiation per m2 of the cell's own (inclined) top surface",
         "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air"),
+    "transmitted_irradiation": (
+        "Wh m-2", "part of direct_irradiation that reached the cell's top surface through tree canopy", None),
+    "sky_view_factor": (
+        "1", "sky view factor of the cell's top surface: isotropic diffuse irradiance received relative "
+        "to an unobstructed horizontal surface (canopy opaque)", None),
+    "diffuse_irradiation": (
+        "Wh m-2", "isotropic diffuse irradiation (sky view factor x DHI, light through canopy included) per m2 "
+        "of the cell's own top surface",
+        "integral_wrt_time_of_surface_diffuse_downwelling_shortwave_flux_in_air"),
+    "global_irradiation": (
+        "Wh m-2", "global irradiation (direct + diffuse, no ground reflection) per m2 of the cell's own top surface",
+        "integral_wrt_time_of_surface_downwelling_shortwave_flux_in_air"),
 }
 FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sun_hours": ("h", "hours of direct sun per face"),
     "face_direct_irradiation": ("Wh m-2", "direct irradiation per m2 of the face"),
+    "face_transmitted_irradiation": ("Wh m-2", "direct irradiation through tree canopy per m2 of the face"),
+    "face_sky_view_factor": ("1", "sky view factor of the face (open horizontal surface = 1)"),
+    "face_diffuse_irradiation": ("Wh m-2", "isotropic diffuse irradiation per m2 of the face"),
+    "face_global_irradiation": ("Wh m-2", "global irradiation (direct + diffuse) per m2 of the face"),
 }
 
 

@@ -26,10 +26,12 @@ import xarray as xr
 from uhi_sim import __version__
 from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.errors import OutputError
-from uhi_sim.exposure import FaceAccumulator, cell_values, lit_fraction
+from uhi_sim.exposure import FaceAccumulator, cell_values
 from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_atomic
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
+from uhi_sim.effects import resolve as resolve_effects
+from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.trees import load_configuration
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
@@ -82,14 +84,28 @@ def _file_digest(path: Path, h: "hashlib._Hash") -> None:
 def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
     """(result hash, geometry key) per configuration.
 
-    The result hash covers the software version, every setting that changes values, the DSM's bytes and
-    the configuration's OBJ bytes; the geometry key covers only the configuration's OBJ bytes (two
-    configurations with the same key give the same result and are computed once).
+    The result hash covers the software version, every setting that changes values (the effects and
+    variables, the settings of the effects computed), the DSM's and the weather file's bytes and the
+    configuration's OBJ and canopy-raster bytes; the geometry key covers only the configuration's tree
+    geometry (OBJ bytes, canopy raster bytes and trunk fraction): configurations with the same key are
+    rendered once.
     """
+    from uhi_sim.effects import resolve
+    from uhi_sim.effects.transmission import settings_for
+
+    fx = resolve(config)
     common = hashlib.sha256()
     common.update(__version__.encode())
-    settings = config.model_dump(mode="json", exclude={"configurations", "output", "base_dir", "name"})
+    settings = config.model_dump(mode="json", exclude={"configurations", "output", "base_dir", "name", "effects"})
     settings.get("dsm", {}).pop("path", None)
+    settings["effects"] = sorted(fx.effects)
+    settings["variables"] = list(fx.variables)
+    if "transmission" not in fx:
+        settings.pop("transmissivity")
+    if "sky" not in fx:
+        settings.pop("sky")
+    if settings["irradiance"].pop("file", None) is not None:
+        _file_digest(config.irradiance.file, common)
     common.update(json.dumps(settings, sort_keys=True, default=str).encode())
     _file_digest(config.dsm.path, common)
     out, keys = {}, {}
@@ -99,9 +115,16 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
             fh = hashlib.sha256()
             _file_digest(p, fh)
             g.update(fh.digest())
+        if c.cdsm is not None:
+            fh = hashlib.sha256()
+            _file_digest(c.cdsm.path, fh)
+            g.update(b"cdsm" + fh.digest())
+            g.update(json.dumps([c.cdsm.band, c.cdsm.trunk_fraction]).encode())
         keys[c.name] = g.hexdigest()
         h = common.copy()
         h.update(g.digest())
+        if "transmission" in fx:
+            h.update(settings_for(config, c).model_dump_json().encode())
         out[c.name] = h.hexdigest()
     return out, keys
 
@@ -111,7 +134,14 @@ def prepare(config: RunConfig) -> Scene:
     notes: list[str] = []
     dsm = read_dsm(config.dsm.path, config.dsm.band)
     site = resolve_site(config, dsm)
-    sun = sun_path(config, site)
+    weather = None
+    if config.irradiance.model == "weather":
+        from uhi_sim.weather import read_weather
+
+        weather = read_weather(config.irradiance.file)
+    sun = sun_path(config, site, weather)
+    if weather is not None:
+        notes += weather_notes(weather, site, sun)
     n_nodata = int((~dsm.valid).sum())
     if n_nodata:
         notes.append(f"DSM: {n_nodata} nodata cells ({100 * n_nodata / dsm.valid.size:.1f}%) are holes: "
@@ -123,8 +153,15 @@ def prepare(config: RunConfig) -> Scene:
     trees: dict[str, TriangleMesh] = {}
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
-    for c in config.configurations:
+    for i, c in enumerate(config.configurations):
         mesh = load_configuration(list(c.obj))
+        if c.cdsm is not None:
+            canopy = canopy_from_raster(c.cdsm.path, dsm, c.cdsm.trunk_fraction, c.cdsm.band,
+                                        key=f"configurations[{i}].cdsm")
+            if not canopy.n_faces:
+                notes.append(f"configuration {c.name!r}: the canopy raster {c.cdsm.path.name} has no vegetation "
+                             "(no cell > 0 m)")
+            mesh = TriangleMesh.concatenate([mesh, canopy]) if mesh.n_faces else canopy
         trees[c.name] = mesh
         if mesh.n_faces:
             v = mesh.vertices
@@ -138,13 +175,33 @@ def prepare(config: RunConfig) -> Scene:
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     hashes, keys = input_hashes(config)
-    check_view_size(config, terrain, trees, sun, site, origin)
+    sky_dirs = None
+    if "sky" in resolve_effects(config):
+        from uhi_sim.effects.sky import hemisphere_directions
+
+        sky_dirs = hemisphere_directions(config.sky.directions)[0]
+    check_view_size(config, terrain, trees, sun, site, origin, sky_dirs)
     return Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, notes)
 
 
+def weather_notes(weather, site: SiteInfo, sun: SunPath) -> list[str]:
+    """What a user should know about a weather file: its distance from the site, beam it loses."""
+    from uhi_sim.weather import distance_km
+
+    notes = []
+    km = distance_km(site.latitude, site.longitude, weather.latitude, weather.longitude)
+    if km > 50:
+        notes.append(f"weather file {weather.path.name}: its station ({weather.latitude:.3f}, {weather.longitude:.3f}) "
+                     f"is {km:.0f} km from the site")
+    return notes
+
+
 def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, TriangleMesh], sun: SunPath,
-                    site: SiteInfo, origin: np.ndarray) -> None:
-    """Refuse pixel sizes whose largest sun view would not fit (config key ``render.pixel_size``)."""
+                    site: SiteInfo, origin: np.ndarray, extra_dirs: np.ndarray | None = None) -> None:
+    """Refuse pixel sizes whose largest view would not fit (config key ``render.pixel_size``).
+
+    ``extra_dirs`` (n, 3): other render directions (the sky's hemisphere directions).
+    """
     from uhi_sim.errors import ConfigError
     from uhi_sim.render.projection import image_size
 
@@ -152,13 +209,15 @@ def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, T
     lo = np.min([v.min(axis=0) for v in verts], axis=0) - origin
     hi = np.max([v.max(axis=0) for v in verts], axis=0) - origin
     dirs = sun.directions(site.grid_north_offset)[sun.up]
+    if extra_dirs is not None:
+        dirs = np.concatenate([dirs, extra_dirs])
     if not len(dirs):
         return
     worst = dirs[np.argmin(dirs[:, 2])]
     w, h = image_size(lo, hi, worst, config.render.pixel_size)
     if w * h > config.render.max_pixels:
         raise ConfigError(
-            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px sun view at the lowest sun "
+            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px view at the lowest sun or sky direction "
             f"({np.degrees(np.arcsin(worst[2])):.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
             "use a larger pixel_size")
 
@@ -195,6 +254,7 @@ class RunSummary:
     sun_up: int = 0
     renders: int = 0
     tiles: int = 0
+    passes: object = None  # uhi_sim.passes.PassCounts of the run
     phases: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     wall_s: float = 0.0
@@ -234,16 +294,40 @@ def _attrs(scene: Scene, conf: Configuration) -> dict:
         "sun_positions": len(scene.sun),
         "sun_positions_up": int(scene.sun.up.sum()),
         "sampling": "each interval [t, t+step) is represented by the sun at t + step/2 (pvlib apparent "
-                    "elevation > 0 = sun up); DNI from pvlib Ineichen clear sky",
+                    "elevation > 0 = sun up); " + _irradiance_note(cfg),
         "input_hash": scene.hashes[conf.name],
         "software": f"uhi-sim {__version__}",
     }
+    fx = resolve_effects(cfg)
+    a["effects"] = ", ".join(fx.ordered)
+    if conf.cdsm is not None:
+        a["canopy_raster"] = str(conf.cdsm.path)
+        a["canopy_trunk_fraction"] = conf.cdsm.trunk_fraction
+    if "transmission" in fx:
+        from uhi_sim.effects.transmission import settings_for
+
+        t = settings_for(cfg, conf)
+        a.update(transmissivity_leaf_on=t.leaf_on, transmissivity_leaf_off=t.leaf_off,
+                 leaf_on_days=f"after day {t.first_leaf_day}, before day {t.last_leaf_day}"
+                 + (" (evergreen: always)" if t.evergreen else ""),
+                 trunk_materials=", ".join(t.trunk_materials))
+    if "sky" in fx:
+        a.update(sky_directions=cfg.sky.directions, sky_model="isotropic (SVF x DHI), no ground reflection")
     if cfg.period is not None:
         a.update(period_start=cfg.period.start.isoformat(), period_end=cfg.period.end.isoformat(),
                  period_step=str(cfg.period.step), time_reference="UTC")
     else:
         a.update(period="design-sun positions (config key 'sun.positions')")
     return a
+
+
+def _irradiance_note(cfg: RunConfig) -> str:
+    if cfg.period is None:
+        return "DNI and DHI as given per design-sun position"
+    if cfg.irradiance.model == "weather":
+        return (f"DNI and DHI from the weather file {cfg.irradiance.file} (EPW, hour-ending records in local "
+                "standard time, time-weighted onto each step; the file's year ignored)")
+    return "DNI and DHI from pvlib Ineichen clear sky"
 
 
 def existing_hash(path: Path) -> str | None:
@@ -258,41 +342,39 @@ def existing_hash(path: Path) -> str | None:
 
 
 def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None):
-    """Render every sun position with the configuration currently in ``store``.
+    """Effect ``direct`` only (trees opaque) for the configuration currently in ``store``.
 
     Returns
     -------
     FaceAccumulator
         Per-face sums over all faces (DSM faces first, then this configuration's trees).
     """
-    normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
-    n = len(normals)
-    acc = FaceAccumulator.zeros(n)
-    lit = np.empty(n)
-    cos = np.empty(n)
-    sun = scene.sun
-    dirs = sun.directions(scene.site.grid_north_offset)
-    for i in np.flatnonzero(sun.up):
-        counts = renderer.render(store, dirs[i])
-        t0 = time.perf_counter()
-        np.matmul(normals, dirs[i], out=cos)
-        lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], cos, out=lit)
-        acc.add(lit, cos, float(sun.dni[i]), float(sun.hours[i]))
-        renderer.times.accumulate += time.perf_counter() - t0
-        if progress is not None:
-            progress.update(1)
-    return acc
+    from uhi_sim.effects.direct import BEAM, beam_steps
+    from uhi_sim.passes import run_geometry
+    from uhi_sim.plan import Geometry, make_plan
+
+    plan = make_plan(scene, [])
+    plan.steps = beam_steps(scene.sun, scene.config)
+    g = Geometry("current", "current", trees, sun=True, beam_weights={BEAM: np.ones(len(scene.sun))})
+    plan.bounds = store.bounds
+    res = run_geometry(renderer, store, scene, plan, g, progress)
+    return FaceAccumulator(res.beam.sun_hours, res.beam.direct[BEAM])
 
 
-def result_dataset(scene: Scene, conf: Configuration, acc: FaceAccumulator, trees: TriangleMesh) -> xr.Dataset:
+def result_dataset(scene: Scene, conf: Configuration, faces, trees: TriangleMesh) -> xr.Dataset:
+    """The NetCDF dataset of one configuration.
+
+    ``faces``: dict of variable name -> (n_faces,) float64 per-face values (or a FaceAccumulator: sun
+    hours and direct irradiation).
+    """
+    if isinstance(faces, FaceAccumulator):
+        faces = {"sun_hours": faces.sun_hours, "direct_irradiation": faces.direct}
     shape = scene.dsm.shape
-    cells = {"sun_hours": cell_values(scene.terrain, acc.sun_hours, shape),
-             "direct_irradiation": cell_values(scene.terrain, acc.direct, shape)}
+    cells = {k: cell_values(scene.terrain, v, shape) for k, v in faces.items()}
     ds = grid_dataset(scene.dsm, cells, _attrs(scene, conf))
     if scene.config.output.faces:
         allm = TriangleMesh.concatenate([scene.terrain, trees]) if trees.n_faces else scene.terrain
-        ds = add_faces(ds, {"face_sun_hours": acc.sun_hours, "face_direct_irradiation": acc.direct},
-                       allm.centroids, allm.kind, KIND_NAMES)
+        ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
     return ds
 
 
@@ -311,6 +393,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     from tqdm import tqdm
 
     from uhi_sim.maps import plot_run
+    from uhi_sim.passes import execute
+    from uhi_sim.plan import make_plan
     from uhi_sim.ranking import format_table, rank_folder
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import describe, gl_context
@@ -337,9 +421,15 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         if resume and summary.resumed:
             echo(f"resuming: keeping {len(summary.resumed)} finished configuration(s) "
                  f"({', '.join(summary.resumed)}), computing {len(todo)}")
-        unique_keys = {scene.geometry_keys[c.name] for c in todo}
-        n_renders = len(unique_keys) * summary.sun_up
-        done: dict[str, FaceAccumulator] = {}
+        plan = make_plan(scene, todo)
+        summary.computed += [r.name for r in plan.recipes.values() if r.new]
+        summary.reused += [r.name for r in plan.recipes.values() if not r.new]
+        confs = {c.name: c for c in todo}
+
+        def write(name: str, faces: dict) -> None:
+            ds = result_dataset(scene, confs[name], faces, scene.trees[name])
+            write_atomic(ds, out_dir / f"{name}.nc")
+
         if todo:
             with gl_context() as ctx:
                 summary.renderer = describe(ctx)
@@ -347,25 +437,10 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 t0 = time.perf_counter()
                 store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
                 renderer.times.upload += time.perf_counter() - t0
-                bar = tqdm(total=n_renders, unit="render", disable=not progress, dynamic_ncols=True,
+                bar = tqdm(total=plan.n_renders, unit="render", disable=not progress, dynamic_ncols=True,
                            desc="uhi-sim")
                 try:
-                    for c in todo:  # Algorithm 2: configuration-major
-                        key = scene.geometry_keys[c.name]
-                        trees = scene.trees[c.name]
-                        if key in done:
-                            summary.reused.append(c.name)
-                            acc = done[key]
-                        else:
-                            bar.set_description(f"{c.name}")
-                            t0 = time.perf_counter()
-                            store.load_configuration(trees)
-                            renderer.times.upload += time.perf_counter() - t0
-                            acc = compute_configuration(renderer, store, scene, trees, bar)
-                            done[key] = acc
-                            summary.computed.append(c.name)
-                        ds = result_dataset(scene, c, acc, trees)
-                        write_atomic(ds, out_dir / f"{c.name}.nc")
+                    summary.passes = execute(plan, renderer, store, scene, write, bar)
                 finally:
                     bar.close()
                     store.release()
@@ -376,11 +451,11 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 summary.phases = {"upload": t.upload, "setup": t.setup, "render": t.render,
                                   "readback": t.readback, "accumulate": t.accumulate}
                 if t.tiles > t.frames:
-                    summary.warnings.append(f"{t.tiles - t.frames} sun views were split into tiles "
+                    summary.warnings.append(f"{t.tiles - t.frames} views were split into tiles "
                                             f"(render.max_tile = {config.render.max_tile} px)")
         table = rank_folder_for(out_dir, config)
         write_text_atomic(table.to_csv(index=False, float_format="%.6g"), out_dir / "ranking.csv")
-        if config.output.maps:
+        if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(resolve_effects(config).variables):
             plot_run(out_dir, names=[c.name for c in config.configurations])
     summary.wall_s = time.perf_counter() - t_start
     echo(format_table(table))

@@ -30,12 +30,15 @@ def metrics(path: Path) -> dict:
     try:
         with xr.open_dataset(path) as ds:
             name = ds.attrs.get("configuration", path.stem)
-            sh = ds["sun_hours"].values.astype(np.float64)
-            di = ds["direct_irradiation"].values.astype(np.float64)
+            if "configuration" not in ds.attrs and "sun_hours" not in ds:
+                raise KeyError("sun_hours")
+            means = {}
+            for var, col in (("sun_hours", "mean_sun_hours_h"), ("direct_irradiation", "mean_direct_irradiation_Wh_m2")):
+                # a run without effect 'direct' has no beam variables: NaN, ranked last
+                means[col] = float(np.nanmean(ds[var].values.astype(np.float64))) if var in ds else float("nan")
     except (OSError, KeyError, ValueError) as exc:
         raise InputFileError(f"{path}: not a uhi-sim result ({exc})") from None
-    return {"name": str(name), "mean_sun_hours_h": float(np.nanmean(sh)),
-            "mean_direct_irradiation_Wh_m2": float(np.nanmean(di))}
+    return {"name": str(name), **means}
 
 
 def rank_table(rows: list[dict]) -> pd.DataFrame:

@@ -8,6 +8,7 @@ grid convergence at the site.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -161,9 +162,22 @@ def design_path(sun: DesignSun) -> SunPath:
                    np.array([s.hours for s in p], dtype=np.float64), el > 0)
 
 
-def sun_path(config: RunConfig, site: SiteInfo) -> SunPath:
-    """The sun path a configuration asks for."""
+def sun_path(config: RunConfig, site: SiteInfo, weather=None) -> SunPath:
+    """The sun path a configuration asks for.
+
+    With ``irradiance.model: weather`` DNI and DHI come from the weather file (``weather``: an already
+    read :class:`uhi_sim.weather.WeatherFile`, else the file is read here): DNI only while the sun is
+    up at the step's midpoint, DHI at every step.
+    """
     if config.period is not None:
-        return solar_path(config.period, site)
+        path = solar_path(config.period, site)
+        if config.irradiance.model == "weather":
+            from uhi_sim.weather import read_weather, step_means
+
+            weather = weather or read_weather(config.irradiance.file)
+            assert path.times is not None
+            dni, dhi = step_means(weather, path.times - config.period.step / 2, config.period.step)
+            path = dataclasses.replace(path, dni=np.where(path.up, dni, 0.0), dhi=dhi)
+        return path
     assert config.sun is not None
     return design_path(config.sun)

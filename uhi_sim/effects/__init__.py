@@ -1,0 +1,97 @@
+"""Physical effects, one module each, chosen by name; a run computes only the effects it asks for.
+
+========================  ==============================================================  =========
+effect                    what it adds                                                    module
+========================  ==============================================================  =========
+``direct``                sun hours and direct (beam) irradiation, trees opaque           direct
+``transmission``          the share of the beam (and of the sky) that passes canopy       transmission
+``sky``                   sky view factor and isotropic diffuse irradiation (SVF x DHI)   sky
+``global``                global irradiation = direct + diffuse                            global_irradiation
+========================  ==============================================================  =========
+
+Effects are turned on by the config key ``effects`` (default ``[direct]``) and by the variables asked
+for in ``output.variables``; :func:`resolve` closes the set over what each effect needs.
+:mod:`uhi_sim.plan` then decides the renders.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from uhi_sim.config import RunConfig
+
+#: every effect, in the order a plan lists them
+EFFECTS: tuple[str, ...] = ("direct", "transmission", "sky", "global")
+
+#: effect -> the per-cell variables it writes (units and CF names in :data:`uhi_sim.output.VARIABLES`)
+EFFECT_VARIABLES: dict[str, tuple[str, ...]] = {
+    "direct": ("sun_hours", "direct_irradiation"),
+    "transmission": ("transmitted_irradiation",),
+    "sky": ("sky_view_factor", "diffuse_irradiation"),
+    "global": ("global_irradiation",),
+}
+
+#: variable -> effects it needs (the transmitted beam needs the beam)
+VARIABLE_NEEDS: dict[str, tuple[str, ...]] = {
+    **{v: (e,) for e, vs in EFFECT_VARIABLES.items() for v in vs},
+    "transmitted_irradiation": ("transmission", "direct"),
+}
+
+#: effect -> effects it needs
+REQUIRES: dict[str, tuple[str, ...]] = {"direct": (), "transmission": (), "sky": (), "global": ("direct", "sky")}
+
+
+@dataclass(frozen=True)
+class EffectSet:
+    """The effects a run computes and the variables it writes.
+
+    Attributes
+    ----------
+    effects : frozenset of str
+        Names from :data:`EFFECTS`, closed over :data:`REQUIRES`.
+    variables : tuple of str
+        Per-cell variables written, in a fixed order.
+    asked : tuple of str
+        What the config asked for (``effects`` plus what ``output.variables`` implies).
+    """
+
+    effects: frozenset[str]
+    variables: tuple[str, ...]
+    asked: tuple[str, ...]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.effects
+
+    @property
+    def ordered(self) -> tuple[str, ...]:
+        return tuple(e for e in EFFECTS if e in self.effects)
+
+
+def resolve(config: RunConfig) -> EffectSet:
+    """The effects and variables of a run configuration.
+
+    ``transmission`` changes the beam and the sky; asked for alone it implies ``direct``.
+    With ``output.variables`` only those variables are written; otherwise every variable of every
+    effect computed.
+    """
+    asked = list(dict.fromkeys(config.effects))
+    wanted = config.output.variables
+    for v in wanted or ():
+        for e in VARIABLE_NEEDS[v]:
+            if e not in asked:
+                asked.append(e)
+    todo = set(asked)
+    if "transmission" in todo and not todo & {"direct", "sky", "global"}:
+        todo.add("direct")
+    changed = True
+    while changed:
+        changed = False
+        for e in list(todo):
+            for r in REQUIRES[e]:
+                if r not in todo:
+                    todo.add(r)
+                    changed = True
+    effects = frozenset(todo)
+    computed = [v for e in EFFECTS for v in EFFECT_VARIABLES[e] if set(VARIABLE_NEEDS[v]) <= effects]
+    variables = tuple(v for v in computed if not wanted or v in wanted)
+    return EffectSet(effects, variables, tuple(e for e in EFFECTS if e in asked))

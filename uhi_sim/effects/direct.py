@@ -1,0 +1,94 @@
+"""Effect ``direct``: sun hours and direct (beam) irradiation per face, every tree part opaque.
+
+Per face and rendered sun step ``t`` (lit fraction ``f``, incidence cosine ``n.s``):
+
+* ``sun_hours += f * sunshine_hours[t]`` [h], where ``sunshine_hours`` is the step's duration, except
+  with a weather file, where only steps with DNI >= ``irradiance.sunshine_threshold`` (WMO: 120
+  W m-2) count as sunshine;
+* ``direct_irradiation += f * max(0, n.s) * DNI[t] * hours[t]`` [Wh m-2] per m2 of the face.
+
+A step is rendered when the sun is up and, with a weather file, when it has any beam (DNI > 0):
+night steps and overcast steps cost nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from uhi_sim.config import RunConfig
+from uhi_sim.sun import SunPath
+
+NAME = "direct"
+#: key of the plain (unweighted) beam sum in :class:`BeamSums`
+BEAM = "beam"
+
+
+@dataclass(frozen=True)
+class BeamSteps:
+    """What each sun step contributes to the beam sums.
+
+    Attributes
+    ----------
+    render : (n,) bool
+        Steps that need a sun-view render.
+    sunshine_hours : (n,) float64
+        [h] added to ``sun_hours`` per unit lit fraction.
+    beam_wh : (n,) float64
+        [Wh m-2] DNI x duration: added to the direct sums per unit lit fraction and unit ``n.s``.
+    """
+
+    render: np.ndarray
+    sunshine_hours: np.ndarray
+    beam_wh: np.ndarray
+
+    @property
+    def indices(self) -> np.ndarray:
+        """(k,) int64: the steps to render, in time order."""
+        return np.flatnonzero(self.render)
+
+
+def beam_steps(sun: SunPath, config: RunConfig) -> BeamSteps:
+    """The rendered steps and their weights for a run's sun path."""
+    weather = config.irradiance.model == "weather"
+    render = sun.up & (sun.dni > 0) if weather else sun.up.copy()
+    sunshine = sun.hours * ((sun.dni >= config.irradiance.sunshine_threshold) if weather else 1.0)
+    return BeamSteps(render, np.where(render, sunshine, 0.0), np.where(render, sun.dni * sun.hours, 0.0))
+
+
+@dataclass
+class BeamSums:
+    """Per-face beam sums of one geometry over the rendered steps.
+
+    Attributes
+    ----------
+    sun_hours : (n,) float64
+        [h]
+    direct : dict of str -> (n,) float64
+        [Wh m-2] ``sum_t f * max(0, n.s) * beam_wh[t] * w[t]`` for each named step weighting ``w``
+        (:data:`BEAM`: ``w = 1``; transmission adds one per transmissivity series).
+    """
+
+    sun_hours: np.ndarray
+    direct: dict[str, np.ndarray]
+
+    @classmethod
+    def zeros(cls, n: int, keys) -> "BeamSums":
+        return cls(np.zeros(n), {k: np.zeros(n) for k in keys})
+
+    def add(self, lit: np.ndarray, cos_incidence: np.ndarray, sunshine_hours: float, beam_wh: float,
+            weights: dict[str, float], scratch: np.ndarray) -> None:
+        """Add one step: ``lit``, ``cos_incidence`` (n,) float64; weights per key of ``direct``."""
+        self.sun_hours += lit * sunshine_hours
+        np.maximum(cos_incidence, 0.0, out=scratch)
+        scratch *= lit
+        for key, arr in self.direct.items():
+            w = beam_wh * weights[key]
+            if w:
+                arr += scratch * w
+
+
+def variables(full: BeamSums) -> dict[str, np.ndarray]:
+    """Per-face ``sun_hours`` [h] and ``direct_irradiation`` [Wh m-2] (trees opaque)."""
+    return {"sun_hours": full.sun_hours, "direct_irradiation": full.direct[BEAM]}
