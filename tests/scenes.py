@@ -15,6 +15,7 @@ def write_raster(path: Path, data: np.ndarray, dtype: str = "float32", nodata: f
                  x0: float = X0, y0: float = Y0, cell: float = 1.0) -> Path:
     """A single-band GeoTIFF (row 0 north) at (x0, y0), no CRS."""
     data = np.asarray(data)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     with rasterio.open(path, "w", driver="GTiff", width=data.shape[1], height=data.shape[0], count=1,
                        dtype=dtype, transform=Affine(cell, 0.0, x0, 0.0, -cell, y0), nodata=nodata) as ds:
         ds.write(data.astype(dtype), 1)

@@ -267,7 +267,8 @@ class RunConfig(_Model):
                 raise ValueError(f"configurations[{i}].name: duplicate configuration name {c.name!r}")
             seen.add(c.name)
         if self.irradiance.model == "weather" and self.period is None:
-            raise ValueError("irradiance.model: 'weather' needs a 'period' (design-sun positions carry their own dni/dhi)")
+            raise ValueError("irradiance.model: 'weather' needs a 'period' "
+                             "(design-sun positions carry their own dni/dhi)")
         return self
 
     @property

@@ -217,7 +217,8 @@ def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, T
     w, h = image_size(lo, hi, worst, config.render.pixel_size)
     if w * h > config.render.max_pixels:
         raise ConfigError(
-            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px view at the lowest sun or sky direction "
+            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px view at the lowest sun or sky "
+            "direction "
             f"({np.degrees(np.arcsin(worst[2])):.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
             "use a larger pixel_size")
 

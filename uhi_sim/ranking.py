@@ -33,7 +33,8 @@ def metrics(path: Path) -> dict:
             if "configuration" not in ds.attrs and "sun_hours" not in ds:
                 raise KeyError("sun_hours")
             means = {}
-            for var, col in (("sun_hours", "mean_sun_hours_h"), ("direct_irradiation", "mean_direct_irradiation_Wh_m2")):
+            for var, col in (("sun_hours", "mean_sun_hours_h"),
+                             ("direct_irradiation", "mean_direct_irradiation_Wh_m2")):
                 # a run without effect 'direct' has no beam variables: NaN, ranked last
                 means[col] = float(np.nanmean(ds[var].values.astype(np.float64))) if var in ds else float("nan")
     except (OSError, KeyError, ValueError) as exc:

@@ -88,7 +88,7 @@ def read_weather(path: str | Path) -> WeatherFile:
     pos = (_MONTH_START[month - 1] + day - 1) * 24 + (hour - 1)
     out = {}
     for key in ("dni", "dhi"):
-        v = pd.to_numeric(data[key], errors="coerce").to_numpy(np.float64)
+        v = pd.to_numeric(data[key], errors="coerce").to_numpy(np.float64, copy=True)
         v[(v >= 9999) | (v < 0)] = np.nan
         arr = np.full(HOURS_PER_YEAR, np.nan)
         arr[pos[keep][::-1]] = v[keep][::-1]  # the first record wins for repeated hours

@@ -64,8 +64,9 @@ def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key:
         raise InputFileError(f"{path}: the canopy raster is {shape[0]} x {shape[1]} cells, the DSM "
                              f"{dsm.shape[0]} x {dsm.shape[1]}; it must be on the DSM's grid (key '{key}')")
     tol = 1e-6 * dsm.cell_size
+    shift = 1e-3 * dsm.cell_size
     same = (abs(t.a - dsm.cell_size) < tol and abs(t.e + dsm.cell_size) < tol and abs(t.b) < tol
-            and abs(t.d) < tol and abs(t.c - dsm.x0) < 1e-3 * dsm.cell_size and abs(t.f - dsm.y0) < 1e-3 * dsm.cell_size)
+            and abs(t.d) < tol and abs(t.c - dsm.x0) < shift and abs(t.f - dsm.y0) < shift)
     if not same:
         raise InputFileError(f"{path}: the canopy raster's grid (origin {t.c}, {t.f}, cell {t.a} x {-t.e}) is not "
                              f"the DSM's (origin {dsm.x0}, {dsm.y0}, cell {dsm.cell_size}); resample it onto the "
