@@ -61,27 +61,9 @@ def config(tmp: Path, dsm: Path, configurations: list[dict], **extra) -> dict:
     return data
 
 
-EPW_HEADER = [
-    "LOCATION,Test,-,-,uhi-sim test,000000,{lat},{lon},{tz},0.0",
-    "DESIGN CONDITIONS,0",
-    "TYPICAL/EXTREME PERIODS,0",
-    "GROUND TEMPERATURES,0",
-    "HOLIDAYS/DAYLIGHT SAVINGS,No,0,0,0",
-    "COMMENTS 1,written by the uhi-sim tests",
-    "COMMENTS 2,",
-    "DATA PERIODS,1,1,Data,Sunday, 1/ 1,12/31",
-]
-
-
 def write_epw(path: Path, records: list[tuple[int, int, int, int, float, float]], lat: float = 0.0,
               lon: float = 0.0, tz: float = 0.0) -> Path:
-    """An EPW file of (year, month, day, hour 1..24, dni, dhi) records; other fields are plausible constants."""
-    lines = [h.format(lat=lat, lon=lon, tz=tz) for h in EPW_HEADER]
-    for y, m, d, h, dni, dhi in records:
-        ghi = dhi + dni * 0.5
-        fields = [y, m, d, h, 60, "?9?9?9?9E0?9?9?9?9?9?9?9?9?9?9?9?9?9?9?9*9*9?9?9?9",
-                  20.0, 10.0, 50, 101325, 0, 0, 350, ghi, dni, dhi, 0, 0, 0, 0, 180, 2.0, 5, 5, 20.0, 77777,
-                  9, 999999999, 10, 0.1, 0, 88, 0.2, 0, 0]
-        lines.append(",".join(str(f) for f in fields))
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
+    """An EPW file of (year, month, day, hour 1..24, dni, dhi) records."""
+    from uhi_sim.weather import write_epw as write
+
+    return write(path, records, lat, lon, tz)

@@ -13,6 +13,7 @@ from uhi_sim.config import parse_config
 from uhi_sim.effects.sky import SkySums, band_counts, hemisphere_directions
 from uhi_sim.pipeline import run
 from uhi_sim.scene.mesh import TREE
+from uhi_sim.validation.sky_closed_forms import canyon_floor, canyon_floor_mean, pit_floor
 
 
 def _run(tmp_path, heights, directions=400, **extra):
@@ -89,31 +90,21 @@ def test_street_canyon_floor(tmp_path):
     with ds:
         svf = ds["sky_view_factor"].values.astype(float)
     floor = svf[40:60, 15:15 + W].mean(axis=0)  # the middle of the 100 m canyon
-    x = np.arange(W) + 0.5
-    profile = (x / np.hypot(x, H) + (W - x) / np.hypot(W - x, H)) / 2
-    assert floor.mean() == pytest.approx(math.sqrt(1 + (H / W) ** 2) - H / W, abs=0.005)
-    np.testing.assert_allclose(floor, profile, atol=0.008)
+    assert floor.mean() == pytest.approx(canyon_floor_mean(H, W), abs=0.005)
+    np.testing.assert_allclose(floor, canyon_floor(np.arange(W) + 0.5, H, W), atol=0.008)
     assert floor[4:6].mean() == pytest.approx(1 / math.sqrt(1 + (2 * H / W) ** 2), abs=0.006)
     np.testing.assert_allclose(svf[40:60, 2:12], 1.0, atol=1e-6)
 
 
-def _square_view_factor(a: float, b: float, c: float) -> float:
-    """Point under a corner of a parallel a x b rectangle at distance c (Howell's catalogue, C-11)."""
-    A, B = a / c, b / c
-    return (A / math.sqrt(1 + A * A) * math.atan(B / math.sqrt(1 + A * A))
-            + B / math.sqrt(1 + B * B) * math.atan(A / math.sqrt(1 + B * B))) / (2 * math.pi)
-
-
 def test_square_pit(tmp_path):
-    """The floor of a 20 x 20 m pit 10 m deep sees the sky through its square mouth (closed form)."""
+    """The floor of a 20 x 20 m pit 10 m deep sees the sky through its square mouth (Howell C-11)."""
     a, D = 10.0, 10.0
     h = np.full((40, 40), D)
     h[10:30, 10:30] = 0.0
     _, ds = _run(tmp_path, h, directions=400)
     with ds:
         svf = ds["sky_view_factor"].values.astype(float)
-    expected = np.mean([sum(_square_view_factor(a + sx * x, a + sy * y, D) for sx in (-1, 1) for sy in (-1, 1))
-                        for x in (-0.5, 0.5) for y in (-0.5, 0.5)])  # the four centre cells
+    expected = np.mean([pit_floor(x, y, a, D) for x in (-0.5, 0.5) for y in (-0.5, 0.5)])  # the 4 centre cells
     assert svf[19:21, 19:21].mean() == pytest.approx(expected, abs=0.006)
 
 

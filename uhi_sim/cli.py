@@ -132,6 +132,16 @@ def bench() -> None:
     """Benchmarks (print a table, write CSV/JSON/PNG under outputs/bench/)."""
 
 
+def _register_benchmarks() -> None:
+    from uhi_sim.bench import canopy_gothenburg, sky_directions
+
+    bench.add_command(canopy_gothenburg.command)
+    bench.add_command(sky_directions.command)
+
+
+_register_benchmarks()
+
+
 def main() -> None:
     cli(prog_name="uhi-sim")
 

@@ -148,3 +148,40 @@ def distance_km(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
     dl = math.radians(lon2 - lon1)
     h = math.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
     return 2 * 6371.0 * math.asin(min(1.0, math.sqrt(h)))
+
+
+_EPW_HEADER = (
+    "LOCATION,{name},-,-,uhi-sim,000000,{lat:.4f},{lon:.4f},{tz:g},{alt:.1f}",
+    "DESIGN CONDITIONS,0",
+    "TYPICAL/EXTREME PERIODS,0",
+    "GROUND TEMPERATURES,0",
+    "HOLIDAYS/DAYLIGHT SAVINGS,No,0,0,0",
+    "COMMENTS 1,written by uhi-sim: only DNI, DHI and GHI are meaningful",
+    "COMMENTS 2,",
+    "DATA PERIODS,1,1,Data,Sunday, 1/ 1,12/31",
+)
+
+
+def write_epw(path: str | Path, records, latitude: float, longitude: float, tz_hours: float,
+              altitude: float = 0.0, name: str = "uhi-sim") -> Path:
+    """Write a (partial) EPW file that :func:`read_weather` and pvlib read.
+
+    Parameters
+    ----------
+    records : iterable of (year, month, day, hour, dni, dhi)
+        ``hour`` 1..24 ends the record's hour, local standard time; dni, dhi [W m-2] hourly means.
+    latitude, longitude : float
+        [deg] of the station.
+    tz_hours : float
+        [h] local standard time minus UTC.
+    """
+    lines = [h.format(name=name, lat=latitude, lon=longitude, tz=tz_hours, alt=altitude) for h in _EPW_HEADER]
+    for y, m, d, h, dni, dhi in records:
+        ghi = dhi  # not used by uhi-sim; a plausible value for other readers
+        fields = [y, m, d, h, 60, "?9?9?9?9E0?9?9?9?9?9?9?9?9?9?9?9?9?9?9?9*9*9?9?9?9", 20.0, 10.0, 50, 101325,
+                  0, 0, 350, f"{ghi:.1f}", f"{dni:.1f}", f"{dhi:.1f}", 0, 0, 0, 0, 180, 2.0, 5, 5, 20.0, 77777,
+                  9, 999999999, 10, 0.1, 0, 88, 0.2, 0, 0]
+        lines.append(",".join(str(f) for f in fields))
+    path = Path(path)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
