@@ -29,3 +29,17 @@ render:
 # Where the results (NetCDF per configuration, ranking) are written.
 output:
   dir: ../outputs/demo
+
+# Physical effects (default: [direct]). Each extra effect costs renders only when the scene needs it;
+# `uhi-sim plan configs/demo.yaml` prints the passes and an estimated time without running them.
+# effects: [direct, transmission, sky, global]
+# transmissivity:             # effect 'transmission' (SOLWEIG defaults)
+#   leaf_on: 0.03             # [1] canopy transmissivity in leaf
+#   leaf_off: 0.5             # [1] out of leaf
+#   first_leaf_day: 100       # [day of year] leaves on after this day ...
+#   last_leaf_day: 300        # ... and before this one
+#   trunk_materials: [dirt, tree, trunk, bark, wood]   # opaque OBJ materials (Kenney tree: 'dirt')
+# sky:
+#   directions: 145           # hemisphere directions for the sky view factor (accuracy knob)
+# irradiance:                 # where DNI and DHI come from
+#   model: clearsky           # 'clearsky' (pvlib Ineichen) or 'weather' with file: <station>.epw

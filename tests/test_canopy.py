@@ -123,3 +123,18 @@ def test_cdsm_opaque_part_is_the_shared_terrain(tmp_path):
     plan = make_plan(prepare(parse_config(data)))
     assert list(plan.geometries) == [TERRAIN, plan.recipes["trees"].whole]
     assert plan.recipes["trees"].opaque == TERRAIN and plan.n_renders == 2
+
+
+def test_cdsm_config_keys(tmp_path):
+    from uhi_sim.errors import ConfigError
+
+    dsm = write_raster(tmp_path / "dsm.tif", np.zeros((4, 4)))
+    cfg = parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": "c.tif"}]), base_dir=tmp_path)
+    assert cfg.configurations[0].cdsm.path == tmp_path / "c.tif"  # relative to the config's folder
+    assert cfg.configurations[0].cdsm.trunk_fraction == 0.25
+    with pytest.raises(ConfigError, match=r"configurations\[0\].cdsm.trunk_fraction: Input should be less than 1"):
+        parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": {"path": "c.tif", "trunk_fraction": 1.0}}]))
+    with pytest.raises(ConfigError, match=r"unknown key 'configurations\[0\].cdsm.trunk'.*trunk_fraction"):
+        parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": {"path": "c.tif", "trunk": 0.3}}]))
+    with pytest.raises(InputFileError, match=r"c.tif: canopy raster not found \(key 'configurations\[0\].cdsm'\)"):
+        prepare(parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": "c.tif"}]), base_dir=tmp_path))

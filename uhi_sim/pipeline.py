@@ -267,6 +267,9 @@ class RunSummary:
                f"identical geometry reused {len(self.reused)}, kept from an earlier run {len(self.resumed)})",
                f"sun positions: {self.sun_positions} ({self.sun_up} with the sun up), renders: {self.renders} "
                f"({self.tiles} tiles)"]
+        if self.passes is not None:
+            p = self.passes
+            out.append(f"passes: {p.sun_renders} sun + {p.sky_renders} sky renders, {p.uploads} tree uploads")
         if self.phases:
             out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
                        + f"; wall {self.wall_s:.1f}")
