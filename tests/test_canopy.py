@@ -136,5 +136,5 @@ def test_cdsm_config_keys(tmp_path):
         parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": {"path": "c.tif", "trunk_fraction": 1.0}}]))
     with pytest.raises(ConfigError, match=r"unknown key 'configurations\[0\].cdsm.trunk'.*trunk_fraction"):
         parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": {"path": "c.tif", "trunk": 0.3}}]))
-    with pytest.raises(InputFileError, match=r"c.tif: canopy raster not found \(key 'configurations\[0\].cdsm'\)"):
+    with pytest.raises(InputFileError, match=r"configurations\[0\].cdsm: file not found: .*c.tif"):
         prepare(parse_config(config(tmp_path, dsm, [{"name": "a", "cdsm": "c.tif"}]), base_dir=tmp_path))

@@ -322,12 +322,21 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
         recipes[c.name] = r
     if TERRAIN in geometries:  # the shared DSM-only geometry goes first
         geometries = {TERRAIN: geometries[TERRAIN], **{k: g for k, g in geometries.items() if k != TERRAIN}}
-    verts = [scene.terrain.vertices] + [m.vertices for m in scene.trees.values() if m.n_faces]
-    lo = np.min([v.min(axis=0) for v in verts], axis=0) - scene.origin
-    hi = np.max([v.max(axis=0) for v in verts], axis=0) - scene.origin
-    return Plan(fx, steps, sky_dirs, sky_moments, geometries, recipes, (lo, hi), n_static,
+    from uhi_sim.pipeline import scene_box
+
+    bounds = scene_box(scene.terrain, scene.trees, scene.origin)
+    return Plan(fx, steps, sky_dirs, sky_moments, geometries, recipes, bounds, n_static,
                 float(dhi_wh.sum()) if "sky" in fx else 0.0, sun.directions(scene.site.grid_north_offset),
                 int((~sun.up).sum()))
+
+
+def direct_plan(sun, grid_north_offset: float, bounds, n_static: int) -> Plan:
+    """A plan of effect ``direct`` alone over every step with the sun up (no configuration needed)."""
+    n = len(sun)
+    steps = BeamSteps(sun.up.copy(), np.where(sun.up, sun.hours, 0.0), np.where(sun.up, sun.dni * sun.hours, 0.0))
+    fx = EffectSet(frozenset({"direct"}), direct_effect.VARIABLES, ("direct",))
+    return Plan(fx, steps, np.zeros((0, 3)), np.zeros((0, 3)), {}, {}, bounds, n_static, 0.0,
+                sun.directions(grid_north_offset), int(n - sun.up.sum()))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -21,6 +21,8 @@ from uhi_sim.config import RunConfig
 from uhi_sim.sun import SunPath
 
 NAME = "direct"
+#: the per-cell variables of this effect
+VARIABLES = ("sun_hours", "direct_irradiation")
 #: key of the plain (unweighted) beam sum in :class:`BeamSums`
 BEAM = "beam"
 
