@@ -157,3 +157,21 @@ def test_leaf_season_defaults_and_overrides(tmp_path):
                               transmissivity={"leaf_off": 0.4}))
     a, b = (settings_for(cfg, c) for c in cfg.configurations)
     assert (a.leaf_on, a.leaf_off) == (0.03, 0.4) and (b.leaf_on, b.leaf_off) == (0.1, 0.4)
+
+
+def test_real_tree_models_split_into_canopy_and_trunk():
+    """The demo's Kenney tree ('grass' crown, 'dirt' trunk) and, when ../shared has it, the Quaternius
+    tree ('Leaves' crown, 'Tree' trunk and branches)."""
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    kenney = read_obj(repo / "data" / "trees" / "kenney" / "tree.obj")
+    canopy = canopy_faces(kenney, Transmissivity())
+    names = np.array(kenney.material_names)[kenney.material]
+    assert set(names[canopy]) == {"grass"} and set(names[~canopy]) == {"dirt"} and canopy.sum() > (~canopy).sum()
+    quaternius = repo.parent / "shared" / "real-data" / "trees" / "quaternius-nature-essentials-vol3" / "Tree1_conv.obj"
+    if quaternius.is_file():
+        q = read_obj(quaternius)
+        names = np.array(q.material_names)[q.material]
+        canopy = canopy_faces(q, Transmissivity())
+        assert set(names[canopy]) == {"Leaves"} and set(names[~canopy]) == {"Tree"}
