@@ -26,10 +26,14 @@ TILE_SAMPLES = 2000
 
 
 def input_files(config: RunConfig) -> list[tuple[str, Path]]:
-    """(config key, path) of every input file the run reads (DSM, OBJ files)."""
+    """(config key, path) of every input file the run reads (DSM, OBJ files, canopy rasters, weather)."""
     items = [("dsm", config.dsm.path)]
+    if config.irradiance.file is not None:
+        items.append(("irradiance.file", config.irradiance.file))
     for i, c in enumerate(config.configurations):
         items += [(f"configurations[{i}].obj[{j}]", Path(p)) for j, p in enumerate(c.obj)]
+        if c.cdsm is not None:
+            items.append((f"configurations[{i}].cdsm", c.cdsm.path))
     return items
 
 
