@@ -26,10 +26,26 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
     "direct_irradiation": (
         "Wh m-2", "direct (beam) irradiation per m2 of the cell's own (inclined) top surface",
         "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air"),
+    "transmitted_irradiation": (
+        "Wh m-2", "part of direct_irradiation that reached the cell's top surface through tree canopy", None),
+    "sky_view_factor": (
+        "1", "sky view factor of the cell's top surface: isotropic diffuse irradiance received relative "
+        "to an unobstructed horizontal surface (canopy opaque)", None),
+    "diffuse_irradiation": (
+        "Wh m-2", "isotropic diffuse irradiation (sky view factor x DHI, light through canopy included) per m2 "
+        "of the cell's own top surface",
+        "integral_wrt_time_of_surface_diffuse_downwelling_shortwave_flux_in_air"),
+    "global_irradiation": (
+        "Wh m-2", "global irradiation (direct + diffuse, no ground reflection) per m2 of the cell's own top surface",
+        "integral_wrt_time_of_surface_downwelling_shortwave_flux_in_air"),
 }
 FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sun_hours": ("h", "hours of direct sun per face"),
     "face_direct_irradiation": ("Wh m-2", "direct irradiation per m2 of the face"),
+    "face_transmitted_irradiation": ("Wh m-2", "direct irradiation through tree canopy per m2 of the face"),
+    "face_sky_view_factor": ("1", "sky view factor of the face (open horizontal surface = 1)"),
+    "face_diffuse_irradiation": ("Wh m-2", "isotropic diffuse irradiation per m2 of the face"),
+    "face_global_irradiation": ("Wh m-2", "global irradiation (direct + diffuse) per m2 of the face"),
 }
 
 
@@ -97,6 +113,13 @@ def _encoding(ds: xr.Dataset) -> dict[str, dict]:
     return enc
 
 
+def _file_mode() -> int:
+    """The mode a plain ``open(path, "w")`` would give a new file (0o666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_atomic(ds: xr.Dataset, path: Path) -> Path:
     """Write ``ds`` as NetCDF4 to ``path`` atomically (temporary file, fsync, rename).
 
@@ -108,6 +131,7 @@ def write_atomic(ds: xr.Dataset, path: Path) -> Path:
     os.close(fd)
     try:
         ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=_encoding(ds))
+        os.chmod(tmp, _file_mode())  # mkstemp's 0600 would hide the results from colleagues
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -133,6 +157,7 @@ def write_text_atomic(text: str, path: Path) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

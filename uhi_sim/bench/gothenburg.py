@@ -12,11 +12,12 @@ Thorsson 2008). Two checks:
   measured Kdown. A measurement hour ``h`` (UTC+1) is the hour ending at ``h``:00, the convention
   SOLWEIG uses for these files.
 * **Shadows against the raster ray march** at three design-sun positions: the share of cells whose
-  GL sunlit fraction is within a quarter of the ray march's (the ray march samples each cell at 2 x 2
-  points of the DSM upsampled twice, so both have a quarter-cell resolution), overall and for the
-  cells beside building walls. With ``mesh.wall_angle`` at 0.01 deg every height step is a wall, the
-  DSM's flat-topped columns that :func:`~uhi_sim.validation.reference.raymarch_lit` models; the
-  default 75 deg (continuous slopes) is reported next to it.
+  GL sunlit fraction is within a quarter of the ray march's (the ray march samples each cell at 4 x 4
+  points of the DSM upsampled four times, nearest neighbour), overall and for the cells beside
+  building walls. With ``mesh.wall_angle`` at 0.01 deg every height step is a wall: the
+  DSM's flat-topped columns, which :func:`~uhi_sim.validation.reference.raymarch_lit` models exactly
+  with ``sample="nearest"``; the default mesh (continuous slopes, walls at steps) is reported next to
+  it against the ray march's ``sample="centre"`` (heights at cell centres).
 
 Writes ``station.csv`` (hourly table), ``station_steps.csv`` (every step), ``raymarch.csv`` and
 ``station.png`` under ``outputs/bench/gothenburg/``.
@@ -151,17 +152,18 @@ def wall_adjacent(heights: np.ndarray, cell_size: float, wall_angle: float = 75.
 
 
 def agreement(gl: np.ndarray, heights: np.ndarray, cell_size: float, azimuth: float, elevation: float,
-              walls: np.ndarray, upsample: int = 2) -> tuple[float, float, float]:
+              walls: np.ndarray, upsample: int = 4, sample: str = "nearest") -> tuple[float, float, float]:
     """(share of cells that agree, share of wall-adjacent cells that agree, MAE) against the ray march.
 
     A cell agrees when its GL sunlit fraction ``gl`` (rows, cols) is within 0.25 of the ray march's
     fraction over ``upsample x upsample`` points of the cell (the DSM repeated ``upsample`` times,
-    nearest neighbour). ``azimuth`` [deg] is in the grid's frame.
+    nearest neighbour). ``azimuth`` [deg] is in the grid's frame. ``sample`` is
+    :func:`raymarch_lit`'s: ``"nearest"`` (flat-topped columns, the default) or ``"centre"``.
     """
     from uhi_sim.validation.reference import raymarch_lit
 
     fine = np.kron(heights, np.ones((upsample, upsample)))
-    ref = raymarch_lit(fine, cell_size / upsample, azimuth, elevation).reshape(
+    ref = raymarch_lit(fine, cell_size / upsample, azimuth, elevation, sample=sample).reshape(
         heights.shape[0], upsample, heights.shape[1], upsample).mean(axis=(1, 3))
     ok = np.isfinite(gl)
     agree = np.abs(gl - ref) <= 0.25 + 1e-9
@@ -185,7 +187,7 @@ def raymarch_agreement(data: Path, wall_angle: float, suns=DESIGN_SUNS, ctx=None
     out = []
     for i, (az, el) in enumerate(suns):
         gl = cell_values(scene.terrain, lit[i], h.shape)
-        a, aw, mae = agreement(gl, h, cs, az + off, el, walls)
+        a, aw, mae = agreement(gl, h, cs, az + off, el, walls, sample="nearest" if wall_angle < 1 else "centre")
         out.append(RaymarchRow("columns" if wall_angle < 1 else f"wall_angle {wall_angle:g}", az, el,
                                int(np.isfinite(gl).sum()), a, int((np.isfinite(gl) & walls).sum()), aw, mae))
     return out

@@ -71,14 +71,16 @@ class SunView:
     ----------
     basis : ViewBasis
     pixel_u, pixel_w : float
-        [m] pixel size along the image axes (``pixel_w = pixel_size * sin(elevation)``).
+        [m] pixel size along the two image axes, in their ground-scaled coordinates.
     width, height : int
         [px] full image size.
     tiles : list of Tile
     u0, w0 : float
-        [m] image-plane coordinates of the lower-left corner of pixel (0, 0).
+        [m] image coordinates (along ``axes``) of the lower-left corner of pixel (0, 0).
     s_near, s_far : float
         [m] depth range along ``s`` (depth 0 at ``s_near``, 1 at ``s_far``).
+    axes : (2, 3) float64
+        The :func:`pixel_axes`: a point's image coordinates are ``axes @ p``.
     """
 
     basis: ViewBasis
@@ -91,10 +93,30 @@ class SunView:
     w0: float = 0.0
     s_near: float = 1.0
     s_far: float = -1.0
+    axes: np.ndarray | None = None
 
     @property
     def pixels(self) -> int:
         return self.width * self.height
+
+    @property
+    def image_axes(self) -> np.ndarray:
+        """(2, 3) float64: ``axes``, or (u, w) for a view built without them."""
+        return self.axes if self.axes is not None else np.stack([self.basis.u, self.basis.w])
+
+    @property
+    def pixel_area(self) -> float:
+        """[m2] area of one pixel in the plane normal to the sun (what a face's ``area * n.s`` covers)."""
+        a = self.image_axes
+        return self.pixel_u * self.pixel_w / math.sqrt(np.linalg.det(a @ a.T))
+
+    def plane_axes(self) -> np.ndarray:
+        """(2, 3) float64: the dual of :attr:`image_axes` in the plane normal to ``s``: the world
+        displacement (perpendicular to the sun) that moves a point by 1 m along one image axis and
+        not at all along the other."""
+        a = self.image_axes
+        gram = a @ a.T
+        return np.linalg.solve(gram, a)
 
     def tile(self, x: int, y: int, width: int, height: int) -> Tile:
         """The sub-rectangle of pixels ``[x, x + width) x [y, y + height)`` as a render :class:`Tile`."""
@@ -109,7 +131,8 @@ class SunView:
             [0, 0, 0, 1],
         ])
         rot = np.eye(4)
-        rot[0, :3], rot[1, :3], rot[2, :3] = self.basis.u, self.basis.w, self.basis.s
+        rot[:2, :3] = self.image_axes
+        rot[2, :3] = self.basis.s
         return Tile(int(width), int(height), ortho @ rot)
 
     @property
@@ -117,27 +140,46 @@ class SunView:
         return len(self.tiles) > 1
 
 
+#: [deg] rotation of the pixel grid against the image's (u, w) axes: atan of the golden ratio's
+#: conjugate, so no family of straight edges in the scene (DSM cell edges, the vertical edges of
+#: walls, which all project onto w) runs along pixel rows or columns and rasterisation errors along
+#: an edge average out instead of adding up (an aligned 1.37 m shadow at 0.5 m pixels is 2 or 3
+#: columns wide: -27% or +10%).
+GRID_ANGLE = math.degrees(math.atan((math.sqrt(5.0) - 1.0) / 2.0))
+
+
+def pixel_axes(basis: ViewBasis, angle: float = GRID_ANGLE) -> np.ndarray:
+    """(2, 3) float64: image axes whose dot product with a point gives its ground-scaled image
+    coordinates [m]: ``(P.u, P.w / sin(el))`` rotated by ``angle`` (a ground step of 1 m is 1 m)."""
+    sin_el = max(float(basis.s[2]), 1e-6)
+    c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    return np.stack([c * basis.u - s * basis.w / sin_el, s * basis.u + c * basis.w / sin_el])
+
+
 def view_extent(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray,
-                pixel_size: float) -> tuple[ViewBasis, float, float, np.ndarray]:
-    """Basis, pixel sizes and the ranges (3, 2) of the scene's box along (u, w, s)."""
+                pixel_size: float, grid_angle: float = GRID_ANGLE) -> tuple[ViewBasis, float, float, np.ndarray]:
+    """Basis, pixel sizes and the ranges (3, 2) of the scene's box along (a, b, s).
+
+    ``a`` and ``b`` are the :func:`pixel_axes` (ground-scaled, rotated by :data:`GRID_ANGLE`), so
+    pixels are ``pixel_size`` along both.
+    """
     basis = ViewBasis.from_sun(sun)
     lo, hi = np.asarray(bounds_min, np.float64), np.asarray(bounds_max, np.float64)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    axes = np.stack([basis.u, basis.w, basis.s])
+    axes = np.concatenate([pixel_axes(basis, grid_angle), basis.s[None, :]])
     proj = corners @ axes.T
     ranges = np.stack([proj.min(axis=0), proj.max(axis=0)], axis=1)
-    sin_el = max(float(basis.s[2]), 1e-6)
-    return basis, pixel_size, pixel_size * sin_el, ranges
+    return basis, pixel_size, pixel_size, ranges
 
 
-def image_size(bounds_min, bounds_max, sun, pixel_size: float) -> tuple[int, int]:
+def image_size(bounds_min, bounds_max, sun, pixel_size: float, grid_angle: float = GRID_ANGLE) -> tuple[int, int]:
     """[px] (width, height) of the whole sun view, before tiling."""
-    _, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size)
+    _, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size, grid_angle)
     return int(math.ceil((r[0, 1] - r[0, 0]) / pu)) + 2, int(math.ceil((r[1, 1] - r[1, 0]) / pw)) + 2
 
 
 def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pixel_size: float,
-             max_tile: int) -> SunView:
+             max_tile: int, grid_angle: float = GRID_ANGLE) -> SunView:
     """Fit an anisotropic orthographic sun view to the box ``[bounds_min, bounds_max]``.
 
     Parameters
@@ -150,28 +192,31 @@ def fit_view(bounds_min: np.ndarray, bounds_max: np.ndarray, sun: np.ndarray, pi
         [m] ground size of a pixel.
     max_tile : int
         [px] largest tile side.
+    grid_angle : float
+        [deg] rotation of the pixel grid (:data:`GRID_ANGLE`; 0 aligns pixel columns with ``w``).
     """
-    basis, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size)
+    basis, pu, pw, r = view_extent(bounds_min, bounds_max, sun, pixel_size, grid_angle)
     width = int(math.ceil((r[0, 1] - r[0, 0]) / pu)) + 2
     height = int(math.ceil((r[1, 1] - r[1, 0]) / pw)) + 2
     u0 = r[0, 0] - pu  # one pixel margin on each side
     w0 = r[1, 0] - pw
     depth_pad = 1e-3 * max(r[2, 1] - r[2, 0], 1.0) + 1.0
     s_near, s_far = r[2, 1] + depth_pad, r[2, 0] - depth_pad
-    view = SunView(basis, pu, pw, width, height, [], u0, w0, s_near, s_far)
+    axes = pixel_axes(basis, grid_angle)
+    view = SunView(basis, pu, pw, width, height, [], u0, w0, s_near, s_far, axes)
     tiles = [view.tile(tx, ty, min(max_tile, width - tx), min(max_tile, height - ty))
              for ty in range(0, height, max_tile) for tx in range(0, width, max_tile)]
-    return SunView(basis, pu, pw, width, height, tiles, u0, w0, s_near, s_far)
+    return SunView(basis, pu, pw, width, height, tiles, u0, w0, s_near, s_far, axes)
 
 
 def refine_view(view: SunView, factor: int) -> SunView:
-    """The same view (basis, origin, depth range) with pixels ``factor`` times smaller along both axes.
+    """The same view (axes, origin, depth range) with pixels ``factor`` times smaller along both axes.
 
     It has no tiles: the refine pass renders only sub-rectangles of it (:meth:`SunView.tile`).
     """
     k = int(factor)
     return SunView(view.basis, view.pixel_u / k, view.pixel_w / k, view.width * k, view.height * k, [],
-                   view.u0, view.w0, view.s_near, view.s_far)
+                   view.u0, view.w0, view.s_near, view.s_far, view.axes)
 
 
 def gl_matrix(m: np.ndarray) -> bytes:

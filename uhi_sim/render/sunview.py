@@ -35,7 +35,7 @@ from importlib import resources
 import numpy as np
 
 from uhi_sim.render.buffers import GeometryStore
-from uhi_sim.render.projection import SunView, Tile, fit_view, gl_matrix, refine_view
+from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
 
 
 #: probe points per face (the pattern in probe.vert); a face with no fragment gets total = PROBE_POINTS
@@ -45,6 +45,10 @@ PROBE_POINTS = 7
 #: [px of the finer view] the finer view is rendered as the bounding rectangle of the refined faces
 #: in each block of this size (smaller blocks: fewer pixels, more draws)
 REFINE_BLOCK = 1024
+
+#: [-] tangent of the angle to the image plane beyond which a face counts as edge-on to the sun
+#: (n.s below 0.001): its fragments are sent to the far plane (shaders/sunview.frag)
+EDGE_ON_SLOPE = 1000.0
 
 #: [depth units, 0..1] how far fragments of faces seen from behind are pushed back: 2**-20, sixteen
 #: steps of a 24-bit depth buffer (about 0.1 mm per 100 m of scene depth)
@@ -111,6 +115,12 @@ class PhaseTimes:
                 "fine_tiles": self.fine_tiles, "fine_pixels": self.fine_pixels}
 
 
+def _edge_on(view: SunView) -> float:
+    """[depth units per pixel] the depth slope of a face at EDGE_ON_SLOPE to the image plane."""
+    metres = max(view.pixel_u, view.pixel_w) * float(np.linalg.norm(view.plane_axes(), axis=1).max())
+    return EDGE_ON_SLOPE * metres / (view.s_near - view.s_far)
+
+
 def _extent(edges: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (m,) float32: the span of a triangle's corners along ``axis``, relative to corner v0."""
     a = axis.astype(np.float32)
@@ -137,9 +147,10 @@ class SunViewRenderer:
         [px] projected area (in pixels of the normal view) below which a sun-facing face is refined.
     """
 
-    def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, refine: int = 1,
-                 refine_below: float = 1.0):
+    def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE, *,
+                 refine: int = 1, refine_below: float = 1.0):
         self.ctx = ctx
+        self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
         self.max_tile = int(max_tile)
         self.refine = int(refine)
@@ -154,6 +165,11 @@ class SunViewRenderer:
         self.times = PhaseTimes()
         self._zero = b""
 
+    @classmethod
+    def from_config(cls, ctx, render) -> "SunViewRenderer":
+        """A renderer with a run's ``render`` settings (:class:`uhi_sim.config.Render`)."""
+        return cls(ctx, render.pixel_size, render.max_tile, refine=render.refine, refine_below=render.refine_below)
+
     # -- resources -------------------------------------------------------------------------
     def _ensure_target(self, width: int, height: int) -> None:
         w, h = max(width, self._fbo_size[0]), max(height, self._fbo_size[1])
@@ -162,7 +178,9 @@ class SunViewRenderer:
         color = self.ctx.renderbuffer((w, h), components=1, dtype="u4")
         depth = self.ctx.depth_renderbuffer((w, h))
         fbo = self.ctx.framebuffer(color_attachments=[color], depth_attachment=depth)
+        old, self._fbo = self._fbo, None
         fbo.use()  # bind the new target before the old one goes (GL keeps no binding to a deleted name)
+        self._fbo = old
         self._release_target()
         self._fbo = fbo
         self._fbo_size = (w, h)
@@ -170,6 +188,8 @@ class SunViewRenderer:
 
     def _release_target(self) -> None:
         if self._fbo is not None:
+            if self.ctx.fbo is self._fbo:  # never leave a deleted framebuffer bound
+                self.ctx.detect_framebuffer(0).use()
             attachments = (*self._fbo.color_attachments, self._fbo.depth_attachment)
             self._fbo.release()  # the framebuffer first, then what was attached to it
             for a in attachments:
@@ -194,7 +214,7 @@ class SunViewRenderer:
 
     def view_for(self, store: GeometryStore, sun_local: np.ndarray) -> SunView:
         lo, hi = store.bounds
-        return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile)
+        return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
 
     # -- the frame ---------------------------------------------------------------------------
     def render(self, store: GeometryStore, sun_local: np.ndarray, probes: bool = True) -> FrameCounts:
@@ -220,8 +240,10 @@ class SunViewRenderer:
         total = self._total_arr[:n_ids]
         hits = self._hit_arr[:n_ids]
         self.times.setup += time.perf_counter() - t0
-        probe_prog["u_axis_u"].value = tuple(float(v) for v in view.basis.u)
-        probe_prog["u_axis_w"].value = tuple(float(v) for v in view.basis.w)
+        du, dw = view.plane_axes()  # world displacement per metre along each image axis
+        probe_prog["u_axis_u"].value = tuple(float(v) for v in du)
+        probe_prog["u_axis_w"].value = tuple(float(v) for v in dw)
+        prog["u_edge_on"].value = _edge_on(view)
         self._draw_tiles(store, view.tiles, (view.pixel_u, view.pixel_w), probes, visible, total, hits)
         self.times.tiles += len(view.tiles)
         self.times.pixels += sum(t.pixels for t in view.tiles)
@@ -233,6 +255,7 @@ class SunViewRenderer:
             if refined.size:
                 fv, ft, fh = (a[:n_ids] for a in self._fine_arrays)
                 k = self.refine
+                prog["u_edge_on"].value = _edge_on(view) / k
                 self._draw_tiles(store, fine, (view.pixel_u / k, view.pixel_w / k), probes, fv, ft, fh)
                 visible[refined], total[refined], hits[refined] = fv[refined], ft[refined], fh[refined]
                 self.times.refined_faces += int(refined.size)
@@ -323,11 +346,11 @@ class SunViewRenderer:
         faces = store.faces
         cos = faces.normals @ np.asarray(sun_local, dtype=np.float64)
         idx = np.flatnonzero(cos > 0)
-        b = view.basis
+        au, aw = view.image_axes
         e = faces.edges[idx]
-        lo_u, hi_u = _extent(e, b.u)  # corners relative to v0 along u [m]
-        lo_w, hi_w = _extent(e, b.w)
-        px = faces.area[idx] * cos[idx] / (view.pixel_u * view.pixel_w)
+        lo_u, hi_u = _extent(e, au)  # corners relative to v0 along the image axes [m]
+        lo_w, hi_w = _extent(e, aw)
+        px = faces.area[idx] * cos[idx] / view.pixel_area
         small = px < self.refine_below
         if not small.any():
             return idx[:0], []
@@ -335,7 +358,7 @@ class SunViewRenderer:
         fine = refine_view(view, self.refine)
         c = faces.centroids[idx]
         e = faces.edges[idx].astype(np.float64).sum(axis=1) / 3.0
-        v0u, v0w = c @ b.u - e @ b.u, c @ b.w - e @ b.w  # corner v0 along u, w [m]
+        v0u, v0w = c @ au - e @ au, c @ aw - e @ aw  # corner v0 along the image axes [m]
         x0 = np.floor((v0u + lo_u - fine.u0) / fine.pixel_u).astype(np.int64) - 1
         x1 = np.ceil((v0u + hi_u - fine.u0) / fine.pixel_u).astype(np.int64) + 1
         y0 = np.floor((v0w + lo_w - fine.w0) / fine.pixel_w).astype(np.int64) - 1
@@ -363,14 +386,18 @@ class SunViewRenderer:
                 tiles.append(fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0))
         return idx + 1, tiles
 
+    def last_index_map(self, tile) -> np.ndarray:
+        """(height, width) uint32 copy of the last tile's index map, row 0 = top of the image (+w).
+
+        Valid right after :meth:`render` for its last tile (``view.tiles[-1]``).
+        """
+        ids = self._ids[: tile.width * tile.height].reshape(tile.height, tile.width)
+        return ids[::-1].copy()
+
     def release(self) -> None:
         for p in self.programs.values():
             p.release()
         for b in (self._totals, self._hits):
             if b is not None:
                 b.release()
-        if self._fbo is not None:
-            # unbind our target before it goes: moderngl rebinds the last bound framebuffer when it
-            # makes a new one, and a deleted name is GL_INVALID_OPERATION
-            self.ctx.detect_framebuffer(0).use()
         self._release_target()

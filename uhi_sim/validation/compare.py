@@ -68,8 +68,7 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     sel = np.arange(len(normals)) if faces is None else np.asarray(faces)
     out = np.zeros((len(sun_dirs), len(sel)))
     with gl_context() if ctx is None else contextlib.nullcontext(ctx) as c:
-        renderer = SunViewRenderer(c, render.pixel_size, render.max_tile, refine=render.refine,
-                                   refine_below=render.refine_below)
+        renderer = SunViewRenderer.from_config(c, render)
         store = GeometryStore(c, renderer.programs, terrain, origin)
         try:
             store.load_configuration(trees)

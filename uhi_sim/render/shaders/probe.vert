@@ -10,9 +10,9 @@
 // view are skipped (their totals are already counted; the geometry pass ran before this one).
 uniform mat4 u_view_proj;
 uniform vec3 u_sun;        // unit vector toward the sun (s)
-uniform vec3 u_axis_u;     // image axes
+uniform vec3 u_axis_u;     // world displacement (normal to s) per metre along each image axis
 uniform vec3 u_axis_w;
-uniform vec2 u_pixel;      // [m] pixel size along u and w
+uniform vec2 u_pixel;      // [m] pixel size along the two image axes (their own coordinates)
 uniform vec2 u_viewport;   // [px] tile width, height
 layout(std430, binding = 0) readonly buffer Totals { uint totals[]; };
 in vec3 in_centroid;       // [m], recentred
