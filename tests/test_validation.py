@@ -82,3 +82,16 @@ def test_gl_agrees_with_embree_realistic_scene():
         assert r[subset]["mae"] <= 0.02, subset
         assert r[subset]["mae_daily"] <= 0.02, subset
         assert abs(r[subset]["direct_rel"]) <= 0.01, subset
+
+
+def test_runs_without_face_output_refine_only_top_faces(small):
+    """Cell values come from the DSM's top faces only: without output.faces the trees are not refined
+    (they still occlude), and the top faces come out exactly as with every face refined."""
+    from uhi_sim.scene.mesh import TOP
+    from uhi_sim.validation.compare import gl_lit
+
+    scene, dirs, dni, hours, c = small
+    top = np.flatnonzero(scene.terrain.kind == TOP)
+    lit, times = gl_lit(scene.terrain, scene.trees, scene.origin, dirs, Render(), faces=top, all_faces=False)
+    assert times["refined_faces"] < c.times["refined_faces"] / 10
+    np.testing.assert_array_equal(lit, c.gl[:, top])

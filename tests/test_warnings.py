@@ -124,9 +124,9 @@ def test_many_faces_smaller_than_a_pixel_warn_with_share_and_fix(tmp_path):
     _, warnings = validate(cfg)
     (w,) = [w for w in warnings if "smaller than one sun-view pixel" in w]
     assert re.fullmatch(r"trees: 100% of the 400 tree faces \(configurations 'c1'\) are smaller than one sun-view "
-                        r"pixel \(0\.125 m x 0\.125 m, render\.pixel_size / render\.refine\): each is decided from "
-                        r"a pixel or two or its probe points; render\.pixel_size: 0\.41 would give 90% of them at "
-                        r"least one pixel \(more pixels per view, slower\)", w), w
+                        r"pixel \(0\.5 m x 0\.5 m\): each is decided from a pixel or two or its probe points; "
+                        r"render\.pixel_size: 0\.1 would give 90% of them at least one pixel \(more pixels per view, "
+                        r"slower\)", w), w
 
 
 def test_tiled_sun_views_warn(tmp_path):

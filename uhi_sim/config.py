@@ -233,8 +233,9 @@ class Render(_Model):
     max_pixels: float = Field(default=2.0e9, gt=0, description="[px] refuse sun views larger than this")
     refine: int = Field(
         default=4, ge=1, le=16,
-        description="faces smaller than refine_below pixels are counted again in a view with pixels "
-        "this many times smaller, rendered only around them; 1 = off",
+        description="faces whose values are written (the DSM's top faces; every face with output.faces) "
+        "that are smaller than refine_below pixels are counted again in a view with pixels this many times "
+        "smaller, rendered only around them; 1 = off",
     )
     refine_below: float = Field(
         default=1.0, ge=0,

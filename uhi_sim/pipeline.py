@@ -207,7 +207,8 @@ def prepare(config: RunConfig) -> Scene:
     except (OverflowError, ValueError):
         raise ConfigError(f"{config.source}: render.pixel_size: {config.render.pixel_size} m gives a sun view too "
                           "large to compute; use a larger pixel_size") from None
-    notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size, config.render.refine)
+    notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size, config.render.refine,
+                                     config.render.refine if config.output.faces else 1)
     lo, hi = scene_box(terrain, trees, origin)
     view_dirs = sun.directions(site.grid_north_offset)[sun.up]
     if sky_dirs is not None:
@@ -594,7 +595,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         if todo:
             with gl_context() as ctx:
                 summary.renderer = describe(ctx)
-                renderer = SunViewRenderer.from_config(ctx, config.render)
+                renderer = SunViewRenderer.from_config(ctx, config.render, all_faces=config.output.faces)
                 t0 = time.perf_counter()
                 store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
                 renderer.times.upload += time.perf_counter() - t0

@@ -387,7 +387,7 @@ def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
                  {TERRAIN: Geometry(TERRAIN, TERRAIN, empty_mesh(), sky=True)}, {}, plan.bounds,
                  plan.n_static, 0.0, plan.sun_directions)
     with gl_context() as ctx:
-        renderer = SunViewRenderer.from_config(ctx, cfg)
+        renderer = SunViewRenderer.from_config(ctx, cfg, all_faces=scene.config.output.faces)
         t0 = time.perf_counter()
         store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
         upload = time.perf_counter() - t0

@@ -151,7 +151,8 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
             path = day_path(c["step"])
             dirs = path.directions()[path.up]
             lit, times = gl_lit(terrain, scene.trees, scene.origin, dirs,
-                                Render(pixel_size=c["pixel_size"], refine=c["refine"]), faces=faces, ctx=ctx)
+                                Render(pixel_size=c["pixel_size"], refine=c["refine"]), faces=faces, ctx=ctx,
+                                all_faces=False)  # cell values only, like a run without output.faces
             sun, direct = cell_sums(terrain, faces, lit, path, shape)
             k = len(dirs)
             per = times["wall_s"] / k

@@ -45,6 +45,8 @@ class FaceTable:
     duplicates : (2, d) int64
         Rows (``face``, ``first``): faces that exactly repeat an earlier face
         (:attr:`TriangleMesh.duplicate_of`), as table rows.
+    kind : (n,) uint8
+        TOP, WALL, SKIRT or TREE.
     """
 
     centroids: np.ndarray
@@ -52,6 +54,7 @@ class FaceTable:
     area: np.ndarray
     edges: np.ndarray
     duplicates: np.ndarray
+    kind: np.ndarray
 
     @classmethod
     def of(cls, mesh: TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
@@ -59,13 +62,15 @@ class FaceTable:
         edges = np.stack([t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]], axis=1).astype(np.float32)
         d = mesh.duplicate_of
         dup = np.flatnonzero(d != np.arange(len(d)))
-        return cls(mesh.centroids - origin, mesh.normals, mesh.area, edges, np.stack([dup, d[dup]]) + offset)
+        return cls(mesh.centroids - origin, mesh.normals, mesh.area, edges, np.stack([dup, d[dup]]) + offset,
+                   mesh.kind)
 
     @classmethod
     def join(cls, parts: list["FaceTable"]) -> "FaceTable":
-        keys = ("centroids", "normals", "area", "edges")
-        return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in keys),
-                   np.concatenate([p.duplicates for p in parts], axis=1))
+        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("centroids", "normals", "area", "edges",
+                                                                            "kind")}
+        return cls(cat["centroids"], cat["normals"], cat["area"], cat["edges"],
+                   np.concatenate([p.duplicates for p in parts], axis=1), cat["kind"])
 
 
 def _upload_arrays(mesh: TriangleMesh, origin: np.ndarray, id_base: int) -> dict[str, np.ndarray]:

@@ -145,16 +145,19 @@ class SunViewRenderer:
         times smaller (rendered only where such faces are); 1 = off.
     refine_below : float
         [px] projected area (in pixels of the normal view) below which a sun-facing face is refined.
+    refine_kinds : tuple of int, optional
+        Refine only faces of these kinds (``TOP``...: the faces whose values are written); default all.
     """
 
     def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE, *,
-                 refine: int = 1, refine_below: float = 1.0):
+                 refine: int = 1, refine_below: float = 1.0, refine_kinds: tuple[int, ...] | None = None):
         self.ctx = ctx
         self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
         self.max_tile = int(max_tile)
         self.refine = int(refine)
         self.refine_below = float(refine_below)
+        self.refine_kinds = None if refine_kinds is None else tuple(int(k) for k in refine_kinds)
         self.programs = make_programs(ctx)
         self._fbo = None
         self._fbo_size = (0, 0)
@@ -166,9 +169,16 @@ class SunViewRenderer:
         self._zero = b""
 
     @classmethod
-    def from_config(cls, ctx, render) -> "SunViewRenderer":
-        """A renderer with a run's ``render`` settings (:class:`uhi_sim.config.Render`)."""
-        return cls(ctx, render.pixel_size, render.max_tile, refine=render.refine, refine_below=render.refine_below)
+    def from_config(cls, ctx, render, all_faces: bool = True) -> "SunViewRenderer":
+        """A renderer with a run's ``render`` settings (:class:`uhi_sim.config.Render`).
+
+        ``all_faces`` False refines only the DSM's top faces (the ones cell values come from: a run
+        without ``output.faces``); trees, walls and skirts then only occlude, at the normal pixel size.
+        """
+        from uhi_sim.scene.mesh import TOP
+
+        return cls(ctx, render.pixel_size, render.max_tile, refine=render.refine, refine_below=render.refine_below,
+                   refine_kinds=None if all_faces else (TOP,))
 
     # -- resources -------------------------------------------------------------------------
     def _ensure_target(self, width: int, height: int) -> None:
@@ -336,16 +346,18 @@ class SunViewRenderer:
                      ) -> tuple[np.ndarray, list[Tile]]:
         """Ids of the faces to re-render in the finer view, and the tiles of that view that hold them.
 
-        A sun-facing face is refined when its projection covers less than ``refine_below`` pixels of
-        the normal view, or when it got no fragment in it at all (a sliver along a pixel row or column
-        can miss every pixel centre however long it is). The finer view (pixels ``refine`` times
+        A sun-facing face (of ``refine_kinds``) is refined when its projection covers less than
+        ``refine_below`` pixels of the normal view. The finer view (pixels ``refine`` times
         smaller) is rendered only over the bounding rectangles of those faces, one per
         ``REFINE_BLOCK``-sized block of it; a face that crosses a block edge is counted in both
         rectangles, which together hold all of it.
         """
         faces = store.faces
         cos = faces.normals @ np.asarray(sun_local, dtype=np.float64)
-        idx = np.flatnonzero(cos > 0)
+        wanted = cos > 0
+        if self.refine_kinds is not None:
+            wanted &= np.isin(faces.kind, self.refine_kinds)
+        idx = np.flatnonzero(wanted)
         au, aw = view.image_axes
         e = faces.edges[idx]
         lo_u, hi_u = _extent(e, au)  # corners relative to v0 along the image axes [m]

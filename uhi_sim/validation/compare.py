@@ -34,7 +34,8 @@ SIZE_BINS = ((0.0, 0.25), (0.25, 1.0), (1.0, 4.0), (4.0, 16.0), (16.0, np.inf))
 
 
 def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_dirs: np.ndarray,
-           render: Render = Render(), faces: np.ndarray | None = None, ctx=None) -> tuple[np.ndarray, dict]:
+           render: Render = Render(), faces: np.ndarray | None = None, ctx=None,
+           all_faces: bool = True) -> tuple[np.ndarray, dict]:
     """Sunlit fraction of every face by the GL sun-view path.
 
     Parameters
@@ -51,6 +52,8 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
         Return only these faces (default: all).
     ctx : moderngl.Context, optional
         An existing context (default: a new one for this call).
+    all_faces : bool
+        Refine every kind of face (the validation), or only top faces (a run without ``output.faces``).
 
     Returns
     -------
@@ -68,7 +71,7 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     sel = np.arange(len(normals)) if faces is None else np.asarray(faces)
     out = np.zeros((len(sun_dirs), len(sel)))
     with gl_context() if ctx is None else contextlib.nullcontext(ctx) as c:
-        renderer = SunViewRenderer.from_config(c, render)
+        renderer = SunViewRenderer.from_config(c, render, all_faces=all_faces)
         store = GeometryStore(c, renderer.programs, terrain, origin)
         try:
             store.load_configuration(trees)
