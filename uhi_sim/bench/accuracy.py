@@ -2,7 +2,7 @@
 
 On a synthetic scene with hills, buildings and trees (:func:`~uhi_sim.validation.scenes.synthetic_scene`),
 over one clear day, each accuracy knob is swept on its own from the baseline (pixel 0.5 m, refine 4,
-step 30 min):
+step 30 min; refinement of the faces cell values come from, as in a run without ``output.faces``):
 
 * ``pixel_size`` [m]: the sun view's ground pixel (``render.pixel_size``);
 * ``refine`` [-]: how much finer the view for faces under ``refine_below`` pixels is (``render.refine``);
@@ -11,8 +11,9 @@ step 30 min):
 Every configuration is scored against one reference: the Embree ray caster (64 rays per face) at
 a 5 min step, on the cells' own faces. Errors are per cell (the model's output) over the day: mean
 absolute error of sun hours [h] and of direct irradiation [Wh m-2], and the share of cells off by
-more than 5 % of their reference value. Time is the measured wall time per sun position (the
-frame loop: render, read back, accumulate) and, extrapolated from it, a season: the number of
+more than 5 % of their reference value. Time is the wall time per sun position of the frame loop
+(render, read back, accumulate), measured side by side for every pixel size and refinement on the
+same positions (the fastest of a few rounds), and, extrapolated from it, a season: the number of
 sun-up positions from June to August at the configuration's step times the time per position.
 That extrapolation is stated as such in the table. ``--quick`` runs a smaller scene, fewer values
 and 16 rays per face in the reference, in about a minute.
@@ -49,11 +50,12 @@ class Plan:
     pixel_size: tuple[float, ...]
     refine: tuple[int, ...]
     step: tuple[str, ...]
+    timing_rounds: int = 3
 
 
-FULL = Plan(120.0, 300, 8, "5min", 64, (1.0, 0.7, 0.5, 0.35, 0.25), (1, 2, 4, 8),
+FULL = Plan(120.0, 300, 8, "5min", 64, (2.0, 1.0, 0.7, 0.5, 0.35, 0.25), (1, 2, 4, 8),
             ("2h", "1h", "30min", "20min", "10min"))
-QUICK = Plan(60.0, 40, 4, "5min", 16, (1.0, 0.5, 0.25), (1, 4), ("2h", "1h", "30min", "10min"))
+QUICK = Plan(60.0, 40, 4, "5min", 16, (1.0, 0.5, 0.25), (1, 4), ("2h", "1h", "30min", "10min"), timing_rounds=2)
 
 
 @dataclass
@@ -114,6 +116,30 @@ def score(sun: np.ndarray, direct: np.ndarray, ref_sun: np.ndarray, ref_direct: 
             "cells_off_5pct": float(off.mean()), "bias_sun_hours": float(d_sun.mean())}
 
 
+def time_per_position(ctx, scene, combos, rounds: int, echo=print) -> dict[tuple[float, int], float]:
+    """[s] frame-loop time per sun position of each (pixel_size, refine), measured side by side.
+
+    Every combination renders the same sun positions (every 4th of the day's half-hourly ones), in
+    turn, ``rounds`` times; the fastest round counts (the machine is shared: the minimum is the
+    least disturbed). The time step does not change the time per position, only their number.
+    """
+    from uhi_sim.validation.compare import gl_lit
+
+    path = day_path(BASELINE["step"])
+    dirs = path.directions()[path.up][::4]
+    best: dict[tuple[float, int], float] = {}
+    order = sorted(combos)
+    for _ in range(rounds):
+        for pixel, refine in order:
+            _, times = gl_lit(scene.terrain, scene.trees, scene.origin, dirs, Render(pixel_size=pixel, refine=refine),
+                              faces=np.zeros(0, dtype=np.int64), ctx=ctx, all_faces=False)
+            per = times["wall_s"] / len(dirs)
+            best[(pixel, refine)] = min(best.get((pixel, refine), np.inf), per)
+    echo("time per sun position (fastest of %d rounds over %d positions): " % (rounds, len(dirs))
+         + ", ".join(f"{p:g} m/x{r}: {1000 * best[(p, r)]:.0f} ms" for p, r in order))
+    return best
+
+
 def configurations(plan: Plan) -> list[tuple[str, dict]]:
     """(knob, settings) for every swept value; the baseline once, under the knob 'baseline'."""
     out = [("baseline", dict(BASELINE))]
@@ -147,7 +173,10 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
     rows: list[Row] = []
     with gl_context() as ctx:
         echo(f"renderer: {describe(ctx)}")
-        for knob, c in configurations(plan):
+        confs = configurations(plan)
+        speed = time_per_position(ctx, scene, {(c["pixel_size"], c["refine"]) for _, c in confs}, plan.timing_rounds,
+                                  echo)
+        for knob, c in confs:
             path = day_path(c["step"])
             dirs = path.directions()[path.up]
             lit, times = gl_lit(terrain, scene.trees, scene.origin, dirs,
@@ -155,7 +184,7 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
                                 all_faces=False)  # cell values only, like a run without output.faces
             sun, direct = cell_sums(terrain, faces, lit, path, shape)
             k = len(dirs)
-            per = times["wall_s"] / k
+            per = speed[(c["pixel_size"], c["refine"])]
             n_season = season_positions(c["step"])
             rows.append(Row(knob, c["pixel_size"], c["refine"], c["step"], k,
                             **score(sun, direct, ref_sun, ref_direct), ms_per_position=1000 * per,
@@ -165,7 +194,7 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
                             pixels_per_position=times["pixels"] / k))
             r = rows[-1]
             echo(f"  {knob:<10} pixel {r.pixel_size:<4g} refine {r.refine} step {r.step:<6} "
-                 f"MAE {r.mae_sun_hours:.3f} h, {100 * r.cells_off_5pct:.1f}% off, {r.ms_per_position:.0f} ms/position")
+                 f"MAE {r.mae_sun_hours:.3f} h, {100 * r.cells_off_5pct:.1f}% off")
     table = pd.DataFrame([asdict(r) for r in rows])
     table.to_csv(out_dir / "accuracy.csv", index=False, float_format="%.5g")
     (out_dir / "accuracy.json").write_text(json.dumps({"plan": asdict(plan), "baseline": BASELINE, "site": asdict(SITE),
