@@ -22,7 +22,8 @@ def test_accuracy_sweeps_one_knob_at_a_time():
     confs = accuracy.configurations(accuracy.QUICK)
     assert confs[0] == ("baseline", accuracy.BASELINE)
     assert sum(1 for _, c in confs if c == accuracy.BASELINE) == 1
-    for knob, c in confs[1:]:
+    assert confs[-1] == ("recommended", accuracy.RECOMMENDED)
+    for knob, c in confs[1:-1]:
         changed = [k for k in c if c[k] != accuracy.BASELINE[k]]
         assert changed == [knob]
     assert {c["step"] for k, c in confs if k == "step"} == set(accuracy.QUICK.step) - {accuracy.BASELINE["step"]}

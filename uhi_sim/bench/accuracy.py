@@ -36,6 +36,8 @@ SITE = SiteInfo(52.0, 0.0, 20.0)  #: a mid-latitude site (London's latitude)
 DAY = "2026-06-21"
 SEASON = ("2026-06-01", "2026-09-01")  #: June-August, for the extrapolated season time
 BASELINE = {"pixel_size": 0.5, "refine": 4, "step": "30min"}
+#: what this benchmark recommends (the README's defaults), scored on its own row
+RECOMMENDED = {"pixel_size": 1.0, "refine": 4, "step": "10min"}
 
 
 @dataclass
@@ -148,6 +150,7 @@ def configurations(plan: Plan) -> list[tuple[str, dict]]:
             cfg = {**BASELINE, knob: v}
             if cfg != BASELINE:
                 out.append((knob, cfg))
+    out.append(("recommended", dict(RECOMMENDED)))
     return out
 
 
@@ -242,6 +245,9 @@ def plot(table: pd.DataFrame, path: Path, reference: str = "Embree") -> None:
                 ax.annotate(val, (r.season_min, getattr(r, col)), fontsize=7, xytext=(3, 3),
                             textcoords="offset points")
         ax.plot([base["season_min"]], [base[col]], "k*", ms=12, label="baseline")
+        rec = table[table["knob"] == "recommended"]
+        if len(rec):
+            ax.plot(rec["season_min"], rec[col], "rD", ms=8, label="recommended (1 m, x4, 10 min)")
         ax.set_xscale("log")
         ax.set_xlabel("wall time for a season (June-August), extrapolated [min]")
         ax.set_ylabel(label)
