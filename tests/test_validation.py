@@ -54,10 +54,9 @@ def test_gl_agrees_with_embree_over_a_day(small):
     print("\n" + format_rows(c.table()))
     r = rows_of(c)
     for subset in ("all faces", "faces < 1 px"):
-        assert r[subset]["mae_daily"] <= 0.02, subset
+        assert r[subset]["mae"] <= 0.02, subset  # sun position by sun position
+        assert r[subset]["mae_daily"] <= 0.02, subset  # each face over the day
         assert abs(r[subset]["direct_rel"]) <= 0.01, subset
-    assert r["faces < 1 px"]["mae"] <= 0.02  # sub-pixel faces, sun position by sun position too
-    assert r["all faces"]["mae"] <= 0.025  # 1 m DSM triangles get 2 samples each at 0.5 m pixels
     assert r["faces < 1 px"]["pairs"] > 5000
 
 
