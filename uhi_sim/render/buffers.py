@@ -26,6 +26,9 @@ class Draw:
     n_indices: int
     n_faces: int
     id_base: int
+    #: cull back faces: the DSM is a closed surface seen from above, its back faces are always
+    #: hidden and would only win depth ties at edges (a far skirt against the plane it hangs from)
+    cull: bool = False
 
 
 @dataclass
@@ -113,7 +116,7 @@ class GeometryStore:
                         ctx.buffer(arr["probes"].tobytes())]
         self.bytes_uploaded += sum(b.size for b in self._static)
         self.static_bytes = sum(b.size for b in self._static)
-        self._static_draw = self._make_draw(*self._static, n_indices=len(arr["indices"]),
+        self._static_draw = self._make_draw(*self._static, cull=True, n_indices=len(arr["indices"]),
                                             n_faces=terrain.n_faces, id_base=1)
         self._static_bounds = (terrain.vertices.min(axis=0) - self.origin,
                                terrain.vertices.max(axis=0) - self.origin) if terrain.n_faces else None
@@ -125,13 +128,13 @@ class GeometryStore:
         self.dynamic_bytes = 0
         self.orphans = 0
 
-    def _make_draw(self, vbo, ibo, pbo, n_indices: int, n_faces: int, id_base: int) -> Draw:
+    def _make_draw(self, vbo, ibo, pbo, n_indices: int, n_faces: int, id_base: int, cull: bool = False) -> Draw:
         vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, "3f", "in_position")],
                                     index_buffer=ibo, index_element_size=4)
         pvao = self.ctx.vertex_array(self.programs["probe"],
                                      [(pbo, "3f 3f 3f 3f u", "in_centroid", "in_normal", "in_e1", "in_e2",
                                        "in_slot")])
-        return Draw(vao, pvao, n_indices, n_faces, id_base)
+        return Draw(vao, pvao, n_indices, n_faces, id_base, cull)
 
     def load_configuration(self, trees: TriangleMesh) -> None:
         """Stream one configuration's merged tree mesh into the dynamic buffers (orphan, then write)."""

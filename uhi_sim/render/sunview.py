@@ -301,8 +301,10 @@ class SunViewRenderer:
             prog["u_view_proj"].write(mat)
             ctx.depth_func = "<"
             for d in store.draws:
+                (ctx.enable if d.cull else ctx.disable)(moderngl.CULL_FACE)
                 prog["u_id_base"].value = d.id_base
                 d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices)
+            ctx.disable(moderngl.CULL_FACE)
             if probes:
                 probe_prog["u_view_proj"].write(mat)
                 probe_prog["u_viewport"].value = (float(tile.width), float(tile.height))
