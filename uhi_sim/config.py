@@ -117,11 +117,21 @@ class DesignSun(_Model):
     positions: list[SunPosition] = Field(min_length=1)
 
 
+class TreePositions(_Model):
+    """Trees given as positions plus one model (drawn with instancing by ``render.strategy: instanced``)."""
+
+    positions: Path = Field(description="CSV (columns x, y [m], optional z [m], height [m] or scale, "
+                            "rotation [deg] counter-clockwise about +z) or GeoJSON points")
+    model: Path = Field(description="one Wavefront OBJ tree model; scaled by height / model height")
+    up: Literal["y", "z"] = Field(default="y", description="the model's up axis")
+
+
 class Configuration(_Model):
     """One tree configuration (scenario)."""
 
     name: str
     obj: list[Path] = Field(default_factory=list, description="Wavefront OBJ files, DSM CRS, z up [m]")
+    trees: TreePositions | None = Field(default=None, description="instanced trees: positions + one model")
 
     @field_validator("name")
     @classmethod
@@ -147,6 +157,33 @@ class Render(_Model):
     pixel_size: float = Field(default=0.5, gt=0, description="[m] ground size of a sun-view pixel")
     max_tile: int = Field(default=4096, ge=64, le=16384, description="[px] largest render target side; larger views are tiled")
     max_pixels: float = Field(default=2.0e9, gt=0, description="[px] refuse sun views larger than this")
+    strategy: Literal["orphan", "subdata", "reload", "instanced"] = Field(
+        default="orphan",
+        description="how tree configurations reach the GPU: orphan (static DSM buffers + orphaned tree "
+        "buffers), subdata (one buffer per component sized for DSM + largest configuration), reload "
+        "(everything rebuilt per configuration), instanced (one model + per-tree transforms)")
+    order: Literal["configuration-major", "time-major"] = Field(
+        default="configuration-major",
+        description="configuration-major: each configuration loaded once, every sun position rendered "
+        "(the paper's Algorithm 2); time-major: every configuration per sun position (Algorithm 1)")
+    share_static: bool = Field(
+        default=False,
+        description="time-major only: render the DSM once per sun position and draw each configuration "
+        "over a copy of its depth and index buffers (all configurations stay on the GPU)")
+    capacity: Path | None = Field(
+        default=None,
+        description="subdata: sidecar CSV (columns name, vertices, faces) giving each configuration's size; "
+        "default: a metadata pass over the configurations")
+
+    @model_validator(mode="after")
+    def _combination(self) -> "Render":
+        if self.share_static and self.order != "time-major":
+            raise ValueError("share_static: needs order: time-major (the DSM is drawn once per sun position "
+                             "for all configurations)")
+        if self.share_static and self.strategy not in ("orphan", "instanced"):
+            raise ValueError(f"share_static: keeps every configuration on the GPU; use strategy orphan or "
+                             f"instanced, not {self.strategy!r}")
+        return self
 
 
 class Output(_Model):
@@ -281,6 +318,13 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
                     conf[key] = [res(p) for p in conf[key]]
                 elif isinstance(conf.get(key), str):
                     conf[key] = [res(conf[key])]
+            trees = conf.get("trees")
+            if isinstance(trees, dict):
+                conf["trees"] = {k: (res(v) if k in ("positions", "model") else v) for k, v in trees.items()}
+    rnd = data.get("render")
+    if isinstance(rnd, dict) and isinstance(rnd.get("capacity"), str):
+        rnd = data["render"] = dict(rnd)
+        rnd["capacity"] = res(rnd["capacity"])
     out = data.get("output")
     if isinstance(out, dict) and isinstance(out.get("dir"), str):
         out["dir"] = res(out["dir"])

@@ -19,7 +19,7 @@ from uhi_sim.scene.mesh import TOP, TriangleMesh
 
 
 def lit_fraction(visible: np.ndarray, total: np.ndarray, probe: np.ndarray, cos_incidence: np.ndarray,
-                 out: np.ndarray | None = None) -> np.ndarray:
+                 out: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
     """Sunlit fraction of each face.
 
     Parameters
@@ -29,18 +29,25 @@ def lit_fraction(visible: np.ndarray, total: np.ndarray, probe: np.ndarray, cos_
     cos_incidence : (n,) float64
         n.s per face; faces with n.s <= 0 get 0.
     out : (n,) float64, optional
-        Written in place (no per-frame allocation).
+        Written in place.
+    mask : (>= n,) bool, optional
+        Scratch; with ``out`` given, nothing is allocated per call.
 
     Returns
     -------
     (n,) float64 in [0, 1]
     """
+    n = len(total)
     if out is None:
-        out = np.empty(len(total), dtype=np.float64)
-    np.divide(visible, total, out=out, where=total > 0)
-    small = total == 0
-    out[small] = probe[small] > 0
-    out[cos_incidence <= 0] = 0.0
+        out = np.empty(n, dtype=np.float64)
+    mask = np.empty(n, dtype=bool) if mask is None else mask[:n]
+    np.greater(total, 0, out=mask)
+    np.divide(visible, total, out=out, where=mask)
+    np.logical_not(mask, out=mask)  # faces that cover no pixel centre: the centroid probe
+    np.copyto(out, probe, where=mask, casting="unsafe")
+    np.minimum(out, 1.0, out=out, where=mask)
+    np.less_equal(cos_incidence, 0.0, out=mask)
+    np.copyto(out, 0.0, where=mask)
     return out
 
 
@@ -63,10 +70,20 @@ class FaceAccumulator:
     def zeros(cls, n: int) -> "FaceAccumulator":
         return cls(np.zeros(n), np.zeros(n))
 
-    def add(self, lit: np.ndarray, cos_incidence: np.ndarray, dni: float, hours: float) -> None:
-        """Add one sun position: ``lit`` and ``cos_incidence`` (n,) float64, dni [W m-2], hours [h]."""
-        self.sun_hours += lit * hours
-        self.direct += lit * np.maximum(cos_incidence, 0.0) * (dni * hours)
+    def add(self, lit: np.ndarray, cos_incidence: np.ndarray, dni: float, hours: float,
+            scratch: np.ndarray | None = None) -> None:
+        """Add one sun position: ``lit`` and ``cos_incidence`` (n,) float64, dni [W m-2], hours [h].
+
+        ``scratch`` (>= n,) float64 avoids any allocation (same operations, same rounding).
+        """
+        n = len(lit)
+        tmp = np.empty(n) if scratch is None else scratch[:n]
+        np.multiply(lit, hours, out=tmp)
+        self.sun_hours += tmp
+        np.maximum(cos_incidence, 0.0, out=tmp)
+        np.multiply(lit, tmp, out=tmp)
+        np.multiply(tmp, dni * hours, out=tmp)
+        self.direct += tmp
 
 
 def cell_values(mesh: TriangleMesh, per_face: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

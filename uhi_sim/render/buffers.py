@@ -1,8 +1,28 @@
-"""GPU geometry: the static DSM buffers and the dynamic tree-configuration buffers.
+"""GPU geometry: the static DSM buffers and the tree-configuration buffers, four ways.
 
-The paper's split: the DSM (static data) is uploaded once into ``GL_STATIC_DRAW``-style buffers that
-are never written again; each tree configuration (dynamic data) streams through its own buffers,
-orphaned (``Buffer.orphan``) before each write so the driver never stalls on a buffer still in use.
+The paper's split (its section 3.4): the DSM (static data) goes into buffers written once; each tree
+configuration (dynamic data) reaches the GPU by one of four strategies (config key
+``render.strategy``):
+
+``orphan`` (default, the paper's section 4.1)
+    Static buffers for the DSM; a second set of buffers for the trees, orphaned (``Buffer.orphan``,
+    i.e. ``glBufferData(NULL)``) and rewritten for every configuration, sized to it.
+``subdata`` (section 4.2)
+    One buffer per component (vertices, indices, probe points) sized for the DSM plus the largest
+    configuration ``c_max``; the DSM is written once at offset 0, each configuration with
+    ``glBufferSubData`` at the static offset, its indices rebased by the DSM's vertex count. A
+    configuration larger than the capacity forces a re-allocation (counted in ``reallocations``).
+``reload``
+    Every buffer, static ones too, released and rebuilt for each configuration: the naive baseline.
+``instanced``
+    Trees given as positions + one model (:class:`~uhi_sim.scene.trees.TreeInstances`) are drawn
+    with instancing: the model once on the GPU, one small per-tree record (translation, scale,
+    rotation) orphaned per configuration. OBJ files of a configuration still go through orphaned
+    buffers. Face ids stay unique per instance: ``id = base + instance * faces_per_instance +
+    gl_PrimitiveID``.
+
+Every strategy gives the same draws of the same float32 triangles in the same order, so the index
+maps, and the results, are bit-identical (``tests/test_strategies.py``).
 
 Vertex positions are recentred on the scene (``origin``) in float64 before the float32 upload: at a
 northing of 5.8e6 m float32 resolves only 0.5 m, around the scene's centre it resolves micrometres.
@@ -15,120 +35,418 @@ from dataclasses import dataclass
 import numpy as np
 
 from uhi_sim.scene.mesh import TriangleMesh
+from uhi_sim.scene.trees import TreeInstances, TreeSet
+
+STRATEGIES = ("orphan", "subdata", "reload", "instanced")
+
+#: one probe record per face: centroid [m] (recentred), unit normal, slot (face id + 1; or the
+#: model's face index for instanced probes)
+PROBE_DTYPE = np.dtype([("c", "f4", 3), ("n", "f4", 3), ("id", "u4")])
 
 
 @dataclass
 class Draw:
-    """One draw call: a vertex array object, its index count and the id of its first face (+1)."""
+    """One draw call of triangles (and its probe points).
+
+    Attributes
+    ----------
+    vao, probe_vao : moderngl.VertexArray
+    n_indices : int
+        Indices drawn (3 per face, per instance).
+    n_faces : int
+        Faces drawn (per instance).
+    id_base : int
+        Id (+1) of the draw's first face; faces are ``id_base + gl_PrimitiveID``.
+    first, probe_first : int
+        First index / probe point in the buffers (sub-data draws share one buffer).
+    instances : int
+        0 for a plain draw; else the instance count (faces ``id_base + i * n_faces + k``).
+    cull : bool
+        Back faces culled: only for the DSM, a closed height field seen from above, whose back faces are
+        always hidden behind its front faces (and get no sun: n.s <= 0).
+    """
 
     vao: object
     probe_vao: object
     n_indices: int
     n_faces: int
     id_base: int
+    first: int = 0
+    probe_first: int = 0
+    instances: int = 0
+    cull: bool = False
+
+    @property
+    def n_ids(self) -> int:
+        """Face ids this draw covers."""
+        return self.n_faces * max(self.instances, 1)
+
+    def release(self) -> None:
+        self.vao.release()
+        self.probe_vao.release()
 
 
-def _upload_arrays(mesh: TriangleMesh, origin: np.ndarray, id_base: int) -> dict[str, np.ndarray]:
-    """Float32 / uint32 arrays for a mesh, recentred on ``origin`` (float64 subtraction first)."""
+def probe_records(centroids: np.ndarray, normals: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """(n,) PROBE_DTYPE records from float32-castable centroids (n, 3), normals (n, 3) and slots (n,)."""
+    probe = np.empty(len(slots), dtype=PROBE_DTYPE)
+    probe["c"] = centroids
+    probe["n"] = normals
+    probe["id"] = slots
+    return probe
+
+
+def mesh_arrays(mesh: TriangleMesh, origin: np.ndarray, id_base: int) -> dict[str, np.ndarray]:
+    """Float32 / uint32 upload arrays of a mesh, recentred on ``origin`` (float64 subtraction first).
+
+    Returns
+    -------
+    dict
+        ``vertices`` (n_vertices, 3) float32, ``indices`` (3 n_faces,) uint32, ``probes`` (n_faces,)
+        PROBE_DTYPE with slots ``id_base ..``.
+    """
     local = (mesh.vertices - origin).astype(np.float32)
     cent = (mesh.centroids - origin).astype(np.float32)
-    probe = np.empty(mesh.n_faces, dtype=[("c", "f4", 3), ("n", "f4", 3), ("id", "u4")])
-    probe["c"] = cent
-    probe["n"] = mesh.normals.astype(np.float32)
-    probe["id"] = np.arange(id_base, id_base + mesh.n_faces, dtype=np.uint32)
+    slots = np.arange(id_base, id_base + mesh.n_faces, dtype=np.uint32)
     return {"vertices": np.ascontiguousarray(local), "indices": mesh.faces.astype(np.uint32).ravel(),
-            "probes": probe}
+            "probes": probe_records(cent, mesh.normals.astype(np.float32), slots)}
+
+
+def instance_arrays(inst: TreeInstances, origin: np.ndarray, id_base: int) -> dict[str, np.ndarray]:
+    """Instances expanded to merged upload arrays, float32 exactly as the instanced shaders compute them."""
+    m = inst.model.mesh
+    cent, nrm = inst.local_probes(origin)
+    faces = (m.faces[None].astype(np.int64) + (np.arange(inst.n) * len(m.vertices))[:, None, None])
+    slots = np.arange(id_base, id_base + inst.n_faces, dtype=np.uint32)
+    return {"vertices": inst.local_vertices(origin), "indices": faces.astype(np.uint32).ravel(),
+            "probes": probe_records(cent, nrm, slots)}
+
+
+def tree_arrays(trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int,
+                with_instances: bool = True) -> dict[str, np.ndarray]:
+    """Merged upload arrays for a configuration (OBJ part, then its instances when ``with_instances``)."""
+    if isinstance(trees, TriangleMesh):
+        trees = TreeSet(trees)
+    parts = [mesh_arrays(trees.merged, origin, id_base)] if trees.merged.n_faces else []
+    if with_instances and trees.instances is not None and trees.instances.n:
+        parts.append(instance_arrays(trees.instances, origin, id_base + trees.merged.n_faces))
+    if not parts:
+        return {"vertices": np.zeros((0, 3), np.float32), "indices": np.zeros(0, np.uint32),
+                "probes": np.zeros(0, PROBE_DTYPE)}
+    if len(parts) == 1:
+        return parts[0]
+    nv = len(parts[0]["vertices"])
+    return {"vertices": np.concatenate([p["vertices"] for p in parts]),
+            "indices": np.concatenate([parts[0]["indices"], parts[1]["indices"] + np.uint32(nv)]),
+            "probes": np.concatenate([p["probes"] for p in parts])}
+
+
+class _Buffers:
+    """Three GL buffers (vertices, indices, probes) and the VAOs that read them."""
+
+    def __init__(self, ctx, programs: dict, arrays: dict | None = None, reserve: tuple[int, int, int] | None = None,
+                 dynamic: bool = False):
+        self.ctx, self.programs = ctx, programs
+        if arrays is not None:
+            self.bufs = [ctx.buffer(arrays[k].tobytes(), dynamic=dynamic) for k in ("vertices", "indices", "probes")]
+        else:
+            self.bufs = [ctx.buffer(reserve=max(int(r), 16), dynamic=dynamic) for r in reserve]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(b.size for b in self.bufs)
+
+    def draw(self, n_faces: int, id_base: int, first_face: int = 0, cull: bool = False) -> Draw:
+        vbo, ibo, pbo = self.bufs
+        vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, "3f", "in_position")], index_buffer=ibo,
+                                    index_element_size=4)
+        pvao = self.ctx.vertex_array(self.programs["probe"], [(pbo, "3f 3f u", "in_centroid", "in_normal", "in_slot")])
+        return Draw(vao, pvao, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
+
+    def release(self) -> None:
+        for b in self.bufs:
+            b.release()
+        self.bufs = []
+
+
+class _InstancedModel:
+    """One tree model on the GPU (written once) plus an orphaned per-instance buffer."""
+
+    def __init__(self, ctx, programs: dict, inst: TreeInstances):
+        m = inst.model.mesh
+        self.model = inst.model
+        zero = np.zeros(3)
+        arrays = mesh_arrays(m, zero, 0)  # model frame: no recentring, slots = the model's face index
+        self.model_bufs = _Buffers(ctx, programs, arrays)
+        self.instance_buf = ctx.buffer(reserve=16, dynamic=True)
+        self.ctx, self.programs = ctx, programs
+
+    @property
+    def nbytes(self) -> int:
+        return self.model_bufs.nbytes + self.instance_buf.size
+
+    def load(self, inst: TreeInstances, origin: np.ndarray, id_base: int) -> tuple[Draw, int]:
+        """Orphan and write the per-instance records; returns the draw and the bytes written."""
+        data = inst.instance_array(origin)[:, :6].tobytes()  # translation, scale, cos, sin
+        self.instance_buf.orphan(len(data))
+        self.instance_buf.write(data)
+        vbo, ibo, pbo = self.model_bufs.bufs
+        fmt = [(self.instance_buf, "4f 2f/i", "in_place", "in_rot")]
+        vao = self.ctx.vertex_array(self.programs["sunview_instanced"], [(vbo, "3f", "in_position")] + fmt,
+                                    index_buffer=ibo, index_element_size=4)
+        pvao = self.ctx.vertex_array(self.programs["probe_instanced"],
+                                     [(pbo, "3f 3f u", "in_centroid", "in_normal", "in_slot")] + fmt)
+        fpi = inst.faces_per_instance
+        return Draw(vao, pvao, 3 * fpi, fpi, id_base, instances=inst.n), len(data)
+
+    def release(self) -> None:
+        self.model_bufs.release()
+        self.instance_buf.release()
+
+
+class TreeBuffers:
+    """One configuration's trees on the GPU: merged faces in orphaned buffers, instances instanced.
+
+    Used by the ``orphan`` and ``instanced`` strategies (one, reloaded per configuration) and by
+    ``render.share_static`` (one per configuration, all resident).
+    """
+
+    def __init__(self, ctx, programs: dict, instanced: bool):
+        self.ctx, self.programs, self.instanced = ctx, programs, instanced
+        self._merged = _Buffers(ctx, programs, reserve=(16, 16, 16), dynamic=True)
+        self._models: dict[int, _InstancedModel] = {}
+        self.draws: list[Draw] = []
+        self.n_faces = 0
+        self.orphans = 0
+
+    @property
+    def nbytes(self) -> int:
+        return self._merged.nbytes + sum(m.nbytes for m in self._models.values())
+
+    def _clear_draws(self) -> None:
+        for d in self.draws:
+            d.release()
+        self.draws = []
+
+    def load(self, trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int) -> int:
+        """Stream a configuration in (orphan, then write); returns the bytes written."""
+        if isinstance(trees, TriangleMesh):
+            trees = TreeSet(trees)
+        self._clear_draws()
+        inst = trees.instances if self.instanced and trees.instances is not None and trees.instances.n else None
+        arrays = tree_arrays(trees, origin, id_base, with_instances=inst is None)
+        n_merged = len(arrays["probes"])
+        written = 0
+        if n_merged:
+            for buf, key in zip(self._merged.bufs, ("vertices", "indices", "probes")):
+                data = arrays[key].tobytes()
+                buf.orphan(len(data))
+                buf.write(data)
+                written += len(data)
+            self.orphans += 1
+            self.draws.append(self._merged.draw(n_merged, id_base))
+        if inst is not None:
+            key = id(inst.model)
+            if key not in self._models:
+                self._models[key] = _InstancedModel(self.ctx, self.programs, inst)
+                written += self._models[key].model_bufs.nbytes
+            draw, nbytes = self._models[key].load(inst, origin, id_base + n_merged)
+            self.draws.append(draw)
+            written += nbytes
+        self.n_faces = trees.n_faces
+        return written
+
+    def release(self) -> None:
+        self._clear_draws()
+        self._merged.release()
+        for m in self._models.values():
+            m.release()
+        self._models = {}
 
 
 class GeometryStore:
-    """Static DSM buffers plus orphaned dynamic buffers for the current configuration.
+    """The DSM plus the current configuration on the GPU, by one of the four strategies.
 
     Parameters
     ----------
     ctx : moderngl.Context
     programs : dict
-        ``{"sunview": Program, "probe": Program}``.
+        From :func:`uhi_sim.render.sunview.make_programs`.
     terrain : TriangleMesh
         The DSM mesh (static data).
     origin : (3,) float64
         [m] the scene centre subtracted before upload.
+    strategy : {"orphan", "subdata", "reload", "instanced"}
+    capacity : (int, int), optional
+        ``subdata``: (vertices, faces) reserved for the largest configuration ``c_max`` (from a metadata
+        pass or a sidecar CSV). A larger configuration re-allocates (``reallocations``).
+
+    Attributes
+    ----------
+    bytes_uploaded : int
+        Bytes written to GL buffers so far.
+    orphans, reallocations, reloads : int
+        Dynamic buffer orphanings; sub-data buffers grown past their capacity; full reloads.
+    view_bounds : ((3,), (3,)) float64 or None
+        [m] fixed box (local frame) the sun views are fitted to; None: the current geometry's box.
     """
 
-    def __init__(self, ctx, programs: dict, terrain: TriangleMesh, origin: np.ndarray):
-        self.ctx = ctx
-        self.programs = programs
+    def __init__(self, ctx, programs: dict, terrain: TriangleMesh, origin: np.ndarray, strategy: str = "orphan",
+                 capacity: tuple[int, int] | None = None):
+        if strategy not in STRATEGIES:
+            raise ValueError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
+        self.ctx, self.programs, self.strategy = ctx, programs, strategy
         self.origin = np.asarray(origin, dtype=np.float64)
+        self.terrain = terrain
         self.n_static = terrain.n_faces
+        self.n_dynamic = 0
         self.bytes_uploaded = 0
-        arr = _upload_arrays(terrain, self.origin, 1)
-        # static data: written exactly once
-        self._static = [ctx.buffer(arr["vertices"].tobytes()), ctx.buffer(arr["indices"].tobytes()),
-                        ctx.buffer(arr["probes"].tobytes())]
-        self.bytes_uploaded += sum(b.size for b in self._static)
-        self.static_bytes = sum(b.size for b in self._static)
-        self._static_draw = self._make_draw(*self._static, n_indices=len(arr["indices"]),
-                                            n_faces=terrain.n_faces, id_base=1)
+        self.orphans = self.reallocations = self.reloads = 0
+        self.view_bounds = None
+        self._static_arrays = mesh_arrays(terrain, self.origin, 1)
         self._static_bounds = (terrain.vertices.min(axis=0) - self.origin,
                                terrain.vertices.max(axis=0) - self.origin) if terrain.n_faces else None
-        # dynamic data: one set of buffers, orphaned for every configuration
-        self._dyn = [ctx.buffer(reserve=16, dynamic=True) for _ in range(3)]
-        self._dyn_draw: Draw | None = None
         self._dyn_bounds = None
-        self.n_dynamic = 0
-        self.dynamic_bytes = 0
-        self.orphans = 0
+        self._static: _Buffers | None = None
+        self._static_draw: Draw | None = None
+        self._trees: TreeBuffers | None = None
+        self._sub_draw: Draw | None = None
+        self._capacity = (0, 0)
+        if strategy == "subdata":
+            cv, cf = capacity if capacity is not None else (0, 0)
+            self._alloc_subdata(int(cv), int(cf))
+        else:
+            self._upload_static()
+            self._trees = TreeBuffers(ctx, programs, instanced=strategy == "instanced")
 
-    def _make_draw(self, vbo, ibo, pbo, n_indices: int, n_faces: int, id_base: int) -> Draw:
-        vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, "3f", "in_position")],
-                                    index_buffer=ibo, index_element_size=4)
-        pvao = self.ctx.vertex_array(self.programs["probe"],
-                                     [(pbo, "3f 3f u", "in_centroid", "in_normal", "in_slot")])
-        return Draw(vao, pvao, n_indices, n_faces, id_base)
+    # -- static data -------------------------------------------------------------------------
+    def _upload_static(self) -> None:
+        self._static = _Buffers(self.ctx, self.programs, self._static_arrays)
+        self.bytes_uploaded += self._static.nbytes
+        self._static_draw = self._static.draw(self.n_static, 1, cull=True) if self.n_static else None
 
-    def load_configuration(self, trees: TriangleMesh) -> None:
-        """Stream one configuration's merged tree mesh into the dynamic buffers (orphan, then write)."""
-        if self._dyn_draw is not None:
-            self._dyn_draw.vao.release()
-            self._dyn_draw.probe_vao.release()
-            self._dyn_draw = None
-        self.n_dynamic = trees.n_faces
-        self.dynamic_bytes = 0
-        if trees.n_faces == 0:
-            self._dyn_bounds = None
+    def _release_static(self) -> None:
+        self._release_static_draws()
+        if self._static is not None:
+            self._static.release()
+            self._static = None
+
+    # -- sub-data: one buffer per component for DSM + c_max ------------------------------------
+    def _alloc_subdata(self, cap_vertices: int, cap_faces: int) -> None:
+        """(Re-)allocate the shared buffers for the DSM plus (cap_vertices, cap_faces) and write the DSM."""
+        a = self._static_arrays
+        nv, nf = len(a["vertices"]), self.n_static
+        sizes = ((nv + cap_vertices) * 12, (nf + cap_faces) * 12, (nf + cap_faces) * PROBE_DTYPE.itemsize)
+        old = self._static
+        self._release_static_draws()
+        self._static = _Buffers(self.ctx, self.programs, reserve=sizes, dynamic=True)
+        for buf, key in zip(self._static.bufs, ("vertices", "indices", "probes")):
+            data = a[key].tobytes()
+            if data:
+                buf.write(data, offset=0)
+                self.bytes_uploaded += len(data)
+        if old is not None:
+            old.release()
+        self._capacity = (cap_vertices, cap_faces)
+        self._static_draw = self._static.draw(self.n_static, 1, cull=True) if self.n_static else None
+
+    def _release_static_draws(self) -> None:
+        if self._sub_draw is not None:
+            self._sub_draw.release()
+            self._sub_draw = None
+        if self._static_draw is not None:
+            self._static_draw.release()
+            self._static_draw = None
+
+    def _load_subdata(self, trees: TreeSet) -> None:
+        arrays = tree_arrays(trees, self.origin, 1 + self.n_static)
+        nv, nf = len(arrays["vertices"]), len(arrays["probes"])
+        if self._sub_draw is not None:
+            self._sub_draw.release()
+            self._sub_draw = None
+        if nv > self._capacity[0] or nf > self._capacity[1]:
+            if self._capacity != (0, 0):
+                self.reallocations += 1
+            self._alloc_subdata(max(nv, self._capacity[0]), max(nf, self._capacity[1]))
+        if nf == 0:
             return
-        arr = _upload_arrays(trees, self.origin, 1 + self.n_static)
-        for buf, key in zip(self._dyn, ("vertices", "indices", "probes")):
-            data = arr[key].tobytes()
-            buf.orphan(len(data))
-            buf.write(data)
-            self.bytes_uploaded += len(data)
-            self.dynamic_bytes += len(data)
-        self.orphans += 1
-        self._dyn_draw = self._make_draw(*self._dyn, n_indices=len(arr["indices"]), n_faces=trees.n_faces,
-                                         id_base=1 + self.n_static)
-        self._dyn_bounds = (trees.vertices.min(axis=0) - self.origin, trees.vertices.max(axis=0) - self.origin)
+        a = self._static_arrays
+        offsets = (a["vertices"].nbytes, a["indices"].nbytes, a["probes"].nbytes)
+        rebased = arrays["indices"] + np.uint32(len(a["vertices"]))  # indices after the DSM's vertices
+        for buf, off, data in zip(self._static.bufs, offsets, (arrays["vertices"], rebased, arrays["probes"])):
+            b = data.tobytes()
+            buf.write(b, offset=off)
+            self.bytes_uploaded += len(b)
+        self._sub_draw = self._static.draw(nf, 1 + self.n_static, first_face=self.n_static)
 
+    # -- the configuration ---------------------------------------------------------------------
+    def load_configuration(self, trees: TreeSet | TriangleMesh) -> None:
+        """Bring one configuration's trees to the GPU, the way the strategy says."""
+        if isinstance(trees, TriangleMesh):
+            trees = TreeSet(trees)
+        self.n_dynamic = trees.n_faces
+        mesh = trees.mesh if trees.n_faces else None
+        self._dyn_bounds = (mesh.vertices.min(axis=0) - self.origin,
+                            mesh.vertices.max(axis=0) - self.origin) if mesh is not None else None
+        if self.strategy == "subdata":
+            self._load_subdata(trees)
+            return
+        if self.strategy == "reload":
+            self._trees.release()
+            self._release_static()
+            self._upload_static()
+            self._trees = TreeBuffers(self.ctx, self.programs, instanced=False)
+            self.reloads += 1
+        before = self._trees.orphans
+        self.bytes_uploaded += self._trees.load(trees, self.origin, 1 + self.n_static)
+        self.orphans += self._trees.orphans - before
+
+    # -- what the renderer reads ---------------------------------------------------------------
     @property
     def n_ids(self) -> int:
         """Size of the id space: background 0, then static faces, then dynamic faces."""
         return 1 + self.n_static + self.n_dynamic
 
     @property
+    def static_draws(self) -> list[Draw]:
+        return [self._static_draw] if self._static_draw is not None else []
+
+    @property
+    def dynamic_draws(self) -> list[Draw]:
+        if self.strategy == "subdata":
+            return [self._sub_draw] if self._sub_draw is not None else []
+        return list(self._trees.draws)
+
+    @property
     def draws(self) -> list[Draw]:
-        out = [self._static_draw] if self.n_static else []
-        if self._dyn_draw is not None:
-            out.append(self._dyn_draw)
-        return out
+        return self.static_draws + self.dynamic_draws
+
+    @property
+    def static_bytes(self) -> int:
+        """Bytes of GL buffers holding the DSM (for sub-data: the DSM's share of the shared buffers)."""
+        a = self._static_arrays
+        return sum(a[k].nbytes for k in ("vertices", "indices", "probes"))
+
+    @property
+    def buffer_bytes(self) -> int:
+        """Bytes of every GL buffer the store holds now."""
+        total = self._static.nbytes if self._static is not None else 0
+        return total + (self._trees.nbytes if self._trees is not None else 0)
+
+    @property
+    def dynamic_bytes(self) -> int:
+        """Bytes of GL buffer memory the trees take (sub-data: the reserved c_max region)."""
+        return self.buffer_bytes - self.static_bytes
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(min, max) (3,) float64 [m] of everything drawn, local frame."""
+        """(min, max) (3,) float64 [m] of the box views are fitted to (local frame)."""
+        if self.view_bounds is not None:
+            return self.view_bounds
         boxes = [b for b in (self._static_bounds, self._dyn_bounds) if b is not None]
         return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
     def release(self) -> None:
-        for d in self.draws:
-            d.vao.release()
-            d.probe_vao.release()
-        for b in self._static + self._dyn:
-            b.release()
+        self._release_static()
+        if self._trees is not None:
+            self._trees.release()
+            self._trees = None

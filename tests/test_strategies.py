@@ -1,0 +1,130 @@
+"""Every buffer strategy and loop order gives the same NetCDF, bit for bit (real EGL context).
+
+The scene: the south-west 100 x 100 m of the demo DSM (the park on its knoll and the terrace north of
+it), three configurations (the park's 30 trees as one OBJ file; the same 30 trees as positions plus
+the Kenney model, so that ``instanced`` draws them with instancing; and a mix of an OBJ file and
+instanced trees), three design-sun positions.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+import rasterio
+import xarray as xr
+import yaml
+
+from uhi_sim.config import parse_config
+from uhi_sim.pipeline import prepare, run
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+DEMO = REPO / "data" / "demo"
+MODEL = REPO / "data" / "trees" / "kenney" / "tree.obj"
+
+VARIANTS = [
+    ("orphan", "configuration-major", False),
+    ("subdata", "configuration-major", False),
+    ("reload", "configuration-major", False),
+    ("instanced", "configuration-major", False),
+    ("orphan", "time-major", False),
+    ("subdata", "time-major", False),
+    ("reload", "time-major", False),
+    ("instanced", "time-major", False),
+    ("orphan", "time-major", True),
+    ("instanced", "time-major", True),
+]
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> pathlib.Path:
+    """A cropped demo DSM, extra tree positions (outside the park) and the configurations."""
+    d = tmp_path_factory.mktemp("strategies")
+    with rasterio.open(DEMO / "dsm.tif") as src:
+        window = rasterio.windows.Window(0, 100, 100, 100)  # cols 0-99, rows 100-199
+        profile = src.profile.copy()
+        profile.update(width=100, height=100, transform=src.window_transform(window))
+        data = src.read(1, window=window)
+    with rasterio.open(d / "dsm.tif", "w", **profile) as dst:
+        dst.write(data, 1)
+    # five trees in the side street, no z (the DSM under each trunk), given by scale
+    (d / "extra.csv").write_text("x,y,scale,rotation\n" + "\n".join(
+        f"{530084 + 2 * k:.2f},{181010 + 9 * k:.2f},{3.5 + 0.3 * k:.2f},{40 * k:.1f}" for k in range(5)) + "\n")
+    return d
+
+
+def _config(d: pathlib.Path, strategy: str, order: str, share: bool) -> dict:
+    park_csv = str(DEMO / "park_trees.csv")
+    return {
+        "name": "strategies",
+        "dsm": str(d / "dsm.tif"),
+        "sun": {"positions": [{"azimuth": 135.0, "elevation": 30.0, "dni": 800.0},
+                              {"azimuth": 200.0, "elevation": 55.0, "dni": 900.0},
+                              {"azimuth": 262.0, "elevation": 12.0, "dni": 500.0}]},
+        "configurations": [
+            {"name": "park_obj", "obj": [str(DEMO / "park.obj")]},
+            {"name": "park_instanced", "trees": {"positions": park_csv, "model": str(MODEL)}},
+            {"name": "mixed", "obj": [str(DEMO / "park.obj")],
+             "trees": {"positions": str(d / "extra.csv"), "model": str(MODEL)}},
+        ],
+        "render": {"pixel_size": 0.5, "strategy": strategy, "order": order, "share_static": share},
+        "output": {"dir": str(d / f"out-{strategy}-{order}-{share}"), "faces": True, "maps": False},
+    }
+
+
+@pytest.fixture(scope="module")
+def results(inputs) -> dict:
+    out = {}
+    scene = None
+    for strategy, order, share in VARIANTS:
+        cfg = parse_config(_config(inputs, strategy, order, share), base_dir=inputs)
+        if scene is None:
+            scene = prepare(cfg)
+        scene.config = cfg
+        run(cfg, progress=False, scene=scene, echo=lambda *a: None)
+        out[(strategy, order, share)] = {
+            c: xr.load_dataset(cfg.output_dir / f"{c}.nc") for c in ("park_obj", "park_instanced", "mixed")}
+    return out
+
+
+@pytest.mark.parametrize("variant", VARIANTS[1:], ids=lambda v: f"{v[0]}-{v[1]}{'-shared' if v[2] else ''}")
+def test_same_values_as_orphan_configuration_major(results, variant):
+    ref = results[VARIANTS[0]]
+    for name, ds in results[variant].items():
+        for var in ("sun_hours", "direct_irradiation", "face_sun_hours", "face_direct_irradiation"):
+            np.testing.assert_array_equal(ds[var].values, ref[name][var].values, err_msg=f"{name}.{var}")
+
+
+def test_instanced_positions_equal_the_merged_obj(results):
+    """park_trees.csv + the Kenney model rebuilds park.obj (4 decimals), so the results agree closely."""
+    ref = results[VARIANTS[0]]
+    a, b = ref["park_obj"]["sun_hours"].values, ref["park_instanced"]["sun_hours"].values
+    ok = np.isfinite(a)
+    assert np.abs(a[ok] - b[ok]).mean() < 2e-3  # [h] over three sun positions
+    trees = ref["park_obj"]["face_sun_hours"].values[-30 * 560:]
+    assert trees.max() > 0  # the trees themselves are lit somewhere
+
+
+def test_face_ids_unique_per_instance(inputs):
+    """Shading by instanced trees lands on the DSM exactly where their merged copies shade it."""
+    cfg = parse_config(_config(inputs, "instanced", "configuration-major", False), base_dir=inputs)
+    scene = prepare(cfg)
+    inst = scene.tree_sets["park_instanced"].instances
+    assert inst.n == 30 and inst.faces_per_instance == 560
+    assert scene.trees["park_instanced"].n_faces == 30 * 560
+    # z from the DSM under the trunk for the extra trees (no z column)
+    extra = scene.tree_sets["mixed"].instances
+    assert np.all(extra.xyz[:, 2] > 15) and np.all(extra.xyz[:, 2] < 25)
+
+
+def test_subdata_reallocation_is_counted(inputs, tmp_path):
+    """A sidecar capacity smaller than a configuration forces (and reports) a re-allocation."""
+    (tmp_path / "sizes.csv").write_text("name,vertices,faces\npark_obj,10,10\npark_instanced,10,10\nmixed,10,10\n")
+    data = _config(inputs, "subdata", "configuration-major", False)
+    data["render"]["capacity"] = str(tmp_path / "sizes.csv")
+    data["output"]["dir"] = str(tmp_path / "out")
+    cfg = parse_config(data, base_dir=inputs)
+    summary = run(cfg, progress=False, echo=lambda *a: None)
+    assert summary.buffers["reallocations"] == 2  # park_obj grows it; mixed grows it again
+    assert any("re-allocated" in w for w in summary.warnings)
