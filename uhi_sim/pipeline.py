@@ -359,7 +359,7 @@ def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, pr
 
 
 def compute_time_major(renderer, store, scene: Scene, sets: list[TreeSet], share_static: bool = False,
-                       progress=None) -> list[FaceAccumulator]:
+                       progress=None, stats: dict | None = None) -> list[FaceAccumulator]:
     """Every configuration per sun position (the paper's Algorithm 1).
 
     Without ``share_static`` each configuration is loaded into ``store`` before each of its renders,
@@ -370,7 +370,8 @@ def compute_time_major(renderer, store, scene: Scene, sets: list[TreeSet], share
     Returns
     -------
     list of FaceAccumulator
-        One per entry of ``sets``.
+        One per entry of ``sets``. ``stats["resident_bytes"]`` (when given) gets the GL buffer bytes of
+        the resident trees.
     """
     from uhi_sim.render.buffers import TreeBuffers
 
@@ -388,6 +389,8 @@ def compute_time_major(renderer, store, scene: Scene, sets: list[TreeSet], share
                 store.bytes_uploaded += tb.load(ts, store.origin, 1 + store.n_static)
                 resident.append(tb)
             t.upload += time.perf_counter() - t0
+        if stats is not None:
+            stats["resident_bytes"] = sum(tb.nbytes for tb in resident)
         for i in np.flatnonzero(sun.up):
             dni, hours = float(sun.dni[i]), float(sun.hours[i])
             if share_static:

@@ -123,9 +123,22 @@ def instance_arrays(inst: TreeInstances, origin: np.ndarray, id_base: int) -> di
 
 def tree_arrays(trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int,
                 with_instances: bool = True) -> dict[str, np.ndarray]:
-    """Merged upload arrays for a configuration (OBJ part, then its instances when ``with_instances``)."""
+    """Merged upload arrays for a configuration (OBJ part, then its instances when ``with_instances``).
+
+    Kept on the :class:`TreeSet` (like the paper's NumPy arrays, built once per configuration), so a
+    configuration loaded again (time-major order) pays only for the buffer writes.
+    """
     if isinstance(trees, TriangleMesh):
         trees = TreeSet(trees)
+    key = (tuple(np.asarray(origin, np.float64)), int(id_base), bool(with_instances))
+    cache = trees.__dict__.setdefault("_upload_cache", {})
+    if key not in cache:
+        cache.clear()
+        cache[key] = _tree_arrays(trees, origin, id_base, with_instances)
+    return cache[key]
+
+
+def _tree_arrays(trees: TreeSet, origin: np.ndarray, id_base: int, with_instances: bool) -> dict[str, np.ndarray]:
     parts = [mesh_arrays(trees.merged, origin, id_base)] if trees.merged.n_faces else []
     if with_instances and trees.instances is not None and trees.instances.n:
         parts.append(instance_arrays(trees.instances, origin, id_base + trees.merged.n_faces))
@@ -305,7 +318,7 @@ class GeometryStore:
         self._static_arrays = mesh_arrays(terrain, self.origin, 1)
         self._static_bounds = (terrain.vertices.min(axis=0) - self.origin,
                                terrain.vertices.max(axis=0) - self.origin) if terrain.n_faces else None
-        self._dyn_bounds = None
+        self._dyn_trees: TreeSet | None = None
         self._static: _Buffers | None = None
         self._static_draw: Draw | None = None
         self._trees: TreeBuffers | None = None
@@ -384,9 +397,7 @@ class GeometryStore:
         if isinstance(trees, TriangleMesh):
             trees = TreeSet(trees)
         self.n_dynamic = trees.n_faces
-        mesh = trees.mesh if trees.n_faces else None
-        self._dyn_bounds = (mesh.vertices.min(axis=0) - self.origin,
-                            mesh.vertices.max(axis=0) - self.origin) if mesh is not None else None
+        self._dyn_trees = trees if trees.n_faces else None
         if self.strategy == "subdata":
             self._load_subdata(trees)
             return
@@ -442,7 +453,11 @@ class GeometryStore:
         """(min, max) (3,) float64 [m] of the box views are fitted to (local frame)."""
         if self.view_bounds is not None:
             return self.view_bounds
-        boxes = [b for b in (self._static_bounds, self._dyn_bounds) if b is not None]
+        dyn = None
+        if self._dyn_trees is not None:
+            v = self._dyn_trees.mesh.vertices
+            dyn = (v.min(axis=0) - self.origin, v.max(axis=0) - self.origin)
+        boxes = [b for b in (self._static_bounds, dyn) if b is not None]
         return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
     def release(self) -> None:

@@ -244,6 +244,14 @@ class TreeInstances:
         nrm = self.transform32(inst, m.normals, translate=False).reshape(-1, 3)
         return cent, nrm
 
+    def normals(self) -> np.ndarray:
+        """(n_faces, 3) float64 unit normals of every instance's faces (the model's, rotated about z)."""
+        a = np.radians(self.rotation)[:, None]
+        n = self.model.mesh.normals[None]
+        c, s = np.cos(a), np.sin(a)
+        return np.stack([c * n[..., 0] - s * n[..., 1], s * n[..., 0] + c * n[..., 1],
+                         np.broadcast_to(n[..., 2], c.shape[:1] + n.shape[1:2])], axis=-1).reshape(-1, 3)
+
     def mesh(self, origin: np.ndarray) -> TriangleMesh:
         """All instances as one TREE mesh in the DSM's CRS (float64 of the float32 positions + ``origin``)."""
         m = self.model.mesh
