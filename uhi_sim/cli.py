@@ -127,6 +127,25 @@ def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, only, out)
     run_bench(out, variants=variants, echo=click.echo, **opts)
 
 
+@bench.command("throughput")
+@click.option("--quick", is_flag=True, help="A 200 x 200 m scene (about a minute); default 1000 x 1000 m, 10,000 trees.")
+@click.option("--cells", type=int, help="DSM side [1 m cells].")
+@click.option("--trees", type=int, help="Trees in the configuration (default 10,000 per km2).")
+@click.option("--configs", type=int, default=10, show_default=True, help="Configurations in the season projection.")
+@click.option("--pixel-sizes", default="0.5,0.25,0.125", show_default=True, help="[m] candidates, comma-separated.")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/throughput"), show_default=True)
+@reports_errors
+def bench_throughput(quick, cells, trees, configs, pixel_sizes, out) -> None:
+    """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected."""
+    from uhi_sim.bench.throughput import run_throughput
+
+    cells = cells or (200 if quick else 1000)
+    trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
+    sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
+    run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000,
+                   embree_faces=40000 if quick else 200000, echo=click.echo)
+
+
 def main() -> None:
     cli(prog_name="uhi-sim")
 

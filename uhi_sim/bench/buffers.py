@@ -151,6 +151,11 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
     scene = SimpleNamespace(terrain=sc.terrain, sun=suns, site=SimpleNamespace(grid_north_offset=0.0))
     renderer.times = PhaseTimes()
     capacity = (max(s.n_vertices for s in sc.sets), max(s.n_faces for s in sc.sets)) if strategy == "subdata" else None
+    if strategy != "instanced" or share:  # the paper's data sit in NumPy arrays before the measurement starts
+        from uhi_sim.render.buffers import tree_arrays
+
+        for s in sc.sets:
+            tree_arrays(s, sc.origin, 1 + sc.terrain.n_faces, with_instances=strategy != "instanced")
     w0, c0 = time.perf_counter(), time.process_time()
     store = GeometryStore(ctx, renderer.programs, sc.terrain, sc.origin, strategy, capacity)
     store.view_bounds = sc.bounds

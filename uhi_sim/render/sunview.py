@@ -407,6 +407,8 @@ class SunViewRenderer:
             p.release()
         for c in [self.counters, self._static_counters] + self._shared:
             c.release()
+        if self.ctx.screen is not None:  # moderngl re-binds its bound framebuffer later: not a deleted one
+            self.ctx.screen.use()
         for t in (self._target, self._stash):
             if t is not None:
                 t.release()

@@ -1,0 +1,131 @@
+"""The per-sun-position frame: GPU counts, tiling, culling, and no per-frame allocation (real EGL context)."""
+
+from __future__ import annotations
+
+import tracemalloc
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from uhi_sim.pipeline import FrameSums
+from uhi_sim.render.buffers import GeometryStore
+from uhi_sim.render.context import gl_context
+from uhi_sim.render.sunview import SunViewRenderer
+from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
+from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+
+MODEL = "data/trees/kenney/tree.obj"
+SUN = np.array([0.45, -0.55, 0.70]) / np.linalg.norm([0.45, -0.55, 0.70])
+
+
+def block_scene(n: int = 160):
+    """An n x n m DSM at 1 m with two blocks and five Kenney trees."""
+    h = np.full((n, n), 10.0)
+    h[20:50, 30:70] = 30.0
+    h[90:120, 80:110] = 22.0
+    dsm = Dsm(h, 1000.0, 2000.0 + n, 1.0)
+    terrain = dsm_to_mesh(dsm)
+    origin = np.array([*dsm.centre, 15.0])
+    model = read_tree_model(MODEL)
+    xy = np.array([[1020.0, 2020.0], [1040.0, 2030.0], [1060.0, 2025.0], [1120.0, 2100.0], [1130.0, 2060.0]])
+    inst = TreeInstances(model, np.column_stack([xy, np.full(5, 10.0)]), np.full(5, 4.0), np.arange(5) * 70.0)
+    return terrain, origin, TreeSet(empty_mesh(), inst, origin)
+
+
+@pytest.fixture()
+def ctx():
+    with gl_context() as c:
+        yield c
+        assert c.error == "GL_NO_ERROR"
+
+
+def _store(ctx, renderer, terrain, origin, trees, strategy="instanced"):
+    store = GeometryStore(ctx, renderer.programs, terrain, origin, strategy)
+    store.load_configuration(trees)
+    return store
+
+
+def test_gpu_visible_counts_equal_bincount_of_the_index_map(ctx):
+    terrain, origin, trees = block_scene(60)
+    renderer = SunViewRenderer(ctx, 0.5)
+    store = _store(ctx, renderer, terrain, origin, trees)
+    try:
+        counts = renderer.render(store, SUN)
+        assert not counts.view.tiled
+        tile = counts.view.tiles[0]
+        w, h = renderer._target.size
+        ids = np.frombuffer(renderer._target.color.read(), np.uint32).reshape(h, w)[: tile.height, : tile.width]
+        expect = np.bincount(ids.ravel(), minlength=store.n_ids)
+        np.testing.assert_array_equal(counts.visible[1:], expect[1:store.n_ids])
+        assert counts.visible[1 + terrain.n_faces:].sum() > 0  # the trees are in the map
+    finally:
+        store.release()
+        renderer.release()
+
+
+def test_tiled_view_counts_equal_one_tile():
+    terrain, origin, trees = block_scene(60)
+    out = []
+    for max_tile in (4096, 64):
+        with gl_context() as ctx:  # one renderer per context, as in a run
+            renderer = SunViewRenderer(ctx, 0.5, max_tile=max_tile)
+            store = _store(ctx, renderer, terrain, origin, trees)
+            try:
+                c = renderer.render(store, SUN)
+                out.append((c.view.tiled, c.visible.copy(), c.total.copy(), c.probe.copy()))
+                assert ctx.error == "GL_NO_ERROR"
+            finally:
+                store.release()
+                renderer.release()
+    assert not out[0][0] and out[1][0]
+    # tiles cut the same pixel grid; only pixel centres within float32 rounding of an edge may change face
+    for a, b in zip(out[0][1:], out[1][1:]):
+        assert np.count_nonzero(a != b) <= 0.005 * len(a)
+        assert abs(int(a.sum()) - int(b.sum())) <= 0.001 * a.sum() + 2
+
+
+def test_unshaded_ground_is_exactly_lit(ctx):
+    """A flat open DSM: every top face reads exactly 1 (back-face culling of the DSM changes nothing)."""
+    dsm = Dsm(np.full((40, 40), 5.0), 0.0, 40.0, 1.0)
+    terrain = dsm_to_mesh(dsm)
+    origin = np.array([20.0, 20.0, 5.0])
+    renderer = SunViewRenderer(ctx, 0.5)
+    store = _store(ctx, renderer, terrain, origin, TreeSet(empty_mesh()), "orphan")
+    try:
+        sums = FrameSums(SimpleNamespace(terrain=terrain), empty_mesh())
+        sums.add(renderer.render(store, SUN), SUN, 1000.0, 1.0)
+        top = terrain.kind == TOP
+        np.testing.assert_array_equal(sums.acc.sun_hours[top], 1.0)
+    finally:
+        store.release()
+        renderer.release()
+
+
+def test_no_per_frame_allocation(ctx):
+    """After the first frame, a frame (render + per-face sums) allocates nothing that scales with the scene."""
+    terrain, origin, trees = block_scene(160)
+    renderer = SunViewRenderer(ctx, 0.5)
+    store = _store(ctx, renderer, terrain, origin, trees)
+    try:
+        sums = FrameSums(SimpleNamespace(terrain=terrain), trees.mesh)
+        n = len(sums.normals)
+        assert n > 50000
+        sums.add(renderer.render(store, SUN), SUN, 900.0, 1.0)  # warm-up: targets, counters, shaders
+        tracemalloc.start()
+        try:
+            base = tracemalloc.get_traced_memory()[0]
+            for k in range(3):
+                s = SUN + np.array([0.02 * k, 0.0, 0.0])
+                s /= np.linalg.norm(s)
+                sums.add(renderer.render(store, s), s, 900.0, 1.0)
+            peak = tracemalloc.get_traced_memory()[1] - base
+        finally:
+            tracemalloc.stop()
+        # bytes: below one float64 array of the faces (8 n); what remains are numpy's fixed-size ufunc
+        # cast buffers (8192 elements), whatever the scene's size
+        assert peak < 8 * n
+    finally:
+        store.release()
+        renderer.release()

@@ -1,0 +1,263 @@
+"""``uhi-sim bench throughput``: GL sun views against per-face Embree ray casting on a city-sized scene.
+
+The scene: an ``--cells`` x ``--cells`` urban DSM at 1 m (gentle terrain, flat-roofed blocks with
+vertical walls; 1000 x 1000 gives about 2 million faces) and one configuration of ``--trees`` copies
+of the 390-face Quaternius tree on open ground (10,000 at 1000 x 1000), drawn instanced.
+
+1. Accuracy: for each candidate pixel size, the GL per-face sunlit fraction of a random sample of
+   sun-facing faces against Embree with 64 rays per face (mean absolute difference, the accuracy
+   bar of the correctness issue: <= 0.02). The largest pixel size that meets it is used.
+2. Embree's own cost at the bar: the fewest rays per face (1, 4, 16) whose fraction meets the bar
+   against the 64-ray reference, timed on a subset of faces and scaled to all sun-facing faces.
+3. GL frames per second at that pixel size (draw, probe, count, readback, per-face sums), and the
+   shared static scene (the DSM once per sun position, each configuration over a copy).
+4. A season: 92 days (June-August) hourly at 51.5 N, ``--configs`` configurations, projected from
+   the measured costs for configuration-major and time-major + shared static scene.
+
+Writes ``outputs/bench/throughput/throughput.{csv,json}``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
+from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+
+QUATERNIUS = Path(__file__).resolve().parents[2] / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
+BAR = 0.02
+
+
+def urban_dsm(cells: int, seed: int = 11) -> tuple[Dsm, np.ndarray]:
+    """A 1 m urban DSM: 5-15 m terrain relief, blocks of 6-30 m on a 60 m street grid. Also the open mask."""
+    rng = np.random.default_rng(seed)
+    n = cells
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    ground = 20.0 + 0.004 * x + 5.0 * np.sin(x / 170.0) * np.cos(y / 230.0)
+    h = ground.copy()
+    building = np.zeros((n, n), bool)
+    for r0 in range(4, n - 20, 60):
+        for c0 in range(4, n - 20, 60):
+            for _ in range(rng.integers(1, 4)):
+                dr, dc = rng.integers(10, 45, 2)
+                rr, cc = r0 + rng.integers(0, 45 - min(dr, 44) + 1), c0 + rng.integers(0, 45 - min(dc, 44) + 1)
+                r1, c1 = min(rr + dr, n), min(cc + dc, n)
+                top = ground[rr:r1, cc:c1].max() + rng.uniform(6.0, 30.0)
+                h[rr:r1, cc:c1] = np.maximum(h[rr:r1, cc:c1], top)
+                building[rr:r1, cc:c1] = True
+    return Dsm(h, 530000.0, 190000.0 + n, 1.0), ~building
+
+
+def street_trees(model, dsm: Dsm, open_mask: np.ndarray, n: int, seed: int = 5) -> TreeInstances:
+    """``n`` trees 6-15 m tall on open cells (at least 3 cells from any building)."""
+    from scipy.ndimage import binary_erosion
+
+    rng = np.random.default_rng(seed)
+    ok = binary_erosion(open_mask, iterations=3)
+    r, c = np.nonzero(ok)
+    pick = rng.choice(len(r), size=min(n, len(r)), replace=False)
+    x = dsm.x0 + c[pick] + rng.uniform(0.2, 0.8, len(pick))
+    y = dsm.y0 - r[pick] - rng.uniform(0.2, 0.8, len(pick))
+    z = dsm.heights[r[pick], c[pick]]
+    height = rng.uniform(6.0, 15.0, len(pick))
+    return TreeInstances(model, np.column_stack([x, y, z]), height / model.height, rng.uniform(0, 360, len(pick)))
+
+
+def season_sun_count(latitude: float = 51.5, longitude: float = -0.1) -> int:
+    """Hours with the sun up in 92 days from 1 June, hourly midpoints (pvlib)."""
+    import pandas as pd
+    import pvlib
+
+    times = pd.date_range("2026-06-01", periods=92 * 24, freq="1h", tz="UTC") + pd.Timedelta(minutes=30)
+    pos = pvlib.solarposition.get_solarposition(times, latitude, longitude)
+    return int((pos["apparent_elevation"] > 0).sum())
+
+
+def sun_dir(az: float, el: float) -> np.ndarray:
+    a, e = np.radians(az), np.radians(el)
+    return np.array([np.sin(a) * np.cos(e), np.cos(a) * np.cos(e), np.sin(e)])
+
+
+def gl_lit(renderer, store, normals: np.ndarray, s: np.ndarray, scene) -> tuple[np.ndarray, float]:
+    """(n_faces,) GL sunlit fraction and the frame's wall time [s] (render + per-face sums)."""
+    from uhi_sim.pipeline import FrameSums
+
+    sums = FrameSums(scene, SimpleNamespace(normals=normals[scene.terrain.n_faces:],
+                                            n_faces=len(normals) - scene.terrain.n_faces))
+    t0 = time.perf_counter()
+    counts = renderer.render(store, s)
+    sums.add(counts, s, 1.0, 1.0)
+    return sums.acc.sun_hours.copy(), time.perf_counter() - t0
+
+
+def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_sizes: list[float], sample: int,
+                   embree_faces: int, echo=print) -> dict:
+    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.context import describe, gl_context
+    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.validation.reference import embree_sunlit_fraction
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    dsm, open_mask = urban_dsm(cells)
+    terrain = dsm_to_mesh(dsm)
+    model = read_tree_model(QUATERNIUS, "y")
+    inst = street_trees(model, dsm, open_mask, trees)
+    origin = np.array([*dsm.centre, float(dsm.heights.mean())])
+    ts = TreeSet(empty_mesh(), inst, origin)
+    allm = TriangleMesh.concatenate([terrain, ts.mesh])
+    normals = allm.normals
+    n_faces = allm.n_faces
+    lo, hi = allm.vertices.min(axis=0) - origin, allm.vertices.max(axis=0) - origin
+    echo(f"scene: {cells} x {cells} m DSM at 1 m ({terrain.n_faces} faces) + {inst.n} trees x {model.mesh.n_faces} "
+         f"faces = {n_faces} faces (built in {time.perf_counter() - t0:.1f} s)")
+    suns = [(135.0, 25.0), (200.0, 55.0)]
+    rng = np.random.default_rng(3)
+    res: dict = {"cells": cells, "faces": n_faces, "terrain_faces": terrain.n_faces, "trees": inst.n,
+                 "tree_faces": ts.n_faces, "bar": BAR}
+    scene = SimpleNamespace(terrain=terrain)
+    with gl_context() as ctx:
+        res["renderer"] = describe(ctx)
+        tri = allm.triangles
+        refs, picks = [], []
+        te = time.perf_counter()
+        for az, el in suns:  # the 64-ray Embree reference on a sample of sun-facing faces
+            s = sun_dir(az, el)
+            facing = np.flatnonzero(normals @ s > 1e-3)
+            pick = np.sort(rng.choice(facing, size=min(sample, len(facing)), replace=False))
+            refs.append(embree_sunlit_fraction(tri, s, faces=pick, samples=64))
+            picks.append(pick)
+        echo(f"Embree reference: {len(suns)} suns x {sample} faces x 64 rays in {time.perf_counter() - te:.1f} s")
+        # 1. accuracy per pixel size (GL)
+        acc_rows = []
+        chosen = None
+        for p in pixel_sizes:
+            renderer = SunViewRenderer(ctx, p)
+            store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+            store.load_configuration(ts)
+            store.view_bounds = (lo, hi)
+            maes, secs, split = [], [], []
+            try:
+                renderer.render(store, sun_dir(*suns[0]))  # warm-up (shader compilation)
+                for (az, el), ref, pick in zip(suns, refs, picks):
+                    lit, dt = gl_lit(renderer, store, normals, sun_dir(az, el), scene)
+                    err = np.abs(lit[pick] - ref)
+                    maes.append(float(err.mean()))
+                    is_tree = pick >= terrain.n_faces
+                    split.append((float(err[~is_tree].mean()), float(err[is_tree].mean()) if is_tree.any() else 0.0))
+                    secs.append(dt)
+                times = renderer.times.as_dict()
+            finally:
+                store.release()
+                renderer.release()
+            row = {"pixel_size": p, "mae_max": max(maes), "mae": maes, "mae_terrain_trees": split,
+                   "frame_s": float(np.mean(secs)),
+                   "fps": 1.0 / float(np.mean(secs)), "phases": times}
+            acc_rows.append(row)
+            echo(f"  GL pixel {p:5.3f} m: MAE {', '.join(f'{m:.4f}' for m in maes)} (terrain / trees "
+                 f"{', '.join(f'{a:.4f}/{b:.4f}' for a, b in split)})  frame {row['frame_s']:.2f} s")
+            if row["mae_max"] <= BAR and (chosen is None or p > chosen["pixel_size"]):
+                chosen = row
+        res["gl"] = acc_rows
+        if chosen is None:
+            chosen = min(acc_rows, key=lambda r: r["mae_max"])
+            echo(f"  no pixel size meets MAE <= {BAR}; using the most accurate, {chosen['pixel_size']} m")
+        res["gl_chosen"] = chosen
+        # 2. Embree at the bar: fewest rays per face whose fraction meets it (vs the 64-ray reference)
+        emb = []
+        for k in (1, 4, 16):
+            maes = [float(np.abs(embree_sunlit_fraction(tri, sun_dir(az, el), faces=pick, samples=k) - ref).mean())
+                    for (az, el), ref, pick in zip(suns, refs, picks)]
+            emb.append({"samples": k, "mae": maes, "mae_max": max(maes)})
+            if max(maes) <= BAR:
+                break
+        k = next((e["samples"] for e in emb if e["mae_max"] <= BAR), 16)
+        secs, builds = [], []
+        for az, el in suns:
+            s = sun_dir(az, el)
+            facing = np.flatnonzero(normals @ s > 0)
+            sub = np.sort(rng.choice(facing, size=min(embree_faces, len(facing)), replace=False))
+            ta = time.perf_counter()
+            embree_sunlit_fraction(tri, s, faces=sub[:1], samples=k)  # scene set-up + BVH build only
+            tb = time.perf_counter()
+            embree_sunlit_fraction(tri, s, faces=sub, samples=k)
+            tc = time.perf_counter()
+            builds.append(tb - ta)
+            secs.append(max(tc - tb - (tb - ta), 1e-9) * len(facing) / len(sub))
+        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": float(np.mean(secs)), "fps": 1 / float(np.mean(secs)),
+                         "bvh_build_s": float(np.mean(builds)), "faces_timed": embree_faces,
+                         "note": "ray time of the timed subset (BVH build subtracted: once per configuration) "
+                         "scaled to all sun-facing faces"}
+        echo(f"Embree at {k} rays/face: {res['embree']['frame_s']:.2f} s per frame (rays, scaled from "
+             f"{embree_faces} faces; BVH build {res['embree']['bvh_build_s']:.2f} s once per configuration)")
+        # 3. shared static scene: the DSM once per sun position, K configurations over copies
+        p = chosen["pixel_size"]
+        renderer = SunViewRenderer(ctx, p)
+        store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+        store.view_bounds = (lo, hi)
+        from uhi_sim.render.buffers import TreeBuffers
+
+        k_cfg = 2
+        resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in range(k_cfg)]
+        try:
+            for tb_ in resident:
+                tb_.load(ts, origin, 1 + terrain.n_faces)
+            renderer.render_shared(store, resident, sun_dir(*suns[0]))  # warm-up
+            from uhi_sim.render.sunview import PhaseTimes
+
+            from uhi_sim.pipeline import FrameSums
+
+            scratch: dict = {}
+            sums = [FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces), scratch)
+                    for _ in resident]
+            shared = []
+            for kk in (1, k_cfg):
+                renderer.times = PhaseTimes()
+                ta = time.perf_counter()
+                for az, el in suns:
+                    frames = renderer.render_shared(store, resident[:kk], sun_dir(az, el))
+                    for f, acc in zip(frames, sums):
+                        acc.add(f, sun_dir(az, el), 1.0, 1.0)
+                shared.append((time.perf_counter() - ta) / len(suns))
+        finally:
+            for tb_ in resident:
+                tb_.release()
+            store.release()
+            renderer.release()
+        per_cfg = (shared[1] - shared[0]) / (k_cfg - 1)
+        static_once = max(shared[0] - per_cfg, 0.0)
+        res["shared"] = {"one_config_s": shared[0], f"{k_cfg}_configs_s": shared[1], "per_config_s": per_cfg,
+                         "static_once_s": static_once}
+    # 4. season projection
+    n_sun = season_sun_count()
+    frame = chosen["frame_s"]
+    res["season"] = {"sun_positions": n_sun, "configs": configs,
+                     "configuration_major_min": n_sun * configs * frame / 60,
+                     "time_major_shared_min": n_sun * (static_once + configs * per_cfg) / 60,
+                     "embree_min": n_sun * configs * res["embree"]["frame_s"] / 60}
+    res["fps_ratio_gl_over_embree"] = chosen["fps"] / res["embree"]["fps"]
+    (out_dir / "throughput.json").write_text(json.dumps(res, indent=1, default=float))
+    lines = [
+        f"pixel size meeting MAE <= {BAR}: {chosen['pixel_size']} m (MAE {chosen['mae_max']:.4f})",
+        f"GL:     {chosen['fps']:.3f} FPS ({chosen['frame_s']:.2f} s per frame, configuration-major)",
+        f"Embree: {res['embree']['fps']:.3f} FPS at {k} rays/face ({res['embree']['frame_s']:.2f} s per frame)",
+        f"ratio GL / Embree: {res['fps_ratio_gl_over_embree']:.2f}x (bar: >= 3x)",
+        f"shared static scene: DSM once {static_once:.2f} s + {per_cfg:.2f} s per configuration per sun position",
+        f"season (92 days hourly = {n_sun} sun positions x {configs} configurations): configuration-major "
+        f"{res['season']['configuration_major_min']:.0f} min, time-major + shared static "
+        f"{res['season']['time_major_shared_min']:.0f} min, Embree {res['season']['embree_min']:.0f} min (bar: 30 min)",
+        f"renderer: {res['renderer']}",
+    ]
+    import pandas as pd
+
+    pd.DataFrame([{k2: v for k2, v in r.items() if k2 != "phases" and k2 != "mae"} for r in acc_rows]).to_csv(
+        out_dir / "throughput.csv", index=False, float_format="%.6g")
+    for line in lines:
+        echo(line)
+    return res
