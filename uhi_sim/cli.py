@@ -133,9 +133,11 @@ def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, only, out)
 @click.option("--trees", type=int, help="Trees in the configuration (default 10,000 per km2).")
 @click.option("--configs", type=int, default=10, show_default=True, help="Configurations in the season projection.")
 @click.option("--pixel-sizes", default="0.5,0.25,0.125", show_default=True, help="[m] candidates, comma-separated.")
+@click.option("--max-tile", type=int, default=8192, show_default=True,
+              help="[px] largest render target side (each tile draws the whole scene again).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/throughput"), show_default=True)
 @reports_errors
-def bench_throughput(quick, cells, trees, configs, pixel_sizes, out) -> None:
+def bench_throughput(quick, cells, trees, configs, pixel_sizes, max_tile, out) -> None:
     """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected."""
     from uhi_sim.bench.throughput import run_throughput
 
@@ -143,7 +145,7 @@ def bench_throughput(quick, cells, trees, configs, pixel_sizes, out) -> None:
     trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
     sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
     run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000,
-                   embree_faces=40000 if quick else 200000, echo=click.echo)
+                   embree_faces=40000 if quick else 200000, max_tile=max_tile, echo=click.echo)
 
 
 def main() -> None:

@@ -97,7 +97,7 @@ def gl_lit(renderer, store, normals: np.ndarray, s: np.ndarray, scene) -> tuple[
 
 
 def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_sizes: list[float], sample: int,
-                   embree_faces: int, echo=print) -> dict:
+                   embree_faces: int, max_tile: int = 8192, echo=print) -> dict:
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.sunview import SunViewRenderer
@@ -119,26 +119,25 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
          f"faces = {n_faces} faces (built in {time.perf_counter() - t0:.1f} s)")
     suns = [(135.0, 25.0), (200.0, 55.0)]
     rng = np.random.default_rng(3)
-    res: dict = {"cells": cells, "faces": n_faces, "terrain_faces": terrain.n_faces, "trees": inst.n,
+    res: dict = {"max_tile": max_tile, "cells": cells, "faces": n_faces, "terrain_faces": terrain.n_faces, "trees": inst.n,
                  "tree_faces": ts.n_faces, "bar": BAR}
     scene = SimpleNamespace(terrain=terrain)
     with gl_context() as ctx:
         res["renderer"] = describe(ctx)
         tri = allm.triangles
-        refs, picks = [], []
+        dirs = np.array([sun_dir(az, el) for az, el in suns])
         te = time.perf_counter()
-        for az, el in suns:  # the 64-ray Embree reference on a sample of sun-facing faces
-            s = sun_dir(az, el)
-            facing = np.flatnonzero(normals @ s > 1e-3)
-            pick = np.sort(rng.choice(facing, size=min(sample, len(facing)), replace=False))
-            refs.append(embree_sunlit_fraction(tri, s, faces=pick, samples=64))
-            picks.append(pick)
-        echo(f"Embree reference: {len(suns)} suns x {sample} faces x 64 rays in {time.perf_counter() - te:.1f} s")
+        # the 64-ray Embree reference on a sample of faces facing every sun (one BVH build for all suns)
+        both = np.flatnonzero(np.all(normals @ dirs.T > 1e-3, axis=1))
+        pick = np.sort(rng.choice(both, size=min(sample, len(both)), replace=False))
+        ref_all = embree_sunlit_fraction(tri, dirs, faces=pick, samples=64)
+        refs, picks = list(ref_all), [pick] * len(suns)
+        echo(f"Embree reference: {len(suns)} suns x {len(pick)} faces x 64 rays in {time.perf_counter() - te:.1f} s")
         # 1. accuracy per pixel size (GL)
         acc_rows = []
         chosen = None
         for p in pixel_sizes:
-            renderer = SunViewRenderer(ctx, p)
+            renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
             store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
             store.load_configuration(ts)
             store.view_bounds = (lo, hi)
@@ -172,33 +171,30 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         # 2. Embree at the bar: fewest rays per face whose fraction meets it (vs the 64-ray reference)
         emb = []
         for k in (1, 4, 16):
-            maes = [float(np.abs(embree_sunlit_fraction(tri, sun_dir(az, el), faces=pick, samples=k) - ref).mean())
-                    for (az, el), ref, pick in zip(suns, refs, picks)]
+            got = embree_sunlit_fraction(tri, dirs, faces=pick, samples=k)
+            maes = [float(np.abs(g - r).mean()) for g, r in zip(got, refs)]
             emb.append({"samples": k, "mae": maes, "mae_max": max(maes)})
             if max(maes) <= BAR:
                 break
         k = next((e["samples"] for e in emb if e["mae_max"] <= BAR), 16)
-        secs, builds = [], []
-        for az, el in suns:
-            s = sun_dir(az, el)
-            facing = np.flatnonzero(normals @ s > 0)
-            sub = np.sort(rng.choice(facing, size=min(embree_faces, len(facing)), replace=False))
-            ta = time.perf_counter()
-            embree_sunlit_fraction(tri, s, faces=sub[:1], samples=k)  # scene set-up + BVH build only
-            tb = time.perf_counter()
-            embree_sunlit_fraction(tri, s, faces=sub, samples=k)
-            tc = time.perf_counter()
-            builds.append(tb - ta)
-            secs.append(max(tc - tb - (tb - ta), 1e-9) * len(facing) / len(sub))
-        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": float(np.mean(secs)), "fps": 1 / float(np.mean(secs)),
-                         "bvh_build_s": float(np.mean(builds)), "faces_timed": embree_faces,
+        sub = np.sort(rng.choice(both, size=min(embree_faces, len(both)), replace=False))
+        n_facing = float(np.mean([(normals @ d > 0).sum() for d in dirs]))
+        ta = time.perf_counter()
+        embree_sunlit_fraction(tri, dirs, faces=sub[:1], samples=k)  # scene set-up + BVH build only
+        tb = time.perf_counter()
+        embree_sunlit_fraction(tri, dirs, faces=sub, samples=k)
+        tc = time.perf_counter()
+        build = tb - ta
+        frame = max(tc - tb - build, 1e-9) / len(suns) * n_facing / len(sub)
+        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "bvh_build_s": build,
+                         "faces_timed": len(sub), "faces_facing": n_facing,
                          "note": "ray time of the timed subset (BVH build subtracted: once per configuration) "
                          "scaled to all sun-facing faces"}
-        echo(f"Embree at {k} rays/face: {res['embree']['frame_s']:.2f} s per frame (rays, scaled from "
-             f"{embree_faces} faces; BVH build {res['embree']['bvh_build_s']:.2f} s once per configuration)")
+        echo(f"Embree at {k} rays/face: {frame:.2f} s per frame (rays, scaled from {len(sub)} faces; "
+             f"BVH build {build:.2f} s once per configuration)")
         # 3. shared static scene: the DSM once per sun position, K configurations over copies
         p = chosen["pixel_size"]
-        renderer = SunViewRenderer(ctx, p)
+        renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
         store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
         store.view_bounds = (lo, hi)
         from uhi_sim.render.buffers import TreeBuffers
