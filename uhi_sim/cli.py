@@ -127,6 +127,20 @@ def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, only, out)
     run_bench(out, variants=variants, echo=click.echo, **opts)
 
 
+@bench.command("frame")
+@click.argument("config", type=click.Path(path_type=Path), default=Path("configs/demo.yaml"))
+@click.option("--suns", type=int, default=6, show_default=True, help="Sun positions, spread over the period.")
+@click.option("--reps", type=int, default=3, show_default=True, help="Repetitions (medians are reported).")
+@click.option("--profile", is_flag=True, help="Also write a pyinstrument profile of the frame loop.")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/frame"), show_default=True)
+@reports_errors
+def bench_frame(config, suns, reps, profile, out) -> None:
+    """Where one sun view's time goes (draw, probe, count, readback, sums), with ablations."""
+    from uhi_sim.bench.frame import run_frame_bench
+
+    run_frame_bench(config, out, suns, reps, profile, echo=click.echo)
+
+
 @bench.command("throughput")
 @click.option("--quick", is_flag=True, help="A 200 x 200 m scene (about a minute); default 1000 x 1000 m, 10,000 trees.")
 @click.option("--cells", type=int, help="DSM side [1 m cells].")

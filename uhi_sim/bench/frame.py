@@ -1,0 +1,189 @@
+"""``uhi-sim bench frame``: where one sun view's time goes, with ablations, side by side in one process.
+
+On a run configuration (default ``configs/demo.yaml``: 80k DSM faces, 30 trees, 0.5 m pixels), for a
+spread of its sun positions, each repetition times, interleaved:
+
+* ``frame``: the production frame (draw, probe, count, readback) plus the per-face sums;
+* ``geometry``: the same draw into a 4 x 4 viewport (vertex shading, clipping, triangle set-up and
+  binning only; no fragments);
+* ``draw``: the draw as in production (fragment counter atomics, so no early depth test; DSM back
+  faces culled); ``draw-no-cull``: without the culling; ``draw-early-z``: an id-only shader with
+  ``early_fragment_tests``, culled alike (what the draw would cost without counting ``total``);
+* ``probe-all`` vs ``probe``: the centroid probe pass over every face vs only faces without a
+  fragment (production);
+* ``count-gpu`` (production) vs ``count-cpu``: index map read back + ``np.bincount``;
+* ``sums``: lit fraction and per-face sums on the CPU.
+
+With ``--profile`` a pyinstrument profile of the frame loop goes to ``profile.html``. Writes
+``outputs/bench/frame/frame.{csv,json}``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+EARLY_Z_FRAG = """#version 430
+layout(early_fragment_tests) in;
+uniform uint u_id_base;
+out uint out_id;
+void main() { out_id = u_id_base + uint(gl_PrimitiveID); }
+"""
+
+
+def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, profile: bool, echo=print) -> dict:
+    import moderngl
+    import pandas as pd
+
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import FrameSums, prepare
+    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.context import describe, gl_context
+    from uhi_sim.render.projection import gl_matrix
+    from uhi_sim.render.sunview import SunViewRenderer, shader_source
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = load_config(config_path)
+    scene = prepare(cfg)
+    name = max(scene.trees, key=lambda k: scene.trees[k].n_faces)
+    trees = scene.trees[name]
+    up = np.flatnonzero(scene.sun.up)
+    dirs = scene.sun.directions(scene.site.grid_north_offset)[up[np.linspace(0, len(up) - 1, suns).astype(int)]]
+    rows: list[dict] = []
+    with gl_context() as ctx:
+        renderer = SunViewRenderer(ctx, cfg.render.pixel_size, cfg.render.max_tile)
+        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.render.strategy)
+        store.load_configuration(scene.tree_sets[name])
+        store.view_bounds = scene.view_bounds
+        early = ctx.program(vertex_shader=shader_source("sunview.vert"), fragment_shader=EARLY_Z_FRAG)
+        early_vaos = []
+        for d in store.draws:
+            if d.instances:
+                continue
+            own = d is store._static_draw or store.strategy == "subdata"
+            vbo, ibo = (store._static.bufs if own else store._trees._merged.bufs)[:2]
+            early_vaos.append(ctx.vertex_array(early, [(vbo, "3f", "in_position")], index_buffer=ibo,
+                                               index_element_size=4))
+        sums = FrameSums(scene, trees)
+        ids = np.empty(0, np.uint32)
+        try:
+            renderer.render(store, dirs[0])  # warm-up: targets, counters, shader compilation
+            for rep in range(reps):
+                for k, s in enumerate(dirs):
+                    t: dict[str, float] = {}
+                    t0 = time.perf_counter()
+                    counts = renderer.render(store, s)
+                    sums.add(counts, s, 800.0, 1.0)
+                    t["frame"] = time.perf_counter() - t0
+                    ta = time.perf_counter()
+                    sums.add(counts, s, 800.0, 1.0)
+                    t["sums"] = time.perf_counter() - ta
+                    view = renderer.view_for(store, s)
+                    sun = tuple(float(v) for v in s)
+                    target = renderer._target
+                    ctx.enable(moderngl.DEPTH_TEST)
+                    renderer.counters.bind()
+                    for key in ("geometry", "draw", "draw-no-cull", "draw-early-z", "probe-all", "probe",
+                                "count-gpu", "count-cpu"):
+                        t[key] = 0.0
+                    for tile in view.tiles:
+                        mat = gl_matrix(tile.matrix)
+                        renderer._begin_tile(target, tile)
+
+                        def timed(key, fn):
+                            ctx.finish()
+                            ta = time.perf_counter()
+                            fn()
+                            ctx.finish()
+                            t[key] += time.perf_counter() - ta
+
+                        target.fbo.viewport = (0, 0, 4, 4)
+                        target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                        timed("geometry", lambda: renderer._draw(store.draws, mat))
+                        target.fbo.viewport = (0, 0, tile.width, tile.height)
+
+                        def no_cull():
+                            for d in store.draws:
+                                d.cull, d._c = False, d.cull
+                            renderer._draw(store.draws, mat)
+                            for d in store.draws:
+                                d.cull = d._c
+
+                        def early_z():
+                            early["u_view_proj"].write(mat)
+                            ctx.depth_func = "<"
+                            for va, d in zip(early_vaos, [d for d in store.draws if not d.instances]):
+                                (ctx.enable if d.cull else ctx.disable)(moderngl.CULL_FACE)
+                                early["u_id_base"].value = d.id_base
+                                va.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first)
+                            ctx.disable(moderngl.CULL_FACE)
+
+                        for key, fn in (("draw-no-cull", no_cull), ("draw-early-z", early_z),
+                                        ("draw", lambda: renderer._draw(store.draws, mat))):
+                            target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                            timed(key, fn)
+                        below = renderer.probe_below
+                        renderer.probe_below = 2 ** 32 - 1
+                        timed("probe-all", lambda: renderer._probe(target, store.draws, mat, sun))
+                        renderer.probe_below = below
+                        timed("probe", lambda: renderer._probe(target, store.draws, mat, sun))
+                        timed("count-gpu", lambda: renderer._count(target, tile))
+                        n = tile.width * tile.height
+                        if len(ids) < n:
+                            ids = np.empty(n, np.uint32)
+
+                        def count_cpu():
+                            target.fbo.read_into(ids[:n], viewport=(0, 0, tile.width, tile.height), components=1,
+                                                 dtype="u4")
+                            np.bincount(ids[:n], minlength=store.n_ids)
+
+                        timed("count-cpu", count_cpu)
+                    rows.append({"rep": rep, "sun": k, "pixels": view.pixels, "tiles": len(view.tiles),
+                                 **{f"{key}_ms": 1e3 * v for key, v in t.items()}})
+            prof_path = None
+            if profile:
+                try:
+                    from pyinstrument import Profiler
+                except ImportError:
+                    echo("pyinstrument is not installed (pip install 'uhi-sim[bench]'); no profile")
+                else:
+                    prof = Profiler(interval=0.001)
+                    prof.start()
+                    for s in dirs:
+                        sums.add(renderer.render(store, s), s, 800.0, 1.0)
+                    prof.stop()
+                    prof_path = out_dir / "profile.html"
+                    prof_path.write_text(prof.output_html())
+                    echo(prof.output_text(unicode=False, color=False, show_all=False)[:4000])
+            renderer_name = describe(ctx)
+        finally:
+            for va in early_vaos:
+                va.release()
+            early.release()
+            store.release()
+            renderer.release()
+    table = pd.DataFrame(rows)
+    table.to_csv(out_dir / "frame.csv", index=False, float_format="%.4g")
+    med = table.drop(columns=["rep", "sun"]).median()
+    frame = med["frame_ms"]
+    non_draw = frame - med["draw_ms"] - med["probe_ms"]
+    summary = {"config": str(config_path), "configuration": name, "faces": int(scene.terrain.n_faces + trees.n_faces),
+               "pixel_size_m": cfg.render.pixel_size, "renderer": renderer_name,
+               "median_ms": {k.removesuffix("_ms"): float(v) for k, v in med.items() if k.endswith("_ms")},
+               "median_pixels": float(med["pixels"]),
+               "non_draw_share": float(non_draw / frame),
+               "non_draw_share_probe_counted": float((frame - med["draw_ms"]) / frame)}
+    (out_dir / "frame.json").write_text(json.dumps(summary, indent=1))
+    m = summary["median_ms"]
+    echo(f"{summary['faces']} faces, {cfg.render.pixel_size} m pixels, median {med['pixels']:.0f} px per view, "
+         f"{len(dirs)} sun positions x {reps} repetitions ({renderer_name})")
+    for key in ("frame", "geometry", "draw", "draw-no-cull", "draw-early-z", "probe", "probe-all", "count-gpu",
+                "count-cpu", "sums"):
+        echo(f"  {key:<13} {m[key]:7.2f} ms")
+    echo(f"  not the draw (frame - draw - probe: set-up, count, readback, sums): {100 * summary['non_draw_share']:.0f}% "
+         f"of the frame ({100 * summary['non_draw_share_probe_counted']:.0f}% counting the probe pass too)")
+    echo(f"wrote {out_dir / 'frame.csv'}, frame.json" + (f", {prof_path.name}" if prof_path else ""))
+    return summary
