@@ -159,7 +159,7 @@ def bench_throughput(quick, cells, trees, configs, pixel_sizes, max_tile, out) -
     trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
     sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
     run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000,
-                   embree_faces=40000 if quick else 200000, max_tile=max_tile, echo=click.echo)
+                   max_tile=max_tile, echo=click.echo)
 
 
 def main() -> None:

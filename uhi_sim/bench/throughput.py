@@ -8,9 +8,9 @@ of the 390-face Quaternius tree on open ground (10,000 at 1000 x 1000), drawn in
    sun-facing faces against Embree with 64 rays per face (mean absolute difference, the accuracy
    bar of the correctness issue: <= 0.02). The largest pixel size that meets it is used.
 2. Embree's own cost at the bar: the fewest rays per face (1, 4, 16) whose fraction meets the bar
-   against the 64-ray reference, timed on a subset of faces and scaled to all sun-facing faces.
-3. GL frames per second at that pixel size (draw, probe, count, readback, per-face sums), and the
-   shared static scene (the DSM once per sun position, each configuration over a copy).
+   against the 64-ray reference; then GL frames (draw, probe, count, readback, per-face sums) and
+   Embree frames (every sun-facing face, BVH built once) timed side by side, interleaved, medians.
+3. The shared static scene (the DSM once per sun position, each configuration over a copy).
 4. A season: 92 days (June-August) hourly at 51.5 N, ``--configs`` configurations, projected from
    the measured costs for configuration-major and time-major + shared static scene.
 
@@ -96,8 +96,51 @@ def gl_lit(renderer, store, normals: np.ndarray, s: np.ndarray, scene) -> tuple[
     return sums.acc.sun_hours.copy(), time.perf_counter() - t0
 
 
+class EmbreeFrame:
+    """Per-face Embree ray casting as a renderer would run it: the BVH built once, then per sun position
+    ``k`` stratified rays from every sun-facing face (the sample pattern and ray offset of
+    :func:`~uhi_sim.validation.reference.embree_sunlit_fraction`), OCCLUDED queries on worker threads."""
+
+    def __init__(self, triangles: np.ndarray, samples: int):
+        from embreex import rtcore_scene as rtcs
+        from embreex.mesh_construction import TriangleMesh as EmbreeMesh
+
+        from uhi_sim.validation.reference import sample_barycentrics
+
+        t0 = time.perf_counter()
+        lo, hi = triangles.reshape(-1, 3).min(axis=0), triangles.reshape(-1, 3).max(axis=0)
+        self.local = triangles - 0.5 * (lo + hi)
+        self.scene = rtcs.EmbreeScene()
+        EmbreeMesh(self.scene, np.ascontiguousarray(self.local, dtype=np.float32))
+        self.scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
+        self.build_s = time.perf_counter() - t0
+        self.bary = sample_barycentrics(samples)
+        self.eps = max(1e-6 * float(np.linalg.norm(hi - lo)), 64.0 * float(np.spacing(np.float32(np.abs(self.local).max()))))
+
+    def frame(self, faces: np.ndarray, sun: np.ndarray, normals: np.ndarray, chunk: int = 1 << 18) -> float:
+        """Wall time [s] of one sun position over ``faces`` (lit fractions computed and dropped)."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        d32 = np.asarray(sun, np.float32)
+        ns = len(self.bary)
+
+        def work(idx):
+            pts = np.matmul(self.bary[None], self.local[idx]) + (self.eps * normals[idx])[:, None, :]
+            org = pts.reshape(-1, 3).astype(np.float32)
+            dirs = np.broadcast_to(d32, org.shape).copy()
+            hit = np.asarray(self.scene.run(org, dirs, query="OCCLUDED"))
+            return (hit == -1).reshape(len(idx), ns).mean(axis=1)
+
+        t0 = time.perf_counter()
+        step = max(1, chunk // ns)
+        with ThreadPoolExecutor(max_workers=2) as ex:
+            for _ in ex.map(work, [faces[a:a + step] for a in range(0, len(faces), step)]):
+                pass
+        return time.perf_counter() - t0
+
+
 def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_sizes: list[float], sample: int,
-                   embree_faces: int, max_tile: int = 8192, echo=print) -> dict:
+                   max_tile: int = 8192, reps: int = 2, echo=print) -> dict:
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.sunview import SunViewRenderer
@@ -177,23 +220,34 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
             if max(maes) <= BAR:
                 break
         k = next((e["samples"] for e in emb if e["mae_max"] <= BAR), 16)
-        sub = np.sort(rng.choice(both, size=min(embree_faces, len(both)), replace=False))
-        n_facing = float(np.mean([(normals @ d > 0).sum() for d in dirs]))
-        ta = time.perf_counter()
-        embree_sunlit_fraction(tri, dirs, faces=sub[:1], samples=k)  # scene set-up + BVH build only
-        tb = time.perf_counter()
-        embree_sunlit_fraction(tri, dirs, faces=sub, samples=k)
-        tc = time.perf_counter()
-        build = tb - ta
-        frame = max(tc - tb - build, 1e-9) / len(suns) * n_facing / len(sub)
-        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "bvh_build_s": build,
-                         "faces_timed": len(sub), "faces_facing": n_facing,
-                         "note": "ray time of the timed subset (BVH build subtracted: once per configuration) "
-                         "scaled to all sun-facing faces"}
-        echo(f"Embree at {k} rays/face: {frame:.2f} s per frame (rays, scaled from {len(sub)} faces; "
-             f"BVH build {build:.2f} s once per configuration)")
-        # 3. shared static scene: the DSM once per sun position, K configurations over copies
+        # side by side, interleaved (the machine is shared): a GL frame, then an Embree frame, per sun
         p = chosen["pixel_size"]
+        scene_e = EmbreeFrame(tri, k)
+        renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
+        store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+        store.load_configuration(ts)
+        store.view_bounds = (lo, hi)
+        gl_s, em_s = [], []
+        try:
+            for _rep in range(reps):
+                for d in dirs:
+                    gl_s.append(gl_lit(renderer, store, normals, d, scene)[1])
+                    facing = np.flatnonzero(normals @ d > 0)
+                    em_s.append(scene_e.frame(facing, d, normals))
+        finally:
+            store.release()
+            renderer.release()
+        chosen["frame_s"] = float(np.median(gl_s))
+        chosen["fps"] = 1.0 / chosen["frame_s"]
+        chosen["frames_s"] = gl_s
+        frame = float(np.median(em_s))
+        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
+                         "bvh_build_s": scene_e.build_s,
+                         "note": "every sun-facing face, k rays each, OCCLUDED queries on 2 threads; the BVH is "
+                         "built once per configuration (not in the frame time)"}
+        echo(f"side by side ({reps} x {len(dirs)} suns): GL {chosen['frame_s']:.2f} s, Embree at {k} rays/face "
+             f"{frame:.2f} s per frame (BVH build {scene_e.build_s:.1f} s once per configuration)")
+        # 3. shared static scene: the DSM once per sun position, K configurations over copies
         renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
         store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
         store.view_bounds = (lo, hi)
