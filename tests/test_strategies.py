@@ -128,3 +128,46 @@ def test_subdata_reallocation_is_counted(inputs, tmp_path):
     summary = run(cfg, progress=False, echo=lambda *a: None)
     assert summary.buffers["reallocations"] == 2  # park_obj grows it; mixed grows it again
     assert any("re-allocated" in w for w in summary.warnings)
+
+
+@pytest.mark.parametrize("render, match", [
+    ({"strategy": "mapped"}, r"render\.strategy: .*'orphan', 'subdata', 'reload' or 'instanced'"),
+    ({"order": "sun-major"}, r"render\.order: .*'configuration-major' or 'time-major'"),
+    ({"share_static": True}, r"render: share_static: needs order: time-major"),
+    ({"share_static": True, "order": "time-major", "strategy": "subdata"}, r"share_static: .*orphan or instanced"),
+])
+def test_render_keys_are_checked(inputs, render, match):
+    from uhi_sim.errors import ConfigError
+
+    data = _config(inputs, "orphan", "configuration-major", False)
+    data["render"] = {"pixel_size": 0.5, **render}
+    with pytest.raises(ConfigError, match=match):
+        parse_config(data, base_dir=inputs, source="c.yaml")
+
+
+def test_tree_positions_errors_name_the_file(inputs, tmp_path):
+    from uhi_sim.errors import InputFileError
+
+    (tmp_path / "bad.csv").write_text("x,z\n1,2\n")
+    data = _config(inputs, "instanced", "configuration-major", False)
+    data["configurations"] = [{"name": "bad", "trees": {"positions": str(tmp_path / "bad.csv"), "model": str(MODEL)}}]
+    with pytest.raises(InputFileError, match=r"bad\.csv: tree positions need columns x and y"):
+        prepare(parse_config(data, base_dir=inputs))
+
+
+def test_geojson_positions(tmp_path):
+    import json
+
+    from uhi_sim.scene.trees import read_positions
+
+    doc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [1.0, 2.0, 3.0]},
+         "properties": {"height": 9.0, "rotation": 30.0}},
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [4.0, 5.0]},
+         "properties": {"z": 6.0, "height": 7.0}}]}
+    (tmp_path / "t.geojson").write_text(json.dumps(doc))
+    cols = read_positions(tmp_path / "t.geojson")
+    np.testing.assert_array_equal(cols["x"], [1.0, 4.0])
+    np.testing.assert_array_equal(cols["z"], [3.0, 6.0])
+    np.testing.assert_array_equal(cols["height"], [9.0, 7.0])
+    np.testing.assert_array_equal(cols["rotation"], [30.0, 0.0])  # a missing rotation is 0

@@ -87,14 +87,17 @@ def _file_digest(path: Path, h: "hashlib._Hash") -> None:
 def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
     """(result hash, geometry key) per configuration.
 
-    The result hash covers the software version, every setting that changes values, the DSM's bytes and
-    the configuration's OBJ bytes; the geometry key covers only the configuration's OBJ bytes (two
+    The result hash covers the software version, every setting that changes values (not the buffer
+    strategy or loop order, which give identical values), the DSM's bytes and the configuration's tree
+    files (OBJ, or positions + model); the geometry key covers only the configuration's OBJ bytes (two
     configurations with the same key give the same result and are computed once).
     """
     common = hashlib.sha256()
     common.update(__version__.encode())
     settings = config.model_dump(mode="json", exclude={"configurations", "output", "base_dir", "name"})
     settings.get("dsm", {}).pop("path", None)
+    for key in ("strategy", "order", "share_static", "capacity"):  # how, not what: every choice gives the same values
+        settings.get("render", {}).pop(key, None)
     common.update(json.dumps(settings, sort_keys=True, default=str).encode())
     _file_digest(config.dsm.path, common)
     out, keys = {}, {}

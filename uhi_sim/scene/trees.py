@@ -315,6 +315,8 @@ def read_positions(path: str | Path) -> dict[str, np.ndarray]:
                 raise InputFileError(f"{path}: column {c!r} is not numeric") from None
             if c == "z" and np.isnan(vals).all():
                 continue
+            if c == "rotation":
+                vals = np.nan_to_num(vals, nan=0.0)  # a missing rotation is 0
             if not np.isfinite(vals).all():
                 raise InputFileError(f"{path}: column {c!r} has empty or non-finite values")
             cols[c] = vals
