@@ -8,6 +8,9 @@ tree, ``data/trees/quaternius``), placed at random:
 * ``same``: ``--configs`` configurations of ``--trees`` trees each (paper: 10 x 10,000);
 * ``ascending``: ``--configs`` configurations from 100 up to ``--trees`` trees, in ascending order.
 
+``subdata-stream`` is sub-data without the metadata pass (capacity unknown: each larger configuration
+re-allocates, as the paper warns).
+
 Every variant (strategy x order) renders every configuration at every sun position (``--suns``,
 spread over a summer day) with the full frame of the pipeline (draw, probe, count, readback,
 per-face sums). Reported per frame: upload, draw, probe, count, copy, readback, accumulate [ms],
@@ -37,6 +40,7 @@ QUATERNIUS = REPO / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
 VARIANTS = [
     ("orphan", "configuration-major", False),
     ("subdata", "configuration-major", False),
+    ("subdata-stream", "configuration-major", False),
     ("reload", "configuration-major", False),
     ("instanced", "configuration-major", False),
     ("orphan", "time-major", False),
@@ -150,7 +154,10 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
     ctx = renderer.ctx
     scene = SimpleNamespace(terrain=sc.terrain, sun=suns, site=SimpleNamespace(grid_north_offset=0.0))
     renderer.times = PhaseTimes()
+    # subdata: c_max from a metadata pass; subdata-stream: no metadata, the buffers grow when a larger
+    # configuration arrives (a re-allocation each time)
     capacity = (max(s.n_vertices for s in sc.sets), max(s.n_faces for s in sc.sets)) if strategy == "subdata" else None
+    label, strategy = strategy, strategy.removesuffix("-stream")
     if strategy != "instanced" or share:  # the paper's data sit in NumPy arrays before the measurement starts
         from uhi_sim.render.buffers import tree_arrays
 
@@ -185,7 +192,7 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
                     "uploaded_mib": store.bytes_uploaded / 2 ** 20}
         store.release()
     frames = t.frames
-    row = {"scenario": sc.name, "variant": variant_name(strategy, order, share), "strategy": strategy,
+    row = {"scenario": sc.name, "variant": variant_name(label, order, share), "strategy": label,
            "order": order, "share_static": share, "frames": frames, "fps": frames / wall,
            "cpu_s_per_frame": cpu / frames, "wall_s": wall, "buffer_mib": peak / 2 ** 20, **counters}
     for k, v in t.phases().items():

@@ -9,6 +9,8 @@ spread of its sun positions, each repetition times, interleaved:
 * ``draw``: the draw as in production (fragment counter atomics, so no early depth test; DSM back
   faces culled); ``draw-no-cull``: without the culling; ``draw-early-z``: an id-only shader with
   ``early_fragment_tests``, culled alike (what the draw would cost without counting ``total``);
+  per sun position the fastest of the repetitions counts (other work on a shared machine only adds
+  time), then the median over the sun positions;
 * ``probe-all`` vs ``probe``: the centroid probe pass over every face vs only faces without a
   fragment (production);
 * ``count-gpu`` (production) vs ``count-cpu``: index map read back + ``np.bincount``;
@@ -167,19 +169,21 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
             renderer.release()
     table = pd.DataFrame(rows)
     table.to_csv(out_dir / "frame.csv", index=False, float_format="%.4g")
-    med = table.drop(columns=["rep", "sun"]).median()
+    # the machine is shared: per sun position the fastest repetition, then the median over sun positions
+    med = table.drop(columns=["rep"]).groupby("sun").min().median()
     frame = med["frame_ms"]
     non_draw = frame - med["draw_ms"] - med["probe_ms"]
     summary = {"config": str(config_path), "configuration": name, "faces": int(scene.terrain.n_faces + trees.n_faces),
                "pixel_size_m": cfg.render.pixel_size, "renderer": renderer_name,
-               "median_ms": {k.removesuffix("_ms"): float(v) for k, v in med.items() if k.endswith("_ms")},
+               "median_of_best_ms": {k.removesuffix("_ms"): float(v) for k, v in med.items() if k.endswith("_ms")},
                "median_pixels": float(med["pixels"]),
                "non_draw_share": float(non_draw / frame),
                "non_draw_share_probe_counted": float((frame - med["draw_ms"]) / frame)}
     (out_dir / "frame.json").write_text(json.dumps(summary, indent=1))
-    m = summary["median_ms"]
+    m = summary["median_of_best_ms"]
     echo(f"{summary['faces']} faces, {cfg.render.pixel_size} m pixels, median {med['pixels']:.0f} px per view, "
-         f"{len(dirs)} sun positions x {reps} repetitions ({renderer_name})")
+         f"{len(dirs)} sun positions x {reps} repetitions, best repetition per sun, median over suns [ms] "
+         f"({renderer_name})")
     for key in ("frame", "geometry", "draw", "draw-no-cull", "draw-early-z", "probe", "probe-all", "count-gpu",
                 "count-cpu", "sums"):
         echo(f"  {key:<13} {m[key]:7.2f} ms")
