@@ -108,16 +108,17 @@ def bench() -> None:
 @click.option("--trees", type=int, help="Trees per configuration, the largest in 'ascending' (quick 1000, full 10000).")
 @click.option("--suns", type=int, help="Sun positions per configuration (quick 2, full 2).")
 @click.option("--pixel-size", type=float, help="[m] sun-view pixel (quick 4, full 2).")
+@click.option("--reps", type=int, help="Repetitions, round robin; each variant's best counts (quick 2, full 1).")
 @click.option("--only", multiple=True, help="Run only these variants, e.g. 'orphan/cfg' (repeatable).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/buffers"), show_default=True)
 @reports_errors
-def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, only, out) -> None:
+def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, reps, only, out) -> None:
     """Table 3 of the paper and beyond: orphan / subdata / reload / instanced x both loop orders."""
     from uhi_sim.bench.buffers import PRESETS, VARIANTS, run_bench, variant_name
 
     opts = dict(PRESETS["quick" if quick else "full"])
     for k, v in (("dsm_cells", dsm_cells), ("configs", configs), ("trees", trees), ("suns", suns),
-                 ("pixel_size", pixel_size)):
+                 ("pixel_size", pixel_size), ("reps", reps)):
         if v is not None:
             opts[k] = v
     variants = [v for v in VARIANTS if not only or variant_name(*v) in only]

@@ -291,7 +291,7 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def run_bench(out_dir: Path, dsm_cells: int, configs: int, trees: int, suns: int, pixel_size: float,
-              variants: list[tuple] | None = None, echo=print) -> dict:
+              variants: list[tuple] | None = None, reps: int = 1, echo=print) -> dict:
     """Run every variant on both scenarios; write CSV, JSON and PNG to ``out_dir``."""
     import pandas as pd
 
@@ -323,10 +323,15 @@ def run_bench(out_dir: Path, dsm_cells: int, configs: int, trees: int, suns: int
             for strategy, order, share in variants or VARIANTS:  # compile every shader path once, untimed
                 run_variant(renderer, small, summer_suns(1), strategy, order, share)
             for sc in scenarios:
-                for strategy, order, share in variants or VARIANTS:
-                    row = run_variant(renderer, sc, sun, strategy, order, share)
-                    rows.append(row)
-                    echo(f"  {sc.name:<10} {row['variant']:<22} {row['fps']:7.2f} FPS")
+                best: dict[str, dict] = {}
+                for rep in range(reps):  # round robin; the machine is shared, so each variant's best repetition
+                    for strategy, order, share in variants or VARIANTS:
+                        row = run_variant(renderer, sc, sun, strategy, order, share)
+                        row["reps"] = reps
+                        if row["variant"] not in best or row["fps"] > best[row["variant"]]["fps"]:
+                            best[row["variant"]] = row
+                        echo(f"  {sc.name:<10} {row['variant']:<22} {row['fps']:7.2f} FPS (repetition {rep + 1})")
+                rows.extend(best.values())
                 for s in sc.sets:  # free the scenario's CPU copies before the next one
                     s.__dict__.pop("_upload_cache", None)
                     s.__dict__.pop("_bench_normals", None)
@@ -334,7 +339,7 @@ def run_bench(out_dir: Path, dsm_cells: int, configs: int, trees: int, suns: int
             renderer.release()
     table = pd.DataFrame(rows)
     table[COLUMNS].to_csv(out_dir / "buffers.csv", index=False, float_format="%.6g")
-    meta = {"renderer": renderer_name, "dsm_cells": dsm_cells, "cell_size_m": dsm.cell_size,
+    meta = {"renderer": renderer_name, "reps": reps, "dsm_cells": dsm_cells, "cell_size_m": dsm.cell_size,
             "terrain_faces": scenarios[0].terrain.n_faces, "configs": configs, "trees": trees, "suns": suns,
             "pixel_size_m": pixel_size, "tree_faces": model.mesh.n_faces, "instancing_memory": mem,
             "paper_table3": {f"{k[0]} {k[1]}": v for k, v in PAPER_TABLE3.items()}, "rows": rows}
@@ -366,6 +371,6 @@ def paper_comparison(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-PRESETS = {"quick": dict(dsm_cells=100, configs=4, trees=1000, suns=2, pixel_size=4.0),
-           "full": dict(dsm_cells=200, configs=10, trees=10000, suns=2, pixel_size=2.0)}
+PRESETS = {"quick": dict(dsm_cells=100, configs=4, trees=1000, suns=2, pixel_size=4.0, reps=2),
+           "full": dict(dsm_cells=200, configs=10, trees=10000, suns=2, pixel_size=2.0, reps=1)}
 

@@ -145,6 +145,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
                         timed("count-cpu", count_cpu)
                     rows.append({"rep": rep, "sun": k, "pixels": view.pixels, "tiles": len(view.tiles),
                                  **{f"{key}_ms": 1e3 * v for key, v in t.items()}})
+            phases = renderer.times.phases()
             prof_path = None
             if profile:
                 try:
@@ -171,14 +172,18 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     table.to_csv(out_dir / "frame.csv", index=False, float_format="%.4g")
     # the machine is shared: per sun position the fastest repetition, then the median over sun positions
     med = table.drop(columns=["rep"]).groupby("sun").min().median()
-    frame = med["frame_ms"]
-    non_draw = frame - med["draw_ms"] - med["probe_ms"]
+    # the share of the production frame that is not the draw, from the frame's own phase timers
+    ph = phases
+    sums_s = float(table["sums_ms"].sum()) / 1e3
+    whole = ph["setup"] + ph["render"] + ph["probe"] + ph["count"] + ph["readback"] + sums_s
+    non_draw = (ph["setup"] + ph["count"] + ph["readback"] + sums_s) / whole
     summary = {"config": str(config_path), "configuration": name, "faces": int(scene.terrain.n_faces + trees.n_faces),
                "pixel_size_m": cfg.render.pixel_size, "renderer": renderer_name,
                "median_of_best_ms": {k.removesuffix("_ms"): float(v) for k, v in med.items() if k.endswith("_ms")},
                "median_pixels": float(med["pixels"]),
-               "non_draw_share": float(non_draw / frame),
-               "non_draw_share_probe_counted": float((frame - med["draw_ms"]) / frame)}
+               "phases_s": ph, "sums_s": sums_s,
+               "non_draw_share": float(non_draw),
+               "non_draw_share_probe_counted": float(non_draw + ph["probe"] / whole)}
     (out_dir / "frame.json").write_text(json.dumps(summary, indent=1))
     m = summary["median_of_best_ms"]
     echo(f"{summary['faces']} faces, {cfg.render.pixel_size} m pixels, median {med['pixels']:.0f} px per view, "
@@ -187,7 +192,9 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     for key in ("frame", "geometry", "draw", "draw-no-cull", "draw-early-z", "probe", "probe-all", "count-gpu",
                 "count-cpu", "sums"):
         echo(f"  {key:<13} {m[key]:7.2f} ms")
-    echo(f"  not the draw (frame - draw - probe: set-up, count, readback, sums): {100 * summary['non_draw_share']:.0f}% "
-         f"of the frame ({100 * summary['non_draw_share_probe_counted']:.0f}% counting the probe pass too)")
+    echo(f"  production frames, all repetitions [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if v)
+         + f", sums {sums_s:.2f}")
+    echo(f"  not the draw (set-up, count, readback, sums): {100 * summary['non_draw_share']:.0f}% of the frame "
+         f"({100 * summary['non_draw_share_probe_counted']:.0f}% counting the probe pass too)")
     echo(f"wrote {out_dir / 'frame.csv'}, frame.json" + (f", {prof_path.name}" if prof_path else ""))
     return summary
