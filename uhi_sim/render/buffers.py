@@ -160,7 +160,9 @@ class _Buffers:
                  dynamic: bool = False):
         self.ctx, self.programs = ctx, programs
         if arrays is not None:
-            self.bufs = [ctx.buffer(arrays[k].tobytes(), dynamic=dynamic) for k in ("vertices", "indices", "probes")]
+            # numpy arrays go in through the buffer protocol: no bytes copy of the scene
+            self.bufs = [ctx.buffer(np.ascontiguousarray(arrays[k]), dynamic=dynamic)
+                         for k in ("vertices", "indices", "probes")]
         else:
             self.bufs = [ctx.buffer(reserve=max(int(r), 16), dynamic=dynamic) for r in reserve]
 
@@ -251,10 +253,10 @@ class TreeBuffers:
         written = 0
         if n_merged:
             for buf, key in zip(self._merged.bufs, ("vertices", "indices", "probes")):
-                data = arrays[key].tobytes()
-                buf.orphan(len(data))
+                data = np.ascontiguousarray(arrays[key])
+                buf.orphan(data.nbytes)
                 buf.write(data)
-                written += len(data)
+                written += data.nbytes
             self.orphans += 1
             self.draws.append(self._merged.draw(n_merged, id_base))
         if inst is not None:
@@ -353,10 +355,10 @@ class GeometryStore:
         self._release_static_draws()
         self._static = _Buffers(self.ctx, self.programs, reserve=sizes, dynamic=True)
         for buf, key in zip(self._static.bufs, ("vertices", "indices", "probes")):
-            data = a[key].tobytes()
-            if data:
+            data = np.ascontiguousarray(a[key])
+            if data.nbytes:
                 buf.write(data, offset=0)
-                self.bytes_uploaded += len(data)
+                self.bytes_uploaded += data.nbytes
         if old is not None:
             old.release()
         self._capacity = (cap_vertices, cap_faces)
@@ -386,9 +388,8 @@ class GeometryStore:
         offsets = (a["vertices"].nbytes, a["indices"].nbytes, a["probes"].nbytes)
         rebased = arrays["indices"] + np.uint32(len(a["vertices"]))  # indices after the DSM's vertices
         for buf, off, data in zip(self._static.bufs, offsets, (arrays["vertices"], rebased, arrays["probes"])):
-            b = data.tobytes()
-            buf.write(b, offset=off)
-            self.bytes_uploaded += len(b)
+            buf.write(np.ascontiguousarray(data), offset=off)
+            self.bytes_uploaded += data.nbytes
         self._sub_draw = self._static.draw(nf, 1 + self.n_static, first_face=self.n_static)
 
     # -- the configuration ---------------------------------------------------------------------
