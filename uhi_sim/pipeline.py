@@ -1,9 +1,13 @@
-"""The configuration-major loop (the paper's Algorithm 2), with checkpoints and a summary.
+"""The run loop: configuration-major (the paper's Algorithm 2, default) or time-major (Algorithm 1).
 
-``prepare`` does every check that needs no GL (config, DSM, OBJ files, sun path) so a run never dies
+``prepare`` does every check that needs no GL (config, DSM, tree files, sun path) so a run never dies
 on a typo after an hour; ``run`` then uploads the DSM once into static buffers and, for each
-configuration, streams its trees into the orphaned dynamic buffers once and renders every sun
-position with them. Each configuration's NetCDF is written atomically as soon as it is done.
+configuration, brings its trees to the GPU once (``render.strategy``) and renders every sun
+position with them; each configuration's NetCDF is written atomically as soon as it is done.
+With ``render.order: time-major`` every configuration is rendered per sun position (optionally over
+a shared copy of the DSM's render, ``render.share_static``) and the files are written at the end.
+All sun views are fitted to one box (the DSM and every configuration), so every order and strategy
+renders the same pixels and writes the same values.
 """
 
 from __future__ import annotations
