@@ -129,3 +129,35 @@ def test_no_per_frame_allocation(ctx):
     finally:
         store.release()
         renderer.release()
+
+
+def test_shared_static_equals_one_render_per_configuration_tiled(ctx):
+    """render_shared (DSM once, configurations over copies) == render of each configuration, over 36 tiles."""
+    from uhi_sim.render.buffers import TreeBuffers
+
+    terrain, origin, trees = block_scene(60)
+    inst = trees.instances
+    other = TreeSet(empty_mesh(), TreeInstances(inst.model, inst.xyz[:2] + [5.0, -8.0, 0.0], inst.scale[:2],
+                                                inst.rotation[:2]), origin)
+    renderer = SunViewRenderer(ctx, 0.5, max_tile=64)
+    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+    box = store.bounds
+    store.view_bounds = (box[0], box[1] + np.array([0.0, 0.0, 20.0]))
+    resident = []
+    try:
+        for ts in (trees, other):
+            tb = TreeBuffers(ctx, renderer.programs, instanced=True)
+            tb.load(ts, origin, 1 + terrain.n_faces)
+            resident.append(tb)
+        shared = [(c.visible.copy(), c.total.copy(), c.probe.copy()) for c in renderer.render_shared(store, resident, SUN)]
+        assert renderer.view_for(store, SUN).tiled
+        for ts, got in zip((trees, other), shared):
+            store.load_configuration(ts)
+            c = renderer.render(store, SUN)
+            for a, b in zip(got, (c.visible, c.total, c.probe)):
+                np.testing.assert_array_equal(a, b)
+    finally:
+        for tb in resident:
+            tb.release()
+        store.release()
+        renderer.release()
