@@ -315,7 +315,8 @@ def test_run_ends_with_a_summary_and_shows_each_warning_once(tmp_path):
     m = re.fullmatch(r"sun positions: 12 \(8 with the sun up\), renders: 16 \((\d+) tiles\)", lines[i + 1])
     assert m and int(m[1]) > 16
     assert re.fullmatch(r"time \[s\]: prepare \d+\.\d\d, upload \d+\.\d\d, setup \d+\.\d\d, render \d+\.\d\d, "
-                        r"readback \d+\.\d\d, accumulate \d+\.\d\d, ranking\+maps \d+\.\d\d; wall \d+\.\d", lines[i + 2])
+                        r"probe \d+\.\d\d, count \d+\.\d\d, readback \d+\.\d\d, accumulate \d+\.\d\d, "
+                        r"ranking\+maps \d+\.\d\d; wall \d+\.\d", lines[i + 2])
     assert lines[i + 3].startswith("renderer: ") and "OpenGL" in lines[i + 3]
     assert lines[i + 4] == "warnings: 3 (shown above as 'uhi-sim: warning:')"
     assert lines[i + 5] == f"results: {tmp_path / 'out'}"

@@ -187,6 +187,68 @@ def _register_benchmarks() -> None:
 _register_benchmarks()
 
 
+@bench.command("buffers")
+@click.option("--quick", is_flag=True, help="Small sizes (about a minute on 2 cores); default: the paper's sizes.")
+@click.option("--dsm-cells", type=int, help="DTM side [cells of 10 m] (quick 100, full 200).")
+@click.option("--configs", type=int, help="Configurations per scenario (quick 4, full 10).")
+@click.option("--trees", type=int, help="Trees per configuration, the largest in 'ascending' (quick 1000, full 10000).")
+@click.option("--suns", type=int, help="Sun positions per configuration (quick 2, full 2).")
+@click.option("--pixel-size", type=float, help="[m] sun-view pixel (quick 4, full 2).")
+@click.option("--reps", type=int, help="Repetitions, round robin; each variant's best counts (quick 2, full 1).")
+@click.option("--only", multiple=True, help="Run only these variants, e.g. 'orphan/cfg' (repeatable).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/buffers"), show_default=True)
+@reports_errors
+def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, reps, only, out) -> None:
+    """Table 3 of the paper and beyond: orphan / subdata / reload / instanced x both loop orders."""
+    from uhi_sim.bench.buffers import PRESETS, VARIANTS, run_bench, variant_name
+
+    opts = dict(PRESETS["quick" if quick else "full"])
+    for k, v in (("dsm_cells", dsm_cells), ("configs", configs), ("trees", trees), ("suns", suns),
+                 ("pixel_size", pixel_size), ("reps", reps)):
+        if v is not None:
+            opts[k] = v
+    variants = [v for v in VARIANTS if not only or variant_name(*v) in only]
+    if not variants:
+        raise click.BadParameter(f"no variant matches; choose from {', '.join(variant_name(*v) for v in VARIANTS)}",
+                                 param_hint="--only")
+    run_bench(out, variants=variants, echo=click.echo, **opts)
+
+
+@bench.command("frame")
+@click.argument("config", type=click.Path(path_type=Path), default=Path("configs/demo.yaml"))
+@click.option("--suns", type=int, default=6, show_default=True, help="Sun positions, spread over the period.")
+@click.option("--reps", type=int, default=3, show_default=True, help="Repetitions (medians are reported).")
+@click.option("--profile", is_flag=True, help="Also write a pyinstrument profile of the frame loop.")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/frame"), show_default=True)
+@reports_errors
+def bench_frame(config, suns, reps, profile, out) -> None:
+    """Where one sun view's time goes (draw, probe, count, readback, sums), with ablations."""
+    from uhi_sim.bench.frame import run_frame_bench
+
+    run_frame_bench(config, out, suns, reps, profile, echo=click.echo)
+
+
+@bench.command("throughput")
+@click.option("--quick", is_flag=True, help="A 200 x 200 m scene (about a minute); default 1000 x 1000 m, 10,000 trees.")
+@click.option("--cells", type=int, help="DSM side [1 m cells].")
+@click.option("--trees", type=int, help="Trees in the configuration (default 10,000 per km2).")
+@click.option("--configs", type=int, default=10, show_default=True, help="Configurations in the season projection.")
+@click.option("--pixel-sizes", default="0.5,0.25,0.125", show_default=True, help="[m] candidates, comma-separated.")
+@click.option("--max-tile", type=int, default=8192, show_default=True,
+              help="[px] largest render target side (each tile draws the whole scene again).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/throughput"), show_default=True)
+@reports_errors
+def bench_throughput(quick, cells, trees, configs, pixel_sizes, max_tile, out) -> None:
+    """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected."""
+    from uhi_sim.bench.throughput import run_throughput
+
+    cells = cells or (200 if quick else 1000)
+    trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
+    sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
+    run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000,
+                   max_tile=max_tile, echo=click.echo)
+
+
 def main() -> None:
     cli(prog_name="uhi-sim")
 

@@ -1,9 +1,13 @@
-"""The configuration-major loop (the paper's Algorithm 2), with checkpoints and a summary.
+"""The run loop: configuration-major (the paper's Algorithm 2, default) or time-major (Algorithm 1).
 
-``prepare`` does every check that needs no GL (config, DSM, OBJ files, sun path) so a run never dies
+``prepare`` does every check that needs no GL (config, DSM, tree files, sun path) so a run never dies
 on a typo after an hour; ``run`` then uploads the DSM once into static buffers and, for each
-configuration, streams its trees into the orphaned dynamic buffers once and renders every sun
-position with them. Each configuration's NetCDF is written atomically as soon as it is done.
+configuration, brings its trees to the GPU once (``render.strategy``) and renders every sun
+position with them; each configuration's NetCDF is written atomically as soon as it is done.
+With ``render.order: time-major`` every configuration is rendered per sun position (optionally over
+a shared copy of the DSM's render, ``render.share_static``) and the files are written at the end.
+All sun views are fitted to one box (the DSM and every configuration), so every order and strategy
+renders the same pixels and writes the same values.
 """
 
 from __future__ import annotations
@@ -28,13 +32,14 @@ import xarray as xr
 from uhi_sim import __version__, checks
 from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import resolve as resolve_effects
-from uhi_sim.errors import ConfigError, OutputError, UhiSimWarning
-from uhi_sim.exposure import FaceAccumulator, cell_values
+from uhi_sim.errors import ConfigError, InputFileError, OutputError, UhiSimWarning
+from uhi_sim.exposure import FaceAccumulator, cell_values, lit_fraction
 from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_atomic
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.trees import load_configuration, material_libraries
+from uhi_sim.scene.trees import (TreeSet, load_configuration, material_libraries, place_instances, read_positions,
+                                 read_tree_model)
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
 log = logging.getLogger(__name__)
@@ -76,6 +81,11 @@ class Scene:
     geometry_keys: dict[str, str]
     warnings: list[str] = field(default_factory=list)
     prepare_s: float = 0.0
+    #: each configuration's trees as the GPU gets them (OBJ meshes + instanced trees)
+    tree_sets: dict[str, TreeSet] = field(default_factory=dict)
+    #: ((3,), (3,)) float64 [m]: box of the DSM and every configuration, local frame; all sun views are
+    #: fitted to it, so every configuration (and order, and strategy) sees the same pixels
+    view_bounds: tuple | None = None
 
 
 def _file_digest(path: Path, h: "hashlib._Hash") -> None:
@@ -88,10 +98,11 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
     """(result hash, geometry key) per configuration.
 
     The result hash covers the software version, every setting that changes values (the effects and
-    variables, the settings of the effects computed), the DSM's and the weather file's bytes and the
-    configuration's OBJ and canopy-raster bytes; the geometry key covers only the configuration's tree
-    geometry (OBJ bytes, canopy raster bytes and trunk fraction): configurations with the same key are
-    rendered once.
+    variables, the settings of the effects computed; not the buffer strategy or loop order, which give
+    identical values), the DSM's and the weather file's bytes and the configuration's OBJ,
+    tree-position, tree-model and canopy-raster bytes; the geometry key covers only the configuration's
+    tree geometry (OBJ bytes, positions + model, canopy raster bytes and trunk fraction): configurations
+    with the same key are rendered once.
     """
     from uhi_sim.effects import resolve
     from uhi_sim.effects.transmission import settings_for
@@ -110,12 +121,15 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
         settings.pop("sky")
     if settings["irradiance"].pop("file", None) is not None:
         _file_digest(config.irradiance.file, common)
+    for key in ("strategy", "order", "share_static", "capacity"):  # how, not what: every choice gives the same values
+        settings.get("render", {}).pop(key, None)
     common.update(json.dumps(settings, sort_keys=True, default=str).encode())
     _file_digest(config.dsm.path, common)
     out, keys = {}, {}
     for c in config.configurations:
         g = hashlib.sha256()
-        for p in c.obj:
+        paths = list(c.obj) + ([c.trees.positions, c.trees.model] if c.trees is not None else [])
+        for p in paths:
             fh = hashlib.sha256()
             _file_digest(p, fh)
             for lib in material_libraries(p):  # the materials the OBJ names are part of its content
@@ -127,6 +141,8 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
             _file_digest(c.cdsm.path, fh)
             g.update(b"cdsm" + fh.digest())
             g.update(json.dumps([c.cdsm.band, c.cdsm.trunk_fraction]).encode())
+        if c.trees is not None:
+            g.update(f"trees up={c.trees.up}".encode())
         keys[c.name] = g.hexdigest()
         h = common.copy()
         h.update(g.digest())
@@ -169,7 +185,11 @@ def prepare(config: RunConfig) -> Scene:
         notes.append(f"grid north differs from true north by {site.grid_north_offset:.2f} deg at the site; "
                      "sun azimuths are turned into the grid's frame")
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
+    cx, cy = dsm.centre
+    origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     trees: dict[str, TriangleMesh] = {}
+    tree_sets: dict[str, TreeSet] = {}
+    models: dict = {}
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
     for i, c in enumerate(config.configurations):
@@ -181,6 +201,15 @@ def prepare(config: RunConfig) -> Scene:
                 notes.append(f"configuration {c.name!r}: the canopy raster {c.cdsm.path.name} has no vegetation "
                              "(no cell > 0 m)")
             mesh = TriangleMesh.concatenate([mesh, canopy]) if mesh.n_faces else canopy
+        inst = None
+        if c.trees is not None:
+            key = (str(c.trees.model), c.trees.up)
+            if key not in models:
+                models[key] = read_tree_model(c.trees.model, c.trees.up)
+            cols = read_positions(c.trees.positions)
+            inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
+        tree_sets[c.name] = TreeSet(mesh, inst, origin)
+        mesh = tree_sets[c.name].mesh
         trees[c.name] = mesh
         if mesh.n_faces:
             v = mesh.vertices
@@ -191,8 +220,6 @@ def prepare(config: RunConfig) -> Scene:
             elif not inside.all():
                 notes.append(f"configuration {c.name!r}: {100 * (1 - inside.mean()):.1f}% of its tree "
                              "vertices lie outside the DSM")
-    cx, cy = dsm.centre
-    origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     hashes, keys = input_hashes(config)
     sky_dirs = None
     if "sky" in resolve_effects(config):
@@ -213,9 +240,28 @@ def prepare(config: RunConfig) -> Scene:
     if sky_dirs is not None:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)
-    scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, list(dict.fromkeys(notes)))
+    scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, list(dict.fromkeys(notes)),
+                  tree_sets=tree_sets, view_bounds=(lo, hi))
     scene.prepare_s = time.perf_counter() - t_start
     return scene
+
+
+def _ground(dsm: Dsm, source: Path):
+    """``ground(x, y)`` [m]: the DSM value of the cell under each point (trees without a z column)."""
+
+    def ground(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        col = np.floor((x - dsm.x0) / dsm.cell_size).astype(np.int64)
+        row = np.floor((dsm.y0 - y) / dsm.cell_size).astype(np.int64)
+        inside = (row >= 0) & (row < dsm.shape[0]) & (col >= 0) & (col < dsm.shape[1])
+        z = np.full(len(x), np.nan)
+        z[inside] = dsm.heights[row[inside], col[inside]]
+        bad = np.flatnonzero(~np.isfinite(z))
+        if len(bad):
+            raise InputFileError(f"{source}: {len(bad)} tree(s) without z lie outside the DSM or on nodata "
+                                 f"(first at x={x[bad[0]]:.2f}, y={y[bad[0]]:.2f}); add a z column")
+        return z
+
+    return ground
 
 
 def scene_box(terrain: TriangleMesh, trees: dict[str, TriangleMesh], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -247,9 +293,7 @@ def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, T
     from uhi_sim.errors import ConfigError
     from uhi_sim.render.projection import image_size
 
-    verts = [terrain.vertices] + [m.vertices for m in trees.values() if m.n_faces]
-    lo = np.min([v.min(axis=0) for v in verts], axis=0) - origin
-    hi = np.max([v.max(axis=0) for v in verts], axis=0) - origin
+    lo, hi = scene_box(terrain, trees, origin)
     dirs = sun.directions(site.grid_north_offset)[sun.up]
     what = "sun view at the lowest sun"
     if extra_dirs is not None and len(extra_dirs) and (not len(dirs) or extra_dirs[:, 2].min() < dirs[:, 2].min()):
@@ -314,6 +358,7 @@ class RunSummary:
     wall_s: float = 0.0
     renderer: str = ""
     output_dir: Path | None = None
+    buffers: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
@@ -328,6 +373,12 @@ class RunSummary:
                        + f"; wall {self.wall_s:.1f}")
         if self.renderer:
             out.append(f"renderer: {self.renderer}")
+        b = self.buffers
+        if b and (b["strategy"], b["order"], b["share_static"]) != ("orphan", "configuration-major", False):
+            out.append(f"buffers: strategy {b['strategy']}, order {b['order']}"
+                       + (" (static scene shared)" if b["share_static"] else "")
+                       + f"; {b['bytes_uploaded'] / 2**20:.1f} MiB uploaded, {b['orphans']} orphanings, "
+                       f"{b['reallocations']} re-allocations, {b['reloads']} full reloads")
         out.append(f"warnings: {len(self.warnings)}" + (" (shown above as 'uhi-sim: warning:')" if self.warnings else ""))
         if self.output_dir is not None:
             out.append(f"results: {self.output_dir}")
@@ -470,6 +521,37 @@ def existing_hash(path: Path) -> str | None:
     return str(value) if value else None
 
 
+class FrameSums:
+    """One configuration's per-face sums and the preallocated per-frame arrays (nothing allocated per frame).
+
+    Parameters
+    ----------
+    scene : Scene
+    trees : TriangleMesh
+        The configuration's tree faces (after the DSM's).
+    scratch : dict, optional
+        Per-frame work arrays shared between configurations (time-major keeps them all at once).
+    """
+
+    def __init__(self, scene: Scene, trees: TriangleMesh, scratch: dict | None = None):
+        self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
+        n = len(self.normals)
+        self.acc = FaceAccumulator.zeros(n)
+        scratch = {} if scratch is None else scratch
+        for key, dtype in (("lit", np.float64), ("cos", np.float64), ("tmp", np.float64), ("mask", bool)):
+            if len(scratch.get(key, ())) < n:
+                scratch[key] = np.empty(n, dtype=dtype)
+        self.s = scratch
+
+    def add(self, counts, sun_dir: np.ndarray, dni: float, hours: float) -> None:
+        """Add one sun position's counts (:class:`~uhi_sim.render.sunview.FrameCounts`)."""
+        n = len(self.normals)
+        cos, lit = self.s["cos"][:n], self.s["lit"][:n]
+        np.matmul(self.normals, sun_dir, out=cos)
+        lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], cos, out=lit, mask=self.s["mask"])
+        self.acc.add(lit, cos, dni, hours, scratch=self.s["tmp"])
+
+
 def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None):
     """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``.
 
@@ -486,6 +568,88 @@ def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, pr
     g = Geometry("current", "current", trees, sun=True, beam_weights={BEAM: np.ones(len(scene.sun))})
     res = run_geometry(renderer, store, scene, plan, g, progress)
     return FaceAccumulator(res.beam.sun_hours, res.beam.direct[BEAM])
+
+
+def compute_time_major(renderer, store, scene: Scene, sets: list[TreeSet], share_static: bool = False,
+                       progress=None, stats: dict | None = None) -> list[FaceAccumulator]:
+    """Every configuration per sun position (the paper's Algorithm 1).
+
+    Without ``share_static`` each configuration is loaded into ``store`` before each of its renders,
+    the way the strategy says (the paper's experiment). With it, every configuration stays resident
+    in its own buffers and the DSM is drawn once per sun position
+    (:meth:`~uhi_sim.render.sunview.SunViewRenderer.render_shared`).
+
+    Returns
+    -------
+    list of FaceAccumulator
+        One per entry of ``sets``. ``stats["resident_bytes"]`` (when given) gets the GL buffer bytes of
+        the resident trees.
+    """
+    from uhi_sim.render.buffers import TreeBuffers
+
+    scratch: dict = {}
+    sums = [FrameSums(scene, ts.mesh, scratch) for ts in sets]
+    sun = scene.sun
+    dirs = sun.directions(scene.site.grid_north_offset)
+    t = renderer.times
+    resident = []
+    try:
+        if share_static:
+            t0 = time.perf_counter()
+            for ts in sets:
+                tb = TreeBuffers(store.ctx, store.programs, instanced=store.strategy == "instanced")
+                store.bytes_uploaded += tb.load(ts, store.origin, 1 + store.n_static)
+                resident.append(tb)
+            t.upload += time.perf_counter() - t0
+        if stats is not None:
+            stats["resident_bytes"] = sum(tb.nbytes for tb in resident)
+        for i in np.flatnonzero(sun.up):
+            dni, hours = float(sun.dni[i]), float(sun.hours[i])
+            if share_static:
+                frames = renderer.render_shared(store, resident, dirs[i])
+                t0 = time.perf_counter()
+                for f, counts in zip(sums, frames):
+                    f.add(counts, dirs[i], dni, hours)
+                t.accumulate += time.perf_counter() - t0
+            else:
+                for f, ts in zip(sums, sets):
+                    t0 = time.perf_counter()
+                    store.load_configuration(ts)
+                    t.upload += time.perf_counter() - t0
+                    counts = renderer.render(store, dirs[i])
+                    t0 = time.perf_counter()
+                    f.add(counts, dirs[i], dni, hours)
+                    t.accumulate += time.perf_counter() - t0
+            if progress is not None:
+                progress.update(len(sets))
+    finally:
+        for tb in resident:
+            tb.release()
+    return [f.acc for f in sums]
+
+
+def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple[int, int]:
+    """(vertices, faces) of the largest configuration ``c_max``, for ``render.strategy: subdata``.
+
+    From the sidecar CSV ``render.capacity`` (columns name, vertices, faces) when given, else from a
+    metadata pass over the configurations (already read by :func:`prepare`).
+    """
+    path = config.render.capacity
+    if path is None:
+        sizes = [(scene.tree_sets[n].n_vertices, scene.tree_sets[n].n_faces) for n in names]
+        return (max(v for v, _ in sizes), max(f for _, f in sizes)) if sizes else (0, 0)
+    import pandas as pd
+
+    try:
+        table = pd.read_csv(path)
+        rows = {str(r["name"]): (int(r["vertices"]), int(r["faces"])) for _, r in table.iterrows()}
+    except (OSError, KeyError, ValueError, pd.errors.ParserError) as exc:
+        raise ConfigError(f"render.capacity: {path}: cannot read the sidecar CSV (columns name, vertices, "
+                          f"faces): {exc}") from None
+    missing = [n for n in names if n not in rows]
+    if missing:
+        raise ConfigError(f"render.capacity: {path} has no row for configuration(s) {', '.join(missing)}")
+    return max(rows[n][0] for n in names), max(rows[n][1] for n in names)
 
 
 def result_dataset(scene: Scene, conf: Configuration, faces, trees: TriangleMesh) -> xr.Dataset:
@@ -596,21 +760,34 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 summary.renderer = describe(ctx)
                 renderer = SunViewRenderer.from_config(ctx, config.render)
                 t0 = time.perf_counter()
-                store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
+                rcfg = config.render
+                capacity = (subdata_capacity(config, scene, list(plan.recipes))
+                            if rcfg.strategy == "subdata" else None)
+                store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
+                store.view_bounds = scene.view_bounds
                 renderer.times.upload += time.perf_counter() - t0
                 bar = tqdm(total=plan.n_renders, unit="render", disable=not progress, dynamic_ncols=True,
                            desc="uhi-sim", mininterval=0.1 if sys.stderr.isatty() else 5.0)
                 try:
-                    summary.passes = execute(plan, renderer, store, scene, write, bar)
+                    summary.passes = execute(plan, renderer, store, scene, write, bar, order=rcfg.order,
+                                             share_static=rcfg.share_static)
                 finally:
                     bar.close()
+                    summary.buffers = {"strategy": rcfg.strategy, "order": rcfg.order,
+                                       "share_static": rcfg.share_static, "orphans": store.orphans,
+                                       "reallocations": store.reallocations, "reloads": store.reloads,
+                                       "bytes_uploaded": store.bytes_uploaded}
                     store.release()
                     renderer.release()
                 t = renderer.times
                 summary.renders = t.frames
                 summary.tiles = t.tiles
-                summary.phases = {"upload": t.upload, "setup": t.setup, "render": t.render,
-                                  "readback": t.readback, "accumulate": t.accumulate}
+                summary.phases = t.phases()
+                if not rcfg.share_static:
+                    summary.phases.pop("copy")  # only the shared static scene copies buffers
+                if store.reallocations:
+                    note(f"render.strategy subdata: {store.reallocations} configuration(s) were larger than "
+                         "the reserved capacity and re-allocated the buffers (check render.capacity)")
         t0 = time.perf_counter()
         table = rank_folder_for(out_dir, config)
         write_text_atomic(table.to_csv(index=False, float_format="%.6g"), out_dir / "ranking.csv")
