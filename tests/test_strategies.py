@@ -163,3 +163,27 @@ def test_geojson_positions(tmp_path):
     np.testing.assert_array_equal(cols["z"], [3.0, 6.0])
     np.testing.assert_array_equal(cols["height"], [9.0, 7.0])
     np.testing.assert_array_equal(cols["rotation"], [30.0, 0.0])  # a missing rotation is 0
+
+
+def test_orders_agree_with_sky_and_transmission(inputs):
+    """Time-major (loaded per direction, or the shared static scene) renders the sky directions and the
+    opaque-part geometries too, with the same values as configuration-major."""
+    effects = ["direct", "transmission", "sky"]
+    out = {}
+    for strategy, order, share in (("orphan", "configuration-major", False), ("instanced", "time-major", False),
+                                   ("orphan", "time-major", True)):
+        data = _config(inputs, strategy, order, share)
+        data["effects"] = effects
+        data["sky"] = {"directions": 16}
+        data["output"]["dir"] = str(inputs / f"fx-{len(effects)}-{strategy}-{order}-{share}")
+        cfg = parse_config(data, base_dir=inputs)
+        run(cfg, progress=False, echo=lambda *a: None)
+        out[(strategy, order, share)] = {c: xr.load_dataset(cfg.output_dir / f"{c}.nc")
+                                         for c in ("park_obj", "park_instanced", "mixed")}
+    ref, *others = out.values()
+    for other in others:
+        for name, ds in other.items():
+            assert "sky_view_factor" in ds
+            for var in ds.data_vars:
+                if var != "spatial_ref":
+                    np.testing.assert_array_equal(ds[var].values, ref[name][var].values, err_msg=f"{name}.{var}")
