@@ -26,7 +26,7 @@ TILE_SAMPLES = 2000
 
 
 def input_files(config: RunConfig) -> list[tuple[str, Path]]:
-    """(config key, path) of every input file the run reads (DSM, OBJ files, canopy rasters, weather)."""
+    """(config key, path) of every input file the run reads (DSM, OBJ, tree positions + model, rasters, weather)."""
     items = [("dsm", config.dsm.path)]
     if config.irradiance.file is not None:
         items.append(("irradiance.file", config.irradiance.file))
@@ -34,6 +34,9 @@ def input_files(config: RunConfig) -> list[tuple[str, Path]]:
         items += [(f"configurations[{i}].obj[{j}]", Path(p)) for j, p in enumerate(c.obj)]
         if c.cdsm is not None:
             items.append((f"configurations[{i}].cdsm", c.cdsm.path))
+        if c.trees is not None:
+            items += [(f"configurations[{i}].trees.positions", c.trees.positions),
+                      (f"configurations[{i}].trees.model", c.trees.model)]
     return items
 
 
