@@ -70,7 +70,7 @@ class Scene:
         [s] time spent reading and checking the inputs.
     """
 
-    config: RunConfig
+    config: RunConfig | None  # None for a library call (simulate): no files, no run settings
     dsm: Dsm
     terrain: TriangleMesh
     site: SiteInfo
@@ -843,8 +843,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     site = SiteInfo(0.0, 0.0, 0.0, grid_north_offset)
-    cfg_stub = None
-    scene = Scene(cfg_stub, dsm, terrain, site, sun, {"_": trees}, origin, {}, {})  # type: ignore[arg-type]
+    scene = Scene(None, dsm, terrain, site, sun, {"_": trees}, origin, {}, {})
     with contextlib.ExitStack() as stack:
         if ctx is None:
             ctx = stack.enter_context(gl_context())
