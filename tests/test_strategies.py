@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 import rasterio
 import xarray as xr
-import yaml
 
 from uhi_sim.bench.buffers import VARIANTS as BENCH_VARIANTS
 from uhi_sim.config import parse_config

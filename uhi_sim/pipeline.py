@@ -701,7 +701,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     from uhi_sim.maps import plot_run
     from uhi_sim.passes import execute
     from uhi_sim.plan import make_plan
-    from uhi_sim.ranking import format_table, rank_folder
+    from uhi_sim.ranking import format_table
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import check_gl, describe, gl_context
     from uhi_sim.render.sunview import SunViewRenderer

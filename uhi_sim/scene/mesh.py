@@ -229,7 +229,6 @@ def dsm_to_mesh(dsm: Dsm, wall_angle: float = 75.0) -> TriangleMesh:
     h = dsm.heights
     rows, cols = h.shape
     cs = dsm.cell_size
-    jump = jump_height(cs, wall_angle)
     valid = np.isfinite(h)
     hp = np.full((rows + 2, cols + 2), np.nan)
     hp[1:-1, 1:-1] = h
