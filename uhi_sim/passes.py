@@ -58,28 +58,73 @@ class _FixedView:
         return getattr(self._store, name)
 
 
+class _Sums:
+    """One geometry's per-face sums, filled frame by frame (the arrays are allocated once)."""
+
+    def __init__(self, scene, plan, geometry):
+        trees = geometry.trees
+        self.geometry = geometry
+        self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
+        n = len(self.normals)
+        self.lit, self.cos, self.scratch = np.empty(n), np.empty(n), np.empty(n)
+        self.mask = np.empty(n, dtype=bool)
+        self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
+        self.sky = SkySums.zeros(self.normals) if geometry.sky else None
+        self.plan = plan
+
+    def add(self, kind: str, k: int, c, direction: np.ndarray) -> None:
+        """Add frame ``k`` of pass ``kind`` ("sun" or "sky") from its counts ``c``."""
+        lit, cos, scratch = self.lit, self.cos, self.scratch
+        np.matmul(self.normals, direction, out=cos)
+        lit_fraction(c.visible[1:], c.total[1:], c.probe[1:], cos, out=lit, mask=self.mask)
+        plan = self.plan
+        if kind == "sun":
+            steps = plan.steps
+            i = steps.indices[k]
+            self.beam.add(lit, cos, float(steps.sunshine_hours[i]), float(steps.beam_wh[i]),
+                          {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, scratch)
+        else:
+            np.matmul(self.normals, plan.sky_moments[k], out=scratch)
+            self.sky.add(lit, cos, scratch)
+
+    def result(self) -> GeometryResult:
+        return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None)
+
+
+def _passes(plan, geometries) -> list[tuple[str, np.ndarray, list]]:
+    """(kind, directions, the geometries that render them) for the sun steps, then the sky directions."""
+    out = []
+    sun = [g for g in geometries if g.sun]
+    if sun:
+        out.append(("sun", plan.sun_directions[plan.steps.indices], sun))
+    sky = [g for g in geometries if g.sky]
+    if sky:
+        out.append(("sky", plan.sky_directions, sky))
+    return out
+
+
+def _count(counts: PassCounts, kind: str, n: int) -> None:
+    if kind == "sun":
+        counts.sun_renders += n
+    else:
+        counts.sky_renders += n
+
+
 def run_geometry(renderer, store, scene, plan, geometry, progress=None, counts: PassCounts | None = None,
                  timings: list | None = None) -> GeometryResult:
     """Render one geometry, already in ``store``, for every sun step and sky direction it needs.
 
     ``timings`` (optional) collects the wall time [s] of each render including its accumulation.
     """
-    trees = geometry.trees
-    normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
-    n = len(normals)
     view = _FixedView(store, plan.bounds)
-    lit, cos, scratch = np.empty(n), np.empty(n), np.empty(n)
     counts = counts if counts is not None else PassCounts()
-
-    def frames(directions, accumulate) -> None:
-        """Render each direction, then ``accumulate(k)`` with ``lit`` and ``cos`` filled in."""
+    sums = _Sums(scene, plan, geometry)
+    for kind, directions, _ in _passes(plan, [geometry]):
         for k, direction in enumerate(directions):
             t0 = time.perf_counter()
             c = renderer.render(view, direction)
             t1 = time.perf_counter()
-            np.matmul(normals, direction, out=cos)
-            lit_fraction(c.visible[1:], c.total[1:], c.probe[1:], cos, out=lit)
-            accumulate(k)
+            sums.add(kind, k, c, direction)
             t2 = time.perf_counter()
             renderer.times.accumulate += t2 - t1
             if store.n_dynamic:
@@ -88,62 +133,103 @@ def run_geometry(renderer, store, scene, plan, geometry, progress=None, counts: 
                 timings.append(t2 - t0)
             if progress is not None:
                 progress.update(1)
-
-    beam = svf = None
-    if geometry.sun:
-        beam = BeamSums.zeros(n, geometry.beam_weights)
-        steps = plan.steps
-        idx = steps.indices
-
-        def add_step(k: int) -> None:
-            i = idx[k]
-            beam.add(lit, cos, float(steps.sunshine_hours[i]), float(steps.beam_wh[i]),
-                     {key: float(w[i]) for key, w in geometry.beam_weights.items()}, scratch)
-
-        frames(plan.sun_directions[idx], add_step)
-        counts.sun_renders += len(idx)
-    if geometry.sky:
-        sums = SkySums.zeros(normals)
-
-        def add_direction(k: int) -> None:
-            np.matmul(normals, plan.sky_moments[k], out=scratch)
-            sums.add(lit, cos, scratch)
-
-        frames(plan.sky_directions, add_direction)
-        counts.sky_renders += len(plan.sky_directions)
-        svf = sums.svf()
-    return GeometryResult(beam, svf)
+        _count(counts, kind, len(directions))
+    return sums.result()
 
 
-def execute(plan, renderer, store, scene, on_ready: Callable[[str, dict], None], progress=None) -> PassCounts:
-    """Run every pass of ``plan`` in order.
+def _hand_over(plan, results: dict, pending: list, on_ready) -> None:
+    """Call ``on_ready`` for every configuration (in order) whose geometries are all done."""
+    while pending and all(k in results for k in pending[0].keys):
+        r = pending.pop(0)
+        on_ready(r.name, plan.assemble(r.name, results))
+        needed = {k for p in pending for k in p.keys}
+        for k in [k for k in results if k not in needed]:
+            del results[k]
+
+
+def execute(plan, renderer, store, scene, on_ready: Callable[[str, dict], None], progress=None,
+            order: str = "configuration-major", share_static: bool = False) -> PassCounts:
+    """Run every pass of ``plan``.
 
     Parameters
     ----------
     on_ready : callable(name, variables)
         Called once per configuration, in the plan's order, as soon as its geometries are done, with
         its per-face variables (``plan.assemble``).
+    order : {"configuration-major", "time-major"}
+        ``render.order``: each geometry loaded once and all its directions rendered (the paper's
+        Algorithm 2), or every geometry per direction (Algorithm 1; results handed over at the end).
+    share_static : bool
+        ``render.share_static`` (time-major): every geometry stays resident in its own buffers and the
+        DSM is drawn once per direction (:meth:`~uhi_sim.render.sunview.SunViewRenderer.render_shared`).
 
     Returns
     -------
     PassCounts
     """
+    if order == "time-major":
+        return _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_static)
     counts = PassCounts()
     results: dict[str, GeometryResult] = {}
     pending = list(plan.recipes.values())
     for g in plan.geometries.values():
         t0 = time.perf_counter()
-        store.load_configuration(g.trees)
+        store.load_configuration(g.load)
         renderer.times.upload += time.perf_counter() - t0
         if g.trees.n_faces:
             counts.uploads += 1
         if progress is not None:
             progress.set_description(g.label)
         results[g.key] = run_geometry(renderer, store, scene, plan, g, progress, counts)
-        while pending and all(k in results for k in pending[0].keys):
-            r = pending.pop(0)
-            on_ready(r.name, plan.assemble(r.name, results))
-            needed = {k for p in pending for k in p.keys}
-            for k in [k for k in results if k not in needed]:
-                del results[k]
+        _hand_over(plan, results, pending, on_ready)
+    return counts
+
+
+def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_static: bool) -> PassCounts:
+    """Every geometry per direction (the paper's Algorithm 1); see :func:`execute`."""
+    from uhi_sim.render.buffers import TreeBuffers
+
+    counts = PassCounts()
+    geometries = list(plan.geometries.values())
+    sums = {g.key: _Sums(scene, plan, g) for g in geometries}
+    view = _FixedView(store, plan.bounds)
+    t = renderer.times
+    resident: dict[str, TreeBuffers] = {}
+    try:
+        if share_static:
+            t0 = time.perf_counter()
+            for g in geometries:
+                tb = TreeBuffers(store.ctx, store.programs, instanced=store.strategy == "instanced")
+                store.bytes_uploaded += tb.load(g.load, store.origin, 1 + store.n_static)
+                resident[g.key] = tb
+                counts.uploads += int(g.trees.n_faces > 0)
+            t.upload += time.perf_counter() - t0
+        for kind, directions, users in _passes(plan, geometries):
+            for k, direction in enumerate(directions):
+                if share_static:
+                    frames = renderer.render_shared(view, [resident[g.key] for g in users], direction)
+                else:
+                    frames = []
+                    for g in users:
+                        t0 = time.perf_counter()
+                        store.load_configuration(g.load)
+                        t.upload += time.perf_counter() - t0
+                        counts.uploads += int(g.trees.n_faces > 0)
+                        c = renderer.render(view, direction)
+                        t0 = time.perf_counter()
+                        sums[g.key].add(kind, k, c, direction)
+                        t.accumulate += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                for g, c in zip(users, frames):
+                    sums[g.key].add(kind, k, c, direction)
+                t.accumulate += time.perf_counter() - t0
+                counts.tree_renders += sum(1 for g in users if g.trees.n_faces)
+                if progress is not None:
+                    progress.update(len(users))
+            _count(counts, kind, len(directions) * len(users))
+    finally:
+        for tb in resident.values():
+            tb.release()
+    results = {key: s.result() for key, s in sums.items()}
+    _hand_over(plan, results, list(plan.recipes.values()), on_ready)
     return counts

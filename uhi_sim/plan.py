@@ -62,6 +62,9 @@ class Geometry:
         Render the plan's hemisphere directions.
     users : list of str
         Configurations whose results need it.
+    source : TreeSet, optional
+        What the store loads for it (a configuration's OBJ meshes + instanced trees, see
+        ``render.strategy``); None: ``trees``.
     """
 
     key: str
@@ -71,6 +74,12 @@ class Geometry:
     beam_weights: dict[str, np.ndarray] = field(default_factory=dict)
     sky: bool = False
     users: list[str] = field(default_factory=list)
+    source: object = None
+
+    @property
+    def load(self):
+        """What :meth:`~uhi_sim.render.buffers.GeometryStore.load_configuration` gets."""
+        return self.source if self.source is not None else self.trees
 
 
 @dataclass
@@ -290,6 +299,8 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
         trees = scene.trees[c.name]
         key = TERRAIN if trees.n_faces == 0 else "g:" + scene.geometry_keys[c.name]
         whole, new = geometry(key, c.name, trees)
+        if new and key != TERRAIN:
+            whole.source = getattr(scene, "tree_sets", {}).get(c.name)
         whole.users.append(c.name)
         r = Recipe(c.name, key, new=new)
         if "direct" in fx:

@@ -2,19 +2,24 @@
 
 One pass per tile gives, for every face,
 
-* ``visible``: pixels of the read-back index map that hold the face (depth-tested), via ``np.bincount``;
+* ``visible``: pixels of the index map that hold the face (depth-tested), counted on the GPU by a
+  compute shader (``count.comp``) into a storage buffer: the map never leaves the GPU;
 * ``total``: every fragment the face rasterised to, occluded or not (an atomic counter per face id in
   a shader storage buffer, incremented before the depth test);
-* ``probe``: for faces without a fragment in the view, how many of their ``PROBE_POINTS`` probe
-  points (spread over the face, each moved in the face's plane to its nearest pixel centre, see
-  ``shaders/probe.vert``) pass the depth test against the finished depth buffer.
+* ``probe``: for faces without a fragment in the view (fewer than ``probe_below``), how many of their
+  ``PROBE_POINTS`` probe points (spread over the face, each moved in the face's plane to its nearest
+  pixel centre, see ``shaders/probe.vert``) pass the depth test against the finished depth buffer.
+
+Only the three counter arrays come back to the CPU, into preallocated arrays.
 
 ``visible / total`` is the face's sunlit fraction: an unshaded face gets exactly 1, whatever its
 size in pixels, because both counts see the same rasterisation. A face without a fragment gets
 ``total = PROBE_POINTS`` and ``visible = probe``, so :func:`~uhi_sim.exposure.lit_fraction` needs no
 special case.
 
-Three rules keep the counts right where the index map alone would not:
+The DSM is drawn with back faces culled (a height field seen from above: its back faces are hidden
+behind its front faces and get no sun). Trees are drawn two-sided, and three rules keep the counts
+right where the index map alone would not:
 
 * **front faces win depth ties**: fragments of faces seen from behind are pushed back by
   ``BACK_FACE_BIAS``, so a sun-facing face coincident with a back face (a double-sided leaf) is the
@@ -24,6 +29,10 @@ Three rules keep the counts right where the index map alone would not:
 * **small faces are counted in a finer view**: sun-facing faces whose projection covers fewer than
   ``refine_below`` pixels are counted again in a view with pixels ``refine`` times smaller, rendered
   only around them (the whole scene is drawn into those rectangles, so every occluder is there).
+
+:meth:`SunViewRenderer.render_shared` (``render.share_static``) draws the DSM once per sun position
+and every configuration over a copy of its depth and index buffers; each configuration's counts then
+go through the same three rules, so it gives what :meth:`SunViewRenderer.render` gives.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from importlib import resources
 
 import numpy as np
 
-from uhi_sim.render.buffers import GeometryStore
+from uhi_sim.render.buffers import Draw, FaceTable, GeometryStore
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
 
 
@@ -55,18 +64,25 @@ EDGE_ON_SLOPE = 1000.0
 BACK_FACE_BIAS = 2.0**-20
 
 
+
+
 def shader_source(name: str) -> str:
     """Text of ``uhi_sim/render/shaders/<name>``."""
     return resources.files("uhi_sim.render").joinpath("shaders", name).read_text(encoding="utf-8")
 
 
 def make_programs(ctx) -> dict:
-    """The sun-view and probe programs (one shader file per stage)."""
+    """The sun-view, probe and counting programs (one shader file per stage)."""
     return {
         "sunview": ctx.program(vertex_shader=shader_source("sunview.vert"),
                                fragment_shader=shader_source("sunview.frag")),
         "probe": ctx.program(vertex_shader=shader_source("probe.vert"),
                              fragment_shader=shader_source("probe.frag")),
+        "sunview_instanced": ctx.program(vertex_shader=shader_source("sunview_instanced.vert"),
+                                         fragment_shader=shader_source("sunview_instanced.frag")),
+        "probe_instanced": ctx.program(vertex_shader=shader_source("probe_instanced.vert"),
+                                       fragment_shader=shader_source("probe.frag")),
+        "count": ctx.compute_shader(shader_source("count.comp")),
     }
 
 
@@ -76,9 +92,11 @@ class FrameCounts:
 
     Attributes
     ----------
-    visible, total, probe : (n_ids,) int64 / uint32 / uint32
-        Pixels in the index map; fragments before the depth test; probe points that passed. For a
-        face without a fragment, ``total`` is ``PROBE_POINTS`` and ``visible`` the points that passed.
+    visible, total, probe : (n_ids,) uint32
+        Pixels in the index map; fragments before the depth test; probe points that passed (faces
+        with fragments read 0: their counts come from the index map). For a face
+        without a fragment, ``total`` is ``PROBE_POINTS`` and ``visible`` the points that passed.
+        Views into the renderer's preallocated arrays: valid until the next frame.
     view : SunView
     refined : (m,) int64
         Ids whose three counts come from the finer view (small faces, see ``SunViewRenderer.refine``).
@@ -93,11 +111,19 @@ class FrameCounts:
 
 @dataclass
 class PhaseTimes:
-    """Accumulated wall time [s] per phase of the frame loop."""
+    """Accumulated wall time [s] per phase of the frame loop.
+
+    ``render`` is the triangle draw, ``probe`` the centroid-probe pass, ``count`` the visible-pixel
+    count over the index map, ``copy`` (shared static scene) the copy of the DSM's depth and index
+    buffers, ``readback`` the counters' trip to the CPU; ``setup`` the view, matrices and clears.
+    """
 
     upload: float = 0.0
     setup: float = 0.0
     render: float = 0.0
+    probe: float = 0.0
+    count: float = 0.0
+    copy: float = 0.0
     readback: float = 0.0
     accumulate: float = 0.0
     frames: int = 0
@@ -108,11 +134,16 @@ class PhaseTimes:
     fine_pixels: int = 0
     extra: dict = field(default_factory=dict)
 
+    PHASES = ("upload", "setup", "render", "probe", "count", "copy", "readback", "accumulate")
+
     def as_dict(self) -> dict:
-        return {"upload_s": self.upload, "setup_s": self.setup, "render_s": self.render,
-                "readback_s": self.readback, "accumulate_s": self.accumulate, "frames": self.frames,
-                "tiles": self.tiles, "pixels": self.pixels, "refined_faces": self.refined_faces,
-                "fine_tiles": self.fine_tiles, "fine_pixels": self.fine_pixels}
+        out = {f"{k}_s": getattr(self, k) for k in self.PHASES}
+        out.update(frames=self.frames, tiles=self.tiles, pixels=self.pixels, refined_faces=self.refined_faces,
+                   fine_tiles=self.fine_tiles, fine_pixels=self.fine_pixels)
+        return out
+
+    def phases(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in self.PHASES}
 
 
 def _edge_on(view: SunView) -> float:
@@ -130,8 +161,66 @@ def _extent(edges: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.minimum(np.minimum(e1, e2), zero), np.maximum(np.maximum(e1, e2), zero)
 
 
+class Counters:
+    """Per-face-id counters on the GPU (totals, hits, visible) and their preallocated CPU copies."""
+
+    def __init__(self, ctx):
+        self.ctx = ctx
+        self.cap = 0
+        self.bufs = None
+
+    def ensure(self, n_ids: int) -> None:
+        if n_ids <= self.cap:
+            return
+        cap = max(n_ids, int(self.cap * 1.25))
+        self.release()
+        self.bufs = [self.ctx.buffer(reserve=cap * 4) for _ in range(3)]  # totals, hits, visible
+        self.arrays = [np.empty(cap, dtype=np.uint32) for _ in range(3)]
+        self.cap = cap
+
+    def clear(self, n_ids: int) -> None:
+        self.ensure(n_ids)
+        for b in self.bufs:
+            b.clear(size=n_ids * 4)
+
+    def bind(self) -> None:
+        for i, b in enumerate(self.bufs):
+            b.bind_to_storage_buffer(i)
+
+    def read(self, n_ids: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(visible, total, hits) (n_ids,) uint32 views, read into the preallocated arrays."""
+        out = []
+        for b, a in zip(self.bufs, self.arrays):
+            v = a[:n_ids]
+            b.read_into(v, size=n_ids * 4)
+            out.append(v)
+        total, hits, visible = out
+        return visible, total, hits
+
+    def release(self) -> None:
+        for b in self.bufs or []:
+            b.release()
+        self.bufs = None
+        self.cap = 0
+
+
+class _Target:
+    """A framebuffer: R32UI index texture (readable by the counting shader) + 24-bit depth."""
+
+    def __init__(self, ctx, size: tuple[int, int]):
+        self.color = ctx.texture(size, 1, dtype="u4")
+        self.depth = ctx.depth_renderbuffer(size)
+        self.fbo = ctx.framebuffer(color_attachments=[self.color], depth_attachment=self.depth)
+        self.size = size
+
+    def release(self) -> None:
+        self.fbo.release()  # the framebuffer first, then what was attached to it
+        self.color.release()
+        self.depth.release()
+
+
 class SunViewRenderer:
-    """Owns the render target and the counter buffers; renders a :class:`GeometryStore`.
+    """Owns the render targets and the counter buffers; renders a :class:`GeometryStore`.
 
     Parameters
     ----------
@@ -140,6 +229,8 @@ class SunViewRenderer:
         [m] ground size of a pixel.
     max_tile : int
         [px] largest render target side.
+    grid_angle : float
+        [rad] rotation of the pixel grid about the sun direction (:data:`GRID_ANGLE`).
     refine : int
         Faces smaller than ``refine_below`` pixels are counted again in a view with pixels ``refine``
         times smaller (rendered only where such faces are); 1 = off.
@@ -147,10 +238,23 @@ class SunViewRenderer:
         [px] projected area (in pixels of the normal view) below which a sun-facing face is refined.
     refine_kinds : tuple of int, optional
         Refine only faces of these kinds (``TOP``...: the faces whose values are written); default all.
+    probe_below : int
+        Faces with fewer fragments than this are probed (1: faces without a fragment; larger values
+        only cost time, for benchmarks: the counts of faces with fragments come from the index map).
+
+    Notes
+    -----
+    One frame: per tile, clear; draw the triangles (the DSM with back faces culled, trees without),
+    each fragment counted into ``totals[id]``; probe the faces that are still below ``probe_below``;
+    count the index map into ``visible[id]`` on the GPU; after the last tile read the three counter
+    arrays into preallocated CPU arrays. Then the small faces are refined (a second, finer set of
+    tiles into their own counters) and the probe and duplicate rules applied in place. No array that
+    scales with the scene is allocated per frame, except for the refined faces' bookkeeping.
     """
 
     def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE, *,
-                 refine: int = 1, refine_below: float = 1.0, refine_kinds: tuple[int, ...] | None = None):
+                 refine: int = 1, refine_below: float = 1.0, probe_below: int = 1,
+                 refine_kinds: tuple[int, ...] | None = None):
         self.ctx = ctx
         self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
@@ -158,15 +262,16 @@ class SunViewRenderer:
         self.refine = int(refine)
         self.refine_below = float(refine_below)
         self.refine_kinds = None if refine_kinds is None else tuple(int(k) for k in refine_kinds)
+        self.probe_below = int(probe_below)
         self.programs = make_programs(ctx)
-        self._fbo = None
-        self._fbo_size = (0, 0)
-        self._ids = np.empty(0, dtype=np.uint32)
-        self._cap = 0
-        self._totals = None
-        self._hits = None
+        self._target: _Target | None = None
+        self._stash: _Target | None = None
+        self.counters = Counters(ctx)
+        self._static_counters = Counters(ctx)
+        self._fine_counters = Counters(ctx)
+        self._shared: list[Counters] = []
+        self._last_tile = None
         self.times = PhaseTimes()
-        self._zero = b""
 
     @classmethod
     def from_config(cls, ctx, render, all_faces: bool = True) -> "SunViewRenderer":
@@ -181,52 +286,187 @@ class SunViewRenderer:
                    refine_kinds=None if all_faces else (TOP,))
 
     # -- resources -------------------------------------------------------------------------
-    def _ensure_target(self, width: int, height: int) -> None:
-        w, h = max(width, self._fbo_size[0]), max(height, self._fbo_size[1])
-        if (w, h) == self._fbo_size:
-            return
-        color = self.ctx.renderbuffer((w, h), components=1, dtype="u4")
-        depth = self.ctx.depth_renderbuffer((w, h))
-        fbo = self.ctx.framebuffer(color_attachments=[color], depth_attachment=depth)
-        old, self._fbo = self._fbo, None
-        fbo.use()  # bind the new target before the old one goes (GL keeps no binding to a deleted name)
-        self._fbo = old
-        self._release_target()
-        self._fbo = fbo
-        self._fbo_size = (w, h)
-        self._ids = np.empty(w * h, dtype=np.uint32)
-
-    def _release_target(self) -> None:
-        if self._fbo is not None:
-            if self.ctx.fbo is self._fbo:  # never leave a deleted framebuffer bound
-                self.ctx.detect_framebuffer(0).use()
-            attachments = (*self._fbo.color_attachments, self._fbo.depth_attachment)
-            self._fbo.release()  # the framebuffer first, then what was attached to it
-            for a in attachments:
-                a.release()
-            self._fbo = None
-
-    def _ensure_counters(self, n_ids: int) -> None:
-        if n_ids <= self._cap:
-            return
-        cap = max(n_ids, int(self._cap * 1.25))
-        for b in (self._totals, self._hits):
-            if b is not None:
-                b.release()
-        self._totals = self.ctx.buffer(reserve=cap * 4)
-        self._hits = self.ctx.buffer(reserve=cap * 4)
-        self._cap = cap
-        self._total_arr = np.empty(cap, dtype=np.uint32)
-        self._hit_arr = np.empty(cap, dtype=np.uint32)
-        self._visible = np.zeros(cap, dtype=np.int64)
-        self._fine_arrays = (np.zeros(cap, dtype=np.int64), np.empty(cap, dtype=np.uint32),
-                             np.empty(cap, dtype=np.uint32))
+    def _ensure_target(self, width: int, height: int, stash: bool = False) -> None:
+        cur = self._target.size if self._target is not None else (0, 0)
+        size = (max(width, cur[0]), max(height, cur[1]))
+        if size != cur:
+            new = _Target(self.ctx, size)
+            new.fbo.use()  # bind the new target before the old one goes (GL keeps no binding to a deleted name)
+            for t in (self._target, self._stash):
+                if t is not None:
+                    t.release()
+            self._target, self._stash = new, None
+        if stash and self._stash is None:
+            self._stash = _Target(self.ctx, self._target.size)
 
     def view_for(self, store: GeometryStore, sun_local: np.ndarray) -> SunView:
         lo, hi = store.bounds
         return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
 
+    # -- passes ------------------------------------------------------------------------------
+    def _begin_tile(self, target: _Target, tile) -> None:
+        fbo = target.fbo
+        fbo.use()
+        fbo.viewport = (0, 0, tile.width, tile.height)
+        fbo.scissor = (0, 0, tile.width, tile.height)
+        self._last_tile = tile
+
+    def _set_view(self, view: SunView, sun: tuple, pixel: tuple[float, float], edge_on: float) -> None:
+        """Uniforms that hold for every tile of a view (``pixel`` [m] along the two image axes)."""
+        du, dw = view.plane_axes()  # world displacement per metre along each image axis
+        for name in ("sunview", "sunview_instanced"):
+            prog = self.programs[name]
+            prog["u_back_bias"].value = BACK_FACE_BIAS
+            prog["u_edge_on"].value = edge_on
+        for name in ("probe", "probe_instanced"):
+            prog = self.programs[name]
+            prog["u_sun"].value = sun
+            prog["u_axis_u"].value = tuple(float(v) for v in du)
+            prog["u_axis_w"].value = tuple(float(v) for v in dw)
+            prog["u_pixel"].value = tuple(float(p) for p in pixel)
+            prog["u_probe_below"].value = self.probe_below
+
+    def _draw(self, draws: list[Draw], mat: bytes) -> None:
+        import moderngl
+
+        ctx = self.ctx
+        ctx.depth_func = "<"
+        culled = None
+        for d in draws:
+            if d.cull != culled:
+                (ctx.enable if d.cull else ctx.disable)(moderngl.CULL_FACE)
+                culled = d.cull
+            if d.instances:
+                prog = self.programs["sunview_instanced"]
+                prog["u_faces_per_instance"].value = d.n_faces
+            else:
+                prog = self.programs["sunview"]
+            prog["u_view_proj"].write(mat)
+            prog["u_id_base"].value = d.id_base
+            d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first, instances=max(d.instances, 1))
+        ctx.disable(moderngl.CULL_FACE)
+
+    def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile) -> None:
+        import moderngl
+
+        ctx = self.ctx
+        fbo = target.fbo
+        ctx.memory_barrier()  # the fragment counts are read by the probe vertex shader
+        fbo.color_mask = (False, False, False, False)
+        fbo.depth_mask = False
+        fbo.use()  # moderngl applies the masks when the framebuffer is bound
+        ctx.depth_func = "<="
+        viewport = (float(tile.width), float(tile.height))
+        for d in draws:
+            prog = self.programs["probe_instanced" if d.instances else "probe"]
+            prog["u_view_proj"].write(mat)
+            prog["u_viewport"].value = viewport
+            if d.instances:  # gl_InstanceID is the tree: one draw per probe point
+                prog["u_id_base"].value = d.id_base
+                prog["u_faces_per_instance"].value = d.n_faces
+                for k in range(PROBE_POINTS):
+                    prog["u_point"].value = k
+                    d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, first=d.probe_first,
+                                       instances=d.instances)
+            else:
+                d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, first=d.probe_first,
+                                   instances=PROBE_POINTS)
+        fbo.color_mask = (True, True, True, True)
+        fbo.depth_mask = True
+        fbo.use()
+
+    def _count(self, target: _Target, tile) -> None:
+        ctx = self.ctx
+        ctx.memory_barrier()  # the index map is read as an image
+        target.color.bind_to_image(0, read=True, write=False)
+        prog = self.programs["count"]
+        prog["u_size"].value = (tile.width, tile.height)
+        prog.run((tile.width + 15) // 16, (tile.height + 15) // 16)
+
+    def _frame_passes(self, target: _Target, draws: list[Draw], tile, mat: bytes, probes: bool,
+                      clear: bool = True) -> None:
+        """Draw, probe and count one tile into ``target`` with the bound counters (times per phase)."""
+        t = self.times
+        ta = time.perf_counter()
+        if clear:
+            target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        self._draw(draws, mat)
+        self.ctx.finish()
+        tb = time.perf_counter()
+        if probes:
+            self._probe(target, draws, mat, tile)
+            self.ctx.finish()
+        tc = time.perf_counter()
+        self._count(target, tile)
+        self.ctx.finish()
+        td = time.perf_counter()
+        t.render += tb - ta
+        t.probe += tc - tb
+        t.count += td - tc
+
+    def _draw_tiles(self, counters: Counters, draws: list[Draw], tiles: list[Tile], n_ids: int,
+                    probes: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Render ``tiles`` of the whole of ``draws`` into ``counters``; (visible, total, hits) views."""
+        ta = time.perf_counter()
+        counters.clear(n_ids)
+        counters.bind()
+        self._ensure_target(max(t.width for t in tiles), max(t.height for t in tiles))
+        self.times.setup += time.perf_counter() - ta
+        for tile in tiles:
+            ta = time.perf_counter()
+            self._begin_tile(self._target, tile)
+            mat = gl_matrix(tile.matrix)
+            self.times.setup += time.perf_counter() - ta
+            self._frame_passes(self._target, draws, tile, mat, probes)
+        ta = time.perf_counter()
+        self._target.fbo.scissor = None
+        self.ctx.memory_barrier()
+        out = counters.read(n_ids)
+        self.times.readback += time.perf_counter() - ta
+        return out
+
+    def _finish(self, counts: FrameCounts, faces: FaceTable, draws: list[Draw], sun_local: np.ndarray,
+                probes: bool) -> FrameCounts:
+        """Refine the small faces, then the probe and duplicate rules, in place on ``counts``."""
+        visible, total, hits, view = counts.visible, counts.total, counts.probe, counts.view
+        n_ids = len(total)
+        if self.refine > 1:
+            ta = time.perf_counter()
+            refined, fine = self._refine_plan(faces, view, sun_local, total)
+            self.times.setup += time.perf_counter() - ta
+            if refined.size:
+                k = self.refine
+                self._set_view(view, tuple(float(v) for v in sun_local), (view.pixel_u / k, view.pixel_w / k),
+                               _edge_on(view) / k)
+                fv, ft, fh = self._draw_tiles(self._fine_counters, draws, fine, n_ids, probes)
+                visible[refined], total[refined], hits[refined] = fv[refined], ft[refined], fh[refined]
+                counts.refined = refined
+                self.times.refined_faces += int(refined.size)
+                self.times.fine_tiles += len(fine)
+                self.times.fine_pixels += sum(t.pixels for t in fine)
+        none = total == 0  # faces without a fragment: their probe points stand in for fragments
+        # faces with fragments are counted by the index map; probe points of theirs that passed in a
+        # tile drawn before their fragments (totals still 0 there) are dropped: tiling changes nothing
+        np.copyto(hits, 0, where=~none)
+        visible[none], total[none] = hits[none], PROBE_POINTS
+        dup, first = faces.duplicates + 1
+        if dup.size:  # exact duplicates tie in the depth test: each gets its first copy's counts
+            visible[dup], total[dup], hits[dup] = visible[first], total[first], hits[first]
+        return counts
+
     # -- the frame ---------------------------------------------------------------------------
+    def _start_frame(self, store: GeometryStore, sun_local: np.ndarray, stash: bool) -> tuple[SunView, tuple]:
+        import moderngl
+
+        view = self.view_for(store, sun_local)
+        self._ensure_target(max(t.width for t in view.tiles), max(t.height for t in view.tiles), stash=stash)
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        sun = tuple(float(v) for v in sun_local)
+        self._set_view(view, sun, (view.pixel_u, view.pixel_w), _edge_on(view))
+        self.times.tiles += len(view.tiles)
+        self.times.pixels += sum(t.pixels for t in view.tiles)
+        return view, sun
+
     def render(self, store: GeometryStore, sun_local: np.ndarray, probes: bool = True) -> FrameCounts:
         """Render one sun view of everything in ``store``.
 
@@ -237,112 +477,96 @@ class SunViewRenderer:
         sun_local : (3,) float64
             Unit vector toward the sun (grid frame).
         probes : bool
-            Run the centroid probe pass for faces that cover no pixel centre.
+            Run the probe pass for faces that cover no pixel centre.
         """
         t0 = time.perf_counter()
         n_ids = store.n_ids
-        view = self.view_for(store, sun_local)
-        self._ensure_counters(n_ids)
-        prog, probe_prog = self.programs["sunview"], self.programs["probe"]
-        probe_prog["u_sun"].value = tuple(float(v) for v in sun_local)
-        prog["u_back_bias"].value = BACK_FACE_BIAS
-        visible = self._visible[:n_ids]
-        total = self._total_arr[:n_ids]
-        hits = self._hit_arr[:n_ids]
+        view, _ = self._start_frame(store, sun_local, stash=False)
+        draws = store.draws
         self.times.setup += time.perf_counter() - t0
-        du, dw = view.plane_axes()  # world displacement per metre along each image axis
-        probe_prog["u_axis_u"].value = tuple(float(v) for v in du)
-        probe_prog["u_axis_w"].value = tuple(float(v) for v in dw)
-        prog["u_edge_on"].value = _edge_on(view)
-        self._draw_tiles(store, view.tiles, (view.pixel_u, view.pixel_w), probes, visible, total, hits)
-        self.times.tiles += len(view.tiles)
-        self.times.pixels += sum(t.pixels for t in view.tiles)
-        refined = np.zeros(0, dtype=np.int64)
-        if self.refine > 1:
-            ta = time.perf_counter()
-            refined, fine = self._refine_plan(store, view, sun_local, total)
-            self.times.setup += time.perf_counter() - ta
-            if refined.size:
-                fv, ft, fh = (a[:n_ids] for a in self._fine_arrays)
-                k = self.refine
-                prog["u_edge_on"].value = _edge_on(view) / k
-                self._draw_tiles(store, fine, (view.pixel_u / k, view.pixel_w / k), probes, fv, ft, fh)
-                visible[refined], total[refined], hits[refined] = fv[refined], ft[refined], fh[refined]
-                self.times.refined_faces += int(refined.size)
-                self.times.fine_tiles += len(fine)
-                self.times.fine_pixels += sum(t.pixels for t in fine)
-        none = total == 0  # faces without a fragment: their probe points stand in for fragments
-        visible[none], total[none] = hits[none], PROBE_POINTS
-        dup, first = store.faces.duplicates + 1
-        if dup.size:  # exact duplicates tie in the depth test: each gets its first copy's counts
-            visible[dup], total[dup], hits[dup] = visible[first], total[first], hits[first]
+        visible, total, hits = self._draw_tiles(self.counters, draws, view.tiles, n_ids, probes)
+        counts = self._finish(FrameCounts(visible, total, hits, view), store.faces, draws, sun_local, probes)
         self.times.frames += 1
-        return FrameCounts(visible, total, hits, view, refined)
+        return counts
 
-    def _draw_tiles(self, store: GeometryStore, tiles: list[Tile], pixel: tuple[float, float], probes: bool,
-                    visible: np.ndarray, total: np.ndarray, hits: np.ndarray) -> None:
-        """Render ``tiles``; fill ``visible`` (index-map pixels), ``total`` (fragments), ``hits`` (probes)."""
-        import moderngl
+    def render_shared(self, store: GeometryStore, configurations: list, sun_local: np.ndarray,
+                      probes: bool = True, faces: list[FaceTable] | None = None) -> list[FrameCounts]:
+        """One sun view per configuration, the DSM drawn once for all of them.
 
+        Per tile the DSM is drawn into a stash target (its fragment counts into shared counters);
+        each configuration then starts from a copy of the stash's depth and index buffers and of the
+        DSM's fragment counts, and adds its own trees, probes and visible counts. Small faces are then
+        refined per configuration (the whole scene drawn into the finer view), and the probe and
+        duplicate rules applied, so the result is the same as :meth:`render` of each configuration.
+
+        Parameters
+        ----------
+        store : GeometryStore
+            The DSM (its dynamic part is not drawn).
+        configurations : list of TreeBuffers
+            Resident trees of every configuration (ids after the DSM's).
+        sun_local : (3,) float64
+        faces : list of FaceTable, optional
+            Each configuration's face table (:meth:`GeometryStore.faces_with`); needed for the
+            refinement and duplicate rules; default: built once per configuration from its
+            ``TreeBuffers.trees`` and kept in ``TreeBuffers.faces``.
+        """
         t0 = time.perf_counter()
         ctx = self.ctx
-        n_ids = len(visible)
-        self._ensure_target(max(t.width for t in tiles), max(t.height for t in tiles))
-        self._totals.clear(size=n_ids * 4)
-        self._hits.clear(size=n_ids * 4)
-        self._totals.bind_to_storage_buffer(0)
-        self._hits.bind_to_storage_buffer(1)
-        visible[:] = 0
-        prog, probe_prog = self.programs["sunview"], self.programs["probe"]
-        probe_prog["u_pixel"].value = tuple(float(p) for p in pixel)
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.CULL_FACE)
-        fbo = self._fbo
+        n_static_ids = 1 + store.n_static
+        view, sun = self._start_frame(store, sun_local, stash=True)
+        while len(self._shared) < len(configurations):
+            self._shared.append(Counters(ctx))
+        self._static_counters.clear(n_static_ids)
+        for c, counters in zip(configurations, self._shared):
+            counters.clear(n_static_ids + c.n_faces)
+        static_draws = store.static_draws
         self.times.setup += time.perf_counter() - t0
-        for tile in tiles:
+        for tile in view.tiles:
             ta = time.perf_counter()
-            fbo.use()
-            fbo.viewport = (0, 0, tile.width, tile.height)
-            fbo.scissor = (0, 0, tile.width, tile.height)
-            fbo.color_mask = (True, True, True, True)
-            fbo.depth_mask = True
-            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             mat = gl_matrix(tile.matrix)
-            prog["u_view_proj"].write(mat)
-            ctx.depth_func = "<"
-            for d in store.draws:
-                prog["u_id_base"].value = d.id_base
-                d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices)
-            if probes:
-                probe_prog["u_view_proj"].write(mat)
-                probe_prog["u_viewport"].value = (float(tile.width), float(tile.height))
-                fbo.color_mask = (False, False, False, False)
-                fbo.depth_mask = False
-                fbo.use()  # moderngl applies the masks when the framebuffer is bound
-                ctx.depth_func = "<="
-                ctx.memory_barrier()  # the probes read the totals the geometry pass just wrote
-                for d in store.draws:
-                    d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, instances=PROBE_POINTS)
-                fbo.color_mask = (True, True, True, True)
-                fbo.depth_mask = True
+            self._static_counters.bind()
+            self._begin_tile(self._stash, tile)
+            self._stash.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            self._draw(static_draws, mat)
             ctx.finish()
-            tb = time.perf_counter()
-            ids = self._ids[: tile.width * tile.height]
-            fbo.read_into(ids, viewport=(0, 0, tile.width, tile.height), components=1, dtype="u4")
-            tc = time.perf_counter()
-            visible += np.bincount(ids, minlength=n_ids)[:n_ids]
-            td = time.perf_counter()
-            self.times.render += tb - ta
-            self.times.readback += tc - tb
-            self.times.accumulate += td - tc
+            self.times.render += time.perf_counter() - ta
+            for c, counters in zip(configurations, self._shared):
+                tb = time.perf_counter()
+                ctx.copy_framebuffer(self._target.fbo, self._stash.fbo)
+                ctx.memory_barrier()
+                ctx.copy_buffer(counters.bufs[0], self._static_counters.bufs[0], size=n_static_ids * 4)
+                counters.bind()
+                self._begin_tile(self._target, tile)
+                ctx.finish()
+                self.times.copy += time.perf_counter() - tb
+                self._frame_passes(self._target, c.draws, tile, mat, False, clear=False)
+                if probes:  # the DSM's faces and the trees', against this configuration's depth
+                    tc = time.perf_counter()
+                    self._probe(self._target, static_draws + c.draws, mat, tile)
+                    ctx.finish()
+                    self.times.probe += time.perf_counter() - tc
         ta = time.perf_counter()
-        fbo.scissor = None
-        self._totals.read_into(total, size=n_ids * 4)
-        self._hits.read_into(hits, size=n_ids * 4)
+        self._target.fbo.scissor = None
+        ctx.memory_barrier()
+        out = []
+        for c, counters in zip(configurations, self._shared):
+            visible, total, hits = counters.read(n_static_ids + c.n_faces)
+            out.append(FrameCounts(visible, total, hits, view))
         self.times.readback += time.perf_counter() - ta
+        for i, (c, counts) in enumerate(zip(configurations, out)):
+            if faces is not None:
+                table = faces[i]
+            else:  # built once per resident configuration
+                if c.faces is None:
+                    c.faces = store.faces_with(c.trees)
+                table = c.faces
+            self._finish(counts, table, static_draws + c.draws, sun_local, probes)
+        self.times.frames += len(configurations)
+        return out
 
     # -- refinement of small faces ------------------------------------------------------------
-    def _refine_plan(self, store: GeometryStore, view: SunView, sun_local: np.ndarray, total: np.ndarray
+    def _refine_plan(self, faces: FaceTable, view: SunView, sun_local: np.ndarray, total: np.ndarray
                      ) -> tuple[np.ndarray, list[Tile]]:
         """Ids of the faces to re-render in the finer view, and the tiles of that view that hold them.
 
@@ -352,7 +576,6 @@ class SunViewRenderer:
         ``REFINE_BLOCK``-sized block of it; a face that crosses a block edge is counted in both
         rectangles, which together hold all of it.
         """
-        faces = store.faces
         cos = faces.normals @ np.asarray(sun_local, dtype=np.float64)
         wanted = cos > 0
         if self.refine_kinds is not None:
@@ -401,15 +624,22 @@ class SunViewRenderer:
     def last_index_map(self, tile) -> np.ndarray:
         """(height, width) uint32 copy of the last tile's index map, row 0 = top of the image (+w).
 
-        Valid right after :meth:`render` for its last tile (``view.tiles[-1]``).
+        Valid right after :meth:`render` for its last tile (``view.tiles[-1]``, or the last tile of
+        the finer view when faces were refined).
         """
-        ids = self._ids[: tile.width * tile.height].reshape(tile.height, tile.width)
-        return ids[::-1].copy()
+        ids = np.empty(tile.width * tile.height, dtype=np.uint32)
+        self._target.fbo.read_into(ids, viewport=(0, 0, tile.width, tile.height), components=1, dtype="u4")
+        return ids.reshape(tile.height, tile.width)[::-1].copy()
 
     def release(self) -> None:
         for p in self.programs.values():
             p.release()
-        for b in (self._totals, self._hits):
-            if b is not None:
-                b.release()
-        self._release_target()
+        for c in [self.counters, self._static_counters, self._fine_counters] + self._shared:
+            c.release()
+        ours = [t.fbo for t in (self._target, self._stash) if t is not None]
+        if any(self.ctx.fbo is f for f in ours):  # never leave a deleted framebuffer bound (moderngl re-binds it)
+            self.ctx.detect_framebuffer(0).use()
+        for t in (self._target, self._stash):
+            if t is not None:
+                t.release()
+        self._target = self._stash = None

@@ -6,14 +6,16 @@
 // (the plane's depth there is what a rasterised copy of the face would have had), then a hair toward
 // the sun. A coplanar neighbour then ties (and passes, the test is <=), an occluder in front fails
 // it, and no slope-scaled bias lets light leak through close occluders. The move along the sun is
-// capped at MAX_SLIDE pixels for faces nearly edge-on to the sun. Faces that got fragments in this
-// view are skipped (their totals are already counted; the geometry pass ran before this one).
+// capped at MAX_SLIDE pixels for faces nearly edge-on to the sun. Faces with u_probe_below fragments or
+// more in this view are skipped (their counts come from the index map; the geometry pass ran before
+// this one); the default 1 probes exactly the faces without a fragment.
 uniform mat4 u_view_proj;
 uniform vec3 u_sun;        // unit vector toward the sun (s)
 uniform vec3 u_axis_u;     // world displacement (normal to s) per metre along each image axis
 uniform vec3 u_axis_w;
 uniform vec2 u_pixel;      // [m] pixel size along the two image axes (their own coordinates)
 uniform vec2 u_viewport;   // [px] tile width, height
+uniform uint u_probe_below;
 layout(std430, binding = 0) readonly buffer Totals { uint totals[]; };
 in vec3 in_centroid;       // [m], recentred
 in vec3 in_normal;
@@ -41,8 +43,8 @@ void main() {
     slide = clamp(slide, -MAX_SLIDE * u_pixel.x, MAX_SLIDE * u_pixel.x);
     vec3 p = q + d.x * u_axis_u + d.y * u_axis_w + (slide + EPS * u_pixel.x) * u_sun;
     gl_Position = u_view_proj * vec4(p, 1.0);
-    // back faces get no sun anyway, faces with fragments are counted by them: both are clipped away
-    if (c <= 0.0 || totals[in_slot] > 0u) gl_Position = vec4(2.0, 2.0, 2.0, 1.0);
+    // back faces get no sun anyway, faces with enough fragments are counted by them: both are clipped away
+    if (c <= 0.0 || totals[in_slot] >= u_probe_below) gl_Position = vec4(2.0, 2.0, 2.0, 1.0);
     gl_PointSize = 1.0;
     v_slot = in_slot;
 }
