@@ -181,3 +181,196 @@ def sun_path(config: RunConfig, site: SiteInfo, weather=None) -> SunPath:
         return path
     assert config.sun is not None
     return design_path(config.sun)
+
+
+# ----------------------------------------------------------------------------------------------
+# sun-direction bins (config key ``render.sun_bin``)
+
+
+@dataclass(frozen=True)
+class SunBins:
+    """Sun steps grouped into sky bins; each bin is rendered once, at its representative direction.
+
+    Attributes
+    ----------
+    size : float
+        [deg] the bin size asked for (``render.sun_bin``); 0: one bin per step.
+    index : (n,) int64
+        The bin of each step. Bins are numbered in the order of their first step, so rendering them
+        in order stays chronological.
+    directions : (n_bins, 3) float64
+        Representative unit vector of each bin (grid frame: x east, y north, z up): the normalised
+        weighted mean of its steps' vectors. A bin of one step keeps that step's vector, bit for bit.
+    order : (n,) int64
+        The steps grouped by bin, each bin's steps in time order: bin ``b`` holds
+        ``order[starts[b]:starts[b + 1]]``.
+    starts : (n_bins + 1,) int64
+        Offsets into ``order``.
+    deviation : (n,) float64
+        [deg] angle between each step's own direction and its bin's representative.
+    """
+
+    size: float
+    index: np.ndarray
+    directions: np.ndarray
+    order: np.ndarray
+    starts: np.ndarray
+    deviation: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.directions)
+
+    def members(self, b: int) -> np.ndarray:
+        """(m,) int64: the steps of bin ``b`` in time order (a view, nothing allocated)."""
+        return self.order[self.starts[b]:self.starts[b + 1]]
+
+    @property
+    def max_deviation(self) -> float:
+        """[deg] the largest angle between a step and the direction it is rendered at (0 without steps)."""
+        return float(self.deviation.max()) if len(self.deviation) else 0.0
+
+    @property
+    def exact(self) -> np.ndarray:
+        """(n_bins,) bool: bins rendered at exactly their only step's own direction."""
+        return np.diff(self.starts) == 1
+
+
+def _arc_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[deg] angle between unit vectors (rows of ``a`` and ``b``), accurate at small angles."""
+    return np.degrees(2.0 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=-1) / 2.0, 1.0)))
+
+
+def _edge_distance(e1, e2, dphi):
+    """[deg] angle between the directions (elevation e1, azimuth 0) and (e2, dphi), all in degrees
+    (the haversine formula: accurate at small angles)."""
+    e1, e2, dphi = np.radians(e1), np.radians(e2), np.radians(dphi)
+    hav = np.sin((e2 - e1) / 2) ** 2 + np.cos(e1) * np.cos(e2) * np.sin(dphi / 2) ** 2
+    return np.degrees(2.0 * np.arcsin(np.sqrt(np.clip(hav, 0.0, 1.0))))
+
+
+def _horizon_side(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[deg] a band's edge nearer the horizon and its other edge, mirrored into the upper hemisphere."""
+    return np.where(low >= 0, low, -high), np.where(low >= 0, high, -low)
+
+
+def sky_cell_diameter(low, high, sectors) -> np.ndarray:
+    """[deg] angular diameter of a cell of the sky grid (its two farthest points).
+
+    Parameters
+    ----------
+    low, high : array_like, float
+        [deg] the elevation band (in one hemisphere: ``low >= 0`` or ``high <= 0``).
+    sectors : array_like, int
+        Equal azimuth sectors of the band.
+
+    Returns
+    -------
+    (...) float64
+        [deg]
+
+    Notes
+    -----
+    Two points of the cell are farthest apart at the largest azimuth difference, ``min(w, 180)`` for
+    sectors ``w`` wide (the angle grows with the azimuth difference), and then at band edges: for a
+    fixed azimuth difference, ``cos(angle) = sin e1 sin e2 + cos e1 cos e2 cos(dphi)`` is concave
+    (``dphi <= 90``) or increasing (``dphi > 90``) in each elevation over a band inside one
+    hemisphere, so its minimum lies at an edge. With ``a`` the edge nearer the horizon (the widest)
+    and ``b`` the other, the diameter is the larger of the angles (a, a) and (a, b) at that difference.
+    """
+    a, b = _horizon_side(np.asarray(low, np.float64), np.asarray(high, np.float64))
+    dphi = np.minimum(360.0 / np.asarray(sectors, np.float64), 180.0)
+    return np.maximum(_edge_distance(a, a, dphi), _edge_distance(a, b, dphi))
+
+
+def sky_grid(size: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sky grid of :func:`bin_sun_directions`: bands and their sectors.
+
+    A Reinhart/Tregenza-like subdivision of the sphere sized so that no cell is wider than ``size``
+    across: elevation bands of equal height ``90 / ceil(90 sqrt(2) / size)`` (at most ``size / sqrt(2)``)
+    from the horizon up (and down), each split into the fewest equal azimuth sectors that keep its
+    cells' angular diameter (:func:`sky_cell_diameter`) within ``size``: about
+    ``360 cos(elevation) / (size / sqrt(2))`` sectors, so cells have about equal area.
+
+    Parameters
+    ----------
+    size : float
+        [deg] > 0.
+
+    Returns
+    -------
+    edges : (2 m + 1,) float64
+        [deg] band edges from -90 to 90.
+    sectors : (2 m,) int64
+        Azimuth sectors per band.
+    """
+    m = int(math.ceil(90.0 * math.sqrt(2.0) / size - 1e-9))
+    edges = np.linspace(-90.0, 90.0, 2 * m + 1)
+    low, high = edges[:-1], edges[1:]
+    a, b = _horizon_side(low, high)
+    ra, rb, cs = np.radians(a), np.radians(b), math.cos(math.radians(size))
+    with np.errstate(divide="ignore", invalid="ignore"):  # the polar bands: cos(b) = 0
+        c_ab = (cs - np.sin(ra) * np.sin(rb)) / (np.cos(ra) * np.cos(rb))
+        c_aa = (cs - np.sin(ra) ** 2) / np.cos(ra) ** 2
+    c_ab = np.where(np.isfinite(c_ab), c_ab, -1.0)
+    width = np.degrees(np.arccos(np.clip(np.maximum(c_ab, c_aa), -1.0, 1.0)))  # widest sector that fits
+    sectors = np.where(width >= 180.0, 1, np.ceil(360.0 / np.maximum(width, 1e-12))).astype(np.int64)
+    while (over := sky_cell_diameter(low, high, sectors) > size).any():  # rounding: narrow until it fits
+        sectors[over] += 1
+    return edges, sectors
+
+
+def bin_sun_directions(directions: np.ndarray, size: float, weights: np.ndarray | None = None) -> SunBins:
+    """Group sun steps into sky bins of at most ``size`` degrees (config key ``render.sun_bin``).
+
+    The sun at one hour on consecutive days moves less than 0.4 deg; rendering one sun view per bin
+    instead of one per step cuts the renders of a season several times. Each bin is rendered once,
+    at its representative direction; every step keeps its own incidence cosine and weights.
+
+    Parameters
+    ----------
+    directions : (n, 3) float64
+        Unit vectors toward the sun of the steps to render, in time order (grid frame: x east,
+        y north, z up).
+    size : float
+        [deg] bin size, >= 0. Cells of the sky grid (:func:`sky_grid`) are at most ``size`` across,
+        so every step is within ``size`` of its bin's representative. 0: one bin per step, each at
+        its step's own direction (bit for bit the unbinned renders).
+    weights : (n,) float64, optional
+        >= 0, weights of the representative mean (e.g. the step durations [h]); default 1. A bin
+        whose weights are all 0 takes the plain mean.
+
+    Returns
+    -------
+    SunBins
+    """
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    n = len(d)
+    if not (math.isfinite(size) and size >= 0):
+        raise ValueError(f"sun bin size must be a finite angle >= 0 [deg], got {size!r}")
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (n,) or not np.all(np.isfinite(w) & (w >= 0)):
+        raise ValueError(f"weights must be ({n},) finite values >= 0")
+    if size == 0 or n == 0:
+        steps = np.arange(n, dtype=np.int64)
+        return SunBins(float(size), steps, d.copy(), steps.copy(), np.arange(n + 1, dtype=np.int64), np.zeros(n))
+    edges, sectors = sky_grid(size)
+    el = np.degrees(np.arcsin(np.clip(d[:, 2], -1.0, 1.0)))
+    az = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360.0
+    band = np.clip(np.searchsorted(edges, el, side="right") - 1, 0, len(sectors) - 1)
+    k = sectors[band]
+    sector = np.minimum((az * k / 360.0).astype(np.int64), k - 1)
+    cell = np.concatenate([[0], np.cumsum(sectors)])[band] + sector
+    _, first, inverse = np.unique(cell, return_index=True, return_inverse=True)
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    index = rank[inverse.reshape(-1)]
+    n_bins = len(first)
+    order = np.argsort(index, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(np.bincount(index, minlength=n_bins))]).astype(np.int64)
+    wsum = np.bincount(index, weights=w, minlength=n_bins)
+    use = np.where((wsum > 0)[index], w, 1.0)
+    mean = np.stack([np.bincount(index, weights=use * d[:, j], minlength=n_bins) for j in range(3)], axis=1)
+    reps = mean / np.linalg.norm(mean, axis=1, keepdims=True)
+    single = np.diff(starts) == 1
+    reps[single] = d[order[starts[:-1][single]]]  # a bin of one step: exactly its own direction
+    return SunBins(float(size), index, reps, order, starts, _arc_deg(d, reps[index]))
