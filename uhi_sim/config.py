@@ -251,6 +251,12 @@ class Render(_Model):
         default=1.0, ge=0,
         description="[px] a sun-facing face whose projection covers fewer pixels than this is refined",
     )
+    sun_bin: float = Field(
+        default=0.0, ge=0, le=10,
+        description="[deg] angular size of the sky bins sun steps are grouped into: every bin is rendered once, "
+        "at the mean direction of its steps, and each step keeps its own incidence angle and weights (no step "
+        "is rendered more than sun_bin from its own direction); 0 = off, one render per step",
+    )
     strategy: Literal["orphan", "subdata", "reload", "instanced"] = Field(
         default="orphan",
         description="how tree configurations reach the GPU: orphan (static DSM buffers + orphaned tree "

@@ -2,6 +2,8 @@
 each configuration's per-face variables over as soon as every geometry it needs is done.
 
 The pipeline calls :func:`execute` with the plan; the plan (:mod:`uhi_sim.plan`) decided everything.
+A sun render stands for every step of its bin (``render.sun_bin``; one step per bin by default): its
+lit fractions are added once per step, with the step's own incidence cosine and weights.
 """
 
 from __future__ import annotations
@@ -71,21 +73,36 @@ class _Sums:
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
         self.plan = plan
+        if geometry.sun and not plan.bins.exact.all():  # a step's own cosine and lit fraction
+            self.step_cos, self.step_lit = np.empty(n), np.empty(n)
+        self._single = plan.bins.exact
 
     def add(self, kind: str, k: int, c, direction: np.ndarray) -> None:
-        """Add frame ``k`` of pass ``kind`` ("sun" or "sky") from its counts ``c``."""
+        """Add frame ``k`` of pass ``kind`` ("sun": bin ``k``; "sky": direction ``k``) from its counts ``c``."""
         lit, cos, scratch = self.lit, self.cos, self.scratch
         np.matmul(self.normals, direction, out=cos)
         lit_fraction(c.visible[1:], c.total[1:], c.probe[1:], cos, out=lit, mask=self.mask)
         plan = self.plan
         if kind == "sun":
-            steps = plan.steps
-            i = steps.indices[k]
-            self.beam.add(lit, cos, float(steps.sunshine_hours[i]), float(steps.beam_wh[i]),
-                          {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, scratch)
+            members = plan.bins.members(k)
+            if self._single[k]:  # rendered at the step's own direction
+                self._add_step(plan.rendered[members[0]], lit, cos)
+                return
+            for j in members:  # the bin's lit fractions, each step's own cosine (none where n.s <= 0)
+                i = plan.rendered[j]
+                np.matmul(self.normals, plan.sun_directions[i], out=self.step_cos)
+                np.greater(self.step_cos, 0.0, out=self.mask)
+                np.multiply(lit, self.mask, out=self.step_lit)
+                self._add_step(i, self.step_lit, self.step_cos)
         else:
             np.matmul(self.normals, plan.sky_moments[k], out=scratch)
             self.sky.add(lit, cos, scratch)
+
+    def _add_step(self, i: int, lit: np.ndarray, cos: np.ndarray) -> None:
+        """Add sun step ``i`` (an index into the sun path) with its per-face lit fraction and n.s."""
+        steps = self.plan.steps
+        self.beam.add(lit, cos, float(steps.sunshine_hours[i]), float(steps.beam_wh[i]),
+                      {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, self.scratch)
 
     def result(self) -> GeometryResult:
         return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None)
@@ -96,7 +113,7 @@ def _passes(plan, geometries) -> list[tuple[str, np.ndarray, list]]:
     out = []
     sun = [g for g in geometries if g.sun]
     if sun:
-        out.append(("sun", plan.sun_directions[plan.steps.indices], sun))
+        out.append(("sun", plan.sun_views, sun))
     sky = [g for g in geometries if g.sky]
     if sky:
         out.append(("sky", plan.sky_directions, sky))

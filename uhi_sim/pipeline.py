@@ -123,6 +123,8 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
         _file_digest(config.irradiance.file, common)
     for key in ("strategy", "order", "share_static", "capacity"):  # how, not what: every choice gives the same values
         settings.get("render", {}).pop(key, None)
+    if not config.render.sun_bin:  # off: the values (and so the hash) of a config without the key
+        settings.get("render", {}).pop("sun_bin", None)
     common.update(json.dumps(settings, sort_keys=True, default=str).encode())
     _file_digest(config.dsm.path, common)
     out, keys = {}, {}
@@ -360,6 +362,8 @@ class RunSummary:
     renderer: str = ""
     output_dir: Path | None = None
     buffers: dict = field(default_factory=dict)
+    #: (render.sun_bin [deg], steps rendered, sun directions rendered, max deviation [deg]) when binned
+    sun_bins: tuple | None = None
 
     def lines(self) -> list[str]:
         """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
@@ -369,6 +373,10 @@ class RunSummary:
                f"({self.tiles} tiles)"]
         if self.passes is not None and self.passes.sky_renders:
             out[-1] += f"; {self.passes.sun_renders} sun + {self.passes.sky_renders} sky"
+        if self.sun_bins is not None:
+            size, steps, bins, dev = self.sun_bins
+            out.append(f"sun bins: {steps} sun steps rendered as {bins} directions (render.sun_bin {size:g} deg, "
+                       f"each step at most {dev:.2f} deg from its own)")
         if self.phases:
             out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
                        + f"; wall {self.wall_s:.1f}")
@@ -386,7 +394,8 @@ class RunSummary:
         return out
 
 
-def _attrs(scene: Scene, conf: Configuration) -> dict:
+def _attrs(scene: Scene, conf: Configuration, bins=None) -> dict:
+    """The NetCDF global attributes; ``bins`` (:class:`~uhi_sim.sun.SunBins`): the run's sun bins."""
     cfg = scene.config
     a = {
         "title": f"uhi-sim result: run {cfg.name!r}, configuration {conf.name!r}",
@@ -400,6 +409,7 @@ def _attrs(scene: Scene, conf: Configuration) -> dict:
         "pixel_size_m": cfg.render.pixel_size,
         "refine": cfg.render.refine,
         "refine_below_px": cfg.render.refine_below,
+        "sun_bin_deg": cfg.render.sun_bin,
         "wall_angle_deg": cfg.mesh.wall_angle,
         "sun_positions": len(scene.sun),
         "sun_positions_up": int(scene.sun.up.sum()),
@@ -408,6 +418,8 @@ def _attrs(scene: Scene, conf: Configuration) -> dict:
         "input_hash": scene.hashes[conf.name],
         "software": f"uhi-sim {__version__}",
     }
+    if bins is not None and bins.size > 0:
+        a.update(sun_bin_directions=len(bins), sun_bin_max_deviation_deg=bins.max_deviation)
     fx = resolve_effects(cfg)
     a["effects"] = ", ".join(fx.ordered)
     if conf.cdsm is not None:
@@ -553,8 +565,9 @@ class FrameSums:
         self.acc.add(lit, cos, dni, hours, scratch=self.s["tmp"])
 
 
-def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None):
-    """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``.
+def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None, sun_bin: float = 0.0):
+    """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``;
+    ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
 
     Returns
     -------
@@ -565,7 +578,7 @@ def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, pr
     from uhi_sim.passes import run_geometry
     from uhi_sim.plan import Geometry, direct_plan
 
-    plan = direct_plan(scene.sun, scene.site.grid_north_offset, store.bounds, scene.terrain.n_faces)
+    plan = direct_plan(scene.sun, scene.site.grid_north_offset, store.bounds, scene.terrain.n_faces, sun_bin)
     g = Geometry("current", "current", trees, sun=True, beam_weights={BEAM: np.ones(len(scene.sun))})
     res = run_geometry(renderer, store, scene, plan, g, progress)
     return FaceAccumulator(res.beam.sun_hours, res.beam.direct[BEAM])
@@ -653,17 +666,18 @@ def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple
     return max(rows[n][0] for n in names), max(rows[n][1] for n in names)
 
 
-def result_dataset(scene: Scene, conf: Configuration, faces, trees: TriangleMesh) -> xr.Dataset:
+def result_dataset(scene: Scene, conf: Configuration, faces, trees: TriangleMesh, bins=None) -> xr.Dataset:
     """The NetCDF dataset of one configuration.
 
     ``faces``: dict of variable name -> (n_faces,) float64 per-face values (or a FaceAccumulator: sun
-    hours and direct irradiation).
+    hours and direct irradiation). ``bins``: the run's :class:`~uhi_sim.sun.SunBins` (recorded in the
+    attributes when ``render.sun_bin`` is on).
     """
     if isinstance(faces, FaceAccumulator):
         faces = {"sun_hours": faces.sun_hours, "direct_irradiation": faces.direct}
     shape = scene.dsm.shape
     cells = {k: cell_values(scene.terrain, v, shape) for k, v in faces.items()}
-    ds = grid_dataset(scene.dsm, cells, _attrs(scene, conf))
+    ds = grid_dataset(scene.dsm, cells, _attrs(scene, conf, bins))
     if scene.config.output.faces:
         allm = TriangleMesh.concatenate([scene.terrain, trees]) if trees.n_faces else scene.terrain
         ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
@@ -752,8 +766,11 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         summary.reused += [r.name for r in plan.recipes.values() if not r.new]
         confs = {c.name: c for c in todo}
 
+        if config.render.sun_bin and plan.n_sun_renders:
+            summary.sun_bins = (config.render.sun_bin, len(plan.rendered), len(plan.bins), plan.bins.max_deviation)
+
         def write(name: str, faces: dict) -> None:
-            ds = result_dataset(scene, confs[name], faces, scene.trees[name])
+            ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins)
             write_atomic(ds, out_dir / f"{name}.nc")
 
         if todo:
@@ -809,7 +826,8 @@ def rank_folder_for(out_dir: Path, config: RunConfig):
 
 def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_size: float = 0.5,
              wall_angle: float = 75.0, grid_north_offset: float = 0.0, ctx=None,
-             max_tile: int = 4096, refine: int = 4, refine_below: float = 1.0) -> dict[str, np.ndarray]:
+             max_tile: int = 4096, refine: int = 4, refine_below: float = 1.0,
+             sun_bin: float = 0.0) -> dict[str, np.ndarray]:
     """Library entry point: one configuration over arrays, no files.
 
     Parameters
@@ -823,6 +841,9 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
         [m] sun-view pixel size.
     refine, refine_below
         The finer view for small faces (config keys ``render.refine``, ``render.refine_below``).
+    sun_bin : float
+        [deg] group the sun steps into sky bins of this size and render each bin once (config key
+        ``render.sun_bin``, :func:`uhi_sim.sun.bin_sun_directions`); 0: one render per step.
     ctx : moderngl.Context, optional
         Reuse a context (tests); else one is created and released.
 
@@ -831,7 +852,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
     dict
         ``sun_hours``, ``direct_irradiation``: (rows, cols) float64 [h], [Wh m-2];
         ``face_sun_hours``, ``face_direct_irradiation``: (n_faces,) float64 (DSM faces, then trees);
-        ``mesh``: the DSM's TriangleMesh.
+        ``mesh``: the DSM's TriangleMesh; ``renders``: sun views rendered (int).
     """
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import gl_context
@@ -852,7 +873,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
         store = GeometryStore(ctx, renderer.programs, terrain, origin)
         stack.callback(store.release)
         store.load_configuration(trees)
-        acc = compute_configuration(renderer, store, scene, trees)
+        acc = compute_configuration(renderer, store, scene, trees, sun_bin=sun_bin)
     return {"sun_hours": cell_values(terrain, acc.sun_hours, dsm.shape),
             "direct_irradiation": cell_values(terrain, acc.direct, dsm.shape),
             "face_sun_hours": acc.sun_hours, "face_direct_irradiation": acc.direct, "mesh": terrain,

@@ -12,7 +12,9 @@ Geometries are keyed by their content, so a geometry is rendered once however ma
 use it: configurations with identical trees share one, and every configuration without trees (and
 the opaque parts of every canopy without trunks, e.g. a CDSM) shares the DSM-only geometry
 ``terrain``, rendered first. Only steps with the sun up (and, with a weather file, some beam) are
-rendered; an effect not asked for adds no render and no variable.
+rendered; an effect not asked for adds no render and no variable. With ``render.sun_bin`` the sun steps
+are grouped into sky bins (:func:`uhi_sim.sun.bin_sun_directions`) and each bin is rendered once, at
+its steps' mean direction; every step still adds its own incidence cosine and weights.
 
 Every render of a run uses one view box (the union of the terrain and every configuration's trees),
 so a face is rasterised identically in every geometry it belongs to and removing faces can only
@@ -36,6 +38,7 @@ from uhi_sim.effects import sky as sky_effect
 from uhi_sim.effects import transmission as transmission_effect
 from uhi_sim.effects.direct import BEAM, BeamSteps, beam_steps
 from uhi_sim.scene.mesh import TriangleMesh, empty_mesh
+from uhi_sim.sun import SunBins, bin_sun_directions
 
 #: key of the DSM-only geometry
 TERRAIN = "terrain"
@@ -141,6 +144,12 @@ class Plan:
         [Wh m-2] ``sum_t DHI[t] * hours[t]`` over all steps.
     sun_directions : (n_steps, 3) float64
         Toward the sun, grid frame.
+    night_steps : int
+        Steps with the sun down.
+    bins : SunBins, optional
+        The rendered steps (``steps.indices``, in that order) grouped into sun-direction bins
+        (``render.sun_bin``); each bin is one sun render. Default: one bin per step, at its own
+        direction.
     """
 
     effects: EffectSet
@@ -154,15 +163,29 @@ class Plan:
     diffuse_wh: float
     sun_directions: np.ndarray
     night_steps: int = 0
+    bins: SunBins | None = None
+
+    def __post_init__(self) -> None:
+        #: (k,) int64: the rendered steps, in time order (``steps.indices``, computed once)
+        self.rendered = self.steps.indices
+        if self.bins is None:
+            self.bins = bin_sun_directions(self.sun_directions[self.rendered], 0.0)
+        if len(self.bins.index) != len(self.rendered):
+            raise ValueError(f"bins: {len(self.bins.index)} steps binned, {len(self.rendered)} rendered")
+
+    @property
+    def sun_views(self) -> np.ndarray:
+        """(n_bins, 3) float64: the direction of each sun render (grid frame), in render order."""
+        return self.bins.directions
 
     # -- counts ------------------------------------------------------------------------------
     def renders(self, g: Geometry) -> int:
         """Renders of one geometry."""
-        return (len(self.steps.indices) if g.sun else 0) + (len(self.sky_directions) if g.sky else 0)
+        return (len(self.bins) if g.sun else 0) + (len(self.sky_directions) if g.sky else 0)
 
     @property
     def n_sun_renders(self) -> int:
-        return sum(len(self.steps.indices) for g in self.geometries.values() if g.sun)
+        return sum(len(self.bins) for g in self.geometries.values() if g.sun)
 
     @property
     def n_sky_renders(self) -> int:
@@ -182,7 +205,7 @@ class Plan:
         out = []
         for g in self.geometries.values():
             if g.sun:
-                out += list(self.sun_directions[self.steps.indices])
+                out += list(self.sun_views)
             if g.sky:
                 out += list(self.sky_directions)
         return out
@@ -233,9 +256,14 @@ class Plan:
                + (f" (asked: {', '.join(fx.asked)})" if fx.asked != fx.ordered else ""),
                f"variables: {', '.join(fx.variables)}"]
         if "direct" in fx:
-            out.append(f"sun steps: {n_steps}, rendered {len(self.steps.indices)} "
-                       f"({self.night_steps} night steps and {n_steps - self.night_steps - len(self.steps.indices)} "
-                       "without beam are not rendered)")
+            k, b = len(self.rendered), self.bins
+            skipped = (f"{self.night_steps} night steps and {n_steps - self.night_steps - k} without beam are not "
+                       "rendered")
+            if b.size > 0:
+                out.append(f"sun steps: {n_steps}, rendered {len(b)} ({k} steps binned into {len(b)} directions of "
+                           f"<= {b.max_deviation:.2f} deg, render.sun_bin: {b.size:g} deg; {skipped})")
+            else:
+                out.append(f"sun steps: {n_steps}, rendered {k} ({skipped})")
         else:
             out.append("sun steps: none rendered (effect 'direct' not asked)")
         if "sky" in fx:
@@ -245,7 +273,7 @@ class Plan:
         for i, g in enumerate(self.geometries.values(), 1):
             what = []
             if g.sun:
-                what.append(f"{len(self.steps.indices)} sun")
+                what.append(f"{len(self.bins)} sun")
             if g.sky:
                 what.append(f"{len(self.sky_directions)} sky")
             faces = f"DSM + {g.trees.n_faces} tree faces" if g.trees.n_faces else "DSM only"
@@ -336,18 +364,28 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
     from uhi_sim.pipeline import scene_box
 
     bounds = scene_box(scene.terrain, scene.trees, scene.origin)
+    dirs = sun.directions(scene.site.grid_north_offset)
     return Plan(fx, steps, sky_dirs, sky_moments, geometries, recipes, bounds, n_static,
-                float(dhi_wh.sum()) if "sky" in fx else 0.0, sun.directions(scene.site.grid_north_offset),
-                int((~sun.up).sum()))
+                float(dhi_wh.sum()) if "sky" in fx else 0.0, dirs, int((~sun.up).sum()),
+                sun_bins(sun, dirs, steps, config.render.sun_bin))
 
 
-def direct_plan(sun, grid_north_offset: float, bounds, n_static: int) -> Plan:
-    """A plan of effect ``direct`` alone over every step with the sun up (no configuration needed)."""
+def sun_bins(sun, directions: np.ndarray, steps: BeamSteps, size: float) -> SunBins:
+    """The rendered steps of ``steps`` grouped into bins of ``size`` [deg] (``render.sun_bin``), each
+    step's direction (``directions`` (n, 3) float64, grid frame) weighted by its duration [h]."""
+    rendered = steps.indices
+    return bin_sun_directions(directions[rendered], size, weights=sun.hours[rendered])
+
+
+def direct_plan(sun, grid_north_offset: float, bounds, n_static: int, sun_bin: float = 0.0) -> Plan:
+    """A plan of effect ``direct`` alone over every step with the sun up (no configuration needed);
+    ``sun_bin`` [deg]: the steps' bin size (0: one render per step)."""
     n = len(sun)
     steps = BeamSteps(sun.up.copy(), np.where(sun.up, sun.hours, 0.0), np.where(sun.up, sun.dni * sun.hours, 0.0))
     fx = EffectSet(frozenset({"direct"}), direct_effect.VARIABLES, ("direct",))
+    dirs = sun.directions(grid_north_offset)
     return Plan(fx, steps, np.zeros((0, 3)), np.zeros((0, 3)), {}, {}, bounds, n_static, 0.0,
-                sun.directions(grid_north_offset), int(n - sun.up.sum()))
+                dirs, int(n - sun.up.sum()), sun_bins(sun, dirs, steps, sun_bin))
 
 
 # ----------------------------------------------------------------------------------------------
