@@ -302,3 +302,36 @@ def test_plan_prints_and_estimates_the_binned_renders(trees_project):
             "deg, render.sun_bin: 1 deg; 240 night steps and 0 without beam are not rendered)") in res.output
     assert "renders: 152 (152 sun + 0 sky)" in res.output
     assert "estimated time:" in res.output and "for 152 renders" in res.output
+
+
+def test_binned_frame_allocates_nothing_per_step():
+    """A bin of many steps adds each step into preallocated arrays: nothing that scales with the scene."""
+    import tracemalloc
+    from types import SimpleNamespace
+
+    from uhi_sim.effects.direct import BEAM
+    from uhi_sim.passes import _Sums
+    from uhi_sim.plan import Geometry, direct_plan
+    from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
+
+    terrain = dsm_to_mesh(Dsm.from_array(np.zeros((160, 160))))
+    n = terrain.n_faces
+    sun = solar_path(Period(start="2026-06-01", end="2026-07-01", step="1h"), SiteInfo(48.0, 11.0, 0.0))
+    plan = direct_plan(sun, 0.0, None, n, sun_bin=4.0)
+    big = int(np.argmax(np.diff(plan.bins.starts)))
+    assert np.diff(plan.bins.starts)[big] >= 10
+    sums = _Sums(SimpleNamespace(terrain=terrain), plan,
+                 Geometry("g", "g", empty_mesh(), sun=True, beam_weights={BEAM: np.ones(len(sun))}))
+    counts = SimpleNamespace(visible=np.full(n + 1, 3, np.uint32), total=np.full(n + 1, 4, np.uint32),
+                             probe=np.zeros(n + 1, np.uint8))
+    sums.add("sun", big, counts, plan.sun_views[big])  # warm-up
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        sums.add("sun", big, counts, plan.sun_views[big])
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert peak < 8 * n, f"{peak} bytes for {n} faces"
+    steps = plan.rendered[plan.bins.members(big)]
+    assert sums.beam.sun_hours[0] == pytest.approx(2 * 0.75 * len(steps))  # twice, lit 3/4, 1 h per step

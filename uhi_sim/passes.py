@@ -68,7 +68,7 @@ class _Sums:
         self.geometry = geometry
         self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
         n = len(self.normals)
-        self.lit, self.cos, self.scratch = np.empty(n), np.empty(n), np.empty(n)
+        self.lit, self.cos, self.scratch, self.work = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         self.mask = np.empty(n, dtype=bool)
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
@@ -102,7 +102,7 @@ class _Sums:
         """Add sun step ``i`` (an index into the sun path) with its per-face lit fraction and n.s."""
         steps = self.plan.steps
         self.beam.add(lit, cos, float(steps.sunshine_hours[i]), float(steps.beam_wh[i]),
-                      {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, self.scratch)
+                      {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, self.scratch, self.work)
 
     def result(self) -> GeometryResult:
         return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None)

@@ -80,15 +80,32 @@ class BeamSums:
         return cls(np.zeros(n), {k: np.zeros(n) for k in keys})
 
     def add(self, lit: np.ndarray, cos_incidence: np.ndarray, sunshine_hours: float, beam_wh: float,
-            weights: dict[str, float], scratch: np.ndarray) -> None:
-        """Add one step: ``lit``, ``cos_incidence`` (n,) float64; weights per key of ``direct``."""
-        self.sun_hours += lit * sunshine_hours
+            weights: dict[str, float], scratch: np.ndarray, work: np.ndarray | None = None) -> None:
+        """Add one step.
+
+        Parameters
+        ----------
+        lit, cos_incidence : (n,) float64
+            Lit fraction [1] and n.s [1] per face.
+        sunshine_hours : float
+            [h]
+        beam_wh : float
+            [Wh m-2] DNI x duration.
+        weights : dict of str -> float
+            The step's weight per key of ``direct``.
+        scratch, work : (n,) float64
+            Work arrays (``work`` optional: without it one array is allocated per call).
+        """
+        work = np.empty_like(scratch) if work is None else work
+        np.multiply(lit, sunshine_hours, out=work)
+        self.sun_hours += work
         np.maximum(cos_incidence, 0.0, out=scratch)
         scratch *= lit
         for key, arr in self.direct.items():
             w = beam_wh * weights[key]
             if w:
-                arr += scratch * w
+                np.multiply(scratch, w, out=work)
+                arr += work
 
 
 def variables(full: BeamSums) -> dict[str, np.ndarray]:
