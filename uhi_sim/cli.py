@@ -152,7 +152,7 @@ def bench() -> None:
 @click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/accuracy"), show_default=True)
 @reports_errors
 def bench_accuracy(quick: bool, out: Path) -> None:
-    """Error against an Embree reference vs wall time, sweeping pixel size, refinement and time step."""
+    """Error against an Embree reference vs wall time, sweeping pixel size, refinement, time step and sun bins."""
     from uhi_sim.bench import accuracy
 
     accuracy.run_bench(accuracy.QUICK if quick else accuracy.FULL, out, echo=click.echo)

@@ -6,7 +6,12 @@ step 30 min; refinement of the faces cell values come from, as in a run without 
 
 * ``pixel_size`` [m]: the sun view's ground pixel (``render.pixel_size``);
 * ``refine`` [-]: how much finer the view for faces under ``refine_below`` pixels is (``render.refine``);
-* ``step``: the time step of the period (``period.step``).
+* ``step``: the time step of the period (``period.step``);
+* ``sun_bin`` [deg]: sun-direction bins (``render.sun_bin``). Binning only merges steps of different
+  days, so the day is scored the way a season run renders it: the whole season (June-August at the
+  step) is binned with :func:`~uhi_sim.sun.bin_sun_directions`, each of the day's steps is rendered at
+  its season bin's representative and keeps its own cosine and weights, and the season's render
+  count is the number of bins.
 
 Every configuration is scored against one reference: the Embree ray caster (64 rays per face) at
 a 5 min step, on the cells' own faces. Errors are per cell (the model's output) over the day: mean
@@ -14,7 +19,8 @@ absolute error of sun hours [h] and of direct irradiation [Wh m-2], and the shar
 more than 5 % of their reference value. Time is the wall time per sun position of the frame loop
 (render, read back, accumulate), measured side by side for every pixel size and refinement on the
 same positions (the fastest of a few rounds), and, extrapolated from it, a season: the number of
-sun-up positions from June to August at the configuration's step times the time per position.
+renders from June to August at the configuration's step (its sun-up positions, or with ``sun_bin``
+its bins) times the time per position.
 That extrapolation is stated as such in the table. ``--quick`` runs a smaller scene, fewer values
 and 16 rays per face in the reference, in about a minute.
 """
@@ -30,14 +36,15 @@ import numpy as np
 import pandas as pd
 
 from uhi_sim.config import Period, Render
-from uhi_sim.sun import SiteInfo, SunPath, solar_path
+from uhi_sim.sun import SiteInfo, SunBins, SunPath, bin_sun_directions, solar_path
 
 SITE = SiteInfo(52.0, 0.0, 20.0)  #: a mid-latitude site (London's latitude)
 DAY = "2026-06-21"
 SEASON = ("2026-06-01", "2026-09-01")  #: June-August, for the extrapolated season time
-BASELINE = {"pixel_size": 0.5, "refine": 4, "step": "30min"}
-#: what this benchmark recommends (the README's defaults), scored on its own row
-RECOMMENDED = {"pixel_size": 1.0, "refine": 4, "step": "10min"}
+BASELINE = {"pixel_size": 0.5, "refine": 4, "step": "30min", "sun_bin": 0.0}
+#: what this benchmark recommends (the README's recommendation), scored on its own row, and once
+#: more without sun bins (row ``rec_unbinned``)
+RECOMMENDED = {"pixel_size": 1.0, "refine": 4, "step": "10min", "sun_bin": 1.0}
 
 
 @dataclass
@@ -52,12 +59,14 @@ class Plan:
     pixel_size: tuple[float, ...]
     refine: tuple[int, ...]
     step: tuple[str, ...]
+    sun_bin: tuple[float, ...]
     timing_rounds: int = 3
 
 
 FULL = Plan(120.0, 300, 8, "5min", 64, (2.0, 1.0, 0.7, 0.5, 0.35, 0.25), (1, 2, 4, 8),
-            ("2h", "1h", "30min", "20min", "10min"))
-QUICK = Plan(60.0, 40, 4, "5min", 16, (1.0, 0.5, 0.25), (1, 4), ("2h", "1h", "30min", "10min"), timing_rounds=2)
+            ("2h", "1h", "30min", "20min", "10min"), (0.5, 1.0, 2.0, 4.0))
+QUICK = Plan(60.0, 40, 4, "5min", 16, (1.0, 0.5, 0.25), (1, 4), ("2h", "1h", "30min", "10min"),
+             (0.5, 1.0, 2.0, 4.0), timing_rounds=2)
 
 
 @dataclass
@@ -66,6 +75,7 @@ class Row:
     pixel_size: float
     refine: int
     step: str
+    sun_bin: float
     positions: int
     mae_sun_hours: float
     mae_direct: float
@@ -74,6 +84,8 @@ class Row:
     bias_sun_hours: float
     ms_per_position: float
     season_positions: int
+    season_renders: int
+    bin_max_deg: float
     season_min: float
     refined_per_position: float
     fine_pixels_per_position: float
@@ -85,10 +97,44 @@ def day_path(step: str) -> SunPath:
     return solar_path(Period(start=day, end=day + pd.Timedelta("1D"), step=step), SITE)
 
 
+def season_path(step: str) -> SunPath:
+    """The sun June-August at ``step``."""
+    a, b = (pd.Timestamp(t, tz="UTC") for t in SEASON)
+    return solar_path(Period(start=a, end=b, step=step), SITE)
+
+
 def season_positions(step: str) -> int:
     """Sun-up positions June-August at ``step`` (for the season extrapolation)."""
-    a, b = (pd.Timestamp(t, tz="UTC") for t in SEASON)
-    return int(solar_path(Period(start=a, end=b, step=step), SITE).up.sum())
+    return int(season_path(step).up.sum())
+
+
+def season_views(path: SunPath, step: str, sun_bin: float) -> tuple[np.ndarray, SunBins]:
+    """Where a season run with ``render.sun_bin`` renders the sun-up steps of ``path`` (a day of the season).
+
+    Parameters
+    ----------
+    path : SunPath
+        A day inside :data:`SEASON` at ``step`` (its interval midpoints are the season's).
+    step : str
+        The time step (``period.step``).
+    sun_bin : float
+        [deg] bin size.
+
+    Returns
+    -------
+    views : (k, 3) float64
+        For each sun-up step of ``path``, the representative of its bin among the season's bins.
+    bins : SunBins
+        The season's bins (their number is the season's sun renders).
+    """
+    season = season_path(step)
+    up = np.flatnonzero(season.up)
+    bins = bin_sun_directions(season.directions()[up], sun_bin, weights=season.hours[up])
+    at = season.times.get_indexer(path.times[path.up])
+    pos = np.searchsorted(up, at)
+    if (at < 0).any() or not np.array_equal(up[np.minimum(pos, len(up) - 1)], at):
+        raise ValueError("the day's sun-up steps are not steps of the season")
+    return bins.directions[bins.index[pos]], bins
 
 
 def cell_sums(terrain, faces: np.ndarray, lit: np.ndarray, path: SunPath, shape) -> tuple[np.ndarray, np.ndarray]:
@@ -143,13 +189,15 @@ def time_per_position(ctx, scene, combos, rounds: int, echo=print) -> dict[tuple
 
 
 def configurations(plan: Plan) -> list[tuple[str, dict]]:
-    """(knob, settings) for every swept value; the baseline once, under the knob 'baseline'."""
+    """(knob, settings) for every swept value; the baseline once, under the knob 'baseline'; last the
+    recommendation without sun bins ('rec_unbinned') and with them ('recommended')."""
     out = [("baseline", dict(BASELINE))]
-    for knob in ("pixel_size", "refine", "step"):
+    for knob in ("pixel_size", "refine", "step", "sun_bin"):
         for v in getattr(plan, knob):
             cfg = {**BASELINE, knob: v}
             if cfg != BASELINE:
                 out.append((knob, cfg))
+    out.append(("rec_unbinned", {**RECOMMENDED, "sun_bin": 0.0}))
     out.append(("recommended", dict(RECOMMENDED)))
     return out
 
@@ -179,25 +227,37 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
         confs = configurations(plan)
         speed = time_per_position(ctx, scene, {(c["pixel_size"], c["refine"]) for _, c in confs}, plan.timing_rounds,
                                   echo)
+        base_sun = None
         for knob, c in confs:
             path = day_path(c["step"])
             dirs = path.directions()[path.up]
-            lit, times = gl_lit(terrain, scene.trees, scene.origin, dirs,
+            n_season = season_positions(c["step"])
+            views, inverse, n_renders, max_dev = dirs, None, n_season, 0.0
+            if c["sun_bin"]:  # render each season bin the day falls in once, at its representative
+                rep_dirs, bins = season_views(path, c["step"], c["sun_bin"])
+                views, inverse = np.unique(rep_dirs, axis=0, return_inverse=True)
+                n_renders, max_dev = len(bins), bins.max_deviation
+            lit, times = gl_lit(terrain, scene.trees, scene.origin, views,
                                 Render(pixel_size=c["pixel_size"], refine=c["refine"]), faces=faces, ctx=ctx,
                                 all_faces=False)  # cell values only, like a run without output.faces
+            if inverse is not None:  # each step: its bin's lit fractions, none where its own n.s <= 0
+                lit = lit[inverse.reshape(-1)] * (dirs @ terrain.normals[faces].T > 0)
             sun, direct = cell_sums(terrain, faces, lit, path, shape)
-            k = len(dirs)
+            base_sun = sun if base_sun is None else base_sun
+            k = len(views)
             per = speed[(c["pixel_size"], c["refine"])]
-            n_season = season_positions(c["step"])
-            rows.append(Row(knob, c["pixel_size"], c["refine"], c["step"], k,
+            rows.append(Row(knob, c["pixel_size"], c["refine"], c["step"], c["sun_bin"], len(dirs),
                             **score(sun, direct, ref_sun, ref_direct), ms_per_position=1000 * per,
-                            season_positions=n_season, season_min=per * n_season / 60,
+                            season_positions=n_season, season_renders=n_renders, bin_max_deg=max_dev,
+                            season_min=per * n_renders / 60,
                             refined_per_position=times["refined_faces"] / k,
                             fine_pixels_per_position=times["fine_pixels"] / k,
                             pixels_per_position=times["pixels"] / k))
             r = rows[-1]
-            echo(f"  {knob:<10} pixel {r.pixel_size:<4g} refine {r.refine} step {r.step:<6} "
-                 f"MAE {r.mae_sun_hours:.3f} h, {100 * r.cells_off_5pct:.1f}% off")
+            echo(f"  {knob:<12} pixel {r.pixel_size:<4g} refine {r.refine} step {r.step:<6} bin {r.sun_bin:g} "
+                 f"MAE {r.mae_sun_hours:.3f} h, {100 * r.cells_off_5pct:.1f}% off; "
+                 f"{n_renders} season renders; vs baseline MAE {np.nanmean(np.abs(sun - base_sun)):.3f} h"
+                 + (f"; steps <= {max_dev:.2f} deg from their view" if c["sun_bin"] else ""))
     table = pd.DataFrame([asdict(r) for r in rows])
     table.to_csv(out_dir / "accuracy.csv", index=False, float_format="%.5g")
     (out_dir / "accuracy.json").write_text(json.dumps({"plan": asdict(plan), "baseline": BASELINE, "site": asdict(SITE),
@@ -207,20 +267,21 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
     echo("")
     echo(format_table(table, ref_sun))
     echo("")
-    echo("season time = measured time per sun position x sun-up positions June-August at that step "
-         "(an extrapolation, not a measured season run); one tree configuration")
+    echo("season time = measured time per sun position x renders June-August at that step (sun-up positions, "
+         "or with sun_bin the season's bins; an extrapolation, not a measured season run); one tree configuration")
     echo(f"wrote {out_dir}/accuracy.csv, accuracy.json, accuracy.png")
     return table
 
 
 def format_table(table: pd.DataFrame, ref_sun: np.ndarray | None = None) -> str:
-    head = (f"{'knob':<10} {'pixel [m]':>9} {'refine':>6} {'step':>6} {'MAE sun [h]':>11} {'MAE direct':>10} "
-            f"{'(% mean)':>8} {'off >5%':>7} {'ms/pos':>7} {'season [min]':>12}")
+    head = (f"{'knob':<12} {'pixel [m]':>9} {'refine':>6} {'step':>6} {'bin [deg]':>9} {'MAE sun [h]':>11} "
+            f"{'MAE direct':>10} {'(% mean)':>8} {'off >5%':>7} {'ms/pos':>7} {'renders':>7} {'season [min]':>12}")
     lines = [head, "-" * len(head)]
     for r in table.itertuples():
-        lines.append(f"{r.knob:<10} {r.pixel_size:>9g} {r.refine:>6d} {r.step:>6} {r.mae_sun_hours:>11.3f} "
-                     f"{r.mae_direct:>10.1f} {100 * r.mae_direct_rel:>7.2f}% {100 * r.cells_off_5pct:>6.1f}% "
-                     f"{r.ms_per_position:>7.0f} {r.season_min:>12.1f}")
+        lines.append(f"{r.knob:<12} {r.pixel_size:>9g} {r.refine:>6d} {r.step:>6} {r.sun_bin:>9g} "
+                     f"{r.mae_sun_hours:>11.3f} {r.mae_direct:>10.1f} {100 * r.mae_direct_rel:>7.2f}% "
+                     f"{100 * r.cells_off_5pct:>6.1f}% {r.ms_per_position:>7.0f} {r.season_renders:>7d} "
+                     f"{r.season_min:>12.1f}")
     if ref_sun is not None:
         lines.append(f"(reference mean sun hours per cell: {np.nanmean(ref_sun):.2f} h; direct in Wh m-2)")
     return "\n".join(lines)
@@ -231,24 +292,32 @@ def plot(table: pd.DataFrame, path: Path, reference: str = "Embree") -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     base = table[table["knob"] == "baseline"].iloc[0]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
     for ax, col, label in ((axes[0], "mae_sun_hours", "MAE sun hours per cell [h]"),
                            (axes[1], "cells_off_5pct", "cells off by > 5 % [-]")):
-        for knob, marker in (("pixel_size", "o"), ("refine", "s"), ("step", "^")):
+        for knob, marker in (("pixel_size", "o"), ("refine", "s"), ("step", "^"), ("sun_bin", "v")):
             t = pd.concat([table[table["knob"] == knob], table[table["knob"] == "baseline"]])
             t = t.sort_values("season_min")
             ax.plot(t["season_min"], t[col], marker + "-", label=knob)
             for r in t.itertuples():
-                val = {"pixel_size": f"{r.pixel_size:g} m", "refine": f"x{r.refine}", "step": r.step}[knob]
+                val = {"pixel_size": f"{r.pixel_size:g} m", "refine": f"x{r.refine}", "step": r.step,
+                       "sun_bin": f"{r.sun_bin:g} deg"}[knob]
                 ax.annotate(val, (r.season_min, getattr(r, col)), fontsize=7, xytext=(3, 3),
                             textcoords="offset points")
         ax.plot([base["season_min"]], [base[col]], "k*", ms=12, label="baseline")
-        rec = table[table["knob"] == "recommended"]
-        if len(rec):
-            ax.plot(rec["season_min"], rec[col], "rD", ms=8, label="recommended (1 m, x4, 10 min)")
+        for knob, style, name in (("rec_unbinned", "rs", "1 m, x4, 10 min"),
+                                  ("recommended", "rD", "recommended (1 m, x4, 10 min, 1 deg sun bins)")):
+            rec = table[table["knob"] == knob]
+            if len(rec):
+                ax.plot(rec["season_min"], rec[col], style, ms=8, label=name,
+                        mfc="none" if knob != "recommended" else None)
         ax.set_xscale("log")
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("wall time for a season (June-August), extrapolated [min]")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
