@@ -31,8 +31,9 @@ import numpy as np
 EARLY_Z_FRAG = """#version 430
 layout(early_fragment_tests) in;
 uniform uint u_id_base;
+flat in uint v_face;
 out uint out_id;
-void main() { out_id = u_id_base + uint(gl_PrimitiveID); }
+void main() { out_id = u_id_base + v_face; }
 """
 
 

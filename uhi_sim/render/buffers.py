@@ -19,7 +19,7 @@ configuration (dynamic data) reaches the GPU by one of four strategies (config k
     with instancing: the model once on the GPU, one small per-tree record (translation, scale,
     rotation) orphaned per configuration. OBJ files of a configuration still go through orphaned
     buffers. Face ids stay unique per instance: ``id = base + instance * faces_per_instance +
-    gl_PrimitiveID``.
+    the face's index in the model``.
 
 Every strategy gives the same draws of the same float32 triangles in the same order, so the index
 maps, and the results, are bit-identical (``tests/test_strategies.py``).
@@ -40,11 +40,75 @@ from uhi_sim.scene.trees import TreeInstances, TreeSet
 STRATEGIES = ("orphan", "subdata", "reload", "instanced")
 
 #: one probe record per face: centroid [m] (recentred), unit normal, edges ``v1 - v0`` and ``v2 - v0``
-#: [m] (the probe points spread over the face, see probe.vert), slot (face id + 1; or the model's face
+#: [m] (the probe points spread over the face, see probe.comp), slot (face id + 1; or the model's face
 #: index for instanced probes)
 PROBE_DTYPE = np.dtype([("c", "f4", 3), ("n", "f4", 3), ("e1", "f4", 3), ("e2", "f4", 3), ("id", "u4")])
-#: the probe records' vertex attributes
-PROBE_FORMAT = ("3f 3f 3f 3f u", "in_centroid", "in_normal", "in_e1", "in_e2", "in_slot")
+#: one vertex: position [m] (recentred) and, on a face's provoking (last) vertex, the face's index in
+#: its draw (what ``gl_PrimitiveID`` would give; see :func:`provoking_layout`)
+VERTEX_DTYPE = np.dtype([("p", "f4", 3), ("face", "u4")])
+#: the vertices' attributes
+VERTEX_FORMAT = ("3f u", "in_position", "in_face")
+
+
+def provoking_layout(faces: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Give every face a vertex of its own as its provoking (last) vertex, to carry the face's index.
+
+    The fragment shaders take a face's id from a ``flat`` attribute, which GL reads from the
+    provoking vertex (the last, by default). Reading ``gl_PrimitiveID`` instead costs llvmpipe's
+    vertex front end about 1.7x (measured: 2.1 M DSM faces 0.25 s vs 0.15 s).
+
+    Each face's corners are first rotated cyclically (the winding, so the facing, is kept) into a
+    canonical order that depends on the corner positions only: the lexicographically smallest
+    position first. A rasteriser's depth plane depends on the corner order, so two faces over the
+    same three points (duplicates, the two sides of a leaf) get bit-identical depths and tie exactly
+    (the first drawn wins), as they would with one shared order. The last corner then becomes the
+    face's provoking vertex; where an earlier face already ends on that vertex, a copy of it is
+    appended.
+
+    Parameters
+    ----------
+    faces : (n_faces, 3) int
+        Vertex indices.
+    positions : (n_vertices, 3) float
+        The positions as uploaded (float32), for the canonical order.
+
+    Returns
+    -------
+    source : (m,) int64
+        For each laid-out vertex, the input vertex it copies (``m <= n_vertices + n_faces``).
+    laid_out : (n_faces, 3) int64
+        Faces over the laid-out vertices; ``laid_out[:, 2]`` are distinct.
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    n = len(faces)
+    nv = len(positions)
+    if n == 0:
+        return np.arange(nv), faces
+    _, rank = np.unique(np.asarray(positions), axis=0, return_inverse=True)
+    k = np.argmin(rank.reshape(-1)[faces], axis=1)  # smallest corner first
+    out = np.stack([faces[np.arange(n), (k + j) % 3] for j in range(3)], axis=1)
+    last = out[:, 2].copy()
+    _, first = np.unique(last, return_index=True)  # the first face ending on a vertex keeps it
+    copy = np.ones(n, dtype=bool)
+    copy[first] = False
+    rest = np.flatnonzero(copy)
+    out[rest, 2] = nv + np.arange(len(rest))
+    source = np.concatenate([np.arange(nv), last[rest]])
+    return source, out
+
+
+def laid_out_vertices(positions: np.ndarray, faces: np.ndarray, face_base: int = 0
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(m,) VERTEX_DTYPE vertices and (3 n_faces,) uint32 indices of :func:`provoking_layout`.
+
+    ``positions`` (n_vertices, 3) float32-castable [m]; the provoking vertex of face ``i`` carries
+    ``face_base + i``.
+    """
+    source, laid = provoking_layout(faces, positions)
+    verts = np.zeros(len(source), dtype=VERTEX_DTYPE)
+    verts["p"] = np.asarray(positions)[source]
+    verts["face"][laid[:, 2]] = face_base + np.arange(len(laid), dtype=np.uint32)
+    return verts, laid.astype(np.uint32).ravel()
 
 
 @dataclass
@@ -53,30 +117,37 @@ class Draw:
 
     Attributes
     ----------
-    vao, probe_vao : moderngl.VertexArray
+    vao : moderngl.VertexArray
+    probes : moderngl.Buffer
+        The draw's probe records (PROBE_DTYPE; for instances: the model's), read as a storage buffer
+        by the probe pass.
     n_indices : int
         Indices drawn (3 per face, per instance).
     n_faces : int
         Faces drawn (per instance).
     id_base : int
-        Id (+1) of the draw's first face; faces are ``id_base + gl_PrimitiveID``.
+        Id (+1) of the draw's first face; faces are ``id_base + index within the draw``.
     first, probe_first : int
         First index / probe point in the buffers (sub-data draws share one buffer).
     instances : int
         0 for a plain draw; else the instance count (faces ``id_base + i * n_faces + k``).
+    placements : moderngl.Buffer or None
+        Instanced draws: the per-tree records (x, y, z, scale, cos, sin; float32).
     cull : bool
-        Back faces culled: only for the DSM, a closed height field seen from above, whose back faces are
-        always hidden behind its front faces (and get no sun: n.s <= 0).
+        Back faces culled: the DSM (a height field seen from above) and trees whose meshes are closed
+        (:attr:`~uhi_sim.scene.mesh.TriangleMesh.closed_outward`): their back faces are always
+        hidden behind their own front faces (and get no sun: n.s <= 0).
     """
 
     vao: object
-    probe_vao: object
+    probes: object
     n_indices: int
     n_faces: int
     id_base: int
     first: int = 0
     probe_first: int = 0
     instances: int = 0
+    placements: object = None
     cull: bool = False
 
     @property
@@ -86,7 +157,6 @@ class Draw:
 
     def release(self) -> None:
         self.vao.release()
-        self.probe_vao.release()
 
 
 @dataclass
@@ -185,13 +255,14 @@ def mesh_arrays(mesh: TriangleMesh, origin: np.ndarray, id_base: int) -> dict[st
     Returns
     -------
     dict
-        ``vertices`` (n_vertices, 3) float32, ``indices`` (3 n_faces,) uint32, ``probes`` (n_faces,)
-        PROBE_DTYPE with slots ``id_base ..``.
+        ``vertices`` (m,) VERTEX_DTYPE (:func:`laid_out_vertices`), ``indices`` (3 n_faces,) uint32,
+        ``probes`` (n_faces,) PROBE_DTYPE with slots ``id_base ..``.
     """
     local = (mesh.vertices - origin).astype(np.float32)
     cent = (mesh.centroids - origin).astype(np.float32)
     slots = np.arange(id_base, id_base + mesh.n_faces, dtype=np.uint32)
-    return {"vertices": np.ascontiguousarray(local), "indices": mesh.faces.astype(np.uint32).ravel(),
+    verts, indices = laid_out_vertices(local, mesh.faces)
+    return {"vertices": verts, "indices": indices,
             "probes": probe_records(cent, mesh.normals.astype(np.float32), mesh_edges(mesh), slots)}
 
 
@@ -199,9 +270,17 @@ def instance_arrays(inst: TreeInstances, origin: np.ndarray, id_base: int) -> di
     """Instances expanded to merged upload arrays, float32 exactly as the instanced shaders compute them."""
     m = inst.model.mesh
     cent, nrm, edges = inst.local_probes(origin)
-    faces = (m.faces[None].astype(np.int64) + (np.arange(inst.n) * len(m.vertices))[:, None, None])
+    source, laid = provoking_layout(m.faces, m.vertices.astype(np.float32))  # the instanced draw's layout
+    nv, fpi = len(m.vertices), m.n_faces
+    pos = inst.local_vertices(origin).reshape(inst.n, nv, 3)[:, source]
+    verts = np.zeros(inst.n * len(source), dtype=VERTEX_DTYPE)
+    verts["p"] = pos.reshape(-1, 3)
+    face = np.zeros((inst.n, len(source)), dtype=np.uint32)
+    face[:, laid[:, 2]] = (np.arange(inst.n, dtype=np.uint32) * np.uint32(fpi))[:, None] + np.arange(fpi, dtype=np.uint32)
+    verts["face"] = face.ravel()
+    faces = laid[None] + (np.arange(inst.n) * len(source))[:, None, None]
     slots = np.arange(id_base, id_base + inst.n_faces, dtype=np.uint32)
-    return {"vertices": inst.local_vertices(origin), "indices": faces.astype(np.uint32).ravel(),
+    return {"vertices": verts, "indices": faces.astype(np.uint32).ravel(),
             "probes": probe_records(cent, nrm, edges, slots)}
 
 
@@ -227,14 +306,26 @@ def _tree_arrays(trees: TreeSet, origin: np.ndarray, id_base: int, with_instance
     if with_instances and trees.instances is not None and trees.instances.n:
         parts.append(instance_arrays(trees.instances, origin, id_base + trees.merged.n_faces))
     if not parts:
-        return {"vertices": np.zeros((0, 3), np.float32), "indices": np.zeros(0, np.uint32),
+        return {"vertices": np.zeros(0, VERTEX_DTYPE), "indices": np.zeros(0, np.uint32),
                 "probes": np.zeros(0, PROBE_DTYPE)}
     if len(parts) == 1:
         return parts[0]
     nv = len(parts[0]["vertices"])
+    second = parts[1]["vertices"].copy()  # one draw: the instances' face indices follow the OBJ faces'
+    second["face"] += np.uint32(len(parts[0]["probes"]))
+    parts[1] = {**parts[1], "vertices": second}
     return {"vertices": np.concatenate([p["vertices"] for p in parts]),
             "indices": np.concatenate([parts[0]["indices"], parts[1]["indices"] + np.uint32(nv)]),
             "probes": np.concatenate([p["probes"] for p in parts])}
+
+
+def closed_draw(trees: TreeSet, with_instances: bool) -> bool:
+    """Whether the one draw of ``trees``' merged faces (and its instances, ``with_instances``) may cull
+    back faces: every part's mesh is :attr:`~uhi_sim.scene.mesh.TriangleMesh.closed_outward`."""
+    parts = [trees.merged] if trees.merged.n_faces else []
+    if with_instances and trees.instances is not None and trees.instances.n:
+        parts.append(trees.instances.model.mesh)
+    return bool(parts) and all(m.closed_outward for m in parts)
 
 
 class _Buffers:
@@ -256,10 +347,9 @@ class _Buffers:
 
     def draw(self, n_faces: int, id_base: int, first_face: int = 0, cull: bool = False) -> Draw:
         vbo, ibo, pbo = self.bufs
-        vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, "3f", "in_position")], index_buffer=ibo,
+        vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, *VERTEX_FORMAT)], index_buffer=ibo,
                                     index_element_size=4)
-        pvao = self.ctx.vertex_array(self.programs["probe"], [(pbo, *PROBE_FORMAT)])
-        return Draw(vao, pvao, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
+        return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
 
     def release(self) -> None:
         for b in self.bufs:
@@ -290,12 +380,11 @@ class _InstancedModel:
         self.instance_buf.write(data)
         vbo, ibo, pbo = self.model_bufs.bufs
         fmt = [(self.instance_buf, "4f 2f/i", "in_place", "in_rot")]
-        vao = self.ctx.vertex_array(self.programs["sunview_instanced"], [(vbo, "3f", "in_position")] + fmt,
+        vao = self.ctx.vertex_array(self.programs["sunview_instanced"], [(vbo, *VERTEX_FORMAT)] + fmt,
                                     index_buffer=ibo, index_element_size=4)
-        pvao = self.ctx.vertex_array(self.programs["probe_instanced"],
-                                     [(pbo, *PROBE_FORMAT)] + fmt)
         fpi = inst.faces_per_instance
-        return Draw(vao, pvao, 3 * fpi, fpi, id_base, instances=inst.n), len(data)
+        return Draw(vao, pbo, 3 * fpi, fpi, id_base, instances=inst.n, placements=self.instance_buf,
+                    cull=self.model.mesh.closed_outward), len(data)
 
     def release(self) -> None:
         self.model_bufs.release()
@@ -345,7 +434,7 @@ class TreeBuffers:
                 buf.write(data)
                 written += data.nbytes
             self.orphans += 1
-            self.draws.append(self._merged.draw(n_merged, id_base))
+            self.draws.append(self._merged.draw(n_merged, id_base, cull=closed_draw(trees, inst is None)))
         if inst is not None:
             key = id(inst.model)
             if key not in self._models:
@@ -439,7 +528,9 @@ class GeometryStore:
         """(Re-)allocate the shared buffers for the DSM plus (cap_vertices, cap_faces) and write the DSM."""
         a = self._static_arrays
         nv, nf = len(a["vertices"]), self.n_static
-        sizes = ((nv + cap_vertices) * 12, (nf + cap_faces) * 12, (nf + cap_faces) * PROBE_DTYPE.itemsize)
+        # a configuration of V vertices and F faces lays out to at most V + F vertices (provoking_layout)
+        sizes = ((nv + cap_vertices + cap_faces) * VERTEX_DTYPE.itemsize, (nf + cap_faces) * 12,
+                 (nf + cap_faces) * PROBE_DTYPE.itemsize)
         old = self._static
         self._release_static_draws()
         self._static = _Buffers(self.ctx, self.programs, reserve=sizes, dynamic=True)
@@ -463,7 +554,7 @@ class GeometryStore:
 
     def _load_subdata(self, trees: TreeSet) -> None:
         arrays = tree_arrays(trees, self.origin, 1 + self.n_static)
-        nv, nf = len(arrays["vertices"]), len(arrays["probes"])
+        nv, nf = trees.n_vertices, len(arrays["probes"])  # the mesh's vertices: what capacities count
         if self._sub_draw is not None:
             self._sub_draw.release()
             self._sub_draw = None
@@ -479,7 +570,8 @@ class GeometryStore:
         for buf, off, data in zip(self._static.bufs, offsets, (arrays["vertices"], rebased, arrays["probes"])):
             buf.write(np.ascontiguousarray(data), offset=off)
             self.bytes_uploaded += data.nbytes
-        self._sub_draw = self._static.draw(nf, 1 + self.n_static, first_face=self.n_static)
+        self._sub_draw = self._static.draw(nf, 1 + self.n_static, first_face=self.n_static,
+                                           cull=closed_draw(trees, True))
 
     # -- the configuration ---------------------------------------------------------------------
     def load_configuration(self, trees: TreeSet | TriangleMesh) -> None:

@@ -8,7 +8,8 @@ One pass per tile gives, for every face,
   a shader storage buffer, incremented before the depth test);
 * ``probe``: for faces without a fragment in the view (fewer than ``probe_below``), how many of their
   ``PROBE_POINTS`` probe points (spread over the face, each moved in the face's plane to its nearest
-  pixel centre, see ``shaders/probe.vert``) pass the depth test against the finished depth buffer.
+  pixel centre) pass the depth test against the finished depth buffer (a compute shader,
+  ``shaders/probe.comp``, one invocation per face: no point is rasterised).
 
 Only the three counter arrays come back to the CPU, into preallocated arrays.
 
@@ -47,7 +48,7 @@ from uhi_sim.render.buffers import Draw, FaceTable, GeometryStore
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
 
 
-#: probe points per face (the pattern in probe.vert); a face with no fragment gets total = PROBE_POINTS
+#: probe points per face (the pattern in probe.comp); a face with no fragment gets total = PROBE_POINTS
 #: and visible = the points that passed
 PROBE_POINTS = 7
 
@@ -76,13 +77,10 @@ def make_programs(ctx) -> dict:
     return {
         "sunview": ctx.program(vertex_shader=shader_source("sunview.vert"),
                                fragment_shader=shader_source("sunview.frag")),
-        "probe": ctx.program(vertex_shader=shader_source("probe.vert"),
-                             fragment_shader=shader_source("probe.frag")),
         "sunview_instanced": ctx.program(vertex_shader=shader_source("sunview_instanced.vert"),
                                          fragment_shader=shader_source("sunview_instanced.frag")),
-        "probe_instanced": ctx.program(vertex_shader=shader_source("probe_instanced.vert"),
-                                       fragment_shader=shader_source("probe.frag")),
         "count": ctx.compute_shader(shader_source("count.comp")),
+        "probe": ctx.compute_shader(shader_source("probe.comp")),
     }
 
 
@@ -209,7 +207,8 @@ class _Target:
 
     def __init__(self, ctx, size: tuple[int, int]):
         self.color = ctx.texture(size, 1, dtype="u4")
-        self.depth = ctx.depth_renderbuffer(size)
+        self.depth = ctx.depth_texture(size)  # read by the probes (probe.comp) as plain values
+        self.depth.compare_func = ""
         self.fbo = ctx.framebuffer(color_attachments=[self.color], depth_attachment=self.depth)
         self.size = size
 
@@ -318,13 +317,11 @@ class SunViewRenderer:
             prog = self.programs[name]
             prog["u_back_bias"].value = BACK_FACE_BIAS
             prog["u_edge_on"].value = edge_on
-        for name in ("probe", "probe_instanced"):
-            prog = self.programs[name]
-            prog["u_sun"].value = sun
-            prog["u_axis_u"].value = tuple(float(v) for v in du)
-            prog["u_axis_w"].value = tuple(float(v) for v in dw)
-            prog["u_pixel"].value = tuple(float(p) for p in pixel)
-            prog["u_probe_below"].value = self.probe_below
+        prog = self.programs["probe"]
+        prog["u_sun"].value = sun
+        prog["u_axis_u"].value = tuple(float(v) for v in du)
+        prog["u_axis_w"].value = tuple(float(v) for v in dw)
+        prog["u_pixel"].value = tuple(float(p) for p in pixel)
 
     def _draw(self, draws: list[Draw], mat: bytes) -> None:
         import moderngl
@@ -347,33 +344,31 @@ class SunViewRenderer:
         ctx.disable(moderngl.CULL_FACE)
 
     def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile) -> None:
-        import moderngl
+        """Probe the sun-facing faces still below ``probe_below`` fragments against the depth buffer.
 
+        One compute invocation per face of each draw (``probe.comp``): faces with fragments return at
+        once, the others test their probe points against the finished depth buffer. No point is
+        rasterised and nothing comes back to the CPU.
+        """
         ctx = self.ctx
-        fbo = target.fbo
-        ctx.memory_barrier()  # the fragment counts are read by the probe vertex shader
-        fbo.color_mask = (False, False, False, False)
-        fbo.depth_mask = False
-        fbo.use()  # moderngl applies the masks when the framebuffer is bound
-        ctx.depth_func = "<="
-        viewport = (float(tile.width), float(tile.height))
+        ctx.memory_barrier()  # the fragment counts and the depth buffer are read by the probes
+        prog = self.programs["probe"]
+        target.depth.use(location=0)
+        prog["u_view_proj"].write(mat)
+        prog["u_viewport"].value = (tile.width, tile.height)
+        prog["u_probe_below"].value = self.probe_below
         for d in draws:
-            prog = self.programs["probe_instanced" if d.instances else "probe"]
-            prog["u_view_proj"].write(mat)
-            prog["u_viewport"].value = viewport
-            if d.instances:  # gl_InstanceID is the tree: one draw per probe point
-                prog["u_id_base"].value = d.id_base
-                prog["u_faces_per_instance"].value = d.n_faces
-                for k in range(PROBE_POINTS):
-                    prog["u_point"].value = k
-                    d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, first=d.probe_first,
-                                       instances=d.instances)
-            else:
-                d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, first=d.probe_first,
-                                   instances=PROBE_POINTS)
-        fbo.color_mask = (True, True, True, True)
-        fbo.depth_mask = True
-        fbo.use()
+            n = d.n_ids
+            d.probes.bind_to_storage_buffer(3)
+            if d.placements is not None:
+                d.placements.bind_to_storage_buffer(4)
+            prog["u_n"].value = n
+            prog["u_first"].value = 0 if d.instances else d.probe_first
+            prog["u_faces_per_instance"].value = d.n_faces if d.instances else 0
+            prog["u_id_base"].value = d.id_base
+            groups = -(-n // 256)
+            gx = min(groups, 65535)
+            prog.run(gx, -(-groups // gx))
 
     def _count(self, target: _Target, tile) -> None:
         ctx = self.ctx

@@ -138,6 +138,45 @@ class TriangleMesh:
         out[order] = first
         return out
 
+    @cached_property
+    def closed_outward(self) -> bool:
+        """Whether the faces bound solids (or two-sided sheets) seen from outside: back faces can be culled.
+
+        True when, with vertices welded by position, every directed edge ``a -> b`` is used exactly as
+        often as ``b -> a`` (the surface has no boundary: a sum of closed, consistently wound
+        surfaces), and no connected part encloses negative volume (normals point outward; a part of
+        zero volume, such as a double-sided leaf, passes).
+
+        Then every face seen from behind (``n.s <= 0``) has a front face of the same mesh between it and
+        the sun: along the ray toward the sun the winding number drops from >= 1 just past the back
+        face to 0 far away, and only a front face lowers it. Culling back faces changes no occlusion;
+        the culled faces get no fragment and no sun, which they would not get anyway.
+        """
+        n = self.n_faces
+        if n == 0:
+            return False
+        _, vid = np.unique(self.vertices, axis=0, return_inverse=True)
+        f = vid.reshape(-1)[self.faces]
+        a = f.ravel()
+        b = np.roll(f, -1, axis=1).ravel()
+        nv = int(f.max()) + 1
+        key = a * nv + b
+        rkey = b * nv + a
+        keys, counts = np.unique(key, return_counts=True)
+        rk, rc = np.unique(rkey, return_counts=True)
+        if len(keys) != len(rk) or not (np.array_equal(keys, rk) and np.array_equal(counts, rc)):
+            return False
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        graph = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(nv, nv))
+        _, label = connected_components(graph, directed=False)
+        t = self.triangles - self.vertices.mean(axis=0)
+        vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0  # signed, per face
+        part = np.bincount(label[f[:, 0]], weights=vol)
+        scale = float(np.ptp(self.vertices, axis=0).max()) ** 3
+        return bool((part >= -1e-9 * scale).all())
+
     @classmethod
     def concatenate(cls, meshes: list["TriangleMesh"]) -> "TriangleMesh":
         """Join meshes; vertex indices are rebased, material names merged."""

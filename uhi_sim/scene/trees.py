@@ -478,7 +478,7 @@ class TreeInstances:
         return self.transform32(self.instance_array(origin), self.model.mesh.vertices).reshape(-1, 3)
 
     def local_probes(self, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Probe records' geometry, float32 and transformed exactly as in ``probe_instanced.vert``.
+        """Probe records' geometry, float32 and transformed exactly as in ``probe.comp``.
 
         Returns
         -------

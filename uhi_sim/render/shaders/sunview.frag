@@ -12,13 +12,14 @@
 // extrapolated far off the face, and it must not take a pixel from a face the sun does see (it
 // still counts its fragments, so it gets no sun; its n.s is about 0 anyway).
 uniform uint u_id_base;     // id of the draw's first face (already + 1)
+flat in uint v_face;        // the face's index within the draw (from its provoking vertex)
 uniform float u_back_bias;  // [depth units] push of back-facing fragments
 uniform float u_edge_on;    // [depth units per pixel] steeper than this: edge-on to the sun
 layout(std430, binding = 0) buffer Totals { uint totals[]; };
 out uint out_id;
 
 void main() {
-    uint id = u_id_base + uint(gl_PrimitiveID);
+    uint id = u_id_base + v_face;
     atomicAdd(totals[id], 1u);
     float z = gl_FragCoord.z;
     gl_FragDepth = fwidth(z) > u_edge_on ? 1.0 : (gl_FrontFacing ? z : min(z + u_back_bias, 1.0));

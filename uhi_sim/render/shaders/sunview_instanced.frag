@@ -1,15 +1,15 @@
 #version 430
 // As sunview.frag (fragment counts, back faces pushed back by u_back_bias, edge-on fragments to the
-// far plane), for instanced draws: id = base + instance * faces_per_instance + gl_PrimitiveID
-// (gl_PrimitiveID restarts at 0 for every instance).
+// far plane), for instanced draws: id = base + instance * faces_per_instance + the model's face index
+// (set in sunview_instanced.vert from the face's provoking vertex).
 uniform float u_back_bias;  // [depth units] push of back-facing fragments
 uniform float u_edge_on;    // [depth units per pixel] steeper than this: edge-on to the sun
 layout(std430, binding = 0) buffer Totals { uint totals[]; };
-flat in uint v_id_base;
+flat in uint v_id;
 out uint out_id;
 
 void main() {
-    uint id = v_id_base + uint(gl_PrimitiveID);
+    uint id = v_id;
     atomicAdd(totals[id], 1u);
     float z = gl_FragCoord.z;
     gl_FragDepth = fwidth(z) > u_edge_on ? 1.0 : (gl_FrontFacing ? z : min(z + u_back_bias, 1.0));
