@@ -43,7 +43,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
 
     from uhi_sim.config import load_config
     from uhi_sim.pipeline import FrameSums, prepare
-    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.buffers import VERTEX_FORMAT, GeometryStore
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.projection import gl_matrix
     from uhi_sim.render.sunview import SunViewRenderer, _edge_on, shader_source
@@ -68,7 +68,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
                 continue
             own = d is store._static_draw or store.strategy == "subdata"
             vbo, ibo = (store._static.bufs if own else store._trees._merged.bufs)[:2]
-            early_vaos.append(ctx.vertex_array(early, [(vbo, "3f", "in_position")], index_buffer=ibo,
+            early_vaos.append(ctx.vertex_array(early, [(vbo, *VERTEX_FORMAT)], index_buffer=ibo,
                                                index_element_size=4))
         sums = FrameSums(scene, trees)
         ids = np.empty(0, np.uint32)
