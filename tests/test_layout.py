@@ -110,3 +110,33 @@ def test_culled_trees_render_the_same_sun_as_two_sided_ones(ctx):
         buffers.closed_draw = real
     np.testing.assert_array_equal(out[True][facing], out[False][facing])
     assert (out[True][facing] > 0.99).sum() > 100  # most of the open ground is lit
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 12), st.floats(0.2, 6.0), st.integers(0, 2**31 - 1))
+def test_bin_sums_equal_step_by_step_sums(m, spread_deg, seed):
+    """BeamSums.add_bin == BeamSums.add per step with the bin's lit fraction and each step's own n.s."""
+    from uhi_sim.effects.direct import BeamSums
+    from uhi_sim.sun import sun_vectors
+
+    rng = np.random.default_rng(seed)
+    n = 400
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    az, el = rng.uniform(0, 360), rng.uniform(5, 80)
+    dirs = sun_vectors(az + rng.uniform(-spread_deg, spread_deg, m), el + rng.uniform(-spread_deg, spread_deg, m))
+    rep = dirs.mean(axis=0)
+    rep /= np.linalg.norm(rep)
+    cos_rep = normals @ rep
+    lit = np.where(cos_rep > 0, rng.uniform(0, 1, n), 0.0)
+    hours, beam = rng.uniform(0.5, 1, m), rng.uniform(100, 900, m)
+    weights = {"beam": np.ones(m), "tau": rng.uniform(0, 1, m)}
+    a, b = BeamSums.zeros(n, weights), BeamSums.zeros(n, weights)
+    scratch = np.empty(n)
+    a.add_bin(lit, cos_rep, normals, rep, dirs, hours, beam, weights, scratch)
+    for i in range(m):
+        c = normals @ dirs[i]
+        b.add(lit * (c > 0), c, hours[i], beam[i], {k: w[i] for k, w in weights.items()}, scratch)
+    np.testing.assert_allclose(a.sun_hours, b.sun_hours, rtol=1e-12, atol=1e-9)
+    for k in weights:
+        np.testing.assert_allclose(a.direct[k], b.direct[k], rtol=1e-12, atol=1e-7)

@@ -90,6 +90,63 @@ class BeamSums:
             if w:
                 arr += scratch * w
 
+    def add_bin(self, lit: np.ndarray, cos_rep: np.ndarray, normals: np.ndarray, representative: np.ndarray,
+                directions: np.ndarray, sunshine_hours: np.ndarray, beam_wh: np.ndarray,
+                weights: dict[str, np.ndarray], scratch: np.ndarray) -> None:
+        """Add the ``m`` steps of one sun-direction bin, all sharing one render's lit fractions.
+
+        The same sums as :meth:`add` once per step with ``lit * (n.s_i > 0)`` and the step's own
+        ``n.s_i`` (up to rounding), at the cost of about two steps, whatever ``m``: where every step
+        faces the face (``n.s_i > 0`` for all ``i``), ``sum_i max(0, n.s_i) beam_i w_i = n . sum_i
+        beam_i w_i s_i`` exactly, so one matrix product per weighting does. Only faces that might see
+        some steps of the bin from behind (``0 < n.r <= max |s_i - r|``, grazing faces, few) are summed
+        step by step. Faces with ``n.r <= 0`` have ``lit = 0``.
+
+        Parameters
+        ----------
+        lit : (n,) float64
+            Lit fraction of the bin's render (0 where ``cos_rep <= 0``).
+        cos_rep : (n,) float64
+            ``n.r`` for the bin's representative direction ``r``.
+        normals : (n, 3) float64
+        representative : (3,) float64
+            ``r``, the unit vector the bin was rendered at.
+        directions : (m, 3) float64
+            The steps' own unit vectors toward the sun.
+        sunshine_hours, beam_wh : (m,) float64
+            [h], [Wh m-2] per step (:class:`BeamSteps`).
+        weights : dict of str -> (m,) float64
+            Per-step weighting of each key of ``direct``.
+        scratch : (n,) float64
+        """
+        directions = np.asarray(directions, dtype=np.float64)
+        hours = float(np.sum(sunshine_hours))
+        np.multiply(lit, hours, out=scratch)
+        self.sun_hours += scratch
+        vectors = {}
+        for key, arr in self.direct.items():
+            wb = beam_wh * weights[key]
+            vec = wb @ directions  # (3,): sum_i beam_i w_i s_i
+            vectors[key] = (wb, vec)
+            if not wb.any():
+                continue
+            np.matmul(normals, vec, out=scratch)
+            np.maximum(scratch, 0.0, out=scratch)
+            scratch *= lit
+            arr += scratch
+        # grazing faces: every step is within `reach` of r, so |n.s_i - n.r| <= reach for a unit normal
+        reach = float(np.linalg.norm(directions - np.asarray(representative, np.float64), axis=1).max())
+        g = np.flatnonzero((cos_rep > 0.0) & (cos_rep <= reach * (1.0 + 1e-9) + 1e-12))
+        if not g.size:
+            return
+        c = normals[g] @ directions.T  # (k, m)
+        lg = lit[g]
+        self.sun_hours[g] += lg * ((c > 0.0) @ sunshine_hours - hours)
+        cp = np.maximum(c, 0.0)
+        for key, arr in self.direct.items():
+            wb, vec = vectors[key]
+            arr[g] += lg * (cp @ wb - np.maximum(normals[g] @ vec, 0.0))
+
 
 def variables(full: BeamSums) -> dict[str, np.ndarray]:
     """Per-face ``sun_hours`` [h] and ``direct_irradiation`` [Wh m-2] (trees opaque)."""
