@@ -60,6 +60,9 @@ REFINE_BLOCK = 1024
 #: (n.s below 0.001): its fragments are sent to the far plane (shaders/sunview.frag)
 EDGE_ON_SLOPE = 1000.0
 
+#: the probe list's header before a selection: count 0, then the indirect dispatch size (0, 1, 1)
+_SELECTION_RESET = np.array([0, 0, 1, 1], dtype=np.uint32).tobytes()
+
 #: [depth units, 0..1] how far fragments of faces seen from behind are pushed back: 2**-20, sixteen
 #: steps of a 24-bit depth buffer (about 0.1 mm per 100 m of scene depth)
 BACK_FACE_BIAS = 2.0**-20
@@ -80,6 +83,7 @@ def make_programs(ctx) -> dict:
         "sunview_instanced": ctx.program(vertex_shader=shader_source("sunview_instanced.vert"),
                                          fragment_shader=shader_source("sunview_instanced.frag")),
         "count": ctx.compute_shader(shader_source("count.comp")),
+        "probe_select": ctx.compute_shader(shader_source("probe_select.comp")),
         "probe": ctx.compute_shader(shader_source("probe.comp")),
     }
 
@@ -270,6 +274,7 @@ class SunViewRenderer:
         self._fine_counters = Counters(ctx)
         self._shared: list[Counters] = []
         self._last_tile = None
+        self._selected: object = None  # probe list (probe_select.comp), grown as needed
         self.times = PhaseTimes()
 
     @classmethod
@@ -317,6 +322,7 @@ class SunViewRenderer:
             prog = self.programs[name]
             prog["u_back_bias"].value = BACK_FACE_BIAS
             prog["u_edge_on"].value = edge_on
+        self.programs["probe_select"]["u_sun"].value = sun
         prog = self.programs["probe"]
         prog["u_sun"].value = sun
         prog["u_axis_u"].value = tuple(float(v) for v in du)
@@ -346,29 +352,40 @@ class SunViewRenderer:
     def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile) -> None:
         """Probe the sun-facing faces still below ``probe_below`` fragments against the depth buffer.
 
-        One compute invocation per face of each draw (``probe.comp``): faces with fragments return at
-        once, the others test their probe points against the finished depth buffer. No point is
-        rasterised and nothing comes back to the CPU.
+        Per draw, ``probe_select.comp`` lists those faces (one invocation per face, most return after
+        reading their fragment count) and sizes an indirect dispatch of ``probe.comp``, which tests
+        the listed faces' probe points against the depth texture. No point is rasterised, nothing
+        comes back to the CPU, and the heavy work scales with the faces probed, not with the scene.
         """
         ctx = self.ctx
         ctx.memory_barrier()  # the fragment counts and the depth buffer are read by the probes
-        prog = self.programs["probe"]
+        select, prog = self.programs["probe_select"], self.programs["probe"]
         target.depth.use(location=0)
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
-        prog["u_probe_below"].value = self.probe_below
+        select["u_probe_below"].value = self.probe_below
         for d in draws:
             n = d.n_ids
+            if self._selected is None or self._selected.size < 16 + 4 * n:
+                if self._selected is not None:
+                    self._selected.release()
+                self._selected = ctx.buffer(reserve=16 + 4 * max(n, 1024))
+            self._selected.write(_SELECTION_RESET)
+            self._selected.bind_to_storage_buffer(5)
             d.probes.bind_to_storage_buffer(3)
             if d.placements is not None:
                 d.placements.bind_to_storage_buffer(4)
-            prog["u_n"].value = n
-            prog["u_first"].value = 0 if d.instances else d.probe_first
-            prog["u_faces_per_instance"].value = d.n_faces if d.instances else 0
-            prog["u_id_base"].value = d.id_base
+            first, fpi = (0, d.n_faces) if d.instances else (d.probe_first, 0)
+            for p in (select, prog):
+                p["u_first"].value = first
+                p["u_faces_per_instance"].value = fpi
+                p["u_id_base"].value = d.id_base
+            select["u_n"].value = n
             groups = -(-n // 256)
             gx = min(groups, 65535)
-            prog.run(gx, -(-groups // gx))
+            select.run(gx, -(-groups // gx))
+            ctx.memory_barrier()  # the list and the dispatch size are read next
+            prog.run_indirect(self._selected, offset=4)
 
     def _count(self, target: _Target, tile) -> None:
         ctx = self.ctx
@@ -627,6 +644,9 @@ class SunViewRenderer:
         return ids.reshape(tile.height, tile.width)[::-1].copy()
 
     def release(self) -> None:
+        if self._selected is not None:
+            self._selected.release()
+            self._selected = None
         for p in self.programs.values():
             p.release()
         for c in [self.counters, self._static_counters, self._fine_counters] + self._shared:

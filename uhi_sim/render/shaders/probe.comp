@@ -1,8 +1,8 @@
 #version 430
-// Probes for faces that cover no pixel centre, one invocation per face of a draw. A sun-facing face
-// with fewer than u_probe_below fragments in this view (the default 1: none) tests PROBE_POINTS points
-// spread over it in a symmetric pattern, so a sliver along a pixel row or column, which no pixel
-// centre samples, is still sampled along its length; every other face returns at once.
+// Probes for faces that cover no pixel centre, one invocation per face that probe_select.comp picked
+// (sun-facing, fewer than u_probe_below fragments in this view; the default 1: none). Each tests
+// PROBE_POINTS points spread over it in a symmetric pattern, so a sliver along a pixel row or column,
+// which no pixel centre samples, is still sampled along its length.
 //
 // The depth buffer holds depths at pixel centres only, so each point is moved to the ray of its
 // nearest pixel centre, staying in the face's plane (the plane's depth there is what a rasterised
@@ -17,11 +17,11 @@
 // normal, edges v1 - v0 and v2 - v0; the slot field is not needed); instanced draws read the model's record and the tree's placement and place them like
 // sunview_instanced.vert (`precise`, the order of TreeInstances.local_probes), so instanced and
 // merged trees probe bit-identical points.
-layout(local_size_x = 256) in;
-layout(std430, binding = 0) readonly buffer Totals { uint totals[]; };
+layout(local_size_x = 64) in;
 layout(std430, binding = 1) buffer Hits { uint hits[]; };
 layout(std430, binding = 3) readonly buffer Records { float rec[]; };    // PROBE_DTYPE: 13 words each
 layout(std430, binding = 4) readonly buffer Instances { float inst[]; };  // x, y, z, scale, cos, sin
+layout(std430, binding = 5) readonly buffer Selected { uint n_selected; uint groups[3]; uint selected[]; };
 uniform sampler2D u_depth;           // the tile's depth buffer
 uniform mat4 u_view_proj;
 uniform vec3 u_sun;                  // unit vector toward the sun (s)
@@ -29,8 +29,6 @@ uniform vec3 u_axis_u;               // world displacement (normal to s) per met
 uniform vec3 u_axis_w;
 uniform vec2 u_pixel;                // [m] pixel size along the two image axes (their own coordinates)
 uniform ivec2 u_viewport;            // [px] tile width, height
-uniform uint u_probe_below;
-uniform uint u_n;                    // faces in the draw (all instances)
 uniform uint u_first;                // plain draws: the draw's first record
 uniform uint u_faces_per_instance;   // 0: a plain draw
 uniform uint u_id_base;              // slot (id + 1) of the draw's first face
@@ -46,11 +44,9 @@ const vec2 PATTERN[7] = vec2[7](vec2(1.0 / 3.0, 1.0 / 3.0),
                                 vec2(5.0 / 12.0, 5.0 / 12.0), vec2(1.0 / 6.0, 5.0 / 12.0), vec2(5.0 / 12.0, 1.0 / 6.0));
 
 void main() {
-    uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * 256u + gl_LocalInvocationID.x;
-    if (i >= u_n) return;
+    if (gl_GlobalInvocationID.x >= n_selected) return;
+    uint i = selected[gl_GlobalInvocationID.x];
     uint slot = u_id_base + i;
-    // faces with enough fragments are counted by them (most faces: only their count is read)
-    if (totals[slot] >= u_probe_below) return;
     uint fpi = u_faces_per_instance;
     uint r = (u_first + (fpi == 0u ? i : i % fpi)) * WORDS;
     vec3 cen = vec3(rec[r], rec[r + 1u], rec[r + 2u]);
@@ -73,7 +69,6 @@ void main() {
         e2 = b;
     }
     float c = dot(normal, u_sun);
-    if (c <= 0.0) return;  // back faces get no sun anyway
     uint passed = 0u;
     for (int k = 0; k < 7; ++k) {
         vec2 bw = PATTERN[k];
