@@ -139,11 +139,46 @@ class EmbreeFrame:
         return time.perf_counter() - t0
 
 
+def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: list[np.ndarray], echo=print
+                  ) -> tuple[int, list[dict]]:
+    """The fewest rays per face (1, 2, 3, 4, 6, 8, 16) whose sunlit fraction meets the bar against ``refs``."""
+    from uhi_sim.validation.reference import embree_sunlit_fraction
+
+    rows = []
+    for k in (1, 2, 3, 4, 6, 8, 16):
+        got = embree_sunlit_fraction(tri, dirs, faces=faces, samples=k)
+        maes = [float(np.abs(g - r).mean()) for g, r in zip(got, refs)]
+        rows.append({"samples": k, "mae": maes, "mae_max": max(maes)})
+        echo(f"  Embree {k:2d} rays/face: MAE {', '.join(f'{m:.4f}' for m in maes)}")
+        if max(maes) <= BAR:
+            return k, rows
+    return 16, rows
+
+
+def season_renders(bins: tuple[float, ...] = (1.0, 2.0)) -> dict[float, int]:
+    """Sun views a season needs: 0 -> every sun-up hour; d -> the number of ``d``-degree sky bins
+    those hours fall into (:func:`uhi_sim.sun.bin_sun_directions`, ``render.sun_bin``)."""
+    import pandas as pd
+    import pvlib
+
+    times = pd.date_range("2026-06-01", periods=92 * 24, freq="1h", tz="UTC") + pd.Timedelta(minutes=30)
+    pos = pvlib.solarposition.get_solarposition(times, 51.5, -0.1)
+    up = pos["apparent_elevation"].to_numpy() > 0
+    out = {0.0: int(up.sum())}
+    from uhi_sim.sun import bin_sun_directions, sun_vectors
+
+    dirs = sun_vectors(pos["azimuth"].to_numpy()[up], pos["apparent_elevation"].to_numpy()[up])
+    for d in bins:
+        out[float(d)] = len(bin_sun_directions(dirs, d))
+    return out
+
+
 def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_sizes: list[float], sample: int,
                    max_tile: int = 8192, reps: int = 2, echo=print) -> dict:
-    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.pipeline import FrameSums
+    from uhi_sim.render.buffers import GeometryStore, TreeBuffers
     from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
     from uhi_sim.validation.reference import embree_sunlit_fraction
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -163,7 +198,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
     suns = [(135.0, 25.0), (200.0, 55.0)]
     rng = np.random.default_rng(3)
     res: dict = {"max_tile": max_tile, "cells": cells, "faces": n_faces, "terrain_faces": terrain.n_faces, "trees": inst.n,
-                 "tree_faces": ts.n_faces, "bar": BAR}
+                 "tree_faces": ts.n_faces, "bar": BAR, "suns": suns}
     scene = SimpleNamespace(terrain=terrain)
     with gl_context() as ctx:
         res["renderer"] = describe(ctx)
@@ -173,8 +208,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         # the 64-ray Embree reference on a sample of faces facing every sun (one BVH build for all suns)
         both = np.flatnonzero(np.all(normals @ dirs.T > 1e-3, axis=1))
         pick = np.sort(rng.choice(both, size=min(sample, len(both)), replace=False))
-        ref_all = embree_sunlit_fraction(tri, dirs, faces=pick, samples=64)
-        refs, picks = list(ref_all), [pick] * len(suns)
+        refs = list(embree_sunlit_fraction(tri, dirs, faces=pick, samples=64))
         echo(f"Embree reference: {len(suns)} suns x {len(pick)} faces x 64 rays in {time.perf_counter() - te:.1f} s")
         # 1. accuracy per pixel size (GL)
         acc_rows = []
@@ -187,7 +221,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
             maes, secs, split = [], [], []
             try:
                 renderer.render(store, sun_dir(*suns[0]))  # warm-up (shader compilation)
-                for (az, el), ref, pick in zip(suns, refs, picks):
+                renderer.times = PhaseTimes()
+                for (az, el), ref in zip(suns, refs):
                     lit, dt = gl_lit(renderer, store, normals, sun_dir(az, el), scene)
                     err = np.abs(lit[pick] - ref)
                     maes.append(float(err.mean()))
@@ -199,8 +234,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                 store.release()
                 renderer.release()
             row = {"pixel_size": p, "mae_max": max(maes), "mae": maes, "mae_terrain_trees": split,
-                   "frame_s": float(np.mean(secs)),
-                   "fps": 1.0 / float(np.mean(secs)), "phases": times}
+                   "frame_s": float(np.mean(secs)), "fps": 1.0 / float(np.mean(secs)), "phases": times}
             acc_rows.append(row)
             echo(f"  GL pixel {p:5.3f} m: MAE {', '.join(f'{m:.4f}' for m in maes)} (terrain / trees "
                  f"{', '.join(f'{a:.4f}/{b:.4f}' for a, b in split)})  frame {row['frame_s']:.2f} s")
@@ -212,102 +246,102 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
             echo(f"  no pixel size meets MAE <= {BAR}; using the most accurate, {chosen['pixel_size']} m")
         res["gl_chosen"] = chosen
         # 2. Embree at the bar: fewest rays per face whose fraction meets it (vs the 64-ray reference)
-        emb = []
-        for k in (1, 4, 16):
-            got = embree_sunlit_fraction(tri, dirs, faces=pick, samples=k)
-            maes = [float(np.abs(g - r).mean()) for g, r in zip(got, refs)]
-            emb.append({"samples": k, "mae": maes, "mae_max": max(maes)})
-            if max(maes) <= BAR:
-                break
-        k = next((e["samples"] for e in emb if e["mae_max"] <= BAR), 16)
-        # side by side, interleaved (the machine is shared): a GL frame, then an Embree frame, per sun
+        k, emb = embree_at_bar(tri, dirs, pick, refs, echo)
+        # 3. side by side, interleaved (the machine is noisy): per sun, a GL frame of one configuration
+        # (configuration-major), a shared-static frame of `resident` configurations (time-major, the DSM
+        # drawn once), and an Embree frame
         p = chosen["pixel_size"]
         scene_e = EmbreeFrame(tri, k)
         renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
         store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
         store.load_configuration(ts)
         store.view_bounds = (lo, hi)
-        gl_s, em_s = [], []
+        resident_n = min(configs, 4)
+        others = [TreeSet(empty_mesh(), street_trees(model, dsm, open_mask, trees, seed=100 + i), origin)
+                  for i in range(resident_n)]
+        resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in others]
+        scratch: dict = {}
+        sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), scratch) for o in others]
+        gl_s, em_s, sh1_s, shk_s = [], [], [], []
+        phase_cm, phase_sh = PhaseTimes(), PhaseTimes()
         try:
+            for tb_, o in zip(resident, others):
+                tb_.load(o, origin, 1 + terrain.n_faces)
+            renderer.render_shared(store, resident, dirs[0])  # warm-up
             for _rep in range(reps):
                 for d in dirs:
+                    renderer.times = phase_cm
                     gl_s.append(gl_lit(renderer, store, normals, d, scene)[1])
+                    renderer.times = phase_sh
+                    for subset, acc in ((resident[:1], sh1_s), (resident, shk_s)):
+                        ta = time.perf_counter()
+                        frames = renderer.render_shared(store, subset, d)
+                        tb = time.perf_counter()
+                        for f, s_ in zip(frames, sums):
+                            s_.add(f, d, 1.0, 1.0)
+                        phase_sh.accumulate += time.perf_counter() - tb
+                        acc.append(time.perf_counter() - ta)
                     facing = np.flatnonzero(normals @ d > 0)
                     em_s.append(scene_e.frame(facing, d, normals))
-        finally:
-            store.release()
-            renderer.release()
-        chosen["frame_s"] = float(np.median(gl_s))
-        chosen["fps"] = 1.0 / chosen["frame_s"]
-        chosen["frames_s"] = gl_s
-        frame = float(np.median(em_s))
-        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
-                         "bvh_build_s": scene_e.build_s,
-                         "note": "every sun-facing face, k rays each, OCCLUDED queries on 2 threads; the BVH is "
-                         "built once per configuration (not in the frame time)"}
-        echo(f"side by side ({reps} x {len(dirs)} suns): GL {chosen['frame_s']:.2f} s, Embree at {k} rays/face "
-             f"{frame:.2f} s per frame (BVH build {scene_e.build_s:.1f} s once per configuration)")
-        # 3. shared static scene: the DSM once per sun position, K configurations over copies
-        renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
-        store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-        store.view_bounds = (lo, hi)
-        from uhi_sim.render.buffers import TreeBuffers
-
-        k_cfg = 2
-        resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in range(k_cfg)]
-        try:
-            for tb_ in resident:
-                tb_.load(ts, origin, 1 + terrain.n_faces)
-            renderer.render_shared(store, resident, sun_dir(*suns[0]))  # warm-up
-            from uhi_sim.render.sunview import PhaseTimes
-
-            from uhi_sim.pipeline import FrameSums
-
-            scratch: dict = {}
-            sums = [FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces), scratch)
-                    for _ in resident]
-            shared = []
-            for kk in (1, k_cfg):
-                renderer.times = PhaseTimes()
-                ta = time.perf_counter()
-                for az, el in suns:
-                    frames = renderer.render_shared(store, resident[:kk], sun_dir(az, el))
-                    for f, acc in zip(frames, sums):
-                        acc.add(f, sun_dir(az, el), 1.0, 1.0)
-                shared.append((time.perf_counter() - ta) / len(suns))
         finally:
             for tb_ in resident:
                 tb_.release()
             store.release()
             renderer.release()
-        per_cfg = (shared[1] - shared[0]) / (k_cfg - 1)
-        static_once = max(shared[0] - per_cfg, 0.0)
-        res["shared"] = {"one_config_s": shared[0], f"{k_cfg}_configs_s": shared[1], "per_config_s": per_cfg,
-                         "static_once_s": static_once}
-    # 4. season projection
-    n_sun = season_sun_count()
-    frame = chosen["frame_s"]
-    res["season"] = {"sun_positions": n_sun, "configs": configs,
-                     "configuration_major_min": n_sun * configs * frame / 60,
-                     "time_major_shared_min": n_sun * (static_once + configs * per_cfg) / 60,
-                     "embree_min": n_sun * configs * res["embree"]["frame_s"] / 60}
+        chosen["frame_s"] = float(np.median(gl_s))
+        chosen["fps"] = 1.0 / chosen["frame_s"]
+        chosen["frames_s"] = gl_s
+        chosen["phases_side_by_side"] = {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()}
+        frame = float(np.median(em_s))
+        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
+                         "bvh_build_s": scene_e.build_s,
+                         "note": "every sun-facing face, k rays each, OCCLUDED queries on 2 threads; the BVH is "
+                         "built once per configuration (not in the frame time)"}
+        one, many = float(np.median(sh1_s)), float(np.median(shk_s))
+        per_cfg = (many - one) / max(resident_n - 1, 1)
+        static_once = max(one - per_cfg, 0.0)
+        season_frame = (static_once + configs * per_cfg) / configs  # per configuration and sun position
+        res["shared"] = {"resident": resident_n, "one_config_s": one, f"{resident_n}_configs_s": many,
+                         "per_config_s": per_cfg, "static_once_s": static_once,
+                         "frame_s_at_configs": season_frame, "configs": configs,
+                         "phases_per_config_frame": {k2: v / max(phase_sh.frames, 1)
+                                                     for k2, v in phase_sh.phases().items()}}
+        echo(f"side by side ({reps} x {len(dirs)} suns): GL {chosen['frame_s']:.2f} s (one configuration), "
+             f"shared static {static_once:.2f} s + {per_cfg:.2f} s per configuration, Embree at {k} rays/face "
+             f"{frame:.2f} s per frame (BVH build {scene_e.build_s:.1f} s once per configuration)")
+    # 4. season
+    n_sun = season_renders()
+    res["season"] = {"renders": {str(b): n for b, n in n_sun.items()}, "configs": configs, "rows": []}
+    for b, n in n_sun.items():
+        row = {"sun_bin_deg": b, "renders": n,
+               "configuration_major_min": n * configs * chosen["frame_s"] / 60,
+               "time_major_shared_min": n * (static_once + configs * per_cfg) / 60,
+               "embree_min": n * configs * frame / 60}
+        res["season"]["rows"].append(row)
     res["fps_ratio_gl_over_embree"] = chosen["fps"] / res["embree"]["fps"]
+    res["fps_ratio_shared_over_embree"] = frame / season_frame
     (out_dir / "throughput.json").write_text(json.dumps(res, indent=1, default=float))
     lines = [
         f"pixel size meeting MAE <= {BAR}: {chosen['pixel_size']} m (MAE {chosen['mae_max']:.4f})",
-        f"GL:     {chosen['fps']:.3f} FPS ({chosen['frame_s']:.2f} s per frame, configuration-major)",
-        f"Embree: {res['embree']['fps']:.3f} FPS at {k} rays/face ({res['embree']['frame_s']:.2f} s per frame)",
-        f"ratio GL / Embree: {res['fps_ratio_gl_over_embree']:.2f}x (bar: >= 3x)",
-        f"shared static scene: DSM once {static_once:.2f} s + {per_cfg:.2f} s per configuration per sun position",
-        f"season (92 days hourly = {n_sun} sun positions x {configs} configurations): configuration-major "
-        f"{res['season']['configuration_major_min']:.0f} min, time-major + shared static "
-        f"{res['season']['time_major_shared_min']:.0f} min, Embree {res['season']['embree_min']:.0f} min (bar: 30 min)",
-        f"renderer: {res['renderer']}",
+        f"Embree: {res['embree']['fps']:.3f} FPS at {k} rays/face, the fewest meeting the bar "
+        f"({res['embree']['frame_s']:.2f} s per frame)",
+        f"GL, one configuration (configuration-major): {chosen['fps']:.3f} FPS ({chosen['frame_s']:.2f} s per frame): "
+        f"{res['fps_ratio_gl_over_embree']:.2f}x Embree",
+        f"GL, {configs} configurations (time-major, shared static scene): {1 / season_frame:.3f} FPS "
+        f"({season_frame:.2f} s per configuration and sun position): {res['fps_ratio_shared_over_embree']:.2f}x Embree "
+        f"(bar: >= 3x)",
     ]
+    for row in res["season"]["rows"]:
+        what = "every sun-up hour" if row["sun_bin_deg"] == 0 else f"render.sun_bin {row['sun_bin_deg']:g} deg"
+        lines.append(f"season, {what}: {row['renders']} sun views x {configs} configurations: configuration-major "
+                     f"{row['configuration_major_min']:.0f} min, time-major + shared static "
+                     f"{row['time_major_shared_min']:.0f} min, Embree {row['embree_min']:.0f} min (bar: 30 min)")
+    lines.append(f"renderer: {res['renderer']}")
     import pandas as pd
 
-    pd.DataFrame([{k2: v for k2, v in r.items() if k2 != "phases" and k2 != "mae"} for r in acc_rows]).to_csv(
-        out_dir / "throughput.csv", index=False, float_format="%.6g")
+    pd.DataFrame([{k2: v for k2, v in r.items() if k2 not in ("phases", "mae", "frames_s", "phases_side_by_side")}
+                  for r in acc_rows]).to_csv(out_dir / "throughput.csv", index=False, float_format="%.6g")
+    pd.DataFrame(res["season"]["rows"]).to_csv(out_dir / "season.csv", index=False, float_format="%.6g")
     for line in lines:
         echo(line)
     return res
