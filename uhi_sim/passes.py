@@ -73,8 +73,6 @@ class _Sums:
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
         self.plan = plan
-        if geometry.sun and not plan.bins.exact.all():  # a step's own cosine and lit fraction
-            self.step_cos, self.step_lit = np.empty(n), np.empty(n)
         self._single = plan.bins.exact
 
     def add(self, kind: str, k: int, c, direction: np.ndarray) -> None:
@@ -88,12 +86,13 @@ class _Sums:
             if self._single[k]:  # rendered at the step's own direction
                 self._add_step(plan.rendered[members[0]], lit, cos)
                 return
-            for j in members:  # the bin's lit fractions, each step's own cosine (none where n.s <= 0)
-                i = plan.rendered[j]
-                np.matmul(self.normals, plan.sun_directions[i], out=self.step_cos)
-                np.greater(self.step_cos, 0.0, out=self.mask)
-                np.multiply(lit, self.mask, out=self.step_lit)
-                self._add_step(i, self.step_lit, self.step_cos)
+            # the bin's lit fractions, each step's own cosine (none where n.s <= 0): summed per bin in
+            # two matrix products, step by step only for grazing faces (BeamSums.add_bin)
+            i = plan.rendered[members]
+            steps = plan.steps
+            self.beam.add_bin(lit, cos, self.normals, direction, plan.sun_directions[i], steps.sunshine_hours[i],
+                              steps.beam_wh[i], {key: w[i] for key, w in self.geometry.beam_weights.items()},
+                              scratch)
         else:
             np.matmul(self.normals, plan.sky_moments[k], out=scratch)
             self.sky.add(lit, cos, scratch)
