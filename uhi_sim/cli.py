@@ -233,17 +233,24 @@ def bench_frame(config, suns, reps, profile, out) -> None:
 @click.option("--cells", type=int, help="DSM side [1 m cells].")
 @click.option("--trees", type=int, help="Trees in the configuration (default 10,000 per km2).")
 @click.option("--configs", type=int, default=10, show_default=True, help="Configurations in the season projection.")
-@click.option("--pixel-sizes", default="0.5,0.25,0.125", show_default=True, help="[m] candidates, comma-separated.")
+@click.option("--pixel-sizes", default="0.5,0.35,0.3,0.25", show_default=True, help="[m] candidates, comma-separated.")
 @click.option("--max-tile", type=int, default=8192, show_default=True,
               help="[px] largest render target side (each tile draws the whole scene again).")
+@click.option("--season-run", "season", is_flag=True,
+              help="Instead: run the season end to end through the pipeline (92 days hourly, --configs plans).")
+@click.option("--pixel-size", type=float, default=0.35, show_default=True, help="[m] --season-run's pixel size.")
+@click.option("--sun-bin", type=float, default=2.0, show_default=True, help="[deg] --season-run's render.sun_bin.")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/throughput"), show_default=True)
 @reports_errors
-def bench_throughput(quick, cells, trees, configs, pixel_sizes, max_tile, out) -> None:
-    """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected."""
-    from uhi_sim.bench.throughput import run_throughput
+def bench_throughput(quick, cells, trees, configs, pixel_sizes, max_tile, season, pixel_size, sun_bin, out) -> None:
+    """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected (or run)."""
+    from uhi_sim.bench.throughput import run_season, run_throughput
 
     cells = cells or (200 if quick else 1000)
     trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
+    if season:
+        run_season(out, cells, trees, configs, pixel_size, sun_bin, echo=click.echo)
+        return
     sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
     run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000,
                    max_tile=max_tile, echo=click.echo)

@@ -252,6 +252,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         # drawn once), and an Embree frame
         p = chosen["pixel_size"]
         scene_e = EmbreeFrame(tri, k)
+        scene_16 = EmbreeFrame(tri, 16)  # the ray count of the validation reference (tests/test_validation.py)
+        ref16_s: list[float] = []
         renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
         store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
         store.load_configuration(ts)
@@ -283,6 +285,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                         acc.append(time.perf_counter() - ta)
                     facing = np.flatnonzero(normals @ d > 0)
                     em_s.append(scene_e.frame(facing, d, normals))
+                    if _rep == 0:
+                        ref16_s.append(scene_16.frame(facing, d, normals))
         finally:
             for tb_ in resident:
                 tb_.release()
@@ -294,7 +298,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         chosen["phases_side_by_side"] = {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()}
         frame = float(np.median(em_s))
         res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
-                         "bvh_build_s": scene_e.build_s,
+                         "bvh_build_s": scene_e.build_s, "frame_s_16_rays": float(np.median(ref16_s)),
                          "note": "every sun-facing face, k rays each, OCCLUDED queries on 2 threads; the BVH is "
                          "built once per configuration (not in the frame time)"}
         one, many = float(np.median(sh1_s)), float(np.median(shk_s))
@@ -320,6 +324,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         res["season"]["rows"].append(row)
     res["fps_ratio_gl_over_embree"] = chosen["fps"] / res["embree"]["fps"]
     res["fps_ratio_shared_over_embree"] = frame / season_frame
+    res["fps_ratio_gl_over_embree_16"] = res["embree"]["frame_s_16_rays"] / chosen["frame_s"]
     (out_dir / "throughput.json").write_text(json.dumps(res, indent=1, default=float))
     lines = [
         f"pixel size meeting MAE <= {BAR}: {chosen['pixel_size']} m (MAE {chosen['mae_max']:.4f})",
@@ -330,6 +335,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         f"GL, {configs} configurations (time-major, shared static scene): {1 / season_frame:.3f} FPS "
         f"({season_frame:.2f} s per configuration and sun position): {res['fps_ratio_shared_over_embree']:.2f}x Embree "
         f"(bar: >= 3x)",
+        f"Embree at 16 rays/face (the validation reference's count): {res['embree']['frame_s_16_rays']:.2f} s per "
+        f"frame; GL one configuration: {res['fps_ratio_gl_over_embree_16']:.1f}x that",
     ]
     for row in res["season"]["rows"]:
         what = "every sun-up hour" if row["sun_bin_deg"] == 0 else f"render.sun_bin {row['sun_bin_deg']:g} deg"
@@ -344,4 +351,61 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
     pd.DataFrame(res["season"]["rows"]).to_csv(out_dir / "season.csv", index=False, float_format="%.6g")
     for line in lines:
         echo(line)
+    return res
+
+
+def run_season(out_dir: Path, cells: int, trees: int, configs: int, pixel_size: float, sun_bin: float,
+               echo=print) -> dict:
+    """The season itself, end to end through ``uhi-sim run``'s pipeline (not a projection).
+
+    Writes the bench's city (DSM GeoTIFF at 1 m, EPSG:27700) and ``configs`` tree plans of ``trees``
+    Quaternius trees each (CSV positions, different placements) under ``out_dir/season/``, a run
+    configuration for 92 days (1 June - 31 August) hourly with instancing, time-major with the shared
+    static scene and ``render.sun_bin``, runs it and reports the wall time and the time per phase.
+    """
+    import pandas as pd
+    import rasterio
+    import yaml
+    from rasterio.crs import CRS
+    from rasterio.transform import Affine
+
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import run
+
+    work = out_dir / "season"
+    work.mkdir(parents=True, exist_ok=True)
+    dsm, open_mask = urban_dsm(cells)
+    profile = dict(driver="GTiff", width=cells, height=cells, count=1, dtype="float32", crs=CRS.from_epsg(27700),
+                   transform=Affine(1.0, 0.0, dsm.x0, 0.0, -1.0, dsm.y0), nodata=-9999.0)
+    with rasterio.open(work / "dsm.tif", "w", **profile) as ds:
+        ds.write(dsm.heights.astype(np.float32), 1)
+    model = read_tree_model(QUATERNIUS, "y")
+    confs = []
+    for i in range(configs):
+        inst = street_trees(model, dsm, open_mask, trees, seed=100 + i)
+        pd.DataFrame({"x": inst.xyz[:, 0], "y": inst.xyz[:, 1], "z": inst.xyz[:, 2],
+                      "height": inst.scale * model.height, "rotation": inst.rotation}).to_csv(
+            work / f"plan{i:02d}.csv", index=False, float_format="%.4f")
+        confs.append({"name": f"plan{i:02d}", "trees": {"positions": f"plan{i:02d}.csv", "model": str(QUATERNIUS),
+                                                        "up": "y"}})
+    cfg = {"name": "season-bench", "dsm": "dsm.tif",
+           "period": {"start": "2026-06-01T00:00:00Z", "end": "2026-09-01T00:00:00Z", "step": "1h"},
+           "configurations": confs,
+           "render": {"pixel_size": pixel_size, "refine": 1, "max_tile": 8192, "strategy": "instanced",
+                      "order": "time-major", "share_static": True, "sun_bin": sun_bin},
+           "output": {"dir": "results"}}
+    path = work / "season.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    echo(f"season run: {path} ({configs} configurations x {trees} trees, 92 days hourly, pixel {pixel_size} m, "
+         f"render.sun_bin {sun_bin:g} deg)")
+    t0 = time.perf_counter()
+    summary = run(load_config(path), progress=True, echo=echo)
+    wall = time.perf_counter() - t0
+    for line in summary.lines():
+        echo(line)
+    res = {"wall_s": wall, "wall_min": wall / 60, "renders": summary.renders, "phases": summary.phases,
+           "sun_bins": summary.sun_bins, "configs": configs, "trees": trees, "pixel_size": pixel_size,
+           "sun_bin": sun_bin, "renderer": summary.renderer}
+    (out_dir / "season_run.json").write_text(json.dumps(res, indent=1, default=float))
+    echo(f"season, end to end: {wall / 60:.1f} min wall for {configs} configurations (bar: 30 min)")
     return res
