@@ -8,7 +8,8 @@ One pass per tile gives, for every face,
   a shader storage buffer, incremented before the depth test);
 * ``probe``: for faces without a fragment in the view (fewer than ``probe_below``), how many of their
   ``PROBE_POINTS`` probe points (spread over the face, each moved in the face's plane to its nearest
-  pixel centre, see ``shaders/probe.vert``) pass the depth test against the finished depth buffer.
+  pixel centre) pass the depth test against the finished depth buffer (a compute shader,
+  ``shaders/probe.comp``, one invocation per face: no point is rasterised).
 
 Only the three counter arrays come back to the CPU, into preallocated arrays.
 
@@ -47,7 +48,7 @@ from uhi_sim.render.buffers import Draw, FaceTable, GeometryStore
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
 
 
-#: probe points per face (the pattern in probe.vert); a face with no fragment gets total = PROBE_POINTS
+#: probe points per face (the pattern in probe.comp); a face with no fragment gets total = PROBE_POINTS
 #: and visible = the points that passed
 PROBE_POINTS = 7
 
@@ -58,6 +59,9 @@ REFINE_BLOCK = 1024
 #: [-] tangent of the angle to the image plane beyond which a face counts as edge-on to the sun
 #: (n.s below 0.001): its fragments are sent to the far plane (shaders/sunview.frag)
 EDGE_ON_SLOPE = 1000.0
+
+#: the probe list's header before a selection: count 0, then the indirect dispatch size (0, 1, 1)
+_SELECTION_RESET = np.array([0, 0, 1, 1], dtype=np.uint32).tobytes()
 
 #: [depth units, 0..1] how far fragments of faces seen from behind are pushed back: 2**-20, sixteen
 #: steps of a 24-bit depth buffer (about 0.1 mm per 100 m of scene depth)
@@ -76,13 +80,11 @@ def make_programs(ctx) -> dict:
     return {
         "sunview": ctx.program(vertex_shader=shader_source("sunview.vert"),
                                fragment_shader=shader_source("sunview.frag")),
-        "probe": ctx.program(vertex_shader=shader_source("probe.vert"),
-                             fragment_shader=shader_source("probe.frag")),
         "sunview_instanced": ctx.program(vertex_shader=shader_source("sunview_instanced.vert"),
                                          fragment_shader=shader_source("sunview_instanced.frag")),
-        "probe_instanced": ctx.program(vertex_shader=shader_source("probe_instanced.vert"),
-                                       fragment_shader=shader_source("probe.frag")),
         "count": ctx.compute_shader(shader_source("count.comp")),
+        "probe_select": ctx.compute_shader(shader_source("probe_select.comp")),
+        "probe": ctx.compute_shader(shader_source("probe.comp")),
     }
 
 
@@ -209,7 +211,8 @@ class _Target:
 
     def __init__(self, ctx, size: tuple[int, int]):
         self.color = ctx.texture(size, 1, dtype="u4")
-        self.depth = ctx.depth_renderbuffer(size)
+        self.depth = ctx.depth_texture(size)  # read by the probes (probe.comp) as plain values
+        self.depth.compare_func = ""
         self.fbo = ctx.framebuffer(color_attachments=[self.color], depth_attachment=self.depth)
         self.size = size
 
@@ -271,6 +274,7 @@ class SunViewRenderer:
         self._fine_counters = Counters(ctx)
         self._shared: list[Counters] = []
         self._last_tile = None
+        self._selected: object = None  # probe list (probe_select.comp), grown as needed
         self.times = PhaseTimes()
 
     @classmethod
@@ -318,13 +322,12 @@ class SunViewRenderer:
             prog = self.programs[name]
             prog["u_back_bias"].value = BACK_FACE_BIAS
             prog["u_edge_on"].value = edge_on
-        for name in ("probe", "probe_instanced"):
-            prog = self.programs[name]
-            prog["u_sun"].value = sun
-            prog["u_axis_u"].value = tuple(float(v) for v in du)
-            prog["u_axis_w"].value = tuple(float(v) for v in dw)
-            prog["u_pixel"].value = tuple(float(p) for p in pixel)
-            prog["u_probe_below"].value = self.probe_below
+        self.programs["probe_select"]["u_sun"].value = sun
+        prog = self.programs["probe"]
+        prog["u_sun"].value = sun
+        prog["u_axis_u"].value = tuple(float(v) for v in du)
+        prog["u_axis_w"].value = tuple(float(v) for v in dw)
+        prog["u_pixel"].value = tuple(float(p) for p in pixel)
 
     def _draw(self, draws: list[Draw], mat: bytes) -> None:
         import moderngl
@@ -347,33 +350,42 @@ class SunViewRenderer:
         ctx.disable(moderngl.CULL_FACE)
 
     def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile) -> None:
-        import moderngl
+        """Probe the sun-facing faces still below ``probe_below`` fragments against the depth buffer.
 
+        Per draw, ``probe_select.comp`` lists those faces (one invocation per face, most return after
+        reading their fragment count) and sizes an indirect dispatch of ``probe.comp``, which tests
+        the listed faces' probe points against the depth texture. No point is rasterised, nothing
+        comes back to the CPU, and the heavy work scales with the faces probed, not with the scene.
+        """
         ctx = self.ctx
-        fbo = target.fbo
-        ctx.memory_barrier()  # the fragment counts are read by the probe vertex shader
-        fbo.color_mask = (False, False, False, False)
-        fbo.depth_mask = False
-        fbo.use()  # moderngl applies the masks when the framebuffer is bound
-        ctx.depth_func = "<="
-        viewport = (float(tile.width), float(tile.height))
+        ctx.memory_barrier()  # the fragment counts and the depth buffer are read by the probes
+        select, prog = self.programs["probe_select"], self.programs["probe"]
+        target.depth.use(location=0)
+        prog["u_view_proj"].write(mat)
+        prog["u_viewport"].value = (tile.width, tile.height)
+        select["u_probe_below"].value = self.probe_below
         for d in draws:
-            prog = self.programs["probe_instanced" if d.instances else "probe"]
-            prog["u_view_proj"].write(mat)
-            prog["u_viewport"].value = viewport
-            if d.instances:  # gl_InstanceID is the tree: one draw per probe point
-                prog["u_id_base"].value = d.id_base
-                prog["u_faces_per_instance"].value = d.n_faces
-                for k in range(PROBE_POINTS):
-                    prog["u_point"].value = k
-                    d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, first=d.probe_first,
-                                       instances=d.instances)
-            else:
-                d.probe_vao.render(moderngl.POINTS, vertices=d.n_faces, first=d.probe_first,
-                                   instances=PROBE_POINTS)
-        fbo.color_mask = (True, True, True, True)
-        fbo.depth_mask = True
-        fbo.use()
+            n = d.n_ids
+            if self._selected is None or self._selected.size < 16 + 4 * n:
+                if self._selected is not None:
+                    self._selected.release()
+                self._selected = ctx.buffer(reserve=16 + 4 * max(n, 1024))
+            self._selected.write(_SELECTION_RESET)
+            self._selected.bind_to_storage_buffer(5)
+            d.probes.bind_to_storage_buffer(3)
+            if d.placements is not None:
+                d.placements.bind_to_storage_buffer(4)
+            first, fpi = (0, d.n_faces) if d.instances else (d.probe_first, 0)
+            for p in (select, prog):
+                p["u_first"].value = first
+                p["u_faces_per_instance"].value = fpi
+                p["u_id_base"].value = d.id_base
+            select["u_n"].value = n
+            groups = -(-n // 256)
+            gx = min(groups, 65535)
+            select.run(gx, -(-groups // gx))
+            ctx.memory_barrier()  # the list and the dispatch size are read next
+            prog.run_indirect(self._selected, offset=4)
 
     def _count(self, target: _Target, tile) -> None:
         ctx = self.ctx
@@ -632,6 +644,9 @@ class SunViewRenderer:
         return ids.reshape(tile.height, tile.width)[::-1].copy()
 
     def release(self) -> None:
+        if self._selected is not None:
+            self._selected.release()
+            self._selected = None
         for p in self.programs.values():
             p.release()
         for c in [self.counters, self._static_counters, self._fine_counters] + self._shared:
