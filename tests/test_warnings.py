@@ -99,7 +99,7 @@ def test_trees_outside_the_dsm_warn_naming_the_configuration(tmp_path):
     _, warnings = validate(cfg)
     assert any(re.fullmatch(r"configuration 'c1': all its trees lie outside the DSM \(x 690000\.0\.\.690040\.0, "
                             r"y 5336000\.0\.\.5336040\.0\); check their CRS", w) for w in warnings), warnings
-    assert any(re.fullmatch(r"configuration 'c2': 50\.0% of its tree vertices lie outside the DSM", w)
+    assert any(re.fullmatch(r"configuration 'c2': 4 of its 8 tree vertices \(50%\) lie outside the DSM", w)
                for w in warnings), warnings
 
 

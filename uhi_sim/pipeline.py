@@ -220,8 +220,10 @@ def prepare(config: RunConfig) -> Scene:
                 notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
                              f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
             elif not inside.all():
-                notes.append(f"configuration {c.name!r}: {100 * (1 - inside.mean()):.1f}% of its tree "
-                             "vertices lie outside the DSM")
+                out_n = int((~inside).sum())
+                share = 100 * out_n / len(inside)
+                notes.append(f"configuration {c.name!r}: {out_n:,} of its {len(inside):,} tree vertices "
+                             f"({share:.2g}%) lie outside the DSM")
     hashes, keys = input_hashes(config)
     sky_dirs = None
     if "sky" in resolve_effects(config):

@@ -155,7 +155,7 @@ def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: li
     return 16, rows
 
 
-def season_renders(bins: tuple[float, ...] = (1.0, 2.0)) -> dict[float, int]:
+def season_renders(bins: tuple[float, ...] = (1.0, 2.0, 4.0)) -> dict[float, int]:
     """Sun views a season needs: 0 -> every sun-up hour; d -> the number of ``d``-degree sky bins
     those hours fall into (:func:`uhi_sim.sun.bin_sun_directions`, ``render.sun_bin``)."""
     import pandas as pd
@@ -264,6 +264,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in others]
         scratch: dict = {}
         sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), scratch) for o in others]
+        own = FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces))
         gl_s, em_s, sh1_s, shk_s = [], [], [], []
         phase_cm, phase_sh = PhaseTimes(), PhaseTimes()
         try:
@@ -273,7 +274,12 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
             for _rep in range(reps):
                 for d in dirs:
                     renderer.times = phase_cm
-                    gl_s.append(gl_lit(renderer, store, normals, d, scene)[1])
+                    ta = time.perf_counter()  # as a run does it: the per-face sums allocated once
+                    c_ = renderer.render(store, d)
+                    tb = time.perf_counter()
+                    own.add(c_, d, 1.0, 1.0)
+                    phase_cm.accumulate += time.perf_counter() - tb
+                    gl_s.append(time.perf_counter() - ta)
                     renderer.times = phase_sh
                     for subset, acc in ((resident[:1], sh1_s), (resident, shk_s)):
                         ta = time.perf_counter()
