@@ -60,8 +60,10 @@ REFINE_BLOCK = 1024
 #: (n.s below 0.001): its fragments are sent to the far plane (shaders/sunview.frag)
 EDGE_ON_SLOPE = 1000.0
 
-#: the probe list's header before a selection: count 0, then the indirect dispatch size (0, 1, 1)
-_SELECTION_RESET = np.array([0, 0, 1, 1], dtype=np.uint32).tobytes()
+#: probe dispatches per frame whose headers are reset together (more: another reset, which waits)
+PROBE_HEADERS = 1024
+#: the probe selections' headers before a frame: count 0, then the indirect dispatch size (0, 1, 1)
+_HEADERS_RESET = np.tile(np.array([0, 0, 1, 1], dtype=np.uint32), PROBE_HEADERS).tobytes()
 
 #: [depth units, 0..1] how far fragments of faces seen from behind are pushed back: 2**-20, sixteen
 #: steps of a 24-bit depth buffer (about 0.1 mm per 100 m of scene depth)
@@ -275,6 +277,10 @@ class SunViewRenderer:
         self._shared: list[Counters] = []
         self._last_tile = None
         self._selected: object = None  # probe list (probe_select.comp), grown as needed
+        self._headers = ctx.buffer(_HEADERS_RESET)  # one per probe dispatch of a frame
+        self._header = 0  # the next unused header
+        self._wanted = None  # bit mask of the faces to probe in the finer view (_set_wanted)
+        self._use_wanted = False
         self.times = PhaseTimes()
 
     @classmethod
@@ -366,12 +372,21 @@ class SunViewRenderer:
         select["u_probe_below"].value = self.probe_below
         for d in draws:
             n = d.n_ids
-            if self._selected is None or self._selected.size < 16 + 4 * n:
+            if self._selected is None or self._selected.size < 4 * n:
                 if self._selected is not None:
                     self._selected.release()
-                self._selected = ctx.buffer(reserve=16 + 4 * max(n, 1024))
-            self._selected.write(_SELECTION_RESET)
+                self._selected = ctx.buffer(reserve=4 * max(n, 1024))
+            if self._header == PROBE_HEADERS:  # a frame of very many tiles: reset (waits for the device)
+                self._reset_headers()
+            h = self._header
+            self._header += 1
             self._selected.bind_to_storage_buffer(5)
+            self._headers.bind_to_storage_buffer(6)
+            select["u_header"].value = h
+            select["u_use_wanted"].value = int(self._use_wanted)
+            if self._use_wanted:
+                self._wanted.bind_to_storage_buffer(7)
+            prog["u_header"].value = h
             d.probes.bind_to_storage_buffer(3)
             if d.placements is not None:
                 d.placements.bind_to_storage_buffer(4)
@@ -385,7 +400,25 @@ class SunViewRenderer:
             gx = min(groups, 65535)
             select.run(gx, -(-groups // gx))
             ctx.memory_barrier()  # the list and the dispatch size are read next
-            prog.run_indirect(self._selected, offset=4)
+            prog.run_indirect(self._headers, offset=16 * h + 4)
+
+    def _set_wanted(self, ids: np.ndarray, n_ids: int) -> None:
+        """Probe only faces ``ids`` (slots) until ``_use_wanted`` is cleared: a bit mask on the device."""
+        bits = np.zeros(-(-n_ids // 32) * 32, dtype=bool)
+        bits[ids] = True
+        words = np.packbits(bits, bitorder="little").view(np.uint32)
+        if self._wanted is None or self._wanted.size < words.nbytes:
+            if self._wanted is not None:
+                self._wanted.release()
+            self._wanted = self.ctx.buffer(reserve=max(words.nbytes, 64))
+        self._wanted.write(words)
+        self._use_wanted = True
+
+    def _reset_headers(self) -> None:
+        """Zero every probe header (at a frame's start the device is idle: nothing waits)."""
+        if self._header:
+            self._headers.write(_HEADERS_RESET)
+            self._header = 0
 
     def _count(self, target: _Target, tile) -> None:
         ctx = self.ctx
@@ -450,7 +483,12 @@ class SunViewRenderer:
                 k = self.refine
                 self._set_view(view, tuple(float(v) for v in sun_local), (view.pixel_u / k, view.pixel_w / k),
                                _edge_on(view) / k)
-                fv, ft, fh = self._draw_tiles(self._fine_counters, draws, fine, n_ids, probes)
+                # only the refined faces' counts are taken from the finer view: only they are probed there
+                self._set_wanted(refined, n_ids)
+                try:
+                    fv, ft, fh = self._draw_tiles(self._fine_counters, draws, fine, n_ids, probes)
+                finally:
+                    self._use_wanted = False
                 visible[refined], total[refined], hits[refined] = fv[refined], ft[refined], fh[refined]
                 counts.refined = refined
                 self.times.refined_faces += int(refined.size)
@@ -470,6 +508,7 @@ class SunViewRenderer:
     def _start_frame(self, store: GeometryStore, sun_local: np.ndarray, stash: bool) -> tuple[SunView, tuple]:
         import moderngl
 
+        self._reset_headers()
         view = self.view_for(store, sun_local)
         self._ensure_target(max(t.width for t in view.tiles), max(t.height for t in view.tiles), stash=stash)
         self.ctx.enable(moderngl.DEPTH_TEST)
@@ -644,9 +683,10 @@ class SunViewRenderer:
         return ids.reshape(tile.height, tile.width)[::-1].copy()
 
     def release(self) -> None:
-        if self._selected is not None:
-            self._selected.release()
-            self._selected = None
+        for b in (self._selected, self._headers, self._wanted):
+            if b is not None:
+                b.release()
+        self._selected = self._headers = self._wanted = None
         for p in self.programs.values():
             p.release()
         for c in [self.counters, self._static_counters, self._fine_counters] + self._shared:

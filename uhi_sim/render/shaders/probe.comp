@@ -21,7 +21,9 @@ layout(local_size_x = 64) in;
 layout(std430, binding = 1) buffer Hits { uint hits[]; };
 layout(std430, binding = 3) readonly buffer Records { float rec[]; };    // PROBE_DTYPE: 13 words each
 layout(std430, binding = 4) readonly buffer Instances { float inst[]; };  // x, y, z, scale, cos, sin
-layout(std430, binding = 5) readonly buffer Selected { uint n_selected; uint groups[3]; uint selected[]; };
+layout(std430, binding = 5) readonly buffer Selected { uint selected[]; };
+layout(std430, binding = 6) readonly buffer Headers { uvec4 headers[]; };  // probe_select.comp's counts
+uniform uint u_header;
 uniform sampler2D u_depth;           // the tile's depth buffer
 uniform mat4 u_view_proj;
 uniform vec3 u_sun;                  // unit vector toward the sun (s)
@@ -44,7 +46,7 @@ const vec2 PATTERN[7] = vec2[7](vec2(1.0 / 3.0, 1.0 / 3.0),
                                 vec2(5.0 / 12.0, 5.0 / 12.0), vec2(1.0 / 6.0, 5.0 / 12.0), vec2(5.0 / 12.0, 1.0 / 6.0));
 
 void main() {
-    if (gl_GlobalInvocationID.x >= n_selected) return;
+    if (gl_GlobalInvocationID.x >= headers[u_header].x) return;
     uint i = selected[gl_GlobalInvocationID.x];
     uint slot = u_id_base + i;
     uint fpi = u_faces_per_instance;

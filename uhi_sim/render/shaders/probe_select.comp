@@ -7,7 +7,14 @@ layout(local_size_x = 256) in;
 layout(std430, binding = 0) readonly buffer Totals { uint totals[]; };
 layout(std430, binding = 3) readonly buffer Records { float rec[]; };    // PROBE_DTYPE: 13 words each
 layout(std430, binding = 4) readonly buffer Instances { float inst[]; };  // x, y, z, scale, cos, sin
-layout(std430, binding = 5) buffer Selected { uint n_selected; uint groups[3]; uint selected[]; };
+layout(std430, binding = 5) writeonly buffer Selected { uint selected[]; };
+// one header per probe dispatch of a frame (count, then the indirect dispatch size x, y, z), all
+// reset once per frame, so no write from the CPU has to wait for the device between draws
+layout(std430, binding = 6) buffer Headers { uvec4 headers[]; };
+uniform uint u_header;
+// in the finer view (refinement) only the refined faces' counts are used: only they are probed
+layout(std430, binding = 7) readonly buffer Wanted { uint wanted[]; };  // bit per slot
+uniform uint u_use_wanted;
 uniform uint u_n;                    // faces in the draw (all instances)
 uniform uint u_first;                // plain draws: the draw's first record
 uniform uint u_faces_per_instance;   // 0: a plain draw
@@ -20,7 +27,9 @@ const uint PROBE_GROUP = 64u;        // probe.comp's local size
 
 void main() {
     uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * 256u + gl_LocalInvocationID.x;
-    if (i >= u_n || totals[u_id_base + i] >= u_probe_below) return;
+    uint slot = u_id_base + i;
+    if (i >= u_n || totals[slot] >= u_probe_below) return;
+    if (u_use_wanted != 0u && (wanted[slot >> 5] & (1u << (slot & 31u))) == 0u) return;
     uint fpi = u_faces_per_instance;
     uint r = (u_first + (fpi == 0u ? i : i % fpi)) * WORDS;
     vec3 n = vec3(rec[r + 3u], rec[r + 4u], rec[r + 5u]);
@@ -31,7 +40,7 @@ void main() {
         n = nw;
     }
     if (dot(n, u_sun) <= 0.0) return;  // back faces get no sun anyway
-    uint at = atomicAdd(n_selected, 1u);
+    uint at = atomicAdd(headers[u_header].x, 1u);
     selected[at] = i;
-    atomicMax(groups[0], at / PROBE_GROUP + 1u);
+    atomicMax(headers[u_header].y, at / PROBE_GROUP + 1u);
 }
