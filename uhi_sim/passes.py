@@ -61,15 +61,24 @@ class _FixedView:
 
 
 class _Sums:
-    """One geometry's per-face sums, filled frame by frame (the arrays are allocated once)."""
+    """One geometry's per-face sums, filled frame by frame (the arrays are allocated once).
 
-    def __init__(self, scene, plan, geometry):
+    ``work`` (optional) holds the per-frame work arrays shared by every geometry of a time-major run
+    (one frame is summed at a time), so they exist once per run, not once per configuration.
+    """
+
+    def __init__(self, scene, plan, geometry, work: dict | None = None):
         trees = geometry.trees
         self.geometry = geometry
         self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
         n = len(self.normals)
-        self.lit, self.cos, self.scratch, self.work = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        self.mask = np.empty(n, dtype=bool)
+        work = {} if work is None else work
+        for key, dtype in (("lit", np.float64), ("cos", np.float64), ("scratch", np.float64), ("work", np.float64),
+                           ("mask", bool)):
+            if len(work.get(key, ())) < n:
+                work[key] = np.empty(n, dtype=dtype)
+        self.lit, self.cos, self.scratch, self.work = (work[k][:n] for k in ("lit", "cos", "scratch", "work"))
+        self.mask = work["mask"][:n]
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
         self.plan = plan
@@ -207,7 +216,10 @@ def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_
 
     counts = PassCounts()
     geometries = list(plan.geometries.values())
-    sums = {g.key: _Sums(scene, plan, g) for g in geometries}
+    n = scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0)
+    work = {k: np.empty(n, dtype=bool if k == "mask" else np.float64)  # shared: one frame is summed at a time
+            for k in ("lit", "cos", "scratch", "work", "mask")}
+    sums = {g.key: _Sums(scene, plan, g, work) for g in geometries}
     view = _FixedView(store, plan.bounds)
     t = renderer.times
     resident: dict[str, TreeBuffers] = {}
