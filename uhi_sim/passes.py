@@ -60,11 +60,18 @@ class _FixedView:
         return getattr(self._store, name)
 
 
+def _work_arrays(n: int) -> dict[str, np.ndarray]:
+    """The per-frame work arrays of :class:`_Sums` for up to ``n`` faces: float64 ``lit``, ``cos``,
+    ``scratch``, ``work`` and bool ``mask``."""
+    return {k: np.empty(n, dtype=bool if k == "mask" else np.float64) for k in ("lit", "cos", "scratch", "work", "mask")}
+
+
 class _Sums:
     """One geometry's per-face sums, filled frame by frame (the arrays are allocated once).
 
-    ``work`` (optional) holds the per-frame work arrays shared by every geometry of a time-major run
-    (one frame is summed at a time), so they exist once per run, not once per configuration.
+    ``work`` (optional, :func:`_work_arrays` at least as long as the geometry) holds the per-frame work
+    arrays shared by every geometry of a time-major run (one frame is summed at a time), so they exist
+    once per run, not once per configuration.
     """
 
     def __init__(self, scene, plan, geometry, work: dict | None = None):
@@ -72,11 +79,7 @@ class _Sums:
         self.geometry = geometry
         self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
         n = len(self.normals)
-        work = {} if work is None else work
-        for key, dtype in (("lit", np.float64), ("cos", np.float64), ("scratch", np.float64), ("work", np.float64),
-                           ("mask", bool)):
-            if len(work.get(key, ())) < n:
-                work[key] = np.empty(n, dtype=dtype)
+        work = _work_arrays(n) if work is None else work  # at least n long
         self.lit, self.cos, self.scratch, self.work = (work[k][:n] for k in ("lit", "cos", "scratch", "work"))
         self.mask = work["mask"][:n]
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
@@ -216,9 +219,8 @@ def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_
 
     counts = PassCounts()
     geometries = list(plan.geometries.values())
-    n = scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0)
-    work = {k: np.empty(n, dtype=bool if k == "mask" else np.float64)  # shared: one frame is summed at a time
-            for k in ("lit", "cos", "scratch", "work", "mask")}
+    # shared by every geometry: one frame is summed at a time
+    work = _work_arrays(scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0))
     sums = {g.key: _Sums(scene, plan, g, work) for g in geometries}
     view = _FixedView(store, plan.bounds)
     t = renderer.times

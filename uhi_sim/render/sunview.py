@@ -165,6 +165,15 @@ def _extent(edges: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return np.minimum(np.minimum(e1, e2), zero), np.maximum(np.maximum(e1, e2), zero)
 
 
+def _grown(ctx, buf, nbytes: int):
+    """``buf`` if it holds ``nbytes``, else a new buffer of at least that size (the old one released)."""
+    if buf is not None and buf.size >= nbytes:
+        return buf
+    if buf is not None:
+        buf.release()
+    return ctx.buffer(reserve=max(int(nbytes), 4096))
+
+
 class Counters:
     """Per-face-id counters on the GPU (totals, hits, visible) and their preallocated CPU copies."""
 
@@ -370,22 +379,19 @@ class SunViewRenderer:
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
         select["u_probe_below"].value = self.probe_below
+        select["u_use_wanted"].value = int(self._use_wanted)
+        if self._use_wanted:
+            self._wanted.bind_to_storage_buffer(7)
+        self._selected = _grown(ctx, self._selected, 4 * max((d.n_ids for d in draws), default=1))
+        self._selected.bind_to_storage_buffer(5)
+        self._headers.bind_to_storage_buffer(6)
         for d in draws:
             n = d.n_ids
-            if self._selected is None or self._selected.size < 4 * n:
-                if self._selected is not None:
-                    self._selected.release()
-                self._selected = ctx.buffer(reserve=4 * max(n, 1024))
             if self._header == PROBE_HEADERS:  # a frame of very many tiles: reset (waits for the device)
                 self._reset_headers()
             h = self._header
             self._header += 1
-            self._selected.bind_to_storage_buffer(5)
-            self._headers.bind_to_storage_buffer(6)
             select["u_header"].value = h
-            select["u_use_wanted"].value = int(self._use_wanted)
-            if self._use_wanted:
-                self._wanted.bind_to_storage_buffer(7)
             prog["u_header"].value = h
             d.probes.bind_to_storage_buffer(3)
             if d.placements is not None:
@@ -407,10 +413,7 @@ class SunViewRenderer:
         bits = np.zeros(-(-n_ids // 32) * 32, dtype=bool)
         bits[ids] = True
         words = np.packbits(bits, bitorder="little").view(np.uint32)
-        if self._wanted is None or self._wanted.size < words.nbytes:
-            if self._wanted is not None:
-                self._wanted.release()
-            self._wanted = self.ctx.buffer(reserve=max(words.nbytes, 64))
+        self._wanted = _grown(self.ctx, self._wanted, words.nbytes)
         self._wanted.write(words)
         self._use_wanted = True
 

@@ -112,6 +112,12 @@ class TriangleMesh:
         return self.triangles.mean(axis=1)
 
     @cached_property
+    def _welded_faces(self) -> np.ndarray:
+        """(n_faces, 3) int64: the faces over vertices welded by position (equal positions, one index)."""
+        _, vid = np.unique(self.vertices, axis=0, return_inverse=True)
+        return vid.reshape(-1)[self.faces]
+
+    @cached_property
     def duplicate_of(self) -> np.ndarray:
         """(n_faces,) int64: the first face with the same three corner positions in the same cyclic
         order (the same surface, the same side), or the face itself.
@@ -123,8 +129,7 @@ class TriangleMesh:
         out = np.arange(n, dtype=np.int64)
         if n < 2:
             return out
-        _, vid = np.unique(self.vertices, axis=0, return_inverse=True)
-        f = vid.reshape(-1)[self.faces]
+        f = self._welded_faces
         k = np.argmin(f, axis=1)  # rotate each face so its smallest corner comes first (keeps the order)
         rot = np.stack([f[np.arange(n), (k + j) % 3] for j in range(3)], axis=1)
         order = np.lexsort((rot[:, 2], rot[:, 1], rot[:, 0]))
@@ -152,11 +157,9 @@ class TriangleMesh:
         face to 0 far away, and only a front face lowers it. Culling back faces changes no occlusion;
         the culled faces get no fragment and no sun, which they would not get anyway.
         """
-        n = self.n_faces
-        if n == 0:
+        if self.n_faces == 0:
             return False
-        _, vid = np.unique(self.vertices, axis=0, return_inverse=True)
-        f = vid.reshape(-1)[self.faces]
+        f = self._welded_faces
         a = f.ravel()
         b = np.roll(f, -1, axis=1).ravel()
         nv = int(f.max()) + 1
