@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from uhi_sim.pipeline import FrameSums
+from uhi_sim.passes import FrameSums
 from uhi_sim.render.buffers import GeometryStore
 from uhi_sim.render.context import gl_context
 from uhi_sim.render.sunview import SunViewRenderer
@@ -101,7 +101,7 @@ def test_unshaded_ground_is_exactly_lit(ctx):
         sums = FrameSums(SimpleNamespace(terrain=terrain), empty_mesh())
         sums.add(renderer.render(store, SUN), SUN, 1000.0, 1.0)
         top = terrain.kind == TOP
-        np.testing.assert_array_equal(sums.acc.sun_hours[top], 1.0)
+        np.testing.assert_array_equal(sums.beam.sun_hours[top], 1.0)
     finally:
         store.release()
         renderer.release()

@@ -7,7 +7,6 @@ import hashlib
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 import xarray as xr
 import yaml

@@ -43,6 +43,7 @@ class PassCounts:
     sky_renders: int = 0
     tree_renders: int = 0  # renders that drew tree faces
     uploads: int = 0  # tree geometries streamed into the dynamic buffers
+    resident_bytes: int = 0  # [B] GL buffers of the geometries kept resident (time-major, share_static)
 
     @property
     def renders(self) -> int:
@@ -60,28 +61,34 @@ class _FixedView:
         return getattr(self._store, name)
 
 
-def _work_arrays(n: int) -> dict[str, np.ndarray]:
+def work_arrays(n: int) -> dict[str, np.ndarray]:
     """The per-frame work arrays of :class:`_Sums` for up to ``n`` faces: float64 ``lit``, ``cos``,
     ``scratch``, ``work`` and bool ``mask``."""
     return {k: np.empty(n, dtype=bool if k == "mask" else np.float64) for k in ("lit", "cos", "scratch", "work", "mask")}
 
 
+def _take_arrays(sums, scene, trees, work: dict | None) -> None:
+    """Give ``sums`` the geometry's face ``normals`` (DSM faces, then ``trees``') and its views of the
+    per-frame work arrays (``work``, or its own when None): ``lit``, ``cos``, ``scratch``, ``work``, ``mask``."""
+    sums.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
+    n = len(sums.normals)
+    work = work_arrays(n) if work is None else work  # at least n long
+    sums.lit, sums.cos, sums.scratch, sums.work = (work[k][:n] for k in ("lit", "cos", "scratch", "work"))
+    sums.mask = work["mask"][:n]
+
+
 class _Sums:
     """One geometry's per-face sums, filled frame by frame (the arrays are allocated once).
 
-    ``work`` (optional, :func:`_work_arrays` at least as long as the geometry) holds the per-frame work
+    ``work`` (optional, :func:`work_arrays` at least as long as the geometry) holds the per-frame work
     arrays shared by every geometry of a time-major run (one frame is summed at a time), so they exist
     once per run, not once per configuration.
     """
 
     def __init__(self, scene, plan, geometry, work: dict | None = None):
-        trees = geometry.trees
         self.geometry = geometry
-        self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
+        _take_arrays(self, scene, geometry.trees, work)
         n = len(self.normals)
-        work = _work_arrays(n) if work is None else work  # at least n long
-        self.lit, self.cos, self.scratch, self.work = (work[k][:n] for k in ("lit", "cos", "scratch", "work"))
-        self.mask = work["mask"][:n]
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
         self.plan = plan
@@ -117,6 +124,40 @@ class _Sums:
 
     def result(self) -> GeometryResult:
         return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None)
+
+
+class FrameSums:
+    """Sun hours and direct sums of one geometry, one sun direction at a time, without a plan (the
+    benchmarks' frames: any direction): the per-step arithmetic of a run (:meth:`BeamSums.add`).
+
+    Parameters
+    ----------
+    scene : Scene
+        Only ``scene.terrain.normals`` is read.
+    trees : TriangleMesh
+        The geometry's tree faces (after the DSM's); only ``normals`` and ``n_faces`` are read.
+    work : dict, optional
+        :func:`work_arrays` at least as long as the geometry, shared between geometries.
+
+    Attributes
+    ----------
+    beam : BeamSums
+        ``sun_hours`` [h] and ``direct[BEAM]`` [Wh m-2] per face.
+    """
+
+    def __init__(self, scene, trees, work: dict | None = None):
+        from uhi_sim.effects.direct import BEAM
+
+        _take_arrays(self, scene, trees, work)
+        self.beam = BeamSums.zeros(len(self.normals), (BEAM,))
+        self._weights = {BEAM: 1.0}
+
+    def add(self, counts, sun_dir: np.ndarray, dni: float, hours: float) -> None:
+        """Add one sun direction's counts (:class:`~uhi_sim.render.sunview.FrameCounts`): ``dni``
+        [W m-2] for ``hours`` [h]."""
+        np.matmul(self.normals, sun_dir, out=self.cos)
+        lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], self.cos, out=self.lit, mask=self.mask)
+        self.beam.add(self.lit, self.cos, hours, dni * hours, self._weights, self.scratch, self.work)
 
 
 def _passes(plan, geometries) -> list[tuple[str, np.ndarray, list]]:
@@ -215,12 +256,32 @@ def execute(plan, renderer, store, scene, on_ready: Callable[[str, dict], None],
 
 def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_static: bool) -> PassCounts:
     """Every geometry per direction (the paper's Algorithm 1); see :func:`execute`."""
+    counts = PassCounts()
+    results = run_time_major(plan, renderer, store, scene, list(plan.geometries.values()), progress, share_static,
+                             counts)
+    _hand_over(plan, results, list(plan.recipes.values()), on_ready)
+    return counts
+
+
+def run_time_major(plan, renderer, store, scene, geometries: list, progress=None, share_static: bool = False,
+                   counts: PassCounts | None = None) -> dict[str, GeometryResult]:
+    """Render ``geometries`` (:class:`~uhi_sim.plan.Geometry`) per direction: all of them at each
+    of the plan's sun steps and sky directions, before the next direction (the paper's Algorithm 1).
+
+    Without ``share_static`` each geometry is loaded into ``store`` before each of its renders (the
+    paper's experiment). With it, every geometry stays resident in its own buffers and the DSM is
+    drawn once per direction (:meth:`~uhi_sim.render.sunview.SunViewRenderer.render_shared`);
+    ``counts.resident_bytes`` gets their GL buffer bytes.
+
+    Returns
+    -------
+    dict of geometry key -> GeometryResult
+    """
     from uhi_sim.render.buffers import TreeBuffers
 
-    counts = PassCounts()
-    geometries = list(plan.geometries.values())
+    counts = counts if counts is not None else PassCounts()
     # shared by every geometry: one frame is summed at a time
-    work = _work_arrays(scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0))
+    work = work_arrays(scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0))
     sums = {g.key: _Sums(scene, plan, g, work) for g in geometries}
     view = _FixedView(store, plan.bounds)
     t = renderer.times
@@ -234,6 +295,7 @@ def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_
                 resident[g.key] = tb
                 counts.uploads += int(g.trees.n_faces > 0)
             t.upload += time.perf_counter() - t0
+            counts.resident_bytes = sum(tb.nbytes for tb in resident.values())
         for kind, directions, users in _passes(plan, geometries):
             for k, direction in enumerate(directions):
                 if share_static:
@@ -260,6 +322,4 @@ def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_
     finally:
         for tb in resident.values():
             tb.release()
-    results = {key: s.result() for key, s in sums.items()}
-    _hand_over(plan, results, list(plan.recipes.values()), on_ready)
-    return counts
+    return {key: s.result() for key, s in sums.items()}

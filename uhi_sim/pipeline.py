@@ -33,7 +33,7 @@ from uhi_sim import __version__, checks
 from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError, OutputError, UhiSimWarning
-from uhi_sim.exposure import FaceAccumulator, cell_values, lit_fraction
+from uhi_sim.exposure import FaceAccumulator, cell_values
 from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_atomic
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
@@ -536,37 +536,6 @@ def existing_hash(path: Path) -> str | None:
     return str(value) if value else None
 
 
-class FrameSums:
-    """One configuration's per-face sums and the preallocated per-frame arrays (nothing allocated per frame).
-
-    Parameters
-    ----------
-    scene : Scene
-    trees : TriangleMesh
-        The configuration's tree faces (after the DSM's).
-    scratch : dict, optional
-        Per-frame work arrays shared between configurations (time-major keeps them all at once).
-    """
-
-    def __init__(self, scene: Scene, trees: TriangleMesh, scratch: dict | None = None):
-        self.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
-        n = len(self.normals)
-        self.acc = FaceAccumulator.zeros(n)
-        scratch = {} if scratch is None else scratch
-        for key, dtype in (("lit", np.float64), ("cos", np.float64), ("tmp", np.float64), ("mask", bool)):
-            if len(scratch.get(key, ())) < n:
-                scratch[key] = np.empty(n, dtype=dtype)
-        self.s = scratch
-
-    def add(self, counts, sun_dir: np.ndarray, dni: float, hours: float) -> None:
-        """Add one sun position's counts (:class:`~uhi_sim.render.sunview.FrameCounts`)."""
-        n = len(self.normals)
-        cos, lit = self.s["cos"][:n], self.s["lit"][:n]
-        np.matmul(self.normals, sun_dir, out=cos)
-        lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], cos, out=lit, mask=self.s["mask"])
-        self.acc.add(lit, cos, dni, hours, scratch=self.s["tmp"])
-
-
 def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None, sun_bin: float = 0.0):
     """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``;
     ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
@@ -584,64 +553,6 @@ def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, pr
     g = Geometry("current", "current", trees, sun=True, beam_weights={BEAM: np.ones(len(scene.sun))})
     res = run_geometry(renderer, store, scene, plan, g, progress)
     return FaceAccumulator(res.beam.sun_hours, res.beam.direct[BEAM])
-
-
-def compute_time_major(renderer, store, scene: Scene, sets: list[TreeSet], share_static: bool = False,
-                       progress=None, stats: dict | None = None) -> list[FaceAccumulator]:
-    """Every configuration per sun position (the paper's Algorithm 1).
-
-    Without ``share_static`` each configuration is loaded into ``store`` before each of its renders,
-    the way the strategy says (the paper's experiment). With it, every configuration stays resident
-    in its own buffers and the DSM is drawn once per sun position
-    (:meth:`~uhi_sim.render.sunview.SunViewRenderer.render_shared`).
-
-    Returns
-    -------
-    list of FaceAccumulator
-        One per entry of ``sets``. ``stats["resident_bytes"]`` (when given) gets the GL buffer bytes of
-        the resident trees.
-    """
-    from uhi_sim.render.buffers import TreeBuffers
-
-    scratch: dict = {}
-    sums = [FrameSums(scene, ts.mesh, scratch) for ts in sets]
-    sun = scene.sun
-    dirs = sun.directions(scene.site.grid_north_offset)
-    t = renderer.times
-    resident = []
-    try:
-        if share_static:
-            t0 = time.perf_counter()
-            for ts in sets:
-                tb = TreeBuffers(store.ctx, store.programs, instanced=store.strategy == "instanced")
-                store.bytes_uploaded += tb.load(ts, store.origin, 1 + store.n_static)
-                resident.append(tb)
-            t.upload += time.perf_counter() - t0
-        if stats is not None:
-            stats["resident_bytes"] = sum(tb.nbytes for tb in resident)
-        for i in np.flatnonzero(sun.up):
-            dni, hours = float(sun.dni[i]), float(sun.hours[i])
-            if share_static:
-                frames = renderer.render_shared(store, resident, dirs[i])
-                t0 = time.perf_counter()
-                for f, counts in zip(sums, frames):
-                    f.add(counts, dirs[i], dni, hours)
-                t.accumulate += time.perf_counter() - t0
-            else:
-                for f, ts in zip(sums, sets):
-                    t0 = time.perf_counter()
-                    store.load_configuration(ts)
-                    t.upload += time.perf_counter() - t0
-                    counts = renderer.render(store, dirs[i])
-                    t0 = time.perf_counter()
-                    f.add(counts, dirs[i], dni, hours)
-                    t.accumulate += time.perf_counter() - t0
-            if progress is not None:
-                progress.update(len(sets))
-    finally:
-        for tb in resident:
-            tb.release()
-    return [f.acc for f in sums]
 
 
 def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple[int, int]:

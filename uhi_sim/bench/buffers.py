@@ -133,8 +133,21 @@ def terrain_empty():
     return empty_mesh()
 
 
+def sums_digest(results) -> str:
+    """A short hash of the per-face sun hours and direct sums of every configuration, in order: every
+    variant of a scenario must give the same one (their sums are bit-identical)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for r in results:
+        h.update(np.ascontiguousarray(r.beam.sun_hours).tobytes())
+        for key in sorted(r.beam.direct):
+            h.update(np.ascontiguousarray(r.beam.direct[key]).tobytes())
+    return h.hexdigest()[:12]
+
+
 class _Normals(SimpleNamespace):
-    """What :class:`~uhi_sim.pipeline.FrameSums` reads of a tree mesh (its normals), without building it."""
+    """What the per-face sums (:mod:`uhi_sim.passes`) read of a tree mesh (its normals), without building it."""
 
 
 def tree_normals(ts: TreeSet):
@@ -147,7 +160,9 @@ def tree_normals(ts: TreeSet):
 
 def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str, share: bool) -> dict:
     """Render every configuration at every sun position; time per phase, FPS, CPU, memory."""
-    from uhi_sim.pipeline import FrameSums, compute_time_major
+    from uhi_sim.effects.direct import BEAM
+    from uhi_sim.passes import PassCounts, run_geometry, run_time_major
+    from uhi_sim.plan import Geometry, direct_plan
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.sunview import PhaseTimes
 
@@ -167,25 +182,24 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
     store = GeometryStore(ctx, renderer.programs, sc.terrain, sc.origin, strategy, capacity)
     store.view_bounds = sc.bounds
     peak = store.buffer_bytes
-    stats: dict = {}
-    dirs = suns.directions(0.0)
+    # the runs' own passes: a plan of effect direct over the sun positions, one geometry per configuration
+    plan = direct_plan(suns, 0.0, sc.bounds, sc.terrain.n_faces)
+    geometries = [Geometry(f"c{i}", f"configuration {i}", tree_normals(ts), sun=True,
+                           beam_weights={BEAM: np.ones(len(suns))}, source=ts) for i, ts in enumerate(sc.sets)]
+    passes = PassCounts()
+    results: dict = {}
     t = renderer.times
     try:
         if order == "configuration-major":
-            for ts in sc.sets:
+            for g in geometries:
                 ta = time.perf_counter()
-                store.load_configuration(ts)
+                store.load_configuration(g.load)
                 t.upload += time.perf_counter() - ta
                 peak = max(peak, store.buffer_bytes)
-                sums = FrameSums(scene, tree_normals(ts))
-                for i in range(len(suns)):
-                    counts = renderer.render(store, dirs[i])
-                    ta = time.perf_counter()
-                    sums.add(counts, dirs[i], float(suns.dni[i]), float(suns.hours[i]))
-                    t.accumulate += time.perf_counter() - ta
+                results[g.key] = run_geometry(renderer, store, scene, plan, g, counts=passes)
         else:
-            compute_time_major(renderer, store, scene, _WithNormals.wrap(sc.sets), share, stats=stats)
-            peak = max(peak, store.buffer_bytes + stats.get("resident_bytes", 0))
+            results = run_time_major(plan, renderer, store, scene, geometries, share_static=share, counts=passes)
+            peak = max(peak, store.buffer_bytes + passes.resident_bytes)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     finally:
         counters = {"orphans": store.orphans, "reallocations": store.reallocations, "reloads": store.reloads,
@@ -194,27 +208,14 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
     frames = t.frames
     row = {"scenario": sc.name, "variant": variant_name(label, order, share), "strategy": label,
            "order": order, "share_static": share, "frames": frames, "fps": frames / wall,
-           "cpu_s_per_frame": cpu / frames, "wall_s": wall, "buffer_mib": peak / 2 ** 20, **counters}
+           "cpu_s_per_frame": cpu / frames, "wall_s": wall, "buffer_mib": peak / 2 ** 20, **counters,
+           "sums_digest": sums_digest([results[g.key] for g in geometries])}
     for k, v in t.phases().items():
         row[f"{k}_ms"] = 1e3 * v / frames
     frame_ms = 1e3 * wall / frames
     row["frame_ms"] = frame_ms
     row["non_draw_share"] = (row["setup_ms"] + row["count_ms"] + row["readback_ms"] + row["accumulate_ms"]) / frame_ms
     return row
-
-
-class _WithNormals(TreeSet):
-    """A TreeSet whose ``mesh`` is only its normals (the per-face sums need nothing else)."""
-
-    @classmethod
-    def wrap(cls, sets: list[TreeSet]) -> list[TreeSet]:
-        out = []
-        for s in sets:
-            w = cls.__new__(cls)
-            w.__dict__.update(s.__dict__)
-            w.__dict__["mesh"] = tree_normals(s)
-            out.append(w)
-        return out
 
 
 def instancing_memory(ctx, model, n: int = 10000) -> dict:
@@ -242,7 +243,7 @@ def instancing_memory(ctx, model, n: int = 10000) -> dict:
 
 COLUMNS = ["scenario", "variant", "frames", "fps", "cpu_s_per_frame", "frame_ms", "upload_ms", "render_ms", "probe_ms",
            "count_ms", "copy_ms", "readback_ms", "accumulate_ms", "setup_ms", "non_draw_share", "buffer_mib",
-           "orphans", "reallocations", "reloads", "uploaded_mib"]
+           "orphans", "reallocations", "reloads", "uploaded_mib", "sums_digest"]
 
 
 def format_rows(rows: list[dict]) -> str:
@@ -349,6 +350,10 @@ def run_bench(out_dir: Path, dsm_cells: int, configs: int, trees: int, suns: int
     echo(format_rows(rows))
     echo("")
     echo(paper_comparison(rows))
+    for sc in scenarios:  # every variant must give the same sums, bit for bit
+        digests = {r["sums_digest"] for r in rows if r["scenario"] == sc.name}
+        echo(f"{sc.name}: every variant's per-face sums identical: {'yes' if len(digests) == 1 else 'NO'}"
+             + ("" if len(digests) == 1 else f" ({len(digests)} different)"))
     echo(f"\nrenderer: {renderer_name}\nwrote {out_dir / 'buffers.csv'}, buffers.json, buffers.png")
     return meta
 

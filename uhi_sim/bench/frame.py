@@ -42,7 +42,8 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     import pandas as pd
 
     from uhi_sim.config import load_config
-    from uhi_sim.pipeline import FrameSums, prepare
+    from uhi_sim.passes import FrameSums
+    from uhi_sim.pipeline import prepare
     from uhi_sim.render.buffers import VERTEX_FORMAT, GeometryStore
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.projection import gl_matrix
@@ -194,7 +195,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     for key in ("frame", "geometry", "draw", "draw-no-cull", "draw-early-z", "probe", "probe-all", "count-gpu",
                 "count-cpu", "sums"):
         echo(f"  {key:<13} {m[key]:7.2f} ms")
-    echo(f"  production frames, all repetitions [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if v)
+    echo("  production frames, all repetitions [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if v)
          + f", sums {sums_s:.2f}")
     echo(f"  not the draw (set-up, count, readback, sums): {100 * summary['non_draw_share']:.0f}% of the frame "
          f"({100 * summary['non_draw_share_probe_counted']:.0f}% counting the probe pass too)")

@@ -86,14 +86,14 @@ def sun_dir(az: float, el: float) -> np.ndarray:
 
 def gl_lit(renderer, store, normals: np.ndarray, s: np.ndarray, scene) -> tuple[np.ndarray, float]:
     """(n_faces,) GL sunlit fraction and the frame's wall time [s] (render + per-face sums)."""
-    from uhi_sim.pipeline import FrameSums
+    from uhi_sim.passes import FrameSums
 
     sums = FrameSums(scene, SimpleNamespace(normals=normals[scene.terrain.n_faces:],
                                             n_faces=len(normals) - scene.terrain.n_faces))
     t0 = time.perf_counter()
     counts = renderer.render(store, s)
     sums.add(counts, s, 1.0, 1.0)
-    return sums.acc.sun_hours.copy(), time.perf_counter() - t0
+    return sums.beam.sun_hours.copy(), time.perf_counter() - t0
 
 
 class EmbreeFrame:
@@ -175,7 +175,7 @@ def season_renders(bins: tuple[float, ...] = (1.0, 2.0, 4.0)) -> dict[float, int
 
 def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_sizes: list[float], sample: int,
                    max_tile: int = 8192, reps: int = 2, echo=print) -> dict:
-    from uhi_sim.pipeline import FrameSums
+    from uhi_sim.passes import FrameSums, work_arrays
     from uhi_sim.render.buffers import GeometryStore, TreeBuffers
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
@@ -262,8 +262,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         others = [TreeSet(empty_mesh(), street_trees(model, dsm, open_mask, trees, seed=100 + i), origin)
                   for i in range(resident_n)]
         resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in others]
-        scratch: dict = {}
-        sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), scratch) for o in others]
+        work = work_arrays(terrain.n_faces + max(o.n_faces for o in others))  # shared, as in a time-major run
+        sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), work) for o in others]
         own = FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces))
         gl_s, em_s, sh1_s, shk_s = [], [], [], []
         phase_cm, phase_sh = PhaseTimes(), PhaseTimes()

@@ -1,0 +1,86 @@
+"""The benchmark commands run end to end at toy sizes (real EGL context, real Embree): every variant
+is measured, the counters they report hold their known values, and the files they promise exist.
+
+They time nothing here (timings are the benchmarks' business, not the tests'); this keeps the
+commands the README quotes from rotting between benchmark runs.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from uhi_sim.bench.buffers import VARIANTS, variant_name
+from uhi_sim.cli import cli as cli_group
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _bench(*args: str) -> None:
+    res = CliRunner().invoke(cli_group, ["bench", *args], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+
+
+def test_bench_buffers_every_variant(tmp_path):
+    configs, suns = 3, 2
+    _bench("buffers", "--dsm-cells", "30", "--configs", str(configs), "--trees", "200", "--suns", str(suns),
+           "--pixel-size", "4", "--reps", "1", "--out", str(tmp_path))
+    for name in ("buffers.csv", "buffers.json", "buffers.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    rows = pd.read_csv(tmp_path / "buffers.csv", dtype={"sums_digest": str})
+    names = {variant_name(*v) for v in VARIANTS}
+    assert set(rows["scenario"]) == {"same", "ascending"}
+    for scenario, group in rows.groupby("scenario"):
+        assert set(group["variant"]) == names, scenario
+        assert (group["frames"] == configs * suns).all()  # every configuration at every sun position
+        by = group.set_index("variant")
+        # orphaning: one orphan per configuration load; reload rebuilds the static buffers too
+        assert by.loc["orphan/cfg", "orphans"] == configs
+        assert by.loc["orphan/time", "orphans"] == configs * suns
+        assert by.loc["reload/cfg", "reloads"] == configs
+        # sub-data with c_max from the metadata pass never re-allocates
+        assert by.loc["subdata/cfg", "reallocations"] == 0
+        # instanced trees take far less buffer memory than the same trees merged
+        assert by.loc["instanced/cfg", "buffer_mib"] < by.loc["orphan/cfg", "buffer_mib"]
+        assert group["sums_digest"].nunique() == 1, scenario  # every variant gives the same sums, bit for bit
+        phases = [c for c in group.columns if c.endswith("_ms") and c != "frame_ms"]
+        assert (group[phases] >= 0).all().all()
+        assert ((group["non_draw_share"] >= 0) & (group["non_draw_share"] <= 1)).all()
+    asc = rows[rows["scenario"] == "ascending"].set_index("variant")
+    # streaming 100, 150, 200 trees without the metadata pass: each larger configuration re-allocates
+    assert asc.loc["subdata-stream/cfg", "reallocations"] == configs - 1
+    same = rows[rows["scenario"] == "same"].set_index("variant")
+    assert same.loc["subdata-stream/cfg", "reallocations"] == 0  # equal sizes: the first allocation fits all
+    table = json.loads((tmp_path / "buffers.json").read_text())
+    assert table["renderer"]
+
+
+def test_bench_throughput_reports_the_bar(tmp_path):
+    pytest.importorskip("embreex")
+    _bench("throughput", "--cells", "60", "--trees", "30", "--configs", "2", "--pixel-sizes", "1.0,0.5",
+           "--out", str(tmp_path))
+    res = json.loads((tmp_path / "throughput.json").read_text())
+    assert [r["pixel_size"] for r in res["gl"]] == [1.0, 0.5]
+    for r in res["gl"]:
+        assert 0.0 <= r["mae_max"] < 0.2 and r["fps"] > 0
+    emb = res["embree"]
+    accs = [a["mae_max"] for a in emb["accuracy"]]
+    # Embree stops at the fewest rays meeting the bar (or its largest count)
+    assert emb["samples"] == emb["accuracy"][-1]["samples"]
+    assert all(a > res["bar"] for a in accs[:-1])
+    assert res["fps_ratio_gl_over_embree"] > 0 and res["fps_ratio_shared_over_embree"] > 0
+    season = res["season"]
+    # binning the sun's directions renders fewer views, never more
+    renders = [season["renders"][k] for k in ("0.0", "1.0", "2.0", "4.0")]
+    assert renders == sorted(renders, reverse=True) and renders[-1] < renders[0]
+    assert (tmp_path / "season.csv").stat().st_size > 0
+
+
+def test_bench_frame_on_the_demo(tmp_path):
+    _bench("frame", str(REPO / "configs" / "demo.yaml"), "--suns", "2", "--reps", "1", "--out", str(tmp_path / "frame"))
+    res = json.loads((tmp_path / "frame" / "frame.json").read_text())
+    assert 0.0 < res["non_draw_share"] < 1.0
