@@ -165,3 +165,41 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx):
             tb.release()
         store.release()
         renderer.release()
+
+
+def test_shared_static_depth_is_bit_identical_after_a_larger_view(ctx):
+    """The DSM's depth reaches each configuration exactly: after a low sun (a larger view, so the
+    targets are larger than the next tile) a high sun's shared frame leaves the same depth buffer,
+    bit for bit, as ``render`` does. A scissored depth blit rounds 24-bit depths through float on
+    llvmpipe (a fifth of them one step off), which flipped probes that tie with the DSM."""
+    from uhi_sim.render.buffers import TreeBuffers
+
+    terrain, origin, trees = block_scene(60)
+    renderer = SunViewRenderer(ctx, 0.25)
+    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+    box = store.bounds
+    store.view_bounds = (box[0], box[1] + np.array([0.0, 0.0, 20.0]))
+    low = np.array([0.0, -np.cos(np.radians(12.0)), np.sin(np.radians(12.0))])
+    tb = TreeBuffers(ctx, renderer.programs, instanced=True)
+    try:
+        tb.load(trees, origin, 1 + terrain.n_faces)
+        big, small = (renderer.view_for(store, s).tiles[0] for s in (low, SUN))
+        assert small.width * small.height < big.width * big.height
+        renderer.render_shared(store, [tb], low)  # sizes the targets for the larger view
+        renderer.render_shared(store, [tb], SUN)
+
+        def depth():  # the tile's region of the renderer's target (what the probes read)
+            w, h = renderer._target.size
+            d = np.frombuffer(renderer._target.depth.read(), dtype=np.float32).reshape(h, w)
+            return d[:small.height, :small.width].copy()
+
+        shared = depth()
+        store.load_configuration(trees)
+        renderer.render(store, SUN)
+        own = depth()
+        assert (shared < 1.0).sum() > 10000  # the scene covers the view
+        np.testing.assert_array_equal(shared, own)
+    finally:
+        tb.release()
+        store.release()
+        renderer.release()

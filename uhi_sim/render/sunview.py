@@ -174,6 +174,19 @@ def _grown(ctx, buf, nbytes: int):
     return ctx.buffer(reserve=max(int(nbytes), 4096))
 
 
+def _copy_whole(ctx, dst: "_Target", src: "_Target") -> None:
+    """Copy ``src``'s index and depth buffers into ``dst`` (the same size), whole and unscissored.
+
+    A blit of a whole framebuffer into one of its size and format is a plain copy. Blitting with the
+    stash still bound and scissored to a smaller tile, llvmpipe drew the copy with a shader instead,
+    taking the 24-bit depths through float and back: a fifth of them came back one step off, which
+    flipped probes that tie with the DSM (tests/test_frame.py).
+    """
+    dst.fbo.use()
+    dst.fbo.scissor = None
+    ctx.copy_framebuffer(dst.fbo, src.fbo)
+
+
 class Counters:
     """Per-face-id counters on the GPU (totals, hits, visible) and their preallocated CPU copies."""
 
@@ -587,7 +600,7 @@ class SunViewRenderer:
             self.times.render += time.perf_counter() - ta
             for c, counters in zip(configurations, self._shared):
                 tb = time.perf_counter()
-                ctx.copy_framebuffer(self._target.fbo, self._stash.fbo)
+                _copy_whole(ctx, self._target, self._stash)
                 ctx.memory_barrier()
                 ctx.copy_buffer(counters.bufs[0], self._static_counters.bufs[0], size=n_static_ids * 4)
                 counters.bind()
