@@ -77,34 +77,38 @@ class TriangleMesh:
     def n_faces(self) -> int:
         return int(len(self.faces))
 
-    @cached_property
+    @property
     def triangles(self) -> np.ndarray:
-        """(n_faces, 3, 3) float64: corner positions [m]."""
+        """(n_faces, 3, 3) float64: corner positions [m].
+
+        Built on each access, not kept: 72 bytes per face is the largest array a mesh would hold (281
+        MB for 10,000 trees of 390 faces), and what is derived from it (areas, normals, centroids) is.
+        """
         return self.vertices[self.faces]
 
     @cached_property
-    def _cross(self) -> np.ndarray:
+    def _area_normals(self) -> tuple[np.ndarray, np.ndarray]:
         t = self.triangles
-        return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        c = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        n = np.linalg.norm(c, axis=1, keepdims=True)
+        ok = 0.5 * n >= DEGENERATE_AREA
+        with np.errstate(invalid="ignore", divide="ignore"):
+            normals = np.where(ok, c / np.where(ok, n, 1), 0.0)
+        return 0.5 * n[:, 0], normals
 
-    @cached_property
+    @property
     def area(self) -> np.ndarray:
         """(n_faces,) float64: surface area [m2] of each (possibly inclined) face."""
-        return 0.5 * np.linalg.norm(self._cross, axis=1)
+        return self._area_normals[0]
 
-    @cached_property
+    @property
     def normals(self) -> np.ndarray:
         """(n_faces, 3) float64: unit normals; zero for degenerate faces (area < DEGENERATE_AREA).
 
         A degenerate face has no direction worth the name (its cross product is rounding noise), so it
         never faces the sun: it gets no sun and no irradiation, and it still occludes.
         """
-        c = self._cross
-        n = np.linalg.norm(c, axis=1, keepdims=True)
-        ok = 0.5 * n >= DEGENERATE_AREA
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = np.where(ok, c / np.where(ok, n, 1), 0.0)
-        return out
+        return self._area_normals[1]
 
     @cached_property
     def centroids(self) -> np.ndarray:
