@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uhi_sim.effects.direct import BeamSums
+from uhi_sim.effects.direct import BEAM, BeamSums
 from uhi_sim.effects.sky import SkySums
 from uhi_sim.exposure import lit_fraction
 
@@ -146,8 +146,6 @@ class FrameSums:
     """
 
     def __init__(self, scene, trees, work: dict | None = None):
-        from uhi_sim.effects.direct import BEAM
-
         _take_arrays(self, scene, trees, work)
         self.beam = BeamSums.zeros(len(self.normals), (BEAM,))
         self._weights = {BEAM: 1.0}

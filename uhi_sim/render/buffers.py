@@ -189,8 +189,7 @@ class FaceTable:
 
     @classmethod
     def of(cls, mesh: TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
-        t = mesh.triangles
-        edges = np.stack([t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]], axis=1).astype(np.float32)
+        edges = mesh_edges(mesh).astype(np.float32)
         d = mesh.duplicate_of
         dup = np.flatnonzero(d != np.arange(len(d)))
         return cls(mesh.centroids - origin, mesh.normals, mesh.area, edges, np.stack([dup, d[dup]]) + offset,
