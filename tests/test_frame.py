@@ -7,6 +7,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from uhi_sim.passes import FrameSums
 from uhi_sim.render.buffers import GeometryStore
@@ -160,6 +162,8 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx):
             c = renderer.render(store, SUN)
             for a, b in zip(got, (c.visible, c.total, c.probe)):
                 np.testing.assert_array_equal(a, b)
+        # without refinement a frame needs only the duplicate rows of a configuration's face table
+        assert all(tb.faces is not None and not tb.faces.built for tb in resident)
     finally:
         for tb in resident:
             tb.release()
@@ -203,3 +207,43 @@ def test_shared_static_depth_is_bit_identical_after_a_larger_view(ctx):
         tb.release()
         store.release()
         renderer.release()
+
+
+def test_lazy_face_table_equals_its_parts_joined(ctx):
+    """A joined face table builds its geometry on first access, equal to the parts' own, in order."""
+    from uhi_sim.render.buffers import FaceTable
+
+    terrain, origin, trees = block_scene(30)
+    renderer = SunViewRenderer(ctx, 0.5)
+    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+    try:
+        table = store.faces_with(trees)
+        assert not table.built and table.duplicates.shape[0] == 2
+        static, own = FaceTable.of(terrain, origin), FaceTable.of_trees(trees, origin, terrain.n_faces)
+        for k in ("centroids", "normals", "area", "edges", "kind"):
+            np.testing.assert_array_equal(getattr(table, k), np.concatenate([getattr(static, k), getattr(own, k)]))
+        assert table.built
+        np.testing.assert_array_equal(table.duplicates, np.concatenate([static.duplicates, own.duplicates], axis=1))
+        assert (table.duplicates[0] >= terrain.n_faces).any()  # the model's repeated faces, in every instance
+    finally:
+        store.release()
+        renderer.release()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.integers(0, 40), min_size=1, max_size=4), st.integers(0, 2**31 - 1))
+def test_face_normals_in_parts_equal_the_joined_array(sizes, seed):
+    """FaceNormals.dot / take / component over parts == the same on the concatenated (n, 3) array."""
+    from uhi_sim.exposure import FaceNormals
+
+    rng = np.random.default_rng(seed)
+    parts = [rng.normal(size=(k, 3)) for k in sizes]
+    joined = np.concatenate(parts)
+    fn = FaceNormals(parts)
+    assert len(fn) == len(joined)
+    v = rng.normal(size=3)
+    out = np.full(len(joined), np.nan)
+    np.testing.assert_allclose(fn.dot(v, out), joined @ v, rtol=1e-15, atol=1e-15)
+    rows = np.flatnonzero(rng.uniform(size=len(joined)) < 0.4)
+    np.testing.assert_array_equal(fn.take(rows), joined[rows])
+    np.testing.assert_array_equal(fn.component(2), joined[:, 2])

@@ -19,6 +19,48 @@ import numpy as np
 from uhi_sim.scene.mesh import TOP, TriangleMesh
 
 
+class FaceNormals:
+    """A geometry's unit face normals as consecutive parts (the DSM's, then the trees'), never joined.
+
+    Every configuration shares the DSM's normals and has its own trees'; a joined (n, 3) float64 copy
+    per configuration would cost 24 bytes per face (144 MB for 6 M faces) and hold nothing new.
+
+    Parameters
+    ----------
+    parts : sequence of (n_i, 3) float64
+        Empty parts are dropped.
+    """
+
+    def __init__(self, parts):
+        self.parts = [np.asarray(p) for p in parts if len(p)]
+        self.starts = np.cumsum([0] + [len(p) for p in self.parts])
+
+    @classmethod
+    def of(cls, normals) -> "FaceNormals":
+        """``normals`` itself, or one part holding an (n, 3) array."""
+        return normals if isinstance(normals, cls) else cls([normals])
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def dot(self, vector: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """``normals @ vector`` into ``out`` (n,) float64, part by part."""
+        for p, a, b in zip(self.parts, self.starts[:-1], self.starts[1:]):
+            np.matmul(p, vector, out=out[a:b])
+        return out
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        """(k, 3) float64: the normals of faces ``rows`` (sorted, as from ``np.flatnonzero``)."""
+        if len(self.parts) <= 1:
+            return self.parts[0][rows] if self.parts else np.zeros((len(rows), 3))
+        cut = np.searchsorted(rows, self.starts[1:-1])
+        return np.concatenate([p[r - a] for p, a, r in zip(self.parts, self.starts[:-1], np.split(rows, cut))])
+
+    def component(self, axis: int) -> np.ndarray:
+        """(n,) float64: one component of every normal (a new array)."""
+        return np.concatenate([p[:, axis] for p in self.parts]) if self.parts else np.zeros(0)
+
+
 def lit_fraction(visible: np.ndarray, total: np.ndarray, probe: np.ndarray, cos_incidence: np.ndarray,
                  out: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
     """Sunlit fraction of each face.

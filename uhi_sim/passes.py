@@ -16,7 +16,7 @@ import numpy as np
 
 from uhi_sim.effects.direct import BEAM, BeamSums
 from uhi_sim.effects.sky import SkySums
-from uhi_sim.exposure import lit_fraction
+from uhi_sim.exposure import FaceNormals, lit_fraction
 
 
 @dataclass
@@ -68,9 +68,10 @@ def work_arrays(n: int) -> dict[str, np.ndarray]:
 
 
 def _take_arrays(sums, scene, trees, work: dict | None) -> None:
-    """Give ``sums`` the geometry's face ``normals`` (DSM faces, then ``trees``') and its views of the
-    per-frame work arrays (``work``, or its own when None): ``lit``, ``cos``, ``scratch``, ``work``, ``mask``."""
-    sums.normals = np.concatenate([scene.terrain.normals, trees.normals]) if trees.n_faces else scene.terrain.normals
+    """Give ``sums`` the geometry's face ``normals`` (a :class:`FaceNormals`: the DSM's, then ``trees``')
+    and its views of the per-frame work arrays (``work``, or its own when None): ``lit``, ``cos``,
+    ``scratch``, ``work``, ``mask``."""
+    sums.normals = FaceNormals([scene.terrain.normals] + ([trees.normals] if trees.n_faces else []))
     n = len(sums.normals)
     work = work_arrays(n) if work is None else work  # at least n long
     sums.lit, sums.cos, sums.scratch, sums.work = (work[k][:n] for k in ("lit", "cos", "scratch", "work"))
@@ -97,7 +98,7 @@ class _Sums:
     def add(self, kind: str, k: int, c, direction: np.ndarray) -> None:
         """Add frame ``k`` of pass ``kind`` ("sun": bin ``k``; "sky": direction ``k``) from its counts ``c``."""
         lit, cos, scratch = self.lit, self.cos, self.scratch
-        np.matmul(self.normals, direction, out=cos)
+        self.normals.dot(direction, cos)
         lit_fraction(c.visible[1:], c.total[1:], c.probe[1:], cos, out=lit, mask=self.mask)
         plan = self.plan
         if kind == "sun":
@@ -113,7 +114,7 @@ class _Sums:
                               steps.beam_wh[i], {key: w[i] for key, w in self.geometry.beam_weights.items()},
                               scratch)
         else:
-            np.matmul(self.normals, plan.sky_moments[k], out=scratch)
+            self.normals.dot(plan.sky_moments[k], scratch)
             self.sky.add(lit, cos, scratch)
 
     def _add_step(self, i: int, lit: np.ndarray, cos: np.ndarray) -> None:
@@ -153,7 +154,7 @@ class FrameSums:
     def add(self, counts, sun_dir: np.ndarray, dni: float, hours: float) -> None:
         """Add one sun direction's counts (:class:`~uhi_sim.render.sunview.FrameCounts`): ``dni``
         [W m-2] for ``hours`` [h]."""
-        np.matmul(self.normals, sun_dir, out=self.cos)
+        self.normals.dot(sun_dir, self.cos)
         lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], self.cos, out=self.lit, mask=self.mask)
         self.beam.add(self.lit, self.cos, hours, dni * hours, self._weights, self.scratch, self.work)
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uhi_sim.config import RunConfig
+from uhi_sim.exposure import FaceNormals
 from uhi_sim.sun import SunPath
 
 NAME = "direct"
@@ -125,7 +126,7 @@ class BeamSums:
             Lit fraction of the bin's render (0 where ``cos_rep <= 0``).
         cos_rep : (n,) float64
             ``n.r`` for the bin's representative direction ``r``.
-        normals : (n, 3) float64
+        normals : (n, 3) float64 or FaceNormals
         representative : (3,) float64
             ``r``, the unit vector the bin was rendered at.
         directions : (m, 3) float64
@@ -137,6 +138,7 @@ class BeamSums:
         scratch : (n,) float64
         """
         directions = np.asarray(directions, dtype=np.float64)
+        normals = FaceNormals.of(normals)
         hours = float(np.sum(sunshine_hours))
         np.multiply(lit, hours, out=scratch)
         self.sun_hours += scratch
@@ -147,7 +149,7 @@ class BeamSums:
             vectors[key] = (wb, vec)
             if not wb.any():
                 continue
-            np.matmul(normals, vec, out=scratch)
+            normals.dot(vec, scratch)
             np.maximum(scratch, 0.0, out=scratch)
             scratch *= lit
             arr += scratch
@@ -156,13 +158,14 @@ class BeamSums:
         g = np.flatnonzero((cos_rep > 0.0) & (cos_rep <= reach * (1.0 + 1e-9) + 1e-12))
         if not g.size:
             return
-        c = normals[g] @ directions.T  # (k, m)
+        ng = normals.take(g)
+        c = ng @ directions.T  # (k, m)
         lg = lit[g]
         self.sun_hours[g] += lg * ((c > 0.0) @ sunshine_hours - hours)
         cp = np.maximum(c, 0.0)
         for key, arr in self.direct.items():
             wb, vec = vectors[key]
-            arr[g] += lg * (cp @ wb - np.maximum(normals[g] @ vec, 0.0))
+            arr[g] += lg * (cp @ wb - np.maximum(ng @ vec, 0.0))
 
 
 def variables(full: BeamSums) -> dict[str, np.ndarray]:

@@ -102,9 +102,12 @@ class SkySums:
     up: np.ndarray
 
     @classmethod
-    def zeros(cls, normals: np.ndarray) -> "SkySums":
+    def zeros(cls, normals) -> "SkySums":
+        """Zero sums for faces with ``normals``: (n, 3) float64 or a :class:`~uhi_sim.exposure.FaceNormals`."""
+        from uhi_sim.exposure import FaceNormals
+
         n = len(normals)
-        return cls(np.zeros(n), np.zeros(n), np.asarray(normals[:, 2], dtype=np.float64))
+        return cls(np.zeros(n), np.zeros(n), FaceNormals.of(normals).component(2))
 
     def add(self, visible: np.ndarray, cos_incidence: np.ndarray, moment_cos: np.ndarray) -> None:
         """Add one direction.

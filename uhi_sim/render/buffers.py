@@ -159,9 +159,15 @@ class Draw:
         self.vao.release()
 
 
-@dataclass
+_GEOMETRY = ("centroids", "normals", "area", "edges", "kind")
+
+
 class FaceTable:
     """CPU-side geometry of the faces in a store, in id order (row ``i`` is face id ``i + 1``).
+
+    ``duplicates`` is known at once; the geometry arrays are built on first access and then kept:
+    a frame reads only ``duplicates`` unless it refines small faces, so a run without refinement
+    never builds them (a joined 6 M-face table is about 490 MB, once per resident configuration).
 
     Attributes
     ----------
@@ -180,20 +186,36 @@ class FaceTable:
         TOP, WALL, SKIRT or TREE.
     """
 
-    centroids: np.ndarray
-    normals: np.ndarray
-    area: np.ndarray
-    edges: np.ndarray
-    duplicates: np.ndarray
-    kind: np.ndarray
+    def __init__(self, duplicates: np.ndarray, build):
+        """``build()`` returns the geometry arrays, a dict keyed like the attributes."""
+        self.duplicates = duplicates
+        self._build = build
+        self._arrays: dict | None = None
+
+    def _geometry(self, name: str) -> np.ndarray:
+        if self._arrays is None:
+            self._arrays = self._build()
+            self._build = None
+        return self._arrays[name]
+
+    centroids = property(lambda self: self._geometry("centroids"))
+    normals = property(lambda self: self._geometry("normals"))
+    area = property(lambda self: self._geometry("area"))
+    edges = property(lambda self: self._geometry("edges"))
+    kind = property(lambda self: self._geometry("kind"))
+
+    @property
+    def built(self) -> bool:
+        """Whether the geometry arrays exist yet."""
+        return self._arrays is not None
 
     @classmethod
     def of(cls, mesh: TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
-        edges = mesh_edges(mesh).astype(np.float32)
         d = mesh.duplicate_of
         dup = np.flatnonzero(d != np.arange(len(d)))
-        return cls(mesh.centroids - origin, mesh.normals, mesh.area, edges, np.stack([dup, d[dup]]) + offset,
-                   mesh.kind)
+        return cls(np.stack([dup, d[dup]]) + offset,
+                   lambda: dict(centroids=mesh.centroids - origin, normals=mesh.normals, area=mesh.area,
+                                edges=mesh_edges(mesh).astype(np.float32), kind=mesh.kind))
 
     @classmethod
     def of_instances(cls, inst: TreeInstances, origin: np.ndarray, offset: int = 0) -> "FaceTable":
@@ -203,14 +225,18 @@ class FaceTable:
         every instance.
         """
         m = inst.model.mesh
-        cent, _, edges = inst.local_probes(origin)
-        area = (m.area[None, :] * (inst.scale ** 2)[:, None]).ravel()
         d = m.duplicate_of
         dup = np.flatnonzero(d != np.arange(len(d)))
         base = (np.arange(inst.n) * m.n_faces)[:, None]
         dups = np.stack([(dup[None, :] + base).ravel(), (d[dup][None, :] + base).ravel()]) + offset
-        return cls(cent.astype(np.float64), inst.normals(), area, edges, dups,
-                   np.full(len(area), TREE, dtype=np.uint8))
+
+        def build() -> dict:
+            cent, _, edges = inst.local_probes(origin)
+            area = (m.area[None, :] * (inst.scale ** 2)[:, None]).ravel()
+            return dict(centroids=cent.astype(np.float64), normals=inst.normals(), area=area, edges=edges,
+                        kind=np.full(len(area), TREE, dtype=np.uint8))
+
+        return cls(dups, build)
 
     @classmethod
     def of_trees(cls, trees: TreeSet | TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
@@ -225,10 +251,11 @@ class FaceTable:
 
     @classmethod
     def join(cls, parts: list["FaceTable"]) -> "FaceTable":
-        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ("centroids", "normals", "area", "edges",
-                                                                            "kind")}
-        return cls(cat["centroids"], cat["normals"], cat["area"], cat["edges"],
-                   np.concatenate([p.duplicates for p in parts], axis=1), cat["kind"])
+        """The parts one after the other (their geometry concatenated on first access, not before)."""
+        if len(parts) == 1:
+            return parts[0]
+        return cls(np.concatenate([p.duplicates for p in parts], axis=1),
+                   lambda: {k: np.concatenate([getattr(p, k) for p in parts]) for k in _GEOMETRY})
 
 
 def probe_records(centroids: np.ndarray, normals: np.ndarray, edges: np.ndarray, slots: np.ndarray) -> np.ndarray:
