@@ -256,3 +256,17 @@ def test_gl_unavailable_names_the_debian_packages_and_writes_nothing(tmp_path: P
     ok = cli("validate", tmp_path / "run.yaml", "--no-gl", UHI_SIM_GL_BACKEND="nonexistent")
     assert ok.returncode == 0, ok.stderr
     assert "GL: not checked" in ok.stdout
+
+
+def test_gl_device_index_is_checked_and_named(tmp_path: Path):
+    """UHI_SIM_GL_DEVICE picks the EGL device: a bad or missing index is one line, exit 2, nothing written."""
+    small_project(tmp_path, configurations=1)
+    before = snapshot(tmp_path)
+    for value, expect in (("x", "UHI_SIM_GL_DEVICE: 'x' is not an EGL device index"),
+                          ("999", "through EGL device 999 (UHI_SIM_GL_DEVICE)")):
+        p = cli("run", tmp_path / "run.yaml", "--no-progress", UHI_SIM_GL_DEVICE=value)
+        assert p.returncode == 2
+        assert expect in one_error_line(p.stderr)
+        assert snapshot(tmp_path) == before
+    ok = cli("validate", tmp_path / "run.yaml", UHI_SIM_GL_DEVICE="0")
+    assert ok.returncode == 0, ok.stderr

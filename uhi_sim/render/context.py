@@ -2,6 +2,16 @@
 
 Every GL resource in uhi-sim comes from the context made here. The context is headless (EGL):
 Mesa llvmpipe on a machine without a GPU, the vendor driver (NVIDIA, ...) where one is present.
+
+Environment variables:
+
+``UHI_SIM_GL_DEVICE``
+    Index of the EGL device to render on (``eglQueryDevicesEXT`` order; default 0). On a machine
+    with several GPUs, one process per GPU runs with ``UHI_SIM_GL_DEVICE=0``, ``1``, ...; with the
+    vendor's driver and Mesa both installed, Mesa's software device is usually listed last. The run's
+    summary names the renderer it got.
+``UHI_SIM_GL_BACKEND``
+    glcontext backend (default ``egl``).
 """
 
 from __future__ import annotations
@@ -33,12 +43,19 @@ def create_context(require: int = REQUIRED_GL):
     except ImportError as exc:  # pragma: no cover - moderngl is a hard dependency
         raise GLUnavailableError(f"moderngl is not installed ({exc})") from None
     backend = os.environ.get("UHI_SIM_GL_BACKEND", "egl")
+    settings, where = {}, ""
+    device = os.environ.get("UHI_SIM_GL_DEVICE", "").strip()
+    if device:
+        if not device.isdigit():
+            raise GLUnavailableError(f"UHI_SIM_GL_DEVICE: {device!r} is not an EGL device index (0, 1, ...)")
+        settings["device_index"] = int(device)
+        where = f" device {int(device)} (UHI_SIM_GL_DEVICE)"
     try:
-        ctx = moderngl.create_standalone_context(require=require, backend=backend)
+        ctx = moderngl.create_standalone_context(require=require, backend=backend, **settings)
     except Exception as exc:  # glcontext raises plain Exceptions
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise GLUnavailableError(f"no usable OpenGL {require // 100}.{require % 100 // 10} context through "
-                                 f"{backend.upper()} ({first}); {_HINT}") from None
+                                 f"{backend.upper()}{where} ({first}); {_HINT}") from None
     if ctx.version_code < require:
         version = ctx.version_code
         ctx.release()
