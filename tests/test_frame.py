@@ -247,3 +247,27 @@ def test_face_normals_in_parts_equal_the_joined_array(sizes, seed):
     rows = np.flatnonzero(rng.uniform(size=len(joined)) < 0.4)
     np.testing.assert_array_equal(fn.take(rows), joined[rows])
     np.testing.assert_array_equal(fn.component(2), joined[:, 2])
+
+
+def test_refining_top_faces_never_joins_the_trees_table(ctx):
+    """With only TOP faces refined (a run without output.faces) the refinement reads the DSM's own
+    table: the joined table is never built, and the faces chosen are the TOP faces that refining every
+    kind chooses."""
+    terrain, origin, trees = block_scene(60)
+    renderer = SunViewRenderer(ctx, 1.0, refine=4, refine_kinds=(TOP,))
+    every = SunViewRenderer(ctx, 1.0, refine=4)
+    store = _store(ctx, renderer, terrain, origin, trees)
+    try:
+        counts = renderer.render(store, SUN)
+        assert counts.refined is not None and counts.refined.size > 0
+        assert not store.faces.built and store.static_faces.built
+        top_only, _ = renderer._refine_plan(store.faces, counts.view, SUN, counts.total)
+        assert not store.faces.built
+        all_kinds, _ = every._refine_plan(store.faces, counts.view, SUN, counts.total)
+        kind = np.concatenate([terrain.kind, np.full(trees.n_faces, 255)])
+        np.testing.assert_array_equal(top_only, all_kinds[kind[all_kinds - 1] == TOP])
+        assert all_kinds.size > top_only.size  # walls and tree faces are small too
+    finally:
+        store.release()
+        renderer.release()
+        every.release()

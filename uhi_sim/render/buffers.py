@@ -186,11 +186,13 @@ class FaceTable:
         TOP, WALL, SKIRT or TREE.
     """
 
-    def __init__(self, duplicates: np.ndarray, build):
-        """``build()`` returns the geometry arrays, a dict keyed like the attributes."""
+    def __init__(self, duplicates: np.ndarray, build, parts: list["FaceTable"] | None = None):
+        """``build()`` returns the geometry arrays, a dict keyed like the attributes; ``parts``: the
+        tables joined (:meth:`join`)."""
         self.duplicates = duplicates
         self._build = build
         self._arrays: dict | None = None
+        self.parts = parts or [self]
 
     def _geometry(self, name: str) -> np.ndarray:
         if self._arrays is None:
@@ -255,7 +257,7 @@ class FaceTable:
         if len(parts) == 1:
             return parts[0]
         return cls(np.concatenate([p.duplicates for p in parts], axis=1),
-                   lambda: {k: np.concatenate([getattr(p, k) for p in parts]) for k in _GEOMETRY})
+                   lambda: {k: np.concatenate([getattr(p, k) for p in parts]) for k in _GEOMETRY}, parts)
 
 
 def probe_records(centroids: np.ndarray, normals: np.ndarray, edges: np.ndarray, slots: np.ndarray) -> np.ndarray:

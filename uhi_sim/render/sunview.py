@@ -46,6 +46,7 @@ import numpy as np
 
 from uhi_sim.render.buffers import Draw, FaceTable, GeometryStore
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
+from uhi_sim.scene.mesh import TREE
 
 
 #: probe points per face (the pattern in probe.comp); a face with no fragment gets total = PROBE_POINTS
@@ -643,6 +644,10 @@ class SunViewRenderer:
         ``REFINE_BLOCK``-sized block of it; a face that crosses a block edge is counted in both
         rectangles, which together hold all of it.
         """
+        if self.refine_kinds is not None and TREE not in self.refine_kinds:
+            # tree faces are never refined then, and the DSM's faces lead every table
+            # (GeometryStore.faces_with): its own table will do, without joining the trees'
+            faces = faces.parts[0]
         cos = faces.normals @ np.asarray(sun_local, dtype=np.float64)
         wanted = cos > 0
         if self.refine_kinds is not None:
