@@ -84,3 +84,6 @@ def test_bench_frame_on_the_demo(tmp_path):
     _bench("frame", str(REPO / "configs" / "demo.yaml"), "--suns", "2", "--reps", "1", "--out", str(tmp_path / "frame"))
     res = json.loads((tmp_path / "frame" / "frame.json").read_text())
     assert 0.0 < res["non_draw_share"] < 1.0
+    # the demo refines small top faces: merging the finer view's blocks never adds tiles
+    assert 1 <= res["median_fine_tiles"] <= res["median_fine_tiles_unmerged"]
+    assert res["median_of_best_ms"]["frame-unmerged"] > 0

@@ -271,3 +271,58 @@ def test_refining_top_faces_never_joins_the_trees_table(ctx):
         store.release()
         renderer.release()
         every.release()
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 50.0, 500.0, 2000.0, 5000.0, 1e9]),
+       st.sampled_from([64, 128, 512]))
+def test_merged_refine_blocks_never_overlap_and_cover_every_block(seed, pass_px, max_tile):
+    """_merge_blocks: rectangles inside max_tile, pairwise disjoint, covering every block's rectangle;
+    with free draws (pass_px 0) only merges that add no pixel; with costly draws one rectangle per
+    max_tile block."""
+    from uhi_sim.render.sunview import _merge_blocks
+
+    rng = np.random.default_rng(seed)
+    block, n = 32, 12
+    rects = {}
+    for bx, by in zip(*np.nonzero(rng.uniform(size=(n, n)) < 0.4)):
+        x0, x1 = np.sort(rng.integers(0, block + 1, 2))
+        y0, y1 = np.sort(rng.integers(0, block + 1, 2))
+        if x1 > x0 and y1 > y0:
+            rects[(int(bx), int(by))] = [int(bx * block + x0), int(by * block + y0), int(bx * block + x1),
+                                         int(by * block + y1)]
+    merged = _merge_blocks(rects, block, max_tile, pass_px)
+    size = n * block
+    cover = np.zeros((size, size), np.int64)
+    for x0, y0, x1, y1 in merged:
+        assert x1 - x0 <= max_tile and y1 - y0 <= max_tile
+        assert x0 // max_tile == (x1 - 1) // max_tile and y0 // max_tile == (y1 - 1) // max_tile
+        cover[x0:x1, y0:y1] += 1
+    assert cover.max() <= 1  # disjoint
+    for x0, y0, x1, y1 in rects.values():
+        assert cover[x0:x1, y0:y1].all()  # every block's pixels drawn
+    if pass_px == 0.0:
+        assert cover.sum() == sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects.values())
+    if pass_px == 1e9:
+        assert len(merged) == len({(bx * block // max_tile, by * block // max_tile) for bx, by in rects})
+
+
+def test_a_block_group_kept_apart_is_never_covered_by_a_larger_merge():
+    """Blocks 0-1 x 0-1 stay apart (two pixels at opposite corners: merging would add 4094 pixels for
+    one draw of 3000); the three 64 px groups beside them would merge into a box over them, so they
+    must stay apart too."""
+    from uhi_sim.render.sunview import _merge_blocks
+
+    block = 32
+    rects = {(0, 0): [0, 0, 1, 1], (1, 1): [63, 63, 64, 64]}
+    for bx in range(4):
+        for by in range(4):
+            if bx >= 2 or by >= 2:
+                rects[(bx, by)] = [bx * block, by * block, (bx + 1) * block, (by + 1) * block]
+    merged = _merge_blocks(rects, block, 128, 3000.0)
+    cover = np.zeros((128, 128), np.int64)
+    for x0, y0, x1, y1 in merged:
+        cover[x0:x1, y0:y1] += 1
+    assert cover.max() == 1
+    assert sorted(merged) == sorted([[0, 0, 1, 1], [63, 63, 64, 64], [64, 0, 128, 64], [0, 64, 64, 128],
+                                     [64, 64, 128, 128]])

@@ -14,7 +14,10 @@ spread of its sun positions, each repetition times, interleaved:
 * ``probe-all`` vs ``probe``: the centroid probe pass over every face vs only faces without a
   fragment (production);
 * ``count-gpu`` (production) vs ``count-cpu``: index map read back + ``np.bincount``;
-* ``sums``: lit fraction and per-face sums on the CPU.
+* ``sums``: lit fraction and per-face sums on the CPU;
+* ``frame-unmerged``: the production frame with the finer view's blocks left unmerged (one tile per
+  ``REFINE_BLOCK``, as before :func:`~uhi_sim.render.sunview._merge_blocks`), and the finer view's
+  tiles per frame with (``fine-tiles``) and without the merge.
 
 With ``--profile`` a pyinstrument profile of the frame loop goes to ``profile.html``. Writes
 ``outputs/bench/frame/frame.{csv,json}``.
@@ -22,6 +25,7 @@ With ``--profile`` a pyinstrument profile of the frame loop goes to ``profile.ht
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -47,6 +51,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     from uhi_sim.render.buffers import VERTEX_FORMAT, GeometryStore
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.projection import gl_matrix
+    from uhi_sim.render import sunview
     from uhi_sim.render.sunview import SunViewRenderer, _edge_on, shader_source
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -78,13 +83,26 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
             for rep in range(reps):
                 for k, s in enumerate(dirs):
                     t: dict[str, float] = {}
+                    fine0 = renderer.times.fine_tiles
                     t0 = time.perf_counter()
                     counts = renderer.render(store, s)
                     sums.add(counts, s, 800.0, 1.0)
                     t["frame"] = time.perf_counter() - t0
+                    fine = {"fine_tiles": renderer.times.fine_tiles - fine0}
                     ta = time.perf_counter()
                     sums.add(counts, s, 800.0, 1.0)
                     t["sums"] = time.perf_counter() - ta
+                    # the same frame with the finer view's blocks unmerged, kept out of the phase totals
+                    kept, merge = dataclasses.replace(renderer.times), sunview.REFINE_PASS_PX_PER_FACE
+                    sunview.REFINE_PASS_PX_PER_FACE = 0.0
+                    try:
+                        ta = time.perf_counter()
+                        sums.add(renderer.render(store, s), s, 800.0, 1.0)
+                        t["frame-unmerged"] = time.perf_counter() - ta
+                        fine["fine_tiles_unmerged"] = renderer.times.fine_tiles - kept.fine_tiles
+                    finally:
+                        sunview.REFINE_PASS_PX_PER_FACE = merge
+                        renderer.times = kept
                     view = renderer.view_for(store, s)
                     sun = tuple(float(v) for v in s)
                     renderer._set_view(view, sun, (view.pixel_u, view.pixel_w), _edge_on(view))  # not the finer view's
@@ -146,7 +164,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
                             np.bincount(ids[:n], minlength=store.n_ids)
 
                         timed("count-cpu", count_cpu)
-                    rows.append({"rep": rep, "sun": k, "pixels": view.pixels, "tiles": len(view.tiles),
+                    rows.append({"rep": rep, "sun": k, "pixels": view.pixels, "tiles": len(view.tiles), **fine,
                                  **{f"{key}_ms": 1e3 * v for key, v in t.items()}})
             phases = renderer.times.phases()
             prof_path = None
@@ -184,6 +202,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
                "pixel_size_m": cfg.render.pixel_size, "renderer": renderer_name,
                "median_of_best_ms": {k.removesuffix("_ms"): float(v) for k, v in med.items() if k.endswith("_ms")},
                "median_pixels": float(med["pixels"]),
+               "median_fine_tiles": float(med["fine_tiles"]), "median_fine_tiles_unmerged": float(med["fine_tiles_unmerged"]),
                "phases_s": ph, "sums_s": sums_s,
                "non_draw_share": float(non_draw),
                "non_draw_share_probe_counted": float(non_draw + ph["probe"] / whole)}
@@ -192,9 +211,11 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     echo(f"{summary['faces']} faces, {cfg.render.pixel_size} m pixels, median {med['pixels']:.0f} px per view, "
          f"{len(dirs)} sun positions x {reps} repetitions, best repetition per sun, median over suns [ms] "
          f"({renderer_name})")
-    for key in ("frame", "geometry", "draw", "draw-no-cull", "draw-early-z", "probe", "probe-all", "count-gpu",
-                "count-cpu", "sums"):
-        echo(f"  {key:<13} {m[key]:7.2f} ms")
+    for key in ("frame", "frame-unmerged", "geometry", "draw", "draw-no-cull", "draw-early-z", "probe", "probe-all",
+                "count-gpu", "count-cpu", "sums"):
+        echo(f"  {key:<14} {m[key]:7.2f} ms")
+    echo(f"  finer view: {med['fine_tiles']:.0f} tiles per frame with its blocks merged, "
+         f"{med['fine_tiles_unmerged']:.0f} unmerged (median over suns)")
     echo("  production frames, all repetitions [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in ph.items() if v)
          + f", sums {sums_s:.2f}")
     echo(f"  not the draw (set-up, count, readback, sums): {100 * summary['non_draw_share']:.0f}% of the frame "

@@ -54,8 +54,16 @@ from uhi_sim.scene.mesh import TREE
 PROBE_POINTS = 7
 
 #: [px of the finer view] the finer view is rendered as the bounding rectangle of the refined faces
-#: in each block of this size (smaller blocks: fewer pixels, more draws)
+#: in each block of this size (smaller blocks: fewer pixels, more draws); neighbouring blocks are then
+#: merged, 2 x 2 at a time up to ``max_tile``, where the pixels a merge adds cost less than the draws
+#: it saves (:func:`_merge_blocks`)
 REFINE_BLOCK = 1024
+
+#: [px per face] what one more draw of the scene costs, in pixels of the finer view per face drawn:
+#: each tile draws every face again (vertex work, clipping, the probe selection over all faces).
+#: Measured on llvmpipe (demo, Gothenburg): a draw costs about as much as 4-9 pixels per face; the
+#: low end is taken, so merging stays on the side of fewer pixels.
+REFINE_PASS_PX_PER_FACE = 4.0
 
 #: [-] tangent of the angle to the image plane beyond which a face counts as edge-on to the sun
 #: (n.s below 0.001): its fragments are sent to the far plane (shaders/sunview.frag)
@@ -173,6 +181,56 @@ def _grown(ctx, buf, nbytes: int):
     if buf is not None:
         buf.release()
     return ctx.buffer(reserve=max(int(nbytes), 4096))
+
+
+def _merge_blocks(rects: dict, block: int, max_tile: int, pass_px: float) -> list:
+    """Merge the refined view's block rectangles bottom-up, 2 x 2 blocks at a time, where it pays.
+
+    Parameters
+    ----------
+    rects : dict of (bx, by) -> [x0, y0, x1, y1]
+        [px] each block's rectangle (its refined faces' bounding box clipped to the block).
+    block : int
+        [px] the blocks' side.
+    max_tile : int
+        [px] no merged rectangle grows beyond this side.
+    pass_px : float
+        [px] what one more draw of the scene costs, in pixels.
+
+    Returns
+    -------
+    list of [x0, y0, x1, y1]
+        Sorted by (y0, x0). Four blocks become one rectangle, their bounding box, when the pixels it
+        adds cost less than the draws it saves. A group that stays apart is final, and so is every
+        rectangle of the larger blocks it lies in, so rectangles never overlap and together cover
+        every block's pixels: each refined face is still drawn wherever it lies, and the counts
+        change only by the rounding of another tile matrix.
+    """
+
+    def px(r):
+        return (r[2] - r[0]) * (r[3] - r[1])
+
+    done, live, blocked = [], dict(rects), set()
+    while 2 * block <= max_tile and len(live) > 1:
+        groups: dict = {}
+        for (bx, by), r in live.items():
+            groups.setdefault((bx // 2, by // 2), []).append(r)
+        blocked = {(bx // 2, by // 2) for bx, by in blocked}
+        nxt = {}
+        for key, rs in groups.items():
+            if key in blocked:
+                done += rs
+            elif len(rs) == 1:
+                nxt[key] = rs[0]
+            else:
+                box = [min(r[0] for r in rs), min(r[1] for r in rs), max(r[2] for r in rs), max(r[3] for r in rs)]
+                if px(box) - sum(px(r) for r in rs) < (len(rs) - 1) * pass_px:
+                    nxt[key] = box
+                else:
+                    done += rs
+                    blocked.add(key)
+        live, block = nxt, 2 * block
+    return sorted(done + list(live.values()), key=lambda r: (r[1], r[0]))
 
 
 def _copy_whole(ctx, dst: "_Target", src: "_Target") -> None:
@@ -641,7 +699,7 @@ class SunViewRenderer:
         A sun-facing face (of ``refine_kinds``) is refined when its projection covers less than
         ``refine_below`` pixels of the normal view. The finer view (pixels ``refine`` times
         smaller) is rendered only over the bounding rectangles of those faces, one per
-        ``REFINE_BLOCK``-sized block of it; a face that crosses a block edge is counted in both
+        ``REFINE_BLOCK``-sized block of it (blocks merged where that is cheaper, :func:`_merge_blocks`); a face that crosses a block edge is counted in both
         rectangles, which together hold all of it.
         """
         if self.refine_kinds is not None and TREE not in self.refine_kinds:
@@ -681,7 +739,7 @@ class SunViewRenderer:
             gy, gx = np.mgrid[by0[i]:by1[i] + 1, bx0[i]:bx1[i] + 1]
             keys.append((gy * nbx + gx).ravel())
         keys = np.unique(np.concatenate(keys))
-        tiles = []
+        rects = {}  # block (bx, by) -> [x0, y0, x1, y1] of its refined faces, clipped to the block
         for by, bx in zip(*np.divmod(keys, nbx)):  # the blocks a face's box touches, row-major
             ax0, ax1, ay0, ay1 = bx * t, (bx + 1) * t, by * t, (by + 1) * t
             m = (x0 < ax1) & (x1 > ax0) & (y0 < ay1) & (y1 > ay0)
@@ -690,7 +748,9 @@ class SunViewRenderer:
             rx0, rx1 = max(int(x0[m].min()), ax0), min(int(x1[m].max()), ax1)
             ry0, ry1 = max(int(y0[m].min()), ay0), min(int(y1[m].max()), ay1)
             if rx1 > rx0 and ry1 > ry0:
-                tiles.append(fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0))
+                rects[(int(bx), int(by))] = [rx0, ry0, rx1, ry1]
+        merged = _merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * len(total))
+        tiles = [fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0) for rx0, ry0, rx1, ry1 in merged]
         return idx + 1, tiles
 
     def last_index_map(self, tile) -> np.ndarray:
