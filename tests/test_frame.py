@@ -326,3 +326,29 @@ def test_a_block_group_kept_apart_is_never_covered_by_a_larger_merge():
     assert cover.max() == 1
     assert sorted(merged) == sorted([[0, 0, 1, 1], [63, 63, 64, 64], [64, 0, 128, 64], [0, 64, 64, 128],
                                      [64, 64, 128, 128]])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([8, 32, 100]))
+def test_block_rects_equal_a_loop_over_the_blocks(seed, block):
+    """_block_rects (vectorised) == for each block, the boxes touching it, their bounding box clipped."""
+    from uhi_sim.render.sunview import _block_rects
+
+    rng = np.random.default_rng(seed)
+    n, size = int(rng.integers(1, 200)), 400
+    x0 = rng.integers(0, size, n)
+    y0 = rng.integers(0, size, n)
+    x1 = np.minimum(x0 + rng.integers(0, 3 * block, n), size)  # some empty, some over several blocks
+    y1 = np.minimum(y0 + rng.integers(0, 3 * block, n), size)
+    nbx = -(-size // block)
+    got = _block_rects(x0, y0, x1, y1, block, nbx)
+    ok = (x1 > x0) & (y1 > y0)
+    want = {}
+    for bx in range(nbx):
+        for by in range(nbx):
+            ax0, ay0, ax1, ay1 = bx * block, by * block, (bx + 1) * block, (by + 1) * block
+            m = ok & (x0 < ax1) & (x1 > ax0) & (y0 < ay1) & (y1 > ay0)
+            if m.any():
+                want[(bx, by)] = [max(int(x0[m].min()), ax0), max(int(y0[m].min()), ay0),
+                                  min(int(x1[m].max()), ax1), min(int(y1[m].max()), ay1)]
+    assert got == want

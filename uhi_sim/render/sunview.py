@@ -183,6 +183,43 @@ def _grown(ctx, buf, nbytes: int):
     return ctx.buffer(reserve=max(int(nbytes), 4096))
 
 
+def _block_rects(x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray, block: int, nbx: int) -> dict:
+    """Each block's bounding rectangle of the boxes that touch it, clipped to the block.
+
+    Parameters
+    ----------
+    x0, y0, x1, y1 : (m,) int64
+        [px] boxes ``[x0, x1) x [y0, y1)`` (empty ones are ignored).
+    block : int
+        [px] block side; block ``(bx, by)`` covers ``[bx, bx + 1) x [by, by + 1)`` times ``block``.
+    nbx : int
+        Blocks per row.
+
+    Returns
+    -------
+    dict of (bx, by) -> [x0, y0, x1, y1]
+        Only blocks some box touches; a box over several blocks counts in each (clipped).
+    """
+    ok = (x1 > x0) & (y1 > y0)
+    x0, y0, x1, y1 = x0[ok], y0[ok], x1[ok], y1[ok]
+    bx0, by0 = x0 // block, y0 // block
+    nx, ny = (x1 - 1) // block - bx0 + 1, (y1 - 1) // block - by0 + 1
+    n = nx * ny  # blocks per box: one for almost every box
+    box = np.repeat(np.arange(len(x0)), n)
+    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)  # the block's number within its box's grid
+    bx, by = bx0[box] + k % nx[box], by0[box] + k // nx[box]
+    keys, inv = np.unique(by * nbx + bx, return_inverse=True)
+    lo_x, lo_y = np.full(len(keys), np.iinfo(np.int64).max), np.full(len(keys), np.iinfo(np.int64).max)
+    hi_x, hi_y = np.full(len(keys), np.iinfo(np.int64).min), np.full(len(keys), np.iinfo(np.int64).min)
+    np.minimum.at(lo_x, inv, np.maximum(x0[box], bx * block))
+    np.minimum.at(lo_y, inv, np.maximum(y0[box], by * block))
+    np.maximum.at(hi_x, inv, np.minimum(x1[box], (bx + 1) * block))
+    np.maximum.at(hi_y, inv, np.minimum(y1[box], (by + 1) * block))
+    kby, kbx = np.divmod(keys, nbx)
+    return {(int(a), int(b)): [int(c), int(d), int(e), int(f)]
+            for a, b, c, d, e, f in zip(kbx, kby, lo_x, lo_y, hi_x, hi_y)}
+
+
 def _merge_blocks(rects: dict, block: int, max_tile: int, pass_px: float) -> list:
     """Merge the refined view's block rectangles bottom-up, 2 x 2 blocks at a time, where it pays.
 
@@ -711,15 +748,14 @@ class SunViewRenderer:
         if self.refine_kinds is not None:
             wanted &= np.isin(faces.kind, self.refine_kinds)
         idx = np.flatnonzero(wanted)
+        px = faces.area[idx] * cos[idx] / view.pixel_area
+        idx = idx[px < self.refine_below]
+        if not idx.size:
+            return idx, []
         au, aw = view.image_axes
         e = faces.edges[idx]
         lo_u, hi_u = _extent(e, au)  # corners relative to v0 along the image axes [m]
         lo_w, hi_w = _extent(e, aw)
-        px = faces.area[idx] * cos[idx] / view.pixel_area
-        small = px < self.refine_below
-        if not small.any():
-            return idx[:0], []
-        idx, lo_u, hi_u, lo_w, hi_w = idx[small], lo_u[small], hi_u[small], lo_w[small], hi_w[small]
         fine = refine_view(view, self.refine)
         c = faces.centroids[idx]
         e = faces.edges[idx].astype(np.float64).sum(axis=1) / 3.0
@@ -732,23 +768,7 @@ class SunViewRenderer:
         x1, y1 = np.minimum(x1, fine.width), np.minimum(y1, fine.height)
         t = min(self.max_tile, REFINE_BLOCK)
         nbx = -(-fine.width // t)
-        bx0, bx1, by0, by1 = x0 // t, (x1 - 1) // t, y0 // t, (y1 - 1) // t
-        one = (bx0 == bx1) & (by0 == by1)
-        keys = [by0[one] * nbx + bx0[one]]
-        for i in np.flatnonzero(~one & (x1 > x0) & (y1 > y0)):  # faces over several blocks (long slivers)
-            gy, gx = np.mgrid[by0[i]:by1[i] + 1, bx0[i]:bx1[i] + 1]
-            keys.append((gy * nbx + gx).ravel())
-        keys = np.unique(np.concatenate(keys))
-        rects = {}  # block (bx, by) -> [x0, y0, x1, y1] of its refined faces, clipped to the block
-        for by, bx in zip(*np.divmod(keys, nbx)):  # the blocks a face's box touches, row-major
-            ax0, ax1, ay0, ay1 = bx * t, (bx + 1) * t, by * t, (by + 1) * t
-            m = (x0 < ax1) & (x1 > ax0) & (y0 < ay1) & (y1 > ay0)
-            if not m.any():
-                continue
-            rx0, rx1 = max(int(x0[m].min()), ax0), min(int(x1[m].max()), ax1)
-            ry0, ry1 = max(int(y0[m].min()), ay0), min(int(y1[m].max()), ay1)
-            if rx1 > rx0 and ry1 > ry0:
-                rects[(int(bx), int(by))] = [rx0, ry0, rx1, ry1]
+        rects = _block_rects(x0, y0, x1, y1, t, nbx)
         merged = _merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * len(total))
         tiles = [fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0) for rx0, ry0, rx1, ry1 in merged]
         return idx + 1, tiles
