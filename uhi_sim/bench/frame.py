@@ -202,7 +202,8 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
                "pixel_size_m": cfg.render.pixel_size, "renderer": renderer_name,
                "median_of_best_ms": {k.removesuffix("_ms"): float(v) for k, v in med.items() if k.endswith("_ms")},
                "median_pixels": float(med["pixels"]),
-               "median_fine_tiles": float(med["fine_tiles"]), "median_fine_tiles_unmerged": float(med["fine_tiles_unmerged"]),
+               "median_fine_tiles": float(med["fine_tiles"]),
+               "median_fine_tiles_unmerged": float(med["fine_tiles_unmerged"]),
                "phases_s": ph, "sums_s": sums_s,
                "non_draw_share": float(non_draw),
                "non_draw_share_probe_counted": float(non_draw + ph["probe"] / whole)}

@@ -237,7 +237,7 @@ def _merge_blocks(rects: dict, block: int, max_tile: int, pass_px: float) -> lis
     Returns
     -------
     list of [x0, y0, x1, y1]
-        Sorted by (y0, x0). Four blocks become one rectangle, their bounding box, when the pixels it
+        Sorted by (y0, x0). Up to four blocks become one rectangle, their bounding box, when the pixels it
         adds cost less than the draws it saves. A group that stays apart is final, and so is every
         rectangle of the larger blocks it lies in, so rectangles never overlap and together cover
         every block's pixels: each refined face is still drawn wherever it lies, and the counts
@@ -736,8 +736,9 @@ class SunViewRenderer:
         A sun-facing face (of ``refine_kinds``) is refined when its projection covers less than
         ``refine_below`` pixels of the normal view. The finer view (pixels ``refine`` times
         smaller) is rendered only over the bounding rectangles of those faces, one per
-        ``REFINE_BLOCK``-sized block of it (blocks merged where that is cheaper, :func:`_merge_blocks`); a face that crosses a block edge is counted in both
-        rectangles, which together hold all of it.
+        ``REFINE_BLOCK``-sized block of it, blocks merged where that is cheaper
+        (:func:`_merge_blocks`); a face that crosses a block edge is counted in both rectangles,
+        which together hold all of it.
         """
         if self.refine_kinds is not None and TREE not in self.refine_kinds:
             # tree faces are never refined then, and the DSM's faces lead every table
