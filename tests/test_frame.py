@@ -157,6 +157,12 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx):
             resident.append(tb)
         shared = [(c.visible.copy(), c.total.copy(), c.probe.copy()) for c in renderer.render_shared(store, resident, SUN)]
         assert renderer.view_for(store, SUN).tiled
+        streamed = {}  # one configuration at a time through shared CPU arrays: the same counts
+        assert renderer.render_shared(store, resident, SUN, on_frame=lambda i, c: streamed.__setitem__(
+            i, (c.visible.copy(), c.total.copy(), c.probe.copy()))) is None
+        for i, got in enumerate(shared):
+            for a, b in zip(got, streamed[i]):
+                np.testing.assert_array_equal(a, b)
         for ts, got in zip((trees, other), shared):
             store.load_configuration(ts)
             c = renderer.render(store, SUN)

@@ -297,10 +297,14 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
             counts.resident_bytes = sum(tb.nbytes for tb in resident.values())
         for kind, directions, users in _passes(plan, geometries):
             for k, direction in enumerate(directions):
-                if share_static:
-                    frames = renderer.render_shared(view, [resident[g.key] for g in users], direction)
+                if share_static:  # each configuration's counts summed as soon as they are read
+                    def add(i, c, kind=kind, k=k, direction=direction):
+                        t0 = time.perf_counter()
+                        sums[users[i].key].add(kind, k, c, direction)
+                        t.accumulate += time.perf_counter() - t0
+
+                    renderer.render_shared(view, [resident[g.key] for g in users], direction, on_frame=add)
                 else:
-                    frames = []
                     for g in users:
                         t0 = time.perf_counter()
                         store.load_configuration(g.load)
@@ -310,10 +314,6 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
                         t0 = time.perf_counter()
                         sums[g.key].add(kind, k, c, direction)
                         t.accumulate += time.perf_counter() - t0
-                t0 = time.perf_counter()
-                for g, c in zip(users, frames):
-                    sums[g.key].add(kind, k, c, direction)
-                t.accumulate += time.perf_counter() - t0
                 counts.tree_renders += sum(1 for g in users if g.trees.n_faces)
                 if progress is not None:
                     progress.update(len(users))

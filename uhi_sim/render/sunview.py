@@ -283,6 +283,11 @@ def _copy_whole(ctx, dst: "_Target", src: "_Target") -> None:
     ctx.copy_framebuffer(dst.fbo, src.fbo)
 
 
+def _cpu_counters(n: int) -> list[np.ndarray]:
+    """Three (n,) uint32 arrays: CPU copies of a :class:`Counters`' totals, hits and visible counts."""
+    return [np.empty(n, dtype=np.uint32) for _ in range(3)]
+
+
 class Counters:
     """Per-face-id counters on the GPU (totals, hits, visible) and their preallocated CPU copies."""
 
@@ -290,6 +295,7 @@ class Counters:
         self.ctx = ctx
         self.cap = 0
         self.bufs = None
+        self.arrays = None
 
     def ensure(self, n_ids: int) -> None:
         if n_ids <= self.cap:
@@ -297,7 +303,7 @@ class Counters:
         cap = max(n_ids, int(self.cap * 1.25))
         self.release()
         self.bufs = [self.ctx.buffer(reserve=cap * 4) for _ in range(3)]  # totals, hits, visible
-        self.arrays = [np.empty(cap, dtype=np.uint32) for _ in range(3)]
+        self.arrays = None  # the CPU copies, allocated on the first read into them
         self.cap = cap
 
     def clear(self, n_ids: int) -> None:
@@ -309,10 +315,15 @@ class Counters:
         for i, b in enumerate(self.bufs):
             b.bind_to_storage_buffer(i)
 
-    def read(self, n_ids: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(visible, total, hits) (n_ids,) uint32 views, read into the preallocated arrays."""
+    def read(self, n_ids: int, arrays: list | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(visible, total, hits) (n_ids,) uint32 views, read into ``arrays`` (three uint32 arrays of at
+        least ``n_ids``) or into this object's own preallocated copies."""
+        if arrays is None:
+            if self.arrays is None:
+                self.arrays = _cpu_counters(self.cap)
+            arrays = self.arrays
         out = []
-        for b, a in zip(self.bufs, self.arrays):
+        for b, a in zip(self.bufs, arrays):
             v = a[:n_ids]
             b.read_into(v, size=n_ids * 4)
             out.append(v)
@@ -393,6 +404,7 @@ class SunViewRenderer:
         self._static_counters = Counters(ctx)
         self._fine_counters = Counters(ctx)
         self._shared: list[Counters] = []
+        self._shared_cpu: list[np.ndarray] | None = None  # render_shared(on_frame=): one set for all
         self._last_tile = None
         self._selected: object = None  # probe list (probe_select.comp), grown as needed
         self._headers = ctx.buffer(_HEADERS_RESET)  # one per probe dispatch of a frame
@@ -653,7 +665,8 @@ class SunViewRenderer:
         return counts
 
     def render_shared(self, store: GeometryStore, configurations: list, sun_local: np.ndarray,
-                      probes: bool = True, faces: list[FaceTable] | None = None) -> list[FrameCounts]:
+                      probes: bool = True, faces: list[FaceTable] | None = None,
+                      on_frame=None) -> list[FrameCounts] | None:
         """One sun view per configuration, the DSM drawn once for all of them.
 
         Per tile the DSM is drawn into a stash target (its fragment counts into shared counters);
@@ -673,6 +686,14 @@ class SunViewRenderer:
             Each configuration's face table (:meth:`GeometryStore.faces_with`); needed for the
             refinement and duplicate rules; default: built once per configuration from its
             ``TreeBuffers.trees`` and kept in ``TreeBuffers.faces``.
+        on_frame : callable(i, FrameCounts), optional
+            Called with each configuration's counts in turn, which are valid only during the call:
+            the configurations share one set of CPU arrays (without it every configuration keeps its
+            own, 12 bytes per face id). Then nothing is returned.
+
+        Returns
+        -------
+        list of FrameCounts, one per configuration (None with ``on_frame``)
         """
         t0 = time.perf_counter()
         ctx = self.ctx
@@ -709,24 +730,32 @@ class SunViewRenderer:
                     self._probe(self._target, static_draws + c.draws, mat, tile)
                     ctx.finish()
                     self.times.probe += time.perf_counter() - tc
-        ta = time.perf_counter()
         self._target.fbo.scissor = None
         ctx.memory_barrier()
+        n_max = n_static_ids + max((c.n_faces for c in configurations), default=0)
+        if on_frame is not None and (self._shared_cpu is None or len(self._shared_cpu[0]) < n_max):
+            self._shared_cpu = _cpu_counters(max(n_max, int(1.25 * len(self._shared_cpu[0])) if self._shared_cpu
+                                                 else n_max))
         out = []
-        for c, counters in zip(configurations, self._shared):
-            visible, total, hits = counters.read(n_static_ids + c.n_faces)
-            out.append(FrameCounts(visible, total, hits, view))
-        self.times.readback += time.perf_counter() - ta
-        for i, (c, counts) in enumerate(zip(configurations, out)):
+        for i, (c, counters) in enumerate(zip(configurations, self._shared)):
+            ta = time.perf_counter()
+            arrays = self._shared_cpu if on_frame is not None else None
+            visible, total, hits = counters.read(n_static_ids + c.n_faces, arrays)
+            self.times.readback += time.perf_counter() - ta
             if faces is not None:
                 table = faces[i]
             else:  # built once per resident configuration
                 if c.faces is None:
                     c.faces = store.faces_with(c.trees)
                 table = c.faces
-            self._finish(counts, table, static_draws + c.draws, sun_local, probes)
+            counts = self._finish(FrameCounts(visible, total, hits, view), table, static_draws + c.draws,
+                                  sun_local, probes)
+            if on_frame is not None:
+                on_frame(i, counts)
+            else:
+                out.append(counts)
         self.times.frames += len(configurations)
-        return out
+        return None if on_frame is not None else out
 
     # -- refinement of small faces ------------------------------------------------------------
     def _refine_plan(self, faces: FaceTable, view: SunView, sun_local: np.ndarray, total: np.ndarray
