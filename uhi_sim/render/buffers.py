@@ -192,7 +192,12 @@ class FaceTable:
         self.duplicates = duplicates
         self._build = build
         self._arrays: dict | None = None
-        self.parts = parts or [self]
+        self._parts = parts
+
+    @property
+    def parts(self) -> list["FaceTable"]:
+        """The tables joined into this one, in order (itself when it joins none)."""
+        return self._parts or [self]  # not stored: a table holding itself would wait for the cycle collector
 
     def _geometry(self, name: str) -> np.ndarray:
         if self._arrays is None:
