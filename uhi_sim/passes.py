@@ -297,23 +297,21 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
             counts.resident_bytes = sum(tb.nbytes for tb in resident.values())
         for kind, directions, users in _passes(plan, geometries):
             for k, direction in enumerate(directions):
-                if share_static:  # each configuration's counts summed as soon as they are read
-                    def add(i, c, kind=kind, k=k, direction=direction):
-                        t0 = time.perf_counter()
-                        sums[users[i].key].add(kind, k, c, direction)
-                        t.accumulate += time.perf_counter() - t0
+                def add(i, c, kind=kind, k=k, direction=direction):
+                    """Sum geometry ``users[i]``'s counts ``c`` as soon as they are read."""
+                    t0 = time.perf_counter()
+                    sums[users[i].key].add(kind, k, c, direction)
+                    t.accumulate += time.perf_counter() - t0
 
+                if share_static:
                     renderer.render_shared(view, [resident[g.key] for g in users], direction, on_frame=add)
                 else:
-                    for g in users:
+                    for i, g in enumerate(users):
                         t0 = time.perf_counter()
                         store.load_configuration(g.load)
                         t.upload += time.perf_counter() - t0
                         counts.uploads += int(g.trees.n_faces > 0)
-                        c = renderer.render(view, direction)
-                        t0 = time.perf_counter()
-                        sums[g.key].add(kind, k, c, direction)
-                        t.accumulate += time.perf_counter() - t0
+                        add(i, renderer.render(view, direction))
                 counts.tree_renders += sum(1 for g in users if g.trees.n_faces)
                 if progress is not None:
                     progress.update(len(users))

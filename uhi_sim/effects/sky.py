@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uhi_sim.exposure import FaceNormals
+
 NAME = "sky"
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -104,8 +106,6 @@ class SkySums:
     @classmethod
     def zeros(cls, normals) -> "SkySums":
         """Zero sums for faces with ``normals``: (n, 3) float64 or a :class:`~uhi_sim.exposure.FaceNormals`."""
-        from uhi_sim.exposure import FaceNormals
-
         n = len(normals)
         return cls(np.zeros(n), np.zeros(n), FaceNormals.of(normals).component(2))
 

@@ -162,6 +162,14 @@ class Draw:
 _GEOMETRY = ("centroids", "normals", "area", "edges", "kind")
 
 
+def _duplicate_rows(mesh: TriangleMesh) -> np.ndarray:
+    """(2, d) int64: rows (``face``, ``first``) of the faces that repeat an earlier face
+    (:attr:`TriangleMesh.duplicate_of`)."""
+    d = mesh.duplicate_of
+    dup = np.flatnonzero(d != np.arange(len(d)))
+    return np.stack([dup, d[dup]])
+
+
 class FaceTable:
     """CPU-side geometry of the faces in a store, in id order (row ``i`` is face id ``i + 1``).
 
@@ -218,9 +226,7 @@ class FaceTable:
 
     @classmethod
     def of(cls, mesh: TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
-        d = mesh.duplicate_of
-        dup = np.flatnonzero(d != np.arange(len(d)))
-        return cls(np.stack([dup, d[dup]]) + offset,
+        return cls(_duplicate_rows(mesh) + offset,
                    lambda: dict(centroids=mesh.centroids - origin, normals=mesh.normals, area=mesh.area,
                                 edges=mesh_edges(mesh).astype(np.float32), kind=mesh.kind))
 
@@ -232,10 +238,8 @@ class FaceTable:
         every instance.
         """
         m = inst.model.mesh
-        d = m.duplicate_of
-        dup = np.flatnonzero(d != np.arange(len(d)))
-        base = (np.arange(inst.n) * m.n_faces)[:, None]
-        dups = np.stack([(dup[None, :] + base).ravel(), (d[dup][None, :] + base).ravel()]) + offset
+        base = (np.arange(inst.n) * m.n_faces)[None, :, None]
+        dups = (_duplicate_rows(m)[:, None, :] + base).reshape(2, -1) + offset
 
         def build() -> dict:
             cent, _, edges = inst.local_probes(origin)

@@ -734,8 +734,7 @@ class SunViewRenderer:
         ctx.memory_barrier()
         n_max = n_static_ids + max((c.n_faces for c in configurations), default=0)
         if on_frame is not None and (self._shared_cpu is None or len(self._shared_cpu[0]) < n_max):
-            self._shared_cpu = _cpu_counters(max(n_max, int(1.25 * len(self._shared_cpu[0])) if self._shared_cpu
-                                                 else n_max))
+            self._shared_cpu = _cpu_counters(n_max)
         out = []
         for i, (c, counters) in enumerate(zip(configurations, self._shared)):
             ta = time.perf_counter()
