@@ -279,6 +279,40 @@ def test_refining_top_faces_never_joins_the_trees_table(ctx):
         every.release()
 
 
+def test_finer_view_counts_only_refined_faces_and_gives_their_unmasked_counts(ctx, monkeypatch):
+    """In the finer view the draw and the count skip every face that is not refined (the mask in
+    sunview*.frag and count.comp); the refined faces' counts, and so the whole frame, are those of a
+    finer view that counts every face, and the faces left out really are not counted there."""
+    terrain, origin, trees = block_scene(60)
+    renderer = SunViewRenderer(ctx, 1.0, refine=4)
+    store = _store(ctx, renderer, terrain, origin, trees)
+    try:
+        masked = renderer.render(store, SUN)
+        refined = masked.refined
+        assert refined.size > 0
+        want = [a.copy() for a in (masked.visible, masked.total, masked.probe)]
+        fine_total = renderer._fine_counters.read(store.n_ids)[1].copy()
+        others = np.setdiff1d(np.arange(1, store.n_ids), refined)
+        assert fine_total[refined].sum() > 0 and fine_total[others].sum() == 0
+
+        orig = SunViewRenderer._set_wanted
+
+        def draw_and_count_all(self, ids, n_ids=0):  # the mask kept for the probes only, as before it
+            orig(self, ids, n_ids)
+            for name in ("sunview", "sunview_instanced", "count"):
+                self.programs[name]["u_use_wanted"].value = 0
+
+        monkeypatch.setattr(SunViewRenderer, "_set_wanted", draw_and_count_all)
+        unmasked = renderer.render(store, SUN)
+        np.testing.assert_array_equal(unmasked.refined, refined)
+        assert renderer._fine_counters.read(store.n_ids)[1][others].sum() > 0  # the others counted now
+        for got, exp in zip((unmasked.visible, unmasked.total, unmasked.probe), want):
+            np.testing.assert_array_equal(got, exp)
+    finally:
+        store.release()
+        renderer.release()
+
+
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.sampled_from([0.0, 50.0, 500.0, 2000.0, 5000.0, 1e9]),
        st.sampled_from([64, 128, 512]))
@@ -334,18 +368,25 @@ def test_a_block_group_kept_apart_is_never_covered_by_a_larger_merge():
                                      [64, 64, 128, 128]])
 
 
-@settings(max_examples=100, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.sampled_from([8, 32, 100]))
-def test_block_rects_equal_a_loop_over_the_blocks(seed, block):
-    """_block_rects (vectorised) == for each block, the boxes touching it, their bounding box clipped."""
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([8, 32, 100]), st.sampled_from([3.0, 0.1]))
+def test_block_rects_equal_a_loop_over_the_blocks(seed, block, span):
+    """_block_rects (vectorised) == for each block, the boxes touching it, their bounding box clipped.
+
+    ``span`` 3: boxes up to three blocks wide, some over several blocks; 0.1: small boxes, often all
+    inside one block each (the path that splits nothing)."""
     from uhi_sim.render.sunview import _block_rects
 
     rng = np.random.default_rng(seed)
     n, size = int(rng.integers(1, 200)), 400
     x0 = rng.integers(0, size, n)
     y0 = rng.integers(0, size, n)
-    x1 = np.minimum(x0 + rng.integers(0, 3 * block, n), size)  # some empty, some over several blocks
-    y1 = np.minimum(y0 + rng.integers(0, 3 * block, n), size)
+    w = max(2, int(span * block))
+    x1 = np.minimum(x0 + rng.integers(0, w, n), size)  # some empty
+    y1 = np.minimum(y0 + rng.integers(0, w, n), size)
+    if span < 1 and seed % 2:  # boxes moved inside their blocks: no box crosses a block edge
+        x0, y0 = np.minimum(x0, (x0 // block + 1) * block - w), np.minimum(y0, (y0 // block + 1) * block - w)
+        x1, y1 = np.minimum(x1, (x0 // block + 1) * block), np.minimum(y1, (y0 // block + 1) * block)
     nbx = -(-size // block)
     got = _block_rects(x0, y0, x1, y1, block, nbx)
     ok = (x1 > x0) & (y1 > y0)

@@ -38,7 +38,9 @@ go through the same three rules, so it gives what :meth:`SunViewRenderer.render`
 
 from __future__ import annotations
 
+import re
 import time
+import weakref
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -86,6 +88,10 @@ def shader_source(name: str) -> str:
     return resources.files("uhi_sim.render").joinpath("shaders", name).read_text(encoding="utf-8")
 
 
+#: index-map pixels per invocation of count.comp, along a row (its ``#define RUN``)
+COUNT_RUN = int(re.search(r"^#define RUN (\d+)$", shader_source("count.comp"), re.M).group(1))
+
+
 def make_programs(ctx) -> dict:
     """The sun-view, probe and counting programs (one shader file per stage)."""
     return {
@@ -128,7 +134,8 @@ class PhaseTimes:
 
     ``render`` is the triangle draw, ``probe`` the centroid-probe pass, ``count`` the visible-pixel
     count over the index map, ``copy`` (shared static scene) the copy of the DSM's depth and index
-    buffers, ``readback`` the counters' trip to the CPU; ``setup`` the view, matrices and clears.
+    buffers, ``readback`` the counters' trip to the CPU and the count rules applied to them (the
+    finer view's counts, probes, duplicates); ``setup`` the view, matrices, clears and the refine plan.
     """
 
     upload: float = 0.0
@@ -202,22 +209,31 @@ def _block_rects(x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
     """
     ok = (x1 > x0) & (y1 > y0)
     x0, y0, x1, y1 = x0[ok], y0[ok], x1[ok], y1[ok]
+    if not len(x0):
+        return {}
     bx0, by0 = x0 // block, y0 // block
     nx, ny = (x1 - 1) // block - bx0 + 1, (y1 - 1) // block - by0 + 1
     n = nx * ny  # blocks per box: one for almost every box
-    box = np.repeat(np.arange(len(x0)), n)
-    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)  # the block's number within its box's grid
-    bx, by = bx0[box] + k % nx[box], by0[box] + k // nx[box]
-    keys, inv = np.unique(by * nbx + bx, return_inverse=True)
-    lo_x, lo_y = np.full(len(keys), np.iinfo(np.int64).max), np.full(len(keys), np.iinfo(np.int64).max)
-    hi_x, hi_y = np.full(len(keys), np.iinfo(np.int64).min), np.full(len(keys), np.iinfo(np.int64).min)
-    np.minimum.at(lo_x, inv, np.maximum(x0[box], bx * block))
-    np.minimum.at(lo_y, inv, np.maximum(y0[box], by * block))
-    np.maximum.at(hi_x, inv, np.minimum(x1[box], (bx + 1) * block))
-    np.maximum.at(hi_y, inv, np.minimum(y1[box], (by + 1) * block))
+    if n.max() == 1:  # every box inside one block: nothing to split or clip
+        bx, by = bx0, by0
+    else:
+        box = np.repeat(np.arange(len(x0)), n)
+        k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)  # the block's number within its box's grid
+        bx, by = bx0[box] + k % nx[box], by0[box] + k // nx[box]
+        x0, y0 = np.maximum(x0[box], bx * block), np.maximum(y0[box], by * block)
+        x1, y1 = np.minimum(x1[box], (bx + 1) * block), np.minimum(y1[box], (by + 1) * block)
+    key = by * nbx + bx
+    nb = int(key.max()) + 1  # blocks up to the last one touched, dense: no sort
+    big, small = np.iinfo(np.int64).max, np.iinfo(np.int64).min
+    lo_x, lo_y, hi_x, hi_y = np.full(nb, big), np.full(nb, big), np.full(nb, small), np.full(nb, small)
+    np.minimum.at(lo_x, key, x0)
+    np.minimum.at(lo_y, key, y0)
+    np.maximum.at(hi_x, key, x1)
+    np.maximum.at(hi_y, key, y1)
+    keys = np.flatnonzero(lo_x != big)  # the blocks some box touches
     kby, kbx = np.divmod(keys, nbx)
     return {(int(a), int(b)): [int(c), int(d), int(e), int(f)]
-            for a, b, c, d, e, f in zip(kbx, kby, lo_x, lo_y, hi_x, hi_y)}
+            for a, b, c, d, e, f in zip(kbx, kby, lo_x[keys], lo_y[keys], hi_x[keys], hi_y[keys])}
 
 
 def _merge_blocks(rects: dict, block: int, max_tile: int, pass_px: float) -> list:
@@ -409,8 +425,9 @@ class SunViewRenderer:
         self._selected: object = None  # probe list (probe_select.comp), grown as needed
         self._headers = ctx.buffer(_HEADERS_RESET)  # one per probe dispatch of a frame
         self._header = 0  # the next unused header
-        self._wanted = None  # bit mask of the faces to probe in the finer view (_set_wanted)
+        self._wanted = ctx.buffer(reserve=4096)  # bit mask of the faces counted in the finer view (_set_wanted)
         self._use_wanted = False
+        self._kinds_of: tuple | None = None  # (weak reference to a face table, its refine_kinds mask)
         self.times = PhaseTimes()
 
     @classmethod
@@ -500,9 +517,6 @@ class SunViewRenderer:
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
         select["u_probe_below"].value = self.probe_below
-        select["u_use_wanted"].value = int(self._use_wanted)
-        if self._use_wanted:
-            self._wanted.bind_to_storage_buffer(7)
         self._selected = _grown(ctx, self._selected, 4 * max((d.n_ids for d in draws), default=1))
         self._selected.bind_to_storage_buffer(5)
         self._headers.bind_to_storage_buffer(6)
@@ -529,14 +543,23 @@ class SunViewRenderer:
             ctx.memory_barrier()  # the list and the dispatch size are read next
             prog.run_indirect(self._headers, offset=16 * h + 4)
 
-    def _set_wanted(self, ids: np.ndarray, n_ids: int) -> None:
-        """Probe only faces ``ids`` (slots) until ``_use_wanted`` is cleared: a bit mask on the device."""
-        bits = np.zeros(-(-n_ids // 32) * 32, dtype=bool)
-        bits[ids] = True
-        words = np.packbits(bits, bitorder="little").view(np.uint32)
-        self._wanted = _grown(self.ctx, self._wanted, words.nbytes)
-        self._wanted.write(words)
-        self._use_wanted = True
+    def _set_wanted(self, ids: np.ndarray | None, n_ids: int = 0) -> None:
+        """Count and probe only faces ``ids`` (slots), through a bit mask on the device; None: every face.
+
+        The finer view uses only the refined faces' counts: the other faces' fragments, pixels and
+        probes are skipped there (``u_use_wanted`` in the draw, count and probe shaders).
+        """
+        on = ids is not None
+        if on:
+            bits = np.zeros(-(-n_ids // 32) * 32, dtype=bool)
+            bits[ids] = True
+            words = np.packbits(bits, bitorder="little").view(np.uint32)
+            self._wanted = _grown(self.ctx, self._wanted, words.nbytes)
+            self._wanted.write(words)
+        self._wanted.bind_to_storage_buffer(7)  # bound even when off: no shader reads an unbound buffer
+        for name in ("sunview", "sunview_instanced", "count", "probe_select"):
+            self.programs[name]["u_use_wanted"].value = int(on)
+        self._use_wanted = on
 
     def _reset_headers(self) -> None:
         """Zero every probe header (at a frame's start the device is idle: nothing waits)."""
@@ -550,7 +573,7 @@ class SunViewRenderer:
         target.color.bind_to_image(0, read=True, write=False)
         prog = self.programs["count"]
         prog["u_size"].value = (tile.width, tile.height)
-        prog.run((tile.width + 15) // 16, (tile.height + 15) // 16)
+        prog.run(-(-tile.width // (16 * COUNT_RUN)), -(-tile.height // 16))
 
     def _frame_passes(self, target: _Target, draws: list[Draw], tile, mat: bytes, probes: bool,
                       clear: bool = True) -> None:
@@ -612,20 +635,25 @@ class SunViewRenderer:
                 try:
                     fv, ft, fh = self._draw_tiles(self._fine_counters, draws, fine, n_ids, probes)
                 finally:
-                    self._use_wanted = False
+                    self._set_wanted(None)
+                ta = time.perf_counter()
                 visible[refined], total[refined], hits[refined] = fv[refined], ft[refined], fh[refined]
+                self.times.readback += time.perf_counter() - ta
                 counts.refined = refined
                 self.times.refined_faces += int(refined.size)
                 self.times.fine_tiles += len(fine)
                 self.times.fine_pixels += sum(t.pixels for t in fine)
+        ta = time.perf_counter()
         none = total == 0  # faces without a fragment: their probe points stand in for fragments
+        np.copyto(visible, hits, where=none)
+        np.copyto(total, PROBE_POINTS, where=none)
         # faces with fragments are counted by the index map; probe points of theirs that passed in a
         # tile drawn before their fragments (totals still 0 there) are dropped: tiling changes nothing
-        np.copyto(hits, 0, where=~none)
-        visible[none], total[none] = hits[none], PROBE_POINTS
+        np.multiply(hits, none, out=hits)
         dup, first = faces.duplicates + 1
         if dup.size:  # exact duplicates tie in the depth test: each gets its first copy's counts
             visible[dup], total[dup], hits[dup] = visible[first], total[first], hits[first]
+        self.times.readback += time.perf_counter() - ta
         return counts
 
     # -- the frame ---------------------------------------------------------------------------
@@ -773,12 +801,13 @@ class SunViewRenderer:
             # (GeometryStore.faces_with): its own table will do, without joining the trees'
             faces = faces.parts[0]
         cos = faces.normals @ np.asarray(sun_local, dtype=np.float64)
-        wanted = cos > 0
+        px = cos * faces.area  # over every face: cheaper than gathering the sun-facing ones first
+        px /= view.pixel_area
+        small = px < self.refine_below
+        small &= cos > 0
         if self.refine_kinds is not None:
-            wanted &= np.isin(faces.kind, self.refine_kinds)
-        idx = np.flatnonzero(wanted)
-        px = faces.area[idx] * cos[idx] / view.pixel_area
-        idx = idx[px < self.refine_below]
+            small &= self._kind_mask(faces)
+        idx = np.flatnonzero(small)
         if not idx.size:
             return idx, []
         au, aw = view.image_axes
@@ -787,7 +816,7 @@ class SunViewRenderer:
         lo_w, hi_w = _extent(e, aw)
         fine = refine_view(view, self.refine)
         c = faces.centroids[idx]
-        e = faces.edges[idx].astype(np.float64).sum(axis=1) / 3.0
+        e = e.sum(axis=1, dtype=np.float64) / 3.0
         v0u, v0w = c @ au - e @ au, c @ aw - e @ aw  # corner v0 along the image axes [m]
         x0 = np.floor((v0u + lo_u - fine.u0) / fine.pixel_u).astype(np.int64) - 1
         x1 = np.ceil((v0u + hi_u - fine.u0) / fine.pixel_u).astype(np.int64) + 1
@@ -801,6 +830,13 @@ class SunViewRenderer:
         merged = _merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * len(total))
         tiles = [fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0) for rx0, ry0, rx1, ry1 in merged]
         return idx + 1, tiles
+
+    def _kind_mask(self, faces: FaceTable) -> np.ndarray:
+        """(n,) bool: the faces of ``faces`` whose kind is refined (kept while the table is the same)."""
+        kept = self._kinds_of
+        if kept is None or kept[0]() is not faces:
+            kept = self._kinds_of = (weakref.ref(faces), np.isin(faces.kind, self.refine_kinds))
+        return kept[1]
 
     def last_index_map(self, tile) -> np.ndarray:
         """(height, width) uint32 copy of the last tile's index map, row 0 = top of the image (+w).

@@ -28,8 +28,9 @@ const uint PROBE_GROUP = 64u;        // probe.comp's local size
 void main() {
     uint i = (gl_WorkGroupID.y * gl_NumWorkGroups.x + gl_WorkGroupID.x) * 256u + gl_LocalInvocationID.x;
     uint slot = u_id_base + i;
-    if (i >= u_n || totals[slot] >= u_probe_below) return;
-    if (u_use_wanted != 0u && (wanted[slot >> 5] & (1u << (slot & 31u))) == 0u) return;
+    if (i >= u_n) return;
+    if (u_use_wanted != 0u && (wanted[slot >> 5] & (1u << (slot & 31u))) == 0u) return;  // not counted here
+    if (totals[slot] >= u_probe_below) return;
     uint fpi = u_faces_per_instance;
     uint r = (u_first + (fpi == 0u ? i : i % fpi)) * WORDS;
     vec3 n = vec3(rec[r + 3u], rec[r + 4u], rec[r + 5u]);

@@ -16,11 +16,14 @@ flat in uint v_face;        // the face's index within the draw (from its provok
 uniform float u_back_bias;  // [depth units] push of back-facing fragments
 uniform float u_edge_on;    // [depth units per pixel] steeper than this: edge-on to the sun
 layout(std430, binding = 0) buffer Totals { uint totals[]; };
+// in the finer view only the refined faces' counts are used: only theirs are counted
+layout(std430, binding = 7) readonly buffer Wanted { uint wanted[]; };  // bit per slot
+uniform uint u_use_wanted;
 out uint out_id;
 
 void main() {
     uint id = u_id_base + v_face;
-    atomicAdd(totals[id], 1u);
+    if (u_use_wanted == 0u || (wanted[id >> 5] & (1u << (id & 31u))) != 0u) atomicAdd(totals[id], 1u);
     float z = gl_FragCoord.z;
     gl_FragDepth = fwidth(z) > u_edge_on ? 1.0 : (gl_FrontFacing ? z : min(z + u_back_bias, 1.0));
     out_id = id;
