@@ -122,7 +122,7 @@ def test_subdata_reallocation_is_counted(inputs, tmp_path):
 
 
 @pytest.mark.parametrize("render, match", [
-    ({"strategy": "mapped"}, r"render\.strategy: .*'orphan', 'subdata', 'reload' or 'instanced'"),
+    ({"strategy": "mapped"}, r"render\.strategy: .*'orphan', 'subdata', 'reload', 'instanced' or 'persistent'"),
     ({"order": "sun-major"}, r"render\.order: .*'configuration-major' or 'time-major'"),
     ({"share_static": True}, r"render: share_static: needs order: time-major"),
     ({"share_static": True, "order": "time-major", "strategy": "subdata"}, r"share_static: .*orphan or instanced"),

@@ -257,11 +257,13 @@ class Render(_Model):
         "at the mean direction of its steps, and each step keeps its own incidence angle and weights (no step "
         "is rendered more than sun_bin from its own direction); 0 = off, one render per step",
     )
-    strategy: Literal["orphan", "subdata", "reload", "instanced"] = Field(
+    strategy: Literal["orphan", "subdata", "reload", "instanced", "persistent"] = Field(
         default="orphan",
         description="how tree configurations reach the GPU: orphan (static DSM buffers + orphaned tree "
         "buffers), subdata (one buffer per component sized for DSM + largest configuration), reload "
-        "(everything rebuilt per configuration), instanced (one model + per-tree transforms)")
+        "(everything rebuilt per configuration), instanced (one model + per-tree transforms), persistent "
+        "(tree buffers mapped once, persistent and coherent, sized for the largest configuration, written "
+        "in place)")
     order: Literal["configuration-major", "time-major"] = Field(
         default="configuration-major",
         description="configuration-major: each configuration loaded once, every sun position rendered "
@@ -272,7 +274,8 @@ class Render(_Model):
         "over a copy of its depth and index buffers (all configurations stay on the GPU)")
     capacity: Path | None = Field(
         default=None,
-        description="subdata: sidecar CSV (columns name, vertices, faces) giving each configuration's size; "
+        description="subdata, persistent: sidecar CSV (columns name, vertices, faces) giving each "
+        "configuration's size; "
         "default: a metadata pass over the configurations")
 
     @model_validator(mode="after")

@@ -556,7 +556,7 @@ def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, pr
 
 
 def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple[int, int]:
-    """(vertices, faces) of the largest configuration ``c_max``, for ``render.strategy: subdata``.
+    """(vertices, faces) of the largest configuration ``c_max``, for ``render.strategy`` subdata or persistent.
 
     From the sidecar CSV ``render.capacity`` (columns name, vertices, faces) when given, else from a
     metadata pass over the configurations (already read by :func:`prepare`).
@@ -693,7 +693,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 t0 = time.perf_counter()
                 rcfg = config.render
                 capacity = (subdata_capacity(config, scene, list(plan.recipes))
-                            if rcfg.strategy == "subdata" else None)
+                            if rcfg.strategy in ("subdata", "persistent") else None)
                 store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
                 store.view_bounds = scene.view_bounds
                 renderer.times.upload += time.perf_counter() - t0
@@ -717,7 +717,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 if not rcfg.share_static:
                     summary.phases.pop("copy")  # only the shared static scene copies buffers
                 if store.reallocations:
-                    note(f"render.strategy subdata: {store.reallocations} configuration(s) were larger than "
+                    note(f"render.strategy {rcfg.strategy}: {store.reallocations} configuration(s) were larger than "
                          "the reserved capacity and re-allocated the buffers (check render.capacity)")
         t0 = time.perf_counter()
         table = rank_folder_for(out_dir, config)

@@ -9,7 +9,8 @@ tree, ``data/trees/quaternius``), placed at random:
 * ``ascending``: ``--configs`` configurations from 100 up to ``--trees`` trees, in ascending order.
 
 ``subdata-stream`` is sub-data without the metadata pass (capacity unknown: each larger configuration
-re-allocates, as the paper warns).
+re-allocates, as the paper warns). ``persistent`` (the paper's outlook) writes each configuration into
+persistently mapped buffers sized by the same metadata pass.
 
 Every variant (strategy x order) renders every configuration at every sun position (``--suns``,
 spread over a summer day) with the full frame of the pipeline (draw, probe, count, readback,
@@ -43,10 +44,12 @@ VARIANTS = [
     ("subdata-stream", "configuration-major", False),
     ("reload", "configuration-major", False),
     ("instanced", "configuration-major", False),
+    ("persistent", "configuration-major", False),
     ("orphan", "time-major", False),
     ("subdata", "time-major", False),
     ("reload", "time-major", False),
     ("instanced", "time-major", False),
+    ("persistent", "time-major", False),
     ("orphan", "time-major", True),
     ("instanced", "time-major", True),
 ]
@@ -171,7 +174,8 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
     renderer.times = PhaseTimes()
     # subdata: c_max from a metadata pass; subdata-stream: no metadata, the buffers grow when a larger
     # configuration arrives (a re-allocation each time)
-    capacity = (max(s.n_vertices for s in sc.sets), max(s.n_faces for s in sc.sets)) if strategy == "subdata" else None
+    capacity = ((max(s.n_vertices for s in sc.sets), max(s.n_faces for s in sc.sets))
+                if strategy in ("subdata", "persistent") else None)
     label, strategy = strategy, strategy.removesuffix("-stream")
     if strategy != "instanced" or share:  # the paper's data sit in NumPy arrays before the measurement starts
         from uhi_sim.render.buffers import tree_arrays
@@ -363,15 +367,15 @@ def paper_comparison(rows: list[dict]) -> str:
     def get(sc, v):
         return next((r for r in rows if r["scenario"] == sc and r["variant"] == v), None)
 
-    lines = [f"{'':<22} {'same FPS':>9} {'same CPU':>9} {'asc FPS':>9} {'asc CPU':>9}"]
+    lines = [f"{'':<28} {'same FPS':>9} {'same CPU':>9} {'asc FPS':>9} {'asc CPU':>9}"]
     for (strategy, gpu), vals in PAPER_TABLE3.items():
-        lines.append(f"paper {strategy:<8} {gpu:<7} {vals[0]:9.2f} {vals[1]:9.4f} {vals[2]:9.2f} {vals[3]:9.4f}")
-    for v in ("subdata/time", "orphan/time", "reload/time", "instanced/time", "orphan/time+shared",
+        lines.append(f"paper {strategy:<8} {gpu:<13} {vals[0]:9.2f} {vals[1]:9.4f} {vals[2]:9.2f} {vals[3]:9.4f}")
+    for v in ("subdata/time", "orphan/time", "reload/time", "instanced/time", "persistent/time", "orphan/time+shared",
               "instanced/time+shared", "orphan/cfg", "instanced/cfg"):
         a, b = get("same", v), get("ascending", v)
         if a is None or b is None:
             continue
-        lines.append(f"ours  {v:<16} {a['fps']:9.2f} {a['cpu_s_per_frame']:9.4f} {b['fps']:9.2f} "
+        lines.append(f"ours  {v:<22} {a['fps']:9.2f} {a['cpu_s_per_frame']:9.4f} {b['fps']:9.2f} "
                      f"{b['cpu_s_per_frame']:9.4f}")
     return "\n".join(lines)
 

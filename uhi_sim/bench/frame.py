@@ -73,7 +73,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
             if d.instances:
                 continue
             own = d is store._static_draw or store.strategy == "subdata"
-            vbo, ibo = (store._static.bufs if own else store._trees._merged.bufs)[:2]
+            vbo, ibo = (store._static.bufs if own else store._trees.merged_bufs)[:2]
             early_vaos.append(ctx.vertex_array(early, [(vbo, *VERTEX_FORMAT)], index_buffer=ibo,
                                                index_element_size=4))
         sums = FrameSums(scene, trees)

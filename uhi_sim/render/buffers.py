@@ -1,7 +1,7 @@
-"""GPU geometry: the static DSM buffers and the tree-configuration buffers, four ways.
+"""GPU geometry: the static DSM buffers and the tree-configuration buffers, five ways.
 
 The paper's split (its section 3.4): the DSM (static data) goes into buffers written once; each tree
-configuration (dynamic data) reaches the GPU by one of four strategies (config key
+configuration (dynamic data) reaches the GPU by one of five strategies (config key
 ``render.strategy``):
 
 ``orphan`` (default, the paper's section 4.1)
@@ -20,6 +20,11 @@ configuration (dynamic data) reaches the GPU by one of four strategies (config k
     rotation) orphaned per configuration. OBJ files of a configuration still go through orphaned
     buffers. Face ids stay unique per instance: ``id = base + instance * faces_per_instance +
     the face's index in the model``.
+``persistent`` (the paper's outlook: persistent mapped buffers, pinned memory)
+    Static buffers for the DSM; the trees go into immutable buffers mapped once, persistent and
+    coherent (:class:`~uhi_sim.render.persistent.PersistentRing`), two regions each sized for
+    ``c_max``: each configuration is written straight into the mapping, regions alternating, a
+    fence guarding the region the GPU may still read. No orphaned allocation, no implicit wait.
 
 Every strategy gives the same draws of the same float32 triangles in the same order, so the index
 maps, and the results, are bit-identical (``tests/test_strategies.py``).
@@ -37,7 +42,7 @@ import numpy as np
 from uhi_sim.scene.mesh import TREE, TriangleMesh
 from uhi_sim.scene.trees import TreeInstances, TreeSet
 
-STRATEGIES = ("orphan", "subdata", "reload", "instanced")
+STRATEGIES = ("orphan", "subdata", "reload", "instanced", "persistent")
 
 #: one probe record per face: centroid [m] (recentred), unit normal, edges ``v1 - v0`` and ``v2 - v0``
 #: [m] (the probe points spread over the face, see probe.comp), slot (face id + 1; or the model's face
@@ -378,6 +383,14 @@ class _Buffers:
         else:
             self.bufs = [ctx.buffer(reserve=max(int(r), 16), dynamic=dynamic) for r in reserve]
 
+    @classmethod
+    def wrapping(cls, ctx, programs: dict, bufs: list) -> "_Buffers":
+        """Draws over three buffers made elsewhere (vertices, indices, probes); ``release`` leaves them."""
+        self = cls.__new__(cls)
+        self.ctx, self.programs, self.bufs = ctx, programs, list(bufs)
+        self._owned = False
+        return self
+
     @property
     def nbytes(self) -> int:
         return sum(b.size for b in self.bufs)
@@ -389,9 +402,82 @@ class _Buffers:
         return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
 
     def release(self) -> None:
-        for b in self.bufs:
+        for b in self.bufs if getattr(self, "_owned", True) else []:
             b.release()
         self.bufs = []
+
+
+class _PersistentTrees:
+    """Merged tree faces in three persistently mapped rings (vertices, indices, probes).
+
+    Each region holds ``capacity`` = (vertices, faces) of one configuration; configurations alternate
+    between the two regions. A larger configuration re-allocates the rings (``reallocations``).
+    """
+
+    def __init__(self, ctx, programs: dict, capacity: tuple[int, int] = (0, 0)):
+        self.ctx, self.programs = ctx, programs
+        self.rings: list = []
+        self.capacity = (0, 0)
+        self.reallocations = 0
+        self._next = 0  # the region the next configuration goes to
+        self._current: int | None = None  # the region of the configuration loaded last
+        if capacity[1]:
+            self._allocate(*capacity)
+
+    def _allocate(self, cap_vertices: int, cap_faces: int) -> None:
+        from uhi_sim.render.persistent import PersistentRing
+
+        self.release()
+        cap_vertices, cap_faces = int(cap_vertices), max(int(cap_faces), 1)
+        # a configuration of V vertices and F faces lays out to at most V + F vertices (provoking_layout)
+        self.rings = [PersistentRing(self.ctx, n) for n in ((cap_vertices + cap_faces) * VERTEX_DTYPE.itemsize,
+                                                            cap_faces * 12, cap_faces * PROBE_DTYPE.itemsize)]
+        self.capacity = (cap_vertices, cap_faces)
+        self._next, self._current = 0, None
+
+    @property
+    def bufs(self) -> list:
+        """The three moderngl buffers (vertices, indices, probes) the draws read."""
+        return [r.buffer for r in self.rings]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(r.nbytes for r in self.rings)
+
+    @property
+    def waits(self) -> int:
+        """Region reuses that found the GPU still reading the region (their fence not yet signalled)."""
+        return sum(r.waits for r in self.rings)
+
+    def load(self, arrays: dict, n_vertices: int, id_base: int, cull: bool) -> tuple[Draw, int]:
+        """Write one configuration's merged arrays into the next region; its draw and the bytes written."""
+        verts, indices, probes = (np.ascontiguousarray(arrays[k]) for k in ("vertices", "indices", "probes"))
+        nf = len(probes)
+        cv, cf = self.capacity
+        if len(verts) > cv + cf or nf > cf:
+            if self.capacity != (0, 0):
+                self.reallocations += 1
+            self._allocate(max(n_vertices, len(verts) - nf, cv), max(nf, cf))
+            cv, cf = self.capacity
+        if self._current is not None:  # the configuration before: all its draws are issued
+            for r in self.rings:
+                r.retire(self._current)
+        k = self._next
+        rv, ri, rp = (r.claim(k) for r in self.rings)
+        rv[:verts.nbytes] = verts.view(np.uint8)
+        # region k's faces index region k's vertices, which start at vertex k (cv + cf)
+        np.add(indices, np.uint32(k * (cv + cf)), out=ri[:indices.nbytes].view(np.uint32))
+        rp[:probes.nbytes] = probes.view(np.uint8)
+        self._current, self._next = k, 1 - k
+        # region k's indices and probe records both start at face k cf (Draw.first, probe_first)
+        draw = _Buffers.wrapping(self.ctx, self.programs, self.bufs).draw(nf, id_base, first_face=k * cf, cull=cull)
+        return draw, verts.nbytes + indices.nbytes + probes.nbytes
+
+    def release(self) -> None:
+        for r in self.rings:
+            r.release()
+        self.rings = []
+        self.capacity = (0, 0)
 
 
 class _InstancedModel:
@@ -431,13 +517,17 @@ class _InstancedModel:
 class TreeBuffers:
     """One configuration's trees on the GPU: merged faces in orphaned buffers, instances instanced.
 
-    Used by the ``orphan`` and ``instanced`` strategies (one, reloaded per configuration) and by
+    Used by the ``orphan`` and ``instanced`` strategies (one, reloaded per configuration), by
+    ``persistent`` (merged faces written into persistently mapped rings instead, sized for
+    ``capacity`` = (vertices, faces), grown when a configuration is larger) and by
     ``render.share_static`` (one per configuration, all resident).
     """
 
-    def __init__(self, ctx, programs: dict, instanced: bool):
+    def __init__(self, ctx, programs: dict, instanced: bool, persistent: bool = False,
+                 capacity: tuple[int, int] | None = None):
         self.ctx, self.programs, self.instanced = ctx, programs, instanced
-        self._merged = _Buffers(ctx, programs, reserve=(16, 16, 16), dynamic=True)
+        self._persistent = _PersistentTrees(ctx, programs, capacity or (0, 0)) if persistent else None
+        self._merged = None if persistent else _Buffers(ctx, programs, reserve=(16, 16, 16), dynamic=True)
         self._models: dict[int, _InstancedModel] = {}
         self.draws: list[Draw] = []
         self.n_faces = 0
@@ -447,8 +537,19 @@ class TreeBuffers:
         self.faces: FaceTable | None = None
 
     @property
+    def merged_bufs(self) -> list:
+        """The (vertices, indices, probes) buffers the merged faces' draw reads."""
+        return self._persistent.bufs if self._persistent is not None else self._merged.bufs
+
+    @property
+    def reallocations(self) -> int:
+        """``persistent``: rings re-allocated for a configuration larger than their capacity."""
+        return self._persistent.reallocations if self._persistent is not None else 0
+
+    @property
     def nbytes(self) -> int:
-        return self._merged.nbytes + sum(m.nbytes for m in self._models.values())
+        own = self._persistent if self._persistent is not None else self._merged
+        return own.nbytes + sum(m.nbytes for m in self._models.values())
 
     def _clear_draws(self) -> None:
         for d in self.draws:
@@ -456,7 +557,8 @@ class TreeBuffers:
         self.draws = []
 
     def load(self, trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int) -> int:
-        """Stream a configuration in (orphan, then write); returns the bytes written."""
+        """Stream a configuration in (orphan then write, or write into the next mapped region); returns
+        the bytes written."""
         if isinstance(trees, TriangleMesh):
             trees = TreeSet(trees)
         self._clear_draws()
@@ -464,7 +566,11 @@ class TreeBuffers:
         arrays = tree_arrays(trees, origin, id_base, with_instances=inst is None)
         n_merged = len(arrays["probes"])
         written = 0
-        if n_merged:
+        if n_merged and self._persistent is not None:
+            draw, nbytes = self._persistent.load(arrays, trees.n_vertices, id_base, closed_draw(trees, True))
+            self.draws.append(draw)
+            written += nbytes
+        elif n_merged:
             for buf, key in zip(self._merged.bufs, ("vertices", "indices", "probes")):
                 data = np.ascontiguousarray(arrays[key])
                 buf.orphan(data.nbytes)
@@ -486,7 +592,9 @@ class TreeBuffers:
 
     def release(self) -> None:
         self._clear_draws()
-        self._merged.release()
+        for own in (self._merged, self._persistent):
+            if own is not None:
+                own.release()
         for m in self._models.values():
             m.release()
         self._models = {}
@@ -504,10 +612,10 @@ class GeometryStore:
         The DSM mesh (static data).
     origin : (3,) float64
         [m] the scene centre subtracted before upload.
-    strategy : {"orphan", "subdata", "reload", "instanced"}
+    strategy : {"orphan", "subdata", "reload", "instanced", "persistent"}
     capacity : (int, int), optional
-        ``subdata``: (vertices, faces) reserved for the largest configuration ``c_max`` (from a metadata
-        pass or a sidecar CSV). A larger configuration re-allocates (``reallocations``).
+        ``subdata``, ``persistent``: (vertices, faces) reserved for the largest configuration ``c_max``
+        (from a metadata pass or a sidecar CSV). A larger configuration re-allocates (``reallocations``).
 
     Attributes
     ----------
@@ -546,7 +654,8 @@ class GeometryStore:
             self._alloc_subdata(int(cv), int(cf))
         else:
             self._upload_static()
-            self._trees = TreeBuffers(ctx, programs, instanced=strategy == "instanced")
+            self._trees = TreeBuffers(ctx, programs, instanced=strategy == "instanced",
+                                      persistent=strategy == "persistent", capacity=capacity)
 
     # -- static data -------------------------------------------------------------------------
     def _upload_static(self) -> None:
@@ -627,9 +736,10 @@ class GeometryStore:
             self._upload_static()
             self._trees = TreeBuffers(self.ctx, self.programs, instanced=False)
             self.reloads += 1
-        before = self._trees.orphans
+        before = self._trees.orphans, self._trees.reallocations
         self.bytes_uploaded += self._trees.load(trees, self.origin, 1 + self.n_static)
-        self.orphans += self._trees.orphans - before
+        self.orphans += self._trees.orphans - before[0]
+        self.reallocations += self._trees.reallocations - before[1]
 
     # -- what the renderer reads ---------------------------------------------------------------
     @property

@@ -29,7 +29,8 @@ right where the index map alone would not:
   earlier one's counts (they tie in the depth test, the first drawn takes every pixel);
 * **small faces are counted in a finer view**: sun-facing faces whose projection covers fewer than
   ``refine_below`` pixels are counted again in a view with pixels ``refine`` times smaller, rendered
-  only around them (the whole scene is drawn into those rectangles, so every occluder is there).
+  only around them (the whole scene is drawn into those rectangles, so every occluder is there, but
+  only the refined faces' fragments, pixels and probes are counted: a bit mask, ``_set_wanted``).
 
 :meth:`SunViewRenderer.render_shared` (``render.share_static``) draws the DSM once per sun position
 and every configuration over a copy of its depth and index buffers; each configuration's counts then
@@ -398,7 +399,8 @@ class SunViewRenderer:
     each fragment counted into ``totals[id]``; probe the faces that are still below ``probe_below``;
     count the index map into ``visible[id]`` on the GPU; after the last tile read the three counter
     arrays into preallocated CPU arrays. Then the small faces are refined (a second, finer set of
-    tiles into their own counters) and the probe and duplicate rules applied in place. No array that
+    tiles into their own counters, which count only the refined faces) and the probe and duplicate
+    rules applied in place. No array that
     scales with the scene is allocated per frame, except for the refined faces' bookkeeping.
     """
 
