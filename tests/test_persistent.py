@@ -9,6 +9,7 @@ configuration larger than the rings re-allocates them (counted). The whole pipel
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from uhi_sim.render.buffers import GeometryStore
 from uhi_sim.render.persistent import PersistentRing
@@ -95,3 +96,16 @@ def test_both_regions_and_a_reallocation_give_the_orphaned_counts(ctx):
         orphan.release()
         mapped.release()
         renderer.release()
+
+
+def test_persistent_without_egl_is_one_clear_error(monkeypatch):
+    """The entry points come from eglGetProcAddress: another backend is refused by name."""
+    from uhi_sim.errors import GLUnavailableError
+    from uhi_sim.render import persistent
+
+    monkeypatch.setattr(persistent, "_GL", None)
+    monkeypatch.setenv("UHI_SIM_GL_BACKEND", "x11")
+    with pytest.raises(GLUnavailableError, match=r"render\.strategy: persistent needs the EGL backend.*'x11'"):
+        persistent.gl_functions()
+    monkeypatch.delenv("UHI_SIM_GL_BACKEND")
+    assert "glNamedBufferStorage" in persistent.gl_functions()  # EGL: every entry point found

@@ -91,7 +91,7 @@ def validate(config: Path, no_gl: bool) -> None:
 
     cfg = load_config(config)
     scene = prepare(cfg)
-    renderer = "not checked" if no_gl else check_gl(cfg.render.max_tile)
+    renderer = "not checked" if no_gl else check_gl(cfg.render.max_tile, strategy=cfg.render.strategy)
     for w in scene.warnings:
         _warn(w)
     n_trees = sum(m.n_faces for m in scene.trees.values())

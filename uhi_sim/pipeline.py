@@ -647,7 +647,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         warn(message)
 
     if plan_resume(config, scene, resume).todo:
-        check_gl(config.render.max_tile)  # before anything is created: no GL, no folder
+        check_gl(config.render.max_tile, strategy=config.render.strategy)  # before anything is created: no GL, no folder
     with run_lock(out_dir):
         if own_scene:  # shown once the run is sure to go ahead (a refused run prints its error alone)
             for w in scene.warnings:

@@ -73,13 +73,15 @@ def gl_context(require: int = REQUIRED_GL) -> Iterator:
         ctx.release()
 
 
-def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL) -> str:
+def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL, strategy: str | None = None) -> str:
     """Create and release a context, so a run fails before it writes anything where GL is missing.
 
     Parameters
     ----------
     max_tile : int, optional
         [px] ``render.max_tile``; refused when larger than the driver's largest render target.
+    strategy : str, optional
+        ``render.strategy``; ``persistent`` also needs GL 4.5's buffer storage entry points.
 
     Returns
     -------
@@ -102,6 +104,10 @@ def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL) -> str:
         if max_tile is not None and 0 < limit < max_tile:
             raise ConfigError(f"render.max_tile: {max_tile} px is more than this GL's largest render target "
                               f"({limit} px, {describe(ctx)}); use render.max_tile <= {limit}")
+        if strategy == "persistent":
+            from uhi_sim.render.persistent import gl_functions
+
+            gl_functions()
         return describe(ctx)
 
 
