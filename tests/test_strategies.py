@@ -186,3 +186,41 @@ def test_orders_agree_with_sky_and_transmission(inputs):
             for var in ds.data_vars:
                 if var != "spatial_ref":
                     np.testing.assert_array_equal(ds[var].values, ref[name][var].values, err_msg=f"{name}.{var}")
+
+
+def test_tree_faces_equal_the_merged_mesh_without_building_it(inputs, monkeypatch, tmp_path):
+    """Instanced configurations' TreeFaces give the merged mesh's normals, areas and vertex box to the
+    bit, chunk by chunk; a run without transmission or per-face output never builds the merged mesh,
+    and gives the NetCDF of a run that had it built."""
+    from uhi_sim.scene.trees import TreeFaces, TreeSet, vertex_bounds
+
+    monkeypatch.setattr(TreeFaces, "CHUNK", 2)  # several chunks for 5 trees
+    data = _config(inputs, "instanced", "time-major", True)
+    data["output"].update(faces=False, dir=str(tmp_path / "lazy"))
+    cfg = parse_config(data, base_dir=inputs)
+    scene = prepare(cfg)
+    for name in ("park_instanced", "mixed"):
+        lazy = scene.trees[name]
+        assert isinstance(lazy, TreeFaces) and not lazy.built
+        ts = lazy.tree_set
+        full = TreeSet(ts.merged, ts.instances, ts.origin).mesh  # the merged form, built apart
+        np.testing.assert_array_equal(lazy.normals, full.normals)
+        np.testing.assert_array_equal(lazy.area, full.area)
+        for a, b in zip(vertex_bounds(lazy), vertex_bounds(full)):
+            np.testing.assert_array_equal(a, b)
+        assert lazy.vertices_inside(-1e9, 1e9, -1e9, 1e9) == (len(full.vertices), len(full.vertices))
+    assert isinstance(scene.trees["park_obj"], type(scene.tree_sets["park_obj"].merged))  # OBJ alone: the mesh
+    run(cfg, progress=False, scene=scene, echo=lambda *a: None)
+    assert not any(scene.trees[n].built for n in ("park_instanced", "mixed"))
+    lazy_nc = {n: xr.load_dataset(tmp_path / "lazy" / f"{n}.nc") for n in ("park_instanced", "mixed")}
+    # the same run, every merged mesh built first
+    data["output"]["dir"] = str(tmp_path / "built")
+    cfg = parse_config(data, base_dir=inputs)
+    scene = prepare(cfg)
+    for n in ("park_instanced", "mixed"):
+        assert scene.trees[n].vertices is not None and scene.trees[n].built
+    run(cfg, progress=False, scene=scene, echo=lambda *a: None)
+    for n, ds in lazy_nc.items():
+        ref = xr.load_dataset(tmp_path / "built" / f"{n}.nc")
+        for var in ("sun_hours", "direct_irradiation"):
+            np.testing.assert_array_equal(ds[var].values, ref[var].values, err_msg=f"{n}.{var}")

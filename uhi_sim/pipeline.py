@@ -38,8 +38,8 @@ from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_ato
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.trees import (TreeSet, load_configuration, material_libraries, place_instances, read_positions,
-                                 read_tree_model)
+from uhi_sim.scene.trees import (TreeFaces, TreeSet, load_configuration, material_libraries, place_instances,
+                                 read_positions, read_tree_model, vertex_bounds)
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
 log = logging.getLogger(__name__)
@@ -58,8 +58,10 @@ class Scene:
         The DSM's triangles (static data).
     site : SiteInfo
     sun : SunPath
-    trees : dict name -> TriangleMesh
-        Each configuration's merged tree mesh (dynamic data).
+    trees : dict name -> TriangleMesh or TreeFaces
+        Each configuration's tree faces (dynamic data): the merged OBJ mesh, or, with instanced trees,
+        a :class:`~uhi_sim.scene.trees.TreeFaces` that builds their merged mesh only when asked for more
+        than normals, areas and vertex bounds.
     origin : (3,) float64
         [m] scene centre, subtracted before the float32 upload.
     hashes : dict name -> str
@@ -75,7 +77,7 @@ class Scene:
     terrain: TriangleMesh
     site: SiteInfo
     sun: SunPath
-    trees: dict[str, TriangleMesh]
+    trees: dict[str, TriangleMesh | TreeFaces]
     origin: np.ndarray
     hashes: dict[str, str]
     geometry_keys: dict[str, str]
@@ -211,18 +213,23 @@ def prepare(config: RunConfig) -> Scene:
             cols = read_positions(c.trees.positions)
             inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
         tree_sets[c.name] = TreeSet(mesh, inst, origin)
-        mesh = tree_sets[c.name].mesh
+        # instanced trees: their merged mesh is built only if something needs more than normals and areas
+        mesh = TreeFaces(tree_sets[c.name]) if inst is not None and inst.n else mesh
         trees[c.name] = mesh
         if mesh.n_faces:
-            v = mesh.vertices
-            inside = (v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)
-            if not inside.any():
+            if isinstance(mesh, TreeFaces):
+                n_in, n_all = mesh.vertices_inside(x_lo, x_hi, y_lo, y_hi)
+            else:
+                v = mesh.vertices
+                n_in = int(((v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)).sum())
+                n_all = len(v)
+            if not n_in:
                 notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
                              f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
-            elif not inside.all():
-                out_n = int((~inside).sum())
-                share = 100 * out_n / len(inside)
-                notes.append(f"configuration {c.name!r}: {out_n:,} of its {len(inside):,} tree vertices "
+            elif n_in < n_all:
+                out_n = n_all - n_in
+                share = 100 * out_n / n_all
+                notes.append(f"configuration {c.name!r}: {out_n:,} of its {n_all:,} tree vertices "
                              f"({share:.2g}%) lie outside the DSM")
     hashes, keys = input_hashes(config)
     sky_dirs = None
@@ -271,9 +278,9 @@ def _ground(dsm: Dsm, source: Path):
 
 def scene_box(terrain: TriangleMesh, trees: dict[str, TriangleMesh], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (3,) float64 [m]: the box around the terrain and every configuration's trees, local frame."""
-    verts = [terrain.vertices] + [m.vertices for m in trees.values() if m.n_faces]
-    lo = np.min([v.min(axis=0) for v in verts], axis=0) - origin
-    hi = np.max([v.max(axis=0) for v in verts], axis=0) - origin
+    boxes = [vertex_bounds(m) for m in [terrain] + [m for m in trees.values() if m.n_faces]]
+    lo = np.min([b[0] for b in boxes], axis=0) - origin
+    hi = np.max([b[1] for b in boxes], axis=0) - origin
     return lo, hi
 
 

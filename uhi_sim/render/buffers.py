@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uhi_sim.scene.mesh import TREE, TriangleMesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet
+from uhi_sim.scene.trees import TreeInstances, TreeSet, as_tree_set
 
 STRATEGIES = ("orphan", "subdata", "reload", "instanced", "persistent")
 
@@ -259,6 +259,7 @@ class FaceTable:
         """A configuration's table: its merged OBJ faces, then its instances (see :meth:`of_instances`)."""
         if isinstance(trees, TriangleMesh):
             return cls.of(trees, origin, offset)
+        trees = as_tree_set(trees)
         parts = [cls.of(trees.merged, origin, offset)] if trees.merged.n_faces else []
         inst = trees.instances
         if inst is not None and inst.n:
@@ -333,8 +334,7 @@ def tree_arrays(trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int,
     Kept on the :class:`TreeSet` (like the paper's NumPy arrays, built once per configuration), so a
     configuration loaded again (time-major order) pays only for the buffer writes.
     """
-    if isinstance(trees, TriangleMesh):
-        trees = TreeSet(trees)
+    trees = as_tree_set(trees)
     key = (tuple(np.asarray(origin, np.float64)), int(id_base), bool(with_instances))
     cache = trees.__dict__.setdefault("_upload_cache", {})
     if key not in cache:
@@ -559,8 +559,7 @@ class TreeBuffers:
     def load(self, trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int) -> int:
         """Stream a configuration in (orphan then write, or write into the next mapped region); returns
         the bytes written."""
-        if isinstance(trees, TriangleMesh):
-            trees = TreeSet(trees)
+        trees = as_tree_set(trees)
         self._clear_draws()
         inst = trees.instances if self.instanced and trees.instances is not None and trees.instances.n else None
         arrays = tree_arrays(trees, origin, id_base, with_instances=inst is None)
@@ -722,8 +721,7 @@ class GeometryStore:
     # -- the configuration ---------------------------------------------------------------------
     def load_configuration(self, trees: TreeSet | TriangleMesh) -> None:
         """Bring one configuration's trees to the GPU, the way the strategy says."""
-        if isinstance(trees, TriangleMesh):
-            trees = TreeSet(trees)
+        trees = as_tree_set(trees)
         self.n_dynamic = trees.n_faces
         self._dyn_trees = trees if trees.n_faces else None
         self._face_tables.pop("all", None)

@@ -633,3 +633,98 @@ class TreeSet:
         """Vertices of the merged form (OBJ vertices + every instance's copy of the model's)."""
         inst = self.instances
         return len(self.merged.vertices) + (inst.n * len(inst.model.mesh.vertices) if inst is not None else 0)
+
+
+class TreeFaces:
+    """A configuration's tree faces as a run reads them, without the merged mesh of its instances.
+
+    A run needs the trees' face count, unit normals and areas, and the box and DSM coverage of their
+    vertices; the merged mesh of 10,000 instanced trees (vertices, faces, kinds, cells, materials:
+    175 MiB for 3.9 M faces) is needed only by transmission (leaf vs trunk materials) and per-face
+    output. Here normals and areas are computed from the merged form instance chunk by instance chunk
+    (the same operations face by face, so the same values as :attr:`TreeSet.mesh`'s) and vertex
+    bounds and counts chunk by chunk; any other attribute is the merged mesh's, built on first use.
+
+    Parameters
+    ----------
+    trees : TreeSet
+        With instances (for OBJ meshes alone, the merged mesh is the data: use ``trees.merged``).
+    """
+
+    #: instances per chunk (about 0.8 M faces of a 390-face model)
+    CHUNK = 2048
+
+    def __init__(self, trees: TreeSet):
+        self.tree_set = trees
+
+    @property
+    def n_faces(self) -> int:
+        return self.tree_set.n_faces
+
+    @property
+    def built(self) -> bool:
+        """Whether the merged mesh exists (something needed more than this class gives)."""
+        return "mesh" in self.tree_set.__dict__
+
+    def _parts(self):
+        """Meshes holding the configuration's faces in order: the OBJ part, then chunks of instances."""
+        ts = self.tree_set
+        if self.built:
+            yield ts.mesh
+            return
+        if ts.merged.n_faces:
+            yield ts.merged
+        inst = ts.instances
+        for a in range(0, inst.n if inst is not None else 0, self.CHUNK):
+            b = a + self.CHUNK
+            yield TreeInstances(inst.model, inst.xyz[a:b], inst.scale[a:b], inst.rotation[a:b]).mesh(ts.origin)
+
+    @cached_property
+    def _area_normals(self) -> tuple[np.ndarray, np.ndarray]:
+        parts = [(m.area, m.normals) for m in self._parts()]
+        return (np.concatenate([a for a, _ in parts]), np.concatenate([n for _, n in parts])) if parts else \
+            (np.zeros(0), np.zeros((0, 3)))
+
+    @property
+    def area(self) -> np.ndarray:
+        """(n_faces,) float64 [m2], as :attr:`TriangleMesh.area` of the merged mesh."""
+        return self._area_normals[0]
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(n_faces, 3) float64 unit normals, as :attr:`TriangleMesh.normals` of the merged mesh."""
+        return self._area_normals[1]
+
+    def vertex_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (3,) float64 [m, DSM CRS]: the box of every vertex of the merged form."""
+        boxes = [(m.vertices.min(axis=0), m.vertices.max(axis=0)) for m in self._parts() if len(m.vertices)]
+        return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+
+    def vertices_inside(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float) -> tuple[int, int]:
+        """(inside, all): vertices of the merged form with x, y [m] inside the given closed box."""
+        inside = total = 0
+        for m in self._parts():
+            v = m.vertices
+            inside += int(((v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)).sum())
+            total += len(v)
+        return inside, total
+
+    def __getattr__(self, name: str):
+        # only attributes this class lacks get here: the merged mesh's (built once, kept on the TreeSet)
+        if name.startswith("_") or name == "tree_set":
+            raise AttributeError(name)
+        return getattr(self.tree_set.mesh, name)
+
+
+def as_tree_set(trees: "TreeSet | TreeFaces | TriangleMesh") -> TreeSet:
+    """The :class:`TreeSet` behind ``trees`` (a bare mesh: a set of its merged faces alone)."""
+    if isinstance(trees, TreeFaces):
+        return trees.tree_set
+    return TreeSet(trees) if isinstance(trees, TriangleMesh) else trees
+
+
+def vertex_bounds(mesh: "TriangleMesh | TreeFaces") -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (3,) float64 [m]: the box of a mesh's vertices (of a :class:`TreeFaces`, chunk by chunk)."""
+    if isinstance(mesh, TreeFaces):
+        return mesh.vertex_bounds()
+    return mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
