@@ -138,6 +138,29 @@ def test_tiled_sun_views_warn(tmp_path):
                         r"results are the same, rendering is slower", w), w
 
 
+def test_tile_note_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path, monkeypatch):
+    """With render.sun_bin the views rendered are the bins' directions, not every step's: the tile
+    note samples those (the unbinned steps include lower suns, whose views are larger)."""
+    from uhi_sim import checks
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import prepare
+    from uhi_sim.plan import make_plan
+
+    def change(c):
+        c["render"].update(max_tile=64, sun_bin=6.0)
+        c["period"] = {"start": "2026-06-18T00:00:00Z", "end": "2026-06-23T00:00:00Z", "step": "1h"}
+
+    cfg = _edit(small_project(tmp_path), change)
+    seen = []
+    real = checks.tile_notes
+    monkeypatch.setattr(checks, "tile_notes", lambda lo, hi, dirs, *a: seen.append(dirs) or real(lo, hi, dirs, *a))
+    scene = prepare(load_config(cfg))
+    plan = make_plan(scene)
+    (dirs,) = seen
+    assert 0 < len(dirs) < int(scene.sun.up.sum())  # fewer bins than sun-up steps
+    np.testing.assert_array_equal(dirs, plan.bins.directions)
+
+
 def test_partial_last_step_and_polar_night_warn(tmp_path):
     cfg = _edit(small_project(tmp_path), lambda c: c.update(
         site={"latitude": 80.0, "longitude": 11.6},

@@ -249,6 +249,12 @@ def prepare(config: RunConfig) -> Scene:
                                      config.render.refine if config.output.faces else 1)
     lo, hi = scene_box(terrain, trees, origin)
     view_dirs = sun.directions(site.grid_north_offset)[sun.up]
+    if config.render.sun_bin > 0 and len(view_dirs):  # the views rendered are the bins' (plan.sun_bins)
+        from uhi_sim.effects.direct import beam_steps
+        from uhi_sim.plan import sun_bins
+
+        view_dirs = sun_bins(sun, sun.directions(site.grid_north_offset), beam_steps(sun, config),
+                             config.render.sun_bin).directions
     if sky_dirs is not None:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)

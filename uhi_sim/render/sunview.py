@@ -428,7 +428,6 @@ class SunViewRenderer:
         self._headers = ctx.buffer(_HEADERS_RESET)  # one per probe dispatch of a frame
         self._header = 0  # the next unused header
         self._wanted = ctx.buffer(reserve=4096)  # bit mask of the faces counted in the finer view (_set_wanted)
-        self._use_wanted = False
         self._kinds_of: tuple | None = None  # (weak reference to a face table, its refine_kinds mask)
         self.times = PhaseTimes()
 
@@ -558,10 +557,9 @@ class SunViewRenderer:
             words = np.packbits(bits, bitorder="little").view(np.uint32)
             self._wanted = _grown(self.ctx, self._wanted, words.nbytes)
             self._wanted.write(words)
-        self._wanted.bind_to_storage_buffer(7)  # bound even when off: no shader reads an unbound buffer
+        self._wanted.bind_to_storage_buffer(7)  # on or off: binding 7 always holds a buffer
         for name in ("sunview", "sunview_instanced", "count", "probe_select"):
             self.programs[name]["u_use_wanted"].value = int(on)
-        self._use_wanted = on
 
     def _reset_headers(self) -> None:
         """Zero every probe header (at a frame's start the device is idle: nothing waits)."""
