@@ -29,7 +29,7 @@ PY
 grep -q llvmpipe "$OUT/device.txt" && echo "WARNING: llvmpipe, not the GPU: the figures below are CPU figures"
 step() { echo "== $*"; local t0=$SECONDS; "$@" 2>&1; echo "== rc $? after $((SECONDS - t0)) s"; }
 {
-    step python3 -m pytest -q -p no:cacheprovider tests/test_frame.py tests/test_shadows.py
+    step python3 -m pytest -q -p no:cacheprovider tests/test_frame.py tests/test_shadows.py tests/test_persistent.py
     step python3 -m uhi_sim bench throughput ${QUICK:+--quick} --out "$OUT/throughput"
     step python3 -m uhi_sim bench buffers --quick --out "$OUT/buffers"
 } 2>&1 | tee "$OUT/log.txt"
