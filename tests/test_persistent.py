@@ -109,3 +109,18 @@ def test_persistent_without_egl_is_one_clear_error(monkeypatch):
         persistent.gl_functions()
     monkeypatch.delenv("UHI_SIM_GL_BACKEND")
     assert "glNamedBufferStorage" in persistent.gl_functions()  # EGL: every entry point found
+
+
+def test_released_ring_deletes_its_gl_buffer(ctx):
+    """moderngl does not delete a buffer it did not create: the ring deletes its own GL name."""
+    import ctypes
+
+    egl = ctypes.CDLL("libEGL.so.1")
+    egl.eglGetProcAddress.restype = ctypes.c_void_p
+    egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+    is_buffer = ctypes.CFUNCTYPE(ctypes.c_ubyte, ctypes.c_uint)(egl.eglGetProcAddress(b"glIsBuffer"))
+    ring = PersistentRing(ctx, 1 << 16)
+    name = ring.name
+    assert is_buffer(name)
+    ring.release()
+    assert not is_buffer(name)

@@ -39,6 +39,7 @@ _u, _i, _sz, _vp = ctypes.c_uint, ctypes.c_int, ctypes.c_ssize_t, ctypes.c_void_
 #: name -> (restype, argtypes)
 _SIGNATURES = {
     "glCreateBuffers": (None, (_i, ctypes.POINTER(_u))),
+    "glDeleteBuffers": (None, (_i, ctypes.POINTER(_u))),
     "glNamedBufferStorage": (None, (_u, _sz, _vp, _u)),
     "glMapNamedBufferRange": (_vp, (_u, _sz, _sz, _u)),
     "glUnmapNamedBuffer": (ctypes.c_ubyte, (_u,)),
@@ -157,5 +158,6 @@ class PersistentRing:
         if self.buffer is not None:
             self._map = None
             gl["glUnmapNamedBuffer"](self.name)
-            self.buffer.release()  # deletes the GL name
+            self.buffer.release()  # moderngl's side; it does not delete a buffer it did not create
+            gl["glDeleteBuffers"](1, ctypes.byref(ctypes.c_uint(self.name)))
             self.buffer = None
