@@ -376,6 +376,7 @@ class _Buffers:
     def __init__(self, ctx, programs: dict, arrays: dict | None = None, reserve: tuple[int, int, int] | None = None,
                  dynamic: bool = False):
         self.ctx, self.programs = ctx, programs
+        self._owned = True  # released with this object (not for wrapping())
         if arrays is not None:
             # numpy arrays go in through the buffer protocol: no bytes copy of the scene
             self.bufs = [ctx.buffer(np.ascontiguousarray(arrays[k]), dynamic=dynamic)
@@ -402,7 +403,7 @@ class _Buffers:
         return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
 
     def release(self) -> None:
-        for b in self.bufs if getattr(self, "_owned", True) else []:
+        for b in self.bufs if self._owned else []:
             b.release()
         self.bufs = []
 
