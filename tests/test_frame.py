@@ -399,3 +399,26 @@ def test_block_rects_equal_a_loop_over_the_blocks(seed, block, span):
                 want[(bx, by)] = [max(int(x0[m].min()), ax0), max(int(y0[m].min()), ay0),
                                   min(int(x1[m].max()), ax1), min(int(y1[m].max()), ay1)]
     assert got == want
+
+
+def test_store_bounds_of_instanced_trees_without_their_merged_mesh(ctx):
+    """Without a fixed view box the store fits views to the current configuration's box: computed once
+    per configuration, chunk by chunk, equal to the merged mesh's, which is never built for it."""
+    from uhi_sim.scene.trees import TreeSet
+
+    terrain, origin, trees = block_scene(60)
+    renderer = SunViewRenderer(ctx, 1.0)
+    store = _store(ctx, renderer, terrain, origin, trees)
+    try:
+        renderer.render(store, SUN)
+        assert "mesh" not in trees.__dict__  # the TreeSet's merged mesh (a cached property) was not built
+        lo, hi = store.bounds
+        v = np.concatenate([terrain.vertices, TreeSet(trees.merged, trees.instances, origin).mesh.vertices])
+        np.testing.assert_array_equal(lo, v.min(axis=0) - origin)
+        np.testing.assert_array_equal(hi, v.max(axis=0) - origin)
+        kept = store._dyn_bounds
+        store.bounds
+        assert kept is not None and store._dyn_bounds is kept  # computed once for the configuration
+    finally:
+        store.release()
+        renderer.release()

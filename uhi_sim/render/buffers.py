@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uhi_sim.scene.mesh import TREE, TriangleMesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet, as_tree_set
+from uhi_sim.scene.trees import TreeFaces, TreeInstances, TreeSet, as_tree_set, vertex_bounds
 
 STRATEGIES = ("orphan", "subdata", "reload", "instanced", "persistent")
 
@@ -643,6 +643,7 @@ class GeometryStore:
         self._static_bounds = (terrain.vertices.min(axis=0) - self.origin,
                                terrain.vertices.max(axis=0) - self.origin) if terrain.n_faces else None
         self._dyn_trees: TreeSet | None = None
+        self._dyn_bounds: tuple | None = None  # the current configuration's box (local frame), once asked for
         self._face_tables: dict[str, FaceTable] = {}
         self._static: _Buffers | None = None
         self._static_draw: Draw | None = None
@@ -725,6 +726,7 @@ class GeometryStore:
         trees = as_tree_set(trees)
         self.n_dynamic = trees.n_faces
         self._dyn_trees = trees if trees.n_faces else None
+        self._dyn_bounds = None
         self._face_tables.pop("all", None)
         if self.strategy == "subdata":
             self._load_subdata(trees)
@@ -804,8 +806,10 @@ class GeometryStore:
             return self.view_bounds
         dyn = None
         if self._dyn_trees is not None:
-            v = self._dyn_trees.mesh.vertices
-            dyn = (v.min(axis=0) - self.origin, v.max(axis=0) - self.origin)
+            if self._dyn_bounds is None:  # once per configuration, chunk by chunk (no merged mesh built)
+                lo, hi = vertex_bounds(TreeFaces(self._dyn_trees))
+                self._dyn_bounds = (lo - self.origin, hi - self.origin)
+            dyn = self._dyn_bounds
         boxes = [b for b in (self._static_bounds, dyn) if b is not None]
         return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
