@@ -39,7 +39,7 @@ from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
 from uhi_sim.scene.trees import (TreeFaces, TreeSet, load_configuration, material_libraries, place_instances,
-                                 read_positions, read_tree_model, vertex_bounds)
+                                 read_positions, read_tree_model, vertex_bounds, vertices_inside)
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
 log = logging.getLogger(__name__)
@@ -217,12 +217,7 @@ def prepare(config: RunConfig) -> Scene:
         mesh = TreeFaces(tree_sets[c.name]) if inst is not None and inst.n else mesh
         trees[c.name] = mesh
         if mesh.n_faces:
-            if isinstance(mesh, TreeFaces):
-                n_in, n_all = mesh.vertices_inside(x_lo, x_hi, y_lo, y_hi)
-            else:
-                v = mesh.vertices
-                n_in = int(((v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)).sum())
-                n_all = len(v)
+            n_in, n_all = vertices_inside(mesh, x_lo, x_hi, y_lo, y_hi)
             if not n_in:
                 notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
                              f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
@@ -248,13 +243,13 @@ def prepare(config: RunConfig) -> Scene:
     notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size, config.render.refine,
                                      config.render.refine if config.output.faces else 1)
     lo, hi = scene_box(terrain, trees, origin)
-    view_dirs = sun.directions(site.grid_north_offset)[sun.up]
+    sun_dirs = sun.directions(site.grid_north_offset)
+    view_dirs = sun_dirs[sun.up]
     if config.render.sun_bin > 0 and len(view_dirs):  # the views rendered are the bins' (plan.sun_bins)
         from uhi_sim.effects.direct import beam_steps
         from uhi_sim.plan import sun_bins
 
-        view_dirs = sun_bins(sun, sun.directions(site.grid_north_offset), beam_steps(sun, config),
-                             config.render.sun_bin).directions
+        view_dirs = sun_bins(sun, sun_dirs, beam_steps(sun, config), config.render.sun_bin).directions
     if sky_dirs is not None:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)

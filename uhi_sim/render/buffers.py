@@ -370,13 +370,20 @@ def closed_draw(trees: TreeSet, with_instances: bool) -> bool:
     return bool(parts) and all(m.closed_outward for m in parts)
 
 
+def _draw_over(ctx, programs: dict, bufs: list, n_faces: int, id_base: int, first_face: int = 0,
+               cull: bool = False) -> Draw:
+    """A draw of ``n_faces`` faces from face ``first_face`` of three buffers (vertices, indices, probes)."""
+    vbo, ibo, pbo = bufs
+    vao = ctx.vertex_array(programs["sunview"], [(vbo, *VERTEX_FORMAT)], index_buffer=ibo, index_element_size=4)
+    return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
+
+
 class _Buffers:
     """Three GL buffers (vertices, indices, probes) and the VAOs that read them."""
 
     def __init__(self, ctx, programs: dict, arrays: dict | None = None, reserve: tuple[int, int, int] | None = None,
                  dynamic: bool = False):
         self.ctx, self.programs = ctx, programs
-        self._owned = True  # released with this object (not for wrapping())
         if arrays is not None:
             # numpy arrays go in through the buffer protocol: no bytes copy of the scene
             self.bufs = [ctx.buffer(np.ascontiguousarray(arrays[k]), dynamic=dynamic)
@@ -384,26 +391,15 @@ class _Buffers:
         else:
             self.bufs = [ctx.buffer(reserve=max(int(r), 16), dynamic=dynamic) for r in reserve]
 
-    @classmethod
-    def wrapping(cls, ctx, programs: dict, bufs: list) -> "_Buffers":
-        """Draws over three buffers made elsewhere (vertices, indices, probes); ``release`` leaves them."""
-        self = cls.__new__(cls)
-        self.ctx, self.programs, self.bufs = ctx, programs, list(bufs)
-        self._owned = False
-        return self
-
     @property
     def nbytes(self) -> int:
         return sum(b.size for b in self.bufs)
 
     def draw(self, n_faces: int, id_base: int, first_face: int = 0, cull: bool = False) -> Draw:
-        vbo, ibo, pbo = self.bufs
-        vao = self.ctx.vertex_array(self.programs["sunview"], [(vbo, *VERTEX_FORMAT)], index_buffer=ibo,
-                                    index_element_size=4)
-        return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
+        return _draw_over(self.ctx, self.programs, self.bufs, n_faces, id_base, first_face, cull)
 
     def release(self) -> None:
-        for b in self.bufs if self._owned else []:
+        for b in self.bufs:
             b.release()
         self.bufs = []
 
@@ -445,11 +441,6 @@ class _PersistentTrees:
     def nbytes(self) -> int:
         return sum(r.nbytes for r in self.rings)
 
-    @property
-    def waits(self) -> int:
-        """Region reuses that found the GPU still reading the region (their fence not yet signalled)."""
-        return sum(r.waits for r in self.rings)
-
     def load(self, arrays: dict, n_vertices: int, id_base: int, cull: bool) -> tuple[Draw, int]:
         """Write one configuration's merged arrays into the next region; its draw and the bytes written."""
         verts, indices, probes = (np.ascontiguousarray(arrays[k]) for k in ("vertices", "indices", "probes"))
@@ -471,7 +462,7 @@ class _PersistentTrees:
         rp[:probes.nbytes] = probes.view(np.uint8)
         self._current, self._next = k, 1 - k
         # region k's indices and probe records both start at face k cf (Draw.first, probe_first)
-        draw = _Buffers.wrapping(self.ctx, self.programs, self.bufs).draw(nf, id_base, first_face=k * cf, cull=cull)
+        draw = _draw_over(self.ctx, self.programs, self.bufs, nf, id_base, first_face=k * cf, cull=cull)
         return draw, verts.nbytes + indices.nbytes + probes.nbytes
 
     def release(self) -> None:
@@ -566,8 +557,9 @@ class TreeBuffers:
         arrays = tree_arrays(trees, origin, id_base, with_instances=inst is None)
         n_merged = len(arrays["probes"])
         written = 0
+        cull = closed_draw(trees, inst is None)
         if n_merged and self._persistent is not None:
-            draw, nbytes = self._persistent.load(arrays, trees.n_vertices, id_base, closed_draw(trees, True))
+            draw, nbytes = self._persistent.load(arrays, trees.n_vertices, id_base, cull)
             self.draws.append(draw)
             written += nbytes
         elif n_merged:
@@ -577,7 +569,7 @@ class TreeBuffers:
                 buf.write(data)
                 written += data.nbytes
             self.orphans += 1
-            self.draws.append(self._merged.draw(n_merged, id_base, cull=closed_draw(trees, inst is None)))
+            self.draws.append(self._merged.draw(n_merged, id_base, cull=cull))
         if inst is not None:
             key = id(inst.model)
             if key not in self._models:

@@ -697,17 +697,13 @@ class TreeFaces:
 
     def vertex_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (3,) float64 [m, DSM CRS]: the box of every vertex of the merged form."""
-        boxes = [(m.vertices.min(axis=0), m.vertices.max(axis=0)) for m in self._parts() if len(m.vertices)]
+        boxes = [vertex_bounds(m) for m in self._parts() if len(m.vertices)]
         return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
     def vertices_inside(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float) -> tuple[int, int]:
         """(inside, all): vertices of the merged form with x, y [m] inside the given closed box."""
-        inside = total = 0
-        for m in self._parts():
-            v = m.vertices
-            inside += int(((v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)).sum())
-            total += len(v)
-        return inside, total
+        counts = [vertices_inside(m, x_lo, x_hi, y_lo, y_hi) for m in self._parts()]
+        return sum(c[0] for c in counts), sum(c[1] for c in counts)
 
     def __getattr__(self, name: str):
         # only attributes this class lacks get here: the merged mesh's (built once, kept on the TreeSet)
@@ -721,6 +717,16 @@ def as_tree_set(trees: "TreeSet | TreeFaces | TriangleMesh") -> TreeSet:
     if isinstance(trees, TreeFaces):
         return trees.tree_set
     return TreeSet(trees) if isinstance(trees, TriangleMesh) else trees
+
+
+def vertices_inside(mesh: "TriangleMesh | TreeFaces", x_lo: float, x_hi: float, y_lo: float,
+                    y_hi: float) -> tuple[int, int]:
+    """(inside, all): a mesh's vertices with x, y [m] inside the given closed box (of a
+    :class:`TreeFaces`, chunk by chunk)."""
+    if isinstance(mesh, TreeFaces):
+        return mesh.vertices_inside(x_lo, x_hi, y_lo, y_hi)
+    v = mesh.vertices
+    return int(((v[:, 0] >= x_lo) & (v[:, 0] <= x_hi) & (v[:, 1] >= y_lo) & (v[:, 1] <= y_hi)).sum()), len(v)
 
 
 def vertex_bounds(mesh: "TriangleMesh | TreeFaces") -> tuple[np.ndarray, np.ndarray]:
