@@ -124,3 +124,30 @@ def test_released_ring_deletes_its_gl_buffer(ctx):
     assert is_buffer(name)
     ring.release()
     assert not is_buffer(name)
+
+
+def test_a_one_face_configuration_in_either_region_gives_the_orphaned_counts(ctx):
+    """Regions of one face (12 B of indices) sit exactly where the draws look for them."""
+    from uhi_sim.scene.trees import mesh_from_triangles
+
+    terrain, origin, _ = _scene()
+    renderer = SunViewRenderer(ctx, 0.5)
+    orphan = GeometryStore(ctx, renderer.programs, terrain, origin, "orphan")
+    mapped = GeometryStore(ctx, renderer.programs, terrain, origin, "persistent", capacity=(3, 1))
+    try:
+        for store in (orphan, mapped):
+            store.view_bounds = (np.array([-40.0, -40.0, -20.0]), np.array([40.0, 40.0, 30.0]))
+        for i, x in enumerate((1010.0, 1030.0)):  # region 0, then region 1
+            tri = np.array([[[x, 2010.0, 20.0], [x + 4.0, 2010.0, 20.0], [x, 2014.0, 20.0]]])
+            ts = TreeSet(mesh_from_triangles(tri))
+            orphan.load_configuration(ts)
+            mapped.load_configuration(ts)
+            want, got = _counts(renderer, orphan), _counts(renderer, mapped)
+            for a, b in zip(got, want):
+                np.testing.assert_array_equal(a, b, err_msg=f"region {i}")
+            assert got[1][-1] > 0  # the triangle was drawn
+        assert mapped.reallocations == 0
+    finally:
+        orphan.release()
+        mapped.release()
+        renderer.release()

@@ -106,7 +106,9 @@ class PersistentRing:
     def __init__(self, ctx, region: int):
         gl = gl_functions()
         self._gl = gl
-        self.region = max(int(region), 16)
+        self.region = int(region)  # exact: callers place their data at multiples of it
+        if self.region <= 0:
+            raise ValueError(f"a persistent ring needs regions of at least 1 B, not {region}")
         size = self.REGIONS * self.region
         name = ctypes.c_uint(0)
         gl["glCreateBuffers"](1, ctypes.byref(name))
