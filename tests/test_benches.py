@@ -73,6 +73,9 @@ def test_bench_throughput_reports_the_bar(tmp_path):
     assert emb["samples"] == emb["accuracy"][-1]["samples"]
     assert all(a > res["bar"] for a in accs[:-1])
     assert res["fps_ratio_gl_over_embree"] > 0 and res["fps_ratio_shared_over_embree"] > 0
+    # Embree with the static scene shared casts the same rays: the same fractions as the whole scene's
+    assert emb["shared"]["max_abs_diff_vs_whole_scene"] == 0.0
+    assert res["fps_ratio_shared_over_embree_shared"] > 0
     season = res["season"]
     # binning the sun's directions renders fewer views, never more
     renders = [season["renders"][k] for k in ("0.0", "1.0", "2.0", "4.0")]
@@ -87,3 +90,36 @@ def test_bench_frame_on_the_demo(tmp_path):
     # the demo refines small top faces: merging the finer view's blocks never adds tiles
     assert 1 <= res["median_fine_tiles"] <= res["median_fine_tiles_unmerged"]
     assert res["median_of_best_ms"]["frame-unmerged"] > 0
+
+
+def test_embree_shared_static_equals_the_whole_scene():
+    """Occlusion over the DSM's BVH and the trees' BVH, in two passes, is occlusion over the whole
+    scene: every face's fraction is the same, and the trees do shade the DSM (the passes are not
+    trivially equal)."""
+    pytest.importorskip("embreex")
+    import numpy as np
+
+    from uhi_sim.bench.throughput import EmbreeFrame, street_trees, sun_dir, urban_dsm
+    from uhi_sim.bench.throughput import QUATERNIUS
+    from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
+    from uhi_sim.scene.trees import TreeSet, read_tree_model
+
+    dsm, open_mask = urban_dsm(80)
+    terrain = dsm_to_mesh(dsm)
+    model = read_tree_model(QUATERNIUS, "y")
+    origin = np.array([*dsm.centre, 0.0])
+    ts = TreeSet(empty_mesh(), street_trees(model, dsm, open_mask, 40), origin)
+    allm = TriangleMesh.concatenate([terrain, ts.mesh])
+    normals, n_static = allm.normals, terrain.n_faces
+    frame = EmbreeFrame(allm.triangles, 4, n_static=n_static, threads=2)
+    bare = EmbreeFrame(terrain.triangles, 4)
+    for d in (sun_dir(135.0, 25.0), sun_dir(250.0, 8.0)):
+        facing = np.flatnonzero(normals @ d > 0)
+        _, whole = frame.frame(facing, d, normals, chunk=4096, keep=True)
+        _, state = frame.static_pass(facing[facing < n_static], d, normals, chunk=4096)
+        _, shared = frame.configuration_pass(state, facing[facing >= n_static], d, normals, chunk=4096, keep=True)
+        np.testing.assert_array_equal(shared, whole)
+        dsm_facing = facing[facing < n_static]
+        _, no_trees = bare.frame(dsm_facing, d, normals[:n_static], chunk=4096, keep=True)
+        assert (whole[:n_static] < no_trees - 0.2).sum() > 20  # the trees shade some DSM faces
+        assert np.all(whole[:n_static] <= no_trees + 1e-12)

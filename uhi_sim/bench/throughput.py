@@ -96,47 +96,128 @@ def gl_lit(renderer, store, normals: np.ndarray, s: np.ndarray, scene) -> tuple[
     return sums.beam.sun_hours.copy(), time.perf_counter() - t0
 
 
+def _embree_scene(local: np.ndarray):
+    """An Embree BVH over (n, 3, 3) recentred triangles [m], committed (its first query runs here)."""
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh as EmbreeMesh
+
+    scene = rtcs.EmbreeScene()
+    EmbreeMesh(scene, np.ascontiguousarray(local, dtype=np.float32))
+    scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
+    return scene
+
+
+def _unoccluded(scene, org: np.ndarray, d32: np.ndarray) -> np.ndarray:
+    """(r,) bool: which of the (r, 3) float32 ray origins ``org`` see direction ``d32`` past ``scene``."""
+    if len(org) == 0:
+        return np.zeros(0, bool)
+    dirs = np.broadcast_to(d32, org.shape).copy()
+    return np.asarray(scene.run(org, dirs, query="OCCLUDED")) == -1
+
+
 class EmbreeFrame:
     """Per-face Embree ray casting as a renderer would run it: the BVH built once, then per sun position
     ``k`` stratified rays from every sun-facing face (the sample pattern and ray offset of
-    :func:`~uhi_sim.validation.reference.embree_sunlit_fraction`), OCCLUDED queries on worker threads."""
+    :func:`~uhi_sim.validation.reference.embree_sunlit_fraction`), OCCLUDED queries on worker threads.
 
-    def __init__(self, triangles: np.ndarray, samples: int):
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh as EmbreeMesh
+    ``triangles`` (n, 3, 3) float64 [m] is the whole scene; ``n_static`` > 0 also builds a BVH of its
+    first ``n_static`` faces alone (the DSM) and one of the rest (the trees) for :meth:`static_pass` and
+    :meth:`configuration_pass`, the shared static scene done the ray-casting way."""
 
+    def __init__(self, triangles: np.ndarray, samples: int, n_static: int = 0, threads: int = 2):
         from uhi_sim.validation.reference import sample_barycentrics
 
         t0 = time.perf_counter()
         lo, hi = triangles.reshape(-1, 3).min(axis=0), triangles.reshape(-1, 3).max(axis=0)
         self.local = triangles - 0.5 * (lo + hi)
-        self.scene = rtcs.EmbreeScene()
-        EmbreeMesh(self.scene, np.ascontiguousarray(self.local, dtype=np.float32))
-        self.scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
+        self.scene = _embree_scene(self.local)
         self.build_s = time.perf_counter() - t0
+        self.n_static = int(n_static)
+        if self.n_static:
+            t0 = time.perf_counter()
+            self.static = _embree_scene(self.local[:self.n_static])
+            self.static_build_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            self.trees = _embree_scene(self.local[self.n_static:])
+            self.trees_build_s = time.perf_counter() - t0
         self.bary = sample_barycentrics(samples)
+        self.threads = threads
         self.eps = max(1e-6 * float(np.linalg.norm(hi - lo)), 64.0 * float(np.spacing(np.float32(np.abs(self.local).max()))))
 
-    def frame(self, faces: np.ndarray, sun: np.ndarray, normals: np.ndarray, chunk: int = 1 << 18) -> float:
-        """Wall time [s] of one sun position over ``faces`` (lit fractions computed and dropped)."""
+    def _origins(self, idx: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        pts = np.matmul(self.bary[None], self.local[idx]) + (self.eps * normals[idx])[:, None, :]
+        return pts.reshape(-1, 3).astype(np.float32)
+
+    def _chunks(self, faces: np.ndarray, chunk: int) -> list[np.ndarray]:
+        step = max(1, chunk // len(self.bary))
+        return [faces[a:a + step] for a in range(0, len(faces), step)]
+
+    def _map(self, work, items):
         from concurrent.futures import ThreadPoolExecutor
 
+        with ThreadPoolExecutor(max_workers=self.threads) as ex:
+            return list(ex.map(work, items))
+
+    def _fractions(self, n: int, chunks, lits) -> np.ndarray:
+        """(n,) float64 [-]: each chunk's faces get the share of their rays that are lit."""
+        out = np.zeros(n)
+        for idx, lit in zip(chunks, lits):
+            out[idx] = lit.reshape(len(idx), len(self.bary)).mean(axis=1)
+        return out
+
+    def frame(self, faces: np.ndarray, sun: np.ndarray, normals: np.ndarray, chunk: int = 1 << 18,
+              keep: bool = False):
+        """Wall time [s] of one sun position over ``faces`` against the whole scene; with ``keep``
+        also the (n_faces,) float64 [-] sunlit fractions (0 where not in ``faces``)."""
         d32 = np.asarray(sun, np.float32)
-        ns = len(self.bary)
+        t0 = time.perf_counter()
+        chunks = self._chunks(faces, chunk)
+        lits = self._map(lambda idx: _unoccluded(self.scene, self._origins(idx, normals), d32), chunks)
+        dt = time.perf_counter() - t0
+        return (dt, self._fractions(len(normals), chunks, lits)) if keep else dt
+
+    def static_pass(self, faces: np.ndarray, sun: np.ndarray, normals: np.ndarray, chunk: int = 1 << 18):
+        """Once per sun position: the rays of the static ``faces`` (indices < ``n_static``) against the
+        DSM's BVH alone. Returns the wall time [s] and the state :meth:`configuration_pass` reads:
+        per chunk, its faces, which rays the DSM left lit, and those rays' origins."""
+        d32 = np.asarray(sun, np.float32)
 
         def work(idx):
-            pts = np.matmul(self.bary[None], self.local[idx]) + (self.eps * normals[idx])[:, None, :]
-            org = pts.reshape(-1, 3).astype(np.float32)
-            dirs = np.broadcast_to(d32, org.shape).copy()
-            hit = np.asarray(self.scene.run(org, dirs, query="OCCLUDED"))
-            return (hit == -1).reshape(len(idx), ns).mean(axis=1)
+            org = self._origins(idx, normals)
+            lit = _unoccluded(self.static, org, d32)
+            return idx, lit, org[lit]
 
         t0 = time.perf_counter()
-        step = max(1, chunk // ns)
-        with ThreadPoolExecutor(max_workers=2) as ex:
-            for _ in ex.map(work, [faces[a:a + step] for a in range(0, len(faces), step)]):
-                pass
-        return time.perf_counter() - t0
+        state = self._map(work, self._chunks(faces, chunk))
+        return time.perf_counter() - t0, state
+
+    def configuration_pass(self, state, tree_faces: np.ndarray, sun: np.ndarray, normals: np.ndarray,
+                           chunk: int = 1 << 18, keep: bool = False):
+        """Per configuration and sun position: the rays the DSM left lit against the trees' BVH, and the
+        trees' own rays against the trees, then the DSM where the trees left them lit (an occlusion
+        query over two BVHs is one over their union). Wall time [s]; with ``keep`` also the
+        (n_faces,) sunlit fractions."""
+        d32 = np.asarray(sun, np.float32)
+
+        def static_work(item):
+            idx, lit, org = item
+            full = lit.copy()
+            full[lit] = _unoccluded(self.trees, org, d32)
+            return full
+
+        def tree_work(idx):
+            org = self._origins(idx, normals)
+            lit = _unoccluded(self.trees, org, d32)
+            lit[lit] = _unoccluded(self.static, org[lit], d32)
+            return lit
+
+        t0 = time.perf_counter()
+        tree_chunks = self._chunks(tree_faces, chunk)
+        lits = self._map(static_work, state) + self._map(tree_work, tree_chunks)
+        dt = time.perf_counter() - t0
+        if not keep:
+            return dt
+        return dt, self._fractions(len(normals), [item[0] for item in state] + tree_chunks, lits)
 
 
 def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: list[np.ndarray], echo=print
@@ -251,7 +332,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         # (configuration-major), a shared-static frame of `resident` configurations (time-major, the DSM
         # drawn once), and an Embree frame
         p = chosen["pixel_size"]
-        scene_e = EmbreeFrame(tri, k)
+        scene_e = EmbreeFrame(tri, k, n_static=terrain.n_faces)
         scene_16 = EmbreeFrame(tri, 16)  # the ray count of the validation reference (tests/test_validation.py)
         ref16_s: list[float] = []
         renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
@@ -265,7 +346,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         work = work_arrays(terrain.n_faces + max(o.n_faces for o in others))  # shared, as in a time-major run
         sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), work) for o in others]
         own = FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces))
-        gl_s, em_s, sh1_s, shk_s = [], [], [], []
+        gl_s, em_s, sh1_s, shk_s, es_static_s, es_cfg_s = [], [], [], [], [], []
+        es_diff = 0.0
         phase_cm, phase_sh = PhaseTimes(), PhaseTimes()
         try:
             for tb_, o in zip(resident, others):
@@ -290,7 +372,17 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                         phase_sh.accumulate += time.perf_counter() - tb
                         acc.append(time.perf_counter() - ta)
                     facing = np.flatnonzero(normals @ d > 0)
-                    em_s.append(scene_e.frame(facing, d, normals))
+                    check = _rep == 0  # the fractions of the first round compared (outside the timing)
+                    got = scene_e.frame(facing, d, normals, keep=check)
+                    em_s.append(got[0] if check else got)
+                    dt_s, state = scene_e.static_pass(facing[facing < terrain.n_faces], d, normals)
+                    es_static_s.append(dt_s)
+                    got_s = scene_e.configuration_pass(state, facing[facing >= terrain.n_faces], d, normals,
+                                                       keep=check)
+                    es_cfg_s.append(got_s[0] if check else got_s)
+                    del state
+                    if check:
+                        es_diff = max(es_diff, float(np.abs(got[1] - got_s[1]).max()))
                     if _rep == 0:
                         ref16_s.append(scene_16.frame(facing, d, normals))
         finally:
@@ -303,10 +395,19 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         chosen["frames_s"] = gl_s
         chosen["phases_side_by_side"] = {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()}
         frame = float(np.median(em_s))
+        es_static, es_cfg = float(np.median(es_static_s)), float(np.median(es_cfg_s))
+        es_frame = (es_static + configs * es_cfg) / configs  # per configuration and sun position
         res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
                          "bvh_build_s": scene_e.build_s, "frame_s_16_rays": float(np.median(ref16_s)),
                          "note": "every sun-facing face, k rays each, OCCLUDED queries on 2 threads; the BVH is "
-                         "built once per configuration (not in the frame time)"}
+                         "built once per configuration (not in the frame time)",
+                         "shared": {"static_once_s": es_static, "per_config_s": es_cfg, "frame_s_at_configs": es_frame,
+                                    "static_bvh_build_s": scene_e.static_build_s,
+                                    "trees_bvh_build_s": scene_e.trees_build_s,
+                                    "max_abs_diff_vs_whole_scene": es_diff,
+                                    "note": "per sun position the DSM faces' rays against the DSM's BVH once; per "
+                                    "configuration the rays it left lit against the trees' BVH, the trees' rays "
+                                    "against the trees' and then the DSM's"}}
         one, many = float(np.median(sh1_s)), float(np.median(shk_s))
         per_cfg = (many - one) / max(resident_n - 1, 1)
         static_once = max(one - per_cfg, 0.0)
@@ -318,7 +419,9 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                                                      for k2, v in phase_sh.phases().items()}}
         echo(f"side by side ({reps} x {len(dirs)} suns): GL {chosen['frame_s']:.2f} s (one configuration), "
              f"shared static {static_once:.2f} s + {per_cfg:.2f} s per configuration, Embree at {k} rays/face "
-             f"{frame:.2f} s per frame (BVH build {scene_e.build_s:.1f} s once per configuration)")
+             f"{frame:.2f} s per frame (BVH build {scene_e.build_s:.1f} s once per configuration); Embree with "
+             f"the static scene shared {es_static:.2f} s + {es_cfg:.2f} s per configuration (fractions equal to "
+             f"the whole scene's within {es_diff:.2g})")
     # 4. season
     n_sun = season_renders()
     res["season"] = {"renders": {str(b): n for b, n in n_sun.items()}, "configs": configs, "rows": []}
@@ -326,10 +429,12 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         row = {"sun_bin_deg": b, "renders": n,
                "configuration_major_min": n * configs * chosen["frame_s"] / 60,
                "time_major_shared_min": n * (static_once + configs * per_cfg) / 60,
-               "embree_min": n * configs * frame / 60}
+               "embree_min": n * configs * frame / 60,
+               "embree_shared_min": n * (es_static + configs * es_cfg) / 60}
         res["season"]["rows"].append(row)
     res["fps_ratio_gl_over_embree"] = chosen["fps"] / res["embree"]["fps"]
     res["fps_ratio_shared_over_embree"] = frame / season_frame
+    res["fps_ratio_shared_over_embree_shared"] = es_frame / season_frame
     res["fps_ratio_gl_over_embree_16"] = res["embree"]["frame_s_16_rays"] / chosen["frame_s"]
     (out_dir / "throughput.json").write_text(json.dumps(res, indent=1, default=float))
     lines = [
@@ -340,7 +445,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         f"{res['fps_ratio_gl_over_embree']:.2f}x Embree",
         f"GL, {configs} configurations (time-major, shared static scene): {1 / season_frame:.3f} FPS "
         f"({season_frame:.2f} s per configuration and sun position): {res['fps_ratio_shared_over_embree']:.2f}x Embree "
-        f"(bar: >= 3x)",
+        f"(bar: >= 3x); against Embree with the static scene shared too ({es_frame:.2f} s): "
+        f"{res['fps_ratio_shared_over_embree_shared']:.2f}x",
         f"Embree at 16 rays/face (the validation reference's count): {res['embree']['frame_s_16_rays']:.2f} s per "
         f"frame; GL one configuration: {res['fps_ratio_gl_over_embree_16']:.1f}x that",
     ]
@@ -348,7 +454,8 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         what = "every sun-up hour" if row["sun_bin_deg"] == 0 else f"render.sun_bin {row['sun_bin_deg']:g} deg"
         lines.append(f"season, {what}: {row['renders']} sun views x {configs} configurations: configuration-major "
                      f"{row['configuration_major_min']:.0f} min, time-major + shared static "
-                     f"{row['time_major_shared_min']:.0f} min, Embree {row['embree_min']:.0f} min (bar: 30 min)")
+                     f"{row['time_major_shared_min']:.0f} min, Embree {row['embree_min']:.0f} min "
+                     f"({row['embree_shared_min']:.0f} min shared) (bar: 30 min)")
     lines.append(f"renderer: {res['renderer']}")
     import pandas as pd
 
