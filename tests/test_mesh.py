@@ -83,3 +83,59 @@ def test_a_low_step_on_level_ground_is_a_wall_but_a_slope_foot_is_not():
     ramp = np.tile(np.clip(np.arange(12) - 3.0, 0, 5), (6, 1))  # flat, 45 deg ramp, flat
     mesh = dsm_to_mesh(Dsm.from_array(ramp))
     assert not (mesh.kind == WALL).any()
+
+
+# ---------------------------------------------------------------------------------------------
+# OBJ polygons: ear clipping (uhi_sim.scene.trees.ear_clip)
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@st.composite
+def star_polygons(draw):
+    """A simple polygon (star-shaped about the origin: increasing angles no more than pi apart, random
+    radii, some corners on a straight run), turned into a random plane and moved far from the origin:
+    (k, 3) float64."""
+    k = draw(st.integers(4, 24))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    ang = 2 * np.pi * (np.arange(k) + 0.9 * rng.uniform(size=k)) / k  # increasing, every gap < pi
+    r = rng.uniform(0.2, 3.0, k)
+    pts = np.column_stack([r * np.cos(ang), r * np.sin(ang), np.zeros(k)])
+    if k > 5 and draw(st.booleans()):  # a straight corner: the midpoint of its neighbours
+        pts[2] = 0.5 * (pts[1] + pts[3])
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    if np.linalg.det(q) < 0:
+        q[:, 0] *= -1
+    if draw(st.booleans()):
+        pts = pts[::-1]  # clockwise
+    return pts @ q.T + rng.uniform(-1e5, 1e5, 3)
+
+
+def _area_vectors(t):
+    return 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(p=star_polygons())
+def test_ear_clipping_tiles_a_simple_polygon_and_keeps_its_winding(p):
+    from uhi_sim.scene.trees import _newell, ear_clip
+
+    tris = ear_clip(p)
+    assert tris is not None and tris.shape == (len(p) - 2, 3)
+    assert sorted(set(tris.ravel())) == list(range(len(p)))
+    normal = _newell(p - p.mean(axis=0))
+    unit = normal / np.linalg.norm(normal)
+    local = p - p.mean(axis=0)
+    av = _area_vectors(local[tris])
+    # every triangle turns the polygon's way, and together they cover exactly its area
+    assert (av @ unit >= -1e-9).all()
+    assert np.abs(av @ unit).sum() == pytest.approx(0.5 * np.linalg.norm(normal), rel=1e-9)
+
+
+def test_ear_clipping_refuses_a_polygon_whose_edges_cross():
+    from uhi_sim.scene.trees import ear_clip
+
+    bow = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0], [2, 1.5, 0], [1, -1, 0]], float)
+    assert ear_clip(bow) is None

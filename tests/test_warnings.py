@@ -78,18 +78,52 @@ def test_polygons_are_triangulated_not_rejected(tmp_path):
     assert mp.area.sum() == pytest.approx(regular(5) + regular(6), rel=1e-6)
 
 
-def test_concave_polygon_and_ignored_statements_warn(tmp_path):
+def test_concave_polygon_is_ear_clipped_and_ignored_statements_warn(tmp_path):
     p = tmp_path / "odd.obj"
-    # an L-shaped hexagon listed from its reflex corner's neighbour: the fan covers the wrong area
+    # an L-shaped hexagon listed from its reflex corner's neighbour: its fan would cover 4 m2 instead of
+    # 3 and turn one triangle over; ear clipping tiles it, every face turning up like the polygon
     p.write_text("v 0 0 0\nv 2 0 0\nv 2 1 0\nv 1 1 0\nv 1 2 0\nv 0 2 0\n"
                  "f 2 3 4 5 6 1\nl 1 2\nvv 1 2 3\nvv 1 2 3\n")
     notes = []
     mesh = read_obj(p, warn=notes.append)
     assert mesh.n_faces == 4
+    assert mesh.area.sum() == pytest.approx(3.0, rel=1e-12)
+    np.testing.assert_allclose(mesh.normals, np.tile([0.0, 0.0, 1.0], (4, 1)), atol=1e-12)
     assert any(re.search(r"odd\.obj:9: unknown statements 'vv' ignored \(line 9 and 1 more\)", n) for n in notes), notes
     assert any(re.search(r"odd\.obj:8: polylines ignored", n) for n in notes), notes
-    assert any(re.search(r"odd\.obj:7: a polygon that is not convex .* triangulate it in the modelling tool", n)
-               for n in notes), notes
+    assert not any("convex" in n or "cross" in n for n in notes), notes
+
+
+def test_concave_polygons_are_ear_clipped_in_place_under_every_material(tmp_path):
+    """Concave polygons before any usemtl (PyWavefront's default material), under a material used
+    again after another, and with negative indices: each is tiled where its fan was, with its own
+    material, and the faces around it keep their order."""
+    L = "v 0 0 0\nv 2 0 0\nv 2 1 0\nv 1 1 0\nv 1 2 0\nv 0 2 0\n"
+    p = tmp_path / "mats.obj"
+    p.write_text(L + "f 1 2 3\nf 2 3 4 5 6 1\n"               # no usemtl yet
+                 "usemtl bark\nf 1 2 3\nusemtl leaf\nf 1 3 5\n"
+                 "usemtl bark\nf -5 -4 -3 -2 -1 -6\nf 1 2 3\n")  # the L again, relative indices
+    notes = []
+    mesh = read_obj(p, warn=notes.append)
+    assert not notes
+    assert mesh.n_faces == 1 + 4 + 1 + 1 + 4 + 1
+    names = [mesh.material_names[i] for i in mesh.material]
+    area = mesh.area
+    # f 1 2 3: 1 m2; f 1 3 5: 1.5 m2; the L: 3 m2 (its fan: 4)
+    for name, want in (("bark", 1.0 + 3.0 + 1.0), ("leaf", 1.5)):
+        assert area[[n == name for n in names]].sum() == pytest.approx(want, rel=1e-12)
+    assert area.sum() == pytest.approx(1.0 + 3.0 + 5.0 + 1.5, rel=1e-12)
+    assert (mesh.normals[:, 2] > 0.999).all()
+
+
+def test_a_polygon_whose_edges_cross_keeps_its_fan_and_warns(tmp_path):
+    p = tmp_path / "bow.obj"
+    p.write_text("v 0 0 0\nv 1 1 0\nv 1 0 0\nv 0 1 0\nv 0.5 -1 0\nf 1 2 3 4\nf 1 3 2 4 5\n")
+    notes = []
+    mesh = read_obj(p, warn=notes.append)
+    assert mesh.n_faces == 2 + 3
+    assert any(re.search(r"bow\.obj:6: a polygon whose edges cross \(line 6 and 1 more\); no triangulation "
+                         r"covers it, its fan is used", n) for n in notes), notes
 
 
 def test_trees_outside_the_dsm_warn_naming_the_configuration(tmp_path):

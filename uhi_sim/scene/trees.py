@@ -50,13 +50,16 @@ class ObjScan:
     n_vertices : int
         ``v`` lines.
     n_triangles : int
-        Triangles after fan triangulation (a polygon of k corners gives k - 2).
+        Triangles after triangulation (a polygon of k corners gives k - 2).
     n_polygons : int
         Faces with more than three corners (triangulated, not rejected).
     material_libraries : list of Path
         ``mtllib`` files that exist.
     notes : list of str
-        Warnings (missing material library, ignored statements, non-convex polygons), each naming file:line.
+        Warnings (missing material library, ignored statements, polygons that cannot be triangulated
+        as they are), each naming file:line.
+    concave : list of ConcavePolygon
+        Non-convex polygons, whose fan would cover the wrong area, with their ear-clipped triangles.
     """
 
     n_vertices: int = 0
@@ -64,6 +67,38 @@ class ObjScan:
     n_polygons: int = 0
     material_libraries: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    concave: list[ConcavePolygon] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ConcavePolygon:
+    """A non-convex OBJ polygon and the triangulation that replaces PyWavefront's fan of it.
+
+    Attributes
+    ----------
+    line : int
+        Its ``f`` line.
+    material : str or None
+        Its ``usemtl`` name (None: before any ``usemtl``).
+    offset : int
+        Triangles of that material before it, in file order (where its fan starts in PyWavefront's list).
+    corners : (k, 3) float64
+        Corner positions in file order.
+    triangles : (k - 2, 3) int64
+        Ear-clipped triangles as corner indices, each turning like the polygon.
+    """
+
+    line: int
+    material: str | None
+    offset: int
+    corners: np.ndarray
+    triangles: np.ndarray
+
+    def fan(self) -> np.ndarray:
+        """(k - 2, 3, 3) PyWavefront's triangles of the polygon: (p0 p1 p2), then (p_j p0 p_j-1)."""
+        p, k = self.corners, len(self.corners)
+        rest = [(j, 0, j - 1) for j in range(3, k)]
+        return p[np.array([(0, 1, 2), *rest])]
 
 
 def _obj_text(path: Path) -> str:
@@ -127,15 +162,86 @@ def _index(token: str, count: int, kind: str, path: Path, n: int, line: str) -> 
     return i
 
 
-def _convex(points: list[tuple[float, ...]]) -> bool:
-    """Every fan triangle of the polygon turns the same way as the polygon (Newell normal)."""
-    p = np.asarray([q[:3] for q in points], dtype=np.float64)
+def _newell(p: np.ndarray) -> np.ndarray:
+    """(3,) Newell normal of the (k, 3) polygon ``p``: twice its area vector, along the way it turns.
+    Computed about the corners' mean (CRS-sized coordinates would cancel away its digits)."""
+    p = p - p.mean(axis=0)
     nxt = np.roll(p, -1, axis=0)
-    normal = np.array([np.sum((p[:, 1] - nxt[:, 1]) * (p[:, 2] + nxt[:, 2])),
-                       np.sum((p[:, 2] - nxt[:, 2]) * (p[:, 0] + nxt[:, 0])),
-                       np.sum((p[:, 0] - nxt[:, 0]) * (p[:, 1] + nxt[:, 1]))])
+    return np.array([np.sum((p[:, 1] - nxt[:, 1]) * (p[:, 2] + nxt[:, 2])),
+                     np.sum((p[:, 2] - nxt[:, 2]) * (p[:, 0] + nxt[:, 0])),
+                     np.sum((p[:, 0] - nxt[:, 0]) * (p[:, 1] + nxt[:, 1]))])
+
+
+def _convex(p: np.ndarray) -> bool:
+    """Every fan triangle of the (k, 3) polygon turns the same way as the polygon (Newell normal).
+    A polygon with area but no net area (a figure eight) is not convex."""
+    normal = _newell(p)
+    p = p - p.mean(axis=0)
     fan = np.cross(p[1:-1] - p[0], p[2:] - p[0])
-    return bool((fan @ normal >= -1e-12 * max(float(normal @ normal), 1e-300)).all())
+    nn = float(normal @ normal)
+    if nn <= 1e-24 * float((fan * fan).sum(axis=1).max()):
+        return not fan.any()
+    return bool((fan @ normal >= -1e-12 * nn).all())
+
+
+def ear_clip(p: np.ndarray) -> np.ndarray | None:
+    """Triangulate a simple polygon by ear clipping, in the plane of its Newell normal.
+
+    Parameters
+    ----------
+    p : (k, 3) float64
+        Corners [any length unit] in order; planar or nearly so (a non-planar polygon is triangulated
+        as its projection on that plane).
+
+    Returns
+    -------
+    (k - 2, 3) int64 or None
+        Corner indices of triangles that tile the polygon, each turning the way the polygon turns
+        (so the faces' normals keep the file's winding); None when the polygon is not simple (its
+        edges cross, or it has no area), where no triangulation covers it.
+    """
+    k = len(p)
+    p = p - p.mean(axis=0)
+    normal = _newell(p)
+    axis = int(np.argmax(np.abs(normal)))
+    if normal[axis] == 0.0:
+        return None
+    u, v = ((1, 2), (2, 0), (0, 1))[axis]  # (u, v, axis) right-handed: counter-clockwise seen from +axis
+    if normal[axis] < 0:
+        u, v = v, u
+    q = p[:, [u, v]]
+    tol = 1e-12 * float(np.ptp(q, axis=0).max()) ** 2
+
+    def turn(a, b, c):  # twice the signed area of triangle (a b c), > 0 counter-clockwise
+        return (q[b, 0] - q[a, 0]) * (q[c, 1] - q[a, 1]) - (q[b, 1] - q[a, 1]) * (q[c, 0] - q[a, 0])
+
+    def side(a, b, o):  # turn(a, b, o) for an array of corners o
+        return (q[b, 0] - q[a, 0]) * (q[o, 1] - q[a, 1]) - (q[b, 1] - q[a, 1]) * (q[o, 0] - q[a, 0])
+
+    def holds_another(a, b, c, idx):  # a corner other than a, b, c (and not on one of them) in or on (a b c)
+        o = np.asarray(idx)
+        o = o[~((q[o] == q[a]).all(axis=1) | (q[o] == q[b]).all(axis=1) | (q[o] == q[c]).all(axis=1))]
+        return bool(((side(a, b, o) >= -tol) & (side(b, c, o) >= -tol) & (side(c, a, o) >= -tol)).any())
+
+    idx = list(range(k))
+    tris = []
+    while len(idx) > 3:
+        m = len(idx)
+        ear = next((j for j in range(m) if turn(idx[j - 1], idx[j], idx[(j + 1) % m]) > tol
+                    and not holds_another(idx[j - 1], idx[j], idx[(j + 1) % m], idx)), None)
+        if ear is None:  # only straight corners left to cut (collinear runs): a zero-area triangle
+            ear = next((j for j in range(m) if abs(turn(idx[j - 1], idx[j], idx[(j + 1) % m])) <= tol), None)
+        if ear is None:
+            return None
+        tris.append((idx[ear - 1], idx[ear], idx[(ear + 1) % m]))
+        del idx[ear]
+    tris.append(tuple(idx))
+    area = np.array([turn(*t) for t in tris])
+    # a simple polygon's triangles tile it: none turns back, and they add up to its (projected) area
+    if (area < -tol).any() or not math.isclose(float(area.sum()), abs(float(normal[axis])), rel_tol=1e-9,
+                                               abs_tol=tol):
+        return None
+    return np.array(tris, dtype=np.int64)
 
 
 def scan_obj(path: str | Path) -> ObjScan:
@@ -144,7 +250,8 @@ def scan_obj(path: str | Path) -> ObjScan:
     Reports ``file:line`` for malformed ``v``/``vt``/``vn``/``f`` lines, face indices that are 0 or
     out of range (negative relative indices are valid OBJ), faces with fewer than three corners,
     mixed corner formats within a material and mixed vertex formats (with and without colours);
-    collects warnings for a missing material library, ignored statements and non-convex polygons.
+    collects warnings for a missing material library, ignored statements and polygons whose edges
+    cross; ear-clips non-convex polygons (:attr:`ObjScan.concave`).
 
     Raises
     ------
@@ -160,7 +267,8 @@ def scan_obj(path: str | Path) -> ObjScan:
     formats: dict[str | None, tuple[tuple[bool, bool], int]] = {}
     material: str | None = None
     ignored: dict[str, list[int]] = {}
-    concave: list[int] = []
+    not_simple: list[int] = []
+    per_material: dict[str | None, int] = {}  # triangles so far, per usemtl name
     for n, line in enumerate(text.replace("\r\n", "\n").replace("\r", "\n").split("\n"), start=1):
         values = line.split()
         if not values or line[0] == "#" or values[0].startswith("#"):
@@ -214,10 +322,17 @@ def scan_obj(path: str | Path) -> ObjScan:
                     f"{path}:{n}: face corners {names[fmt]} differ from {names[earlier[0]]} of the earlier faces of "
                     f"material {material or '(none)'!r} (line {earlier[1]}); use one corner format per material")
             scan.n_triangles += len(corners) - 2
+            offset = per_material.get(material, 0)
+            per_material[material] = offset + len(corners) - 2
             if len(corners) > 3:
                 scan.n_polygons += 1
-                if not _convex(points):
-                    concave.append(n)
+                p = np.array([q[:3] for q in points], dtype=np.float64)
+                if not _convex(p):
+                    tris = ear_clip(p)
+                    if tris is None:
+                        not_simple.append(n)
+                    else:
+                        scan.concave.append(ConcavePolygon(n, material, offset, p, tris))
         elif key in ("usemtl", "usemat"):
             if len(values) > 1:
                 material = " ".join(values[1:])
@@ -237,10 +352,10 @@ def scan_obj(path: str | Path) -> ObjScan:
     for what, lines in ignored.items():
         more = f" and {len(lines) - 1} more" if len(lines) > 1 else ""
         scan.notes.append(f"{path}:{lines[0]}: {what} ignored (line {lines[0]}{more}); only faces (f) are rendered")
-    if concave:
-        more = f" and {len(concave) - 1} more" if len(concave) > 1 else ""
-        scan.notes.append(f"{path}:{concave[0]}: a polygon that is not convex (line {concave[0]}{more}); its fan "
-                          "triangulation covers the wrong area: triangulate it in the modelling tool")
+    if not_simple:
+        more = f" and {len(not_simple) - 1} more" if len(not_simple) > 1 else ""
+        scan.notes.append(f"{path}:{not_simple[0]}: a polygon whose edges cross (line {not_simple[0]}{more}); no "
+                          "triangulation covers it, its fan is used: fix or triangulate it in the modelling tool")
     if scan.n_triangles == 0:
         raise InputFileError(f"{path}: the OBJ file has no faces ({len(verts)} vertices, no 'f' lines); "
                              "a tree needs faces like 'f 1 2 3'")
@@ -266,7 +381,8 @@ def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> Tri
     Parameters
     ----------
     path : path-like
-        OBJ file; vertices in the DSM's CRS [m], z up. Polygons are fan-triangulated.
+        OBJ file; vertices in the DSM's CRS [m], z up. Convex polygons are fan-triangulated (as
+        PyWavefront reads them), non-convex ones ear-clipped (:func:`ear_clip`), in file order.
     warn : callable, optional
         Receives each warning (missing material library, ignored statements, ...); default:
         :class:`~uhi_sim.errors.UhiSimWarning` through :mod:`warnings`.
@@ -302,7 +418,8 @@ def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> Tri
     tris: list[np.ndarray] = []
     mats: list[np.ndarray] = []
     names: list[str] = []
-    for mat in scene.materials.values():
+    by_name: dict[str, np.ndarray] = {}
+    for key, mat in scene.materials.items():
         if not mat.vertices:
             continue
         try:
@@ -315,7 +432,9 @@ def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> Tri
         if name not in names:
             names.append(name)
         tris.append(pos.reshape(-1, 3, 3))
+        by_name[key] = tris[-1]
         mats.append(np.full(len(pos) // 3, names.index(name), dtype=np.int16))
+    _replace_fans(scan, by_name, path, warn)
     if not tris:
         raise InputFileError(f"{path}: the OBJ file has no faces")
     triangles = np.concatenate(tris)
@@ -325,6 +444,33 @@ def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> Tri
     if not np.isfinite(triangles).all():
         raise InputFileError(f"{path}: the OBJ file has non-finite vertex coordinates")
     return mesh_from_triangles(triangles, np.concatenate(mats), names)
+
+
+def _replace_fans(scan: ObjScan, by_name: dict[str, np.ndarray], path: Path, warn: Callable[[str], None]) -> None:
+    """Put each concave polygon's ear-clipped triangles where PyWavefront put its fan (in place).
+
+    ``by_name`` maps PyWavefront's material keys to their (n, 3, 3) triangles in file order. A polygon
+    is replaced only where its fan is found exactly there (faces before any ``usemtl`` sit under a
+    PyWavefront default material, found the same way); otherwise the fan stays, with a warning."""
+    kept = []
+    for poly in scan.concave:
+        fan = poly.fan()
+        if poly.material in by_name:
+            homes = [by_name[poly.material]]
+        else:  # before any usemtl: PyWavefront's default material, whatever its name
+            homes = list(by_name.values()) if poly.material is None else []
+        for t in homes:
+            part = t[poly.offset:poly.offset + len(fan)]
+            if part.shape == fan.shape and np.array_equal(part, fan):
+                part[:] = poly.corners[poly.triangles]
+                break
+        else:
+            kept.append(poly.line)
+    if kept:
+        more = f" and {len(kept) - 1} more" if len(kept) > 1 else ""
+        warn(f"{path}:{kept[0]}: a polygon that is not convex (line {kept[0]}{more}), whose triangles PyWavefront "
+             "did not list where expected; its fan triangulation covers the wrong area: triangulate it in the "
+             "modelling tool")
 
 
 def mesh_from_triangles(triangles: np.ndarray, material: np.ndarray | None = None,
