@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -86,18 +87,18 @@ def test_a_low_step_on_level_ground_is_a_wall_but_a_slope_foot_is_not():
 
 
 # ---------------------------------------------------------------------------------------------
-# OBJ polygons: ear clipping (uhi_sim.scene.trees.ear_clip)
+# OBJ polygons: triangulation (uhi_sim.scene.trees.triangulate_polygon)
 
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 
 @st.composite
-def star_polygons(draw):
+def star_polygons(draw, max_corners=24):
     """A simple polygon (star-shaped about the origin: increasing angles no more than pi apart, random
     radii, some corners on a straight run), turned into a random plane and moved far from the origin:
     (k, 3) float64."""
-    k = draw(st.integers(4, 24))
+    k = draw(st.integers(4, max_corners))
     seed = draw(st.integers(0, 2**31 - 1))
     rng = np.random.default_rng(seed)
     ang = 2 * np.pi * (np.arange(k) + 0.9 * rng.uniform(size=k)) / k  # increasing, every gap < pi
@@ -117,25 +118,94 @@ def _area_vectors(t):
     return 0.5 * np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
 
 
-@settings(max_examples=200, deadline=None, derandomize=True, database=None)
-@given(p=star_polygons())
-def test_ear_clipping_tiles_a_simple_polygon_and_keeps_its_winding(p):
-    from uhi_sim.scene.trees import _newell, ear_clip
+def _shapes(t):
+    """Triangle shape: 1 equilateral, 0 sliver (4 sqrt 3 area / sum of squared sides)."""
+    a = np.linalg.norm(_area_vectors(t), axis=1)
+    d2 = sum(((t[:, i] - t[:, (i + 1) % 3]) ** 2).sum(axis=1) for i in range(3))
+    return 4 * np.sqrt(3) * a / d2
 
-    tris = ear_clip(p)
+
+def _best_worst_shape_by_brute_force(p):
+    """Every triangulation of the polygon by recursion on the edge (0, k-1); one whose triangles all
+    turn the polygon's way tiles it (their signed areas add up to its area). The best worst shape."""
+    n = _newell_of(p)
+
+    def all_of(i, j):
+        if j - i < 2:
+            yield []
+            return
+        for m in range(i + 1, j):
+            for left in all_of(i, m):
+                for right in all_of(m, j):
+                    yield left + right + [(i, m, j)]
+
+    best = -1.0
+    for tris in all_of(0, len(p) - 1):
+        t = p[np.array(tris)]
+        if (_area_vectors(t) @ n > 1e-12).all():
+            best = max(best, float(_shapes(t).min()))
+    return best
+
+
+def _newell_of(p):
+    from uhi_sim.scene.trees import _newell
+
+    n = _newell(p)
+    return n / np.linalg.norm(n)
+
+
+def _check_tiling(p, tris):
     assert tris is not None and tris.shape == (len(p) - 2, 3)
     assert sorted(set(tris.ravel())) == list(range(len(p)))
-    normal = _newell(p - p.mean(axis=0))
-    unit = normal / np.linalg.norm(normal)
     local = p - p.mean(axis=0)
+    unit = _newell_of(local)
     av = _area_vectors(local[tris])
     # every triangle turns the polygon's way, and together they cover exactly its area
     assert (av @ unit >= -1e-9).all()
-    assert np.abs(av @ unit).sum() == pytest.approx(0.5 * np.linalg.norm(normal), rel=1e-9)
+    area = 0.5 * np.linalg.norm(__import__("uhi_sim.scene.trees", fromlist=["_newell"])._newell(local))
+    assert np.abs(av @ unit).sum() == pytest.approx(area, rel=1e-9)
 
 
-def test_ear_clipping_refuses_a_polygon_whose_edges_cross():
-    from uhi_sim.scene.trees import ear_clip
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
+@given(p=star_polygons())
+def test_triangulation_tiles_a_simple_polygon_and_keeps_its_winding(p):
+    from uhi_sim.scene.trees import triangulate_polygon
+
+    best = triangulate_polygon(p)
+    ears = triangulate_polygon(p, optimal_up_to=0)  # ear clipping, as for polygons of many corners
+    _check_tiling(p, best)
+    _check_tiling(p, ears)
+    # the best-shaped triangulation is at least as good as the ears'
+    assert _shapes(p[best]).min() >= _shapes(p[ears]).min() - 1e-9
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(p=star_polygons(max_corners=8))
+def test_the_best_shaped_triangulation_is_the_best_of_all(p):
+    from uhi_sim.scene.trees import triangulate_polygon
+
+    tris = triangulate_polygon(p)
+    assert _shapes(p[tris]).min() == pytest.approx(_best_worst_shape_by_brute_force(p), abs=1e-9)
+
+
+def test_the_bundled_quaternius_tree_gets_no_sliver_it_can_avoid():
+    """Its 7 non-convex polygons: the fan covered up to 2.1x their area with triangles turned over;
+    ear clipping (first ear) left slivers of shape 0.007 where 0.099 is possible."""
+    from uhi_sim.scene.trees import scan_obj
+
+    tree = Path(__file__).resolve().parents[1] / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
+    polys = scan_obj(tree).concave
+    assert [c.line for c in polys] == [471, 472, 477, 501, 554, 557, 735]
+    for c in polys:
+        _check_tiling(c.corners, c.triangles)
+        if len(c.corners) <= 9:
+            assert _shapes(c.corners[c.triangles]).min() == pytest.approx(
+                _best_worst_shape_by_brute_force(c.corners), abs=1e-9)
+
+
+def test_a_polygon_whose_edges_cross_is_not_triangulated():
+    from uhi_sim.scene.trees import triangulate_polygon
 
     bow = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0], [2, 1.5, 0], [1, -1, 0]], float)
-    assert ear_clip(bow) is None
+    assert triangulate_polygon(bow) is None
+    assert triangulate_polygon(bow, optimal_up_to=0) is None

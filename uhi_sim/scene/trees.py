@@ -59,7 +59,8 @@ class ObjScan:
         Warnings (missing material library, ignored statements, polygons that cannot be triangulated
         as they are), each naming file:line.
     concave : list of ConcavePolygon
-        Non-convex polygons, whose fan would cover the wrong area, with their ear-clipped triangles.
+        Non-convex polygons, whose fan would cover the wrong area, with their triangles
+        (:func:`triangulate_polygon`).
     """
 
     n_vertices: int = 0
@@ -184,14 +185,24 @@ def _convex(p: np.ndarray) -> bool:
     return bool((fan @ normal >= -1e-12 * nn).all())
 
 
-def ear_clip(p: np.ndarray) -> np.ndarray | None:
-    """Triangulate a simple polygon by ear clipping, in the plane of its Newell normal.
+OPTIMAL_CORNERS = 32  # polygons up to this many corners get the best-shaped triangulation (O(k^3))
+
+
+def triangulate_polygon(p: np.ndarray, optimal_up_to: int = OPTIMAL_CORNERS) -> np.ndarray | None:
+    """Triangulate a simple, possibly non-convex polygon, in the plane of its Newell normal.
+
+    Polygons of up to :data:`OPTIMAL_CORNERS` corners get, among all their triangulations, one whose
+    worst triangle is best shaped (dynamic programming over the diagonals inside the polygon); larger
+    ones are ear-clipped, the best-shaped ear first. Slivers matter here: a sun view resolves a thin
+    face's share of sun worst.
 
     Parameters
     ----------
     p : (k, 3) float64
         Corners [any length unit] in order; planar or nearly so (a non-planar polygon is triangulated
         as its projection on that plane).
+    optimal_up_to : int
+        Most corners for the best-shaped triangulation; more are ear-clipped.
 
     Returns
     -------
@@ -203,45 +214,127 @@ def ear_clip(p: np.ndarray) -> np.ndarray | None:
     k = len(p)
     p = p - p.mean(axis=0)
     normal = _newell(p)
-    axis = int(np.argmax(np.abs(normal)))
-    if normal[axis] == 0.0:
+    size = float(np.linalg.norm(normal))  # twice the polygon's area
+    if size == 0.0 or not np.isfinite(size):
         return None
-    u, v = ((1, 2), (2, 0), (0, 1))[axis]  # (u, v, axis) right-handed: counter-clockwise seen from +axis
-    if normal[axis] < 0:
-        u, v = v, u
-    q = p[:, [u, v]]
+    n = normal / size
+    e1 = np.cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)  # e1 x e2 = n: the polygon turns counter-clockwise in (e1, e2)
+    q = p @ np.column_stack([e1, e2])  # an orthonormal frame of its plane: shapes kept
     tol = 1e-12 * float(np.ptp(q, axis=0).max()) ** 2
+    tris = _optimal_triangles(q, tol) if k <= optimal_up_to else None
+    if tris is None:
+        tris = _ear_triangles(q, tol)
+    if tris is None:
+        return None
+    area = np.array([_turn(q, *t) for t in tris])
+    # a simple polygon's triangles tile it: none turns back, and they add up to its (projected) area
+    if (area < -tol).any() or not math.isclose(float(area.sum()), size, rel_tol=1e-9, abs_tol=tol):
+        return None
+    return np.array(tris, dtype=np.int64)
 
-    def turn(a, b, c):  # twice the signed area of triangle (a b c), > 0 counter-clockwise
-        return (q[b, 0] - q[a, 0]) * (q[c, 1] - q[a, 1]) - (q[b, 1] - q[a, 1]) * (q[c, 0] - q[a, 0])
 
-    def side(a, b, o):  # turn(a, b, o) for an array of corners o
-        return (q[b, 0] - q[a, 0]) * (q[o, 1] - q[a, 1]) - (q[b, 1] - q[a, 1]) * (q[o, 0] - q[a, 0])
+def _turn(q: np.ndarray, a, b, c):
+    """Twice the signed area of the 2-D triangle (a b c) of corners ``q`` (``c`` may be an index array);
+    > 0 counter-clockwise."""
+    return (q[b, 0] - q[a, 0]) * (q[c, 1] - q[a, 1]) - (q[b, 1] - q[a, 1]) * (q[c, 0] - q[a, 0])
+
+
+def _shape(q: np.ndarray, a: int, b: int, c: int) -> float:
+    """1 for an equilateral triangle, 0 for a sliver, < 0 turned over."""
+    d2 = sum(float(((q[x] - q[y]) ** 2).sum()) for x, y in ((a, b), (b, c), (c, a)))
+    return 2.0 * math.sqrt(3.0) * _turn(q, a, b, c) / d2 if d2 > 0 else 0.0
+
+
+def _inside_diagonal(q: np.ndarray, i: int, j: int, tol: float) -> bool:
+    """The segment between corners i and j runs inside the polygon: it crosses no edge, passes
+    through no other corner, and its midpoint is inside (even-odd rule)."""
+    k = len(q)
+    a, b = q[i], q[j]
+    e0 = np.arange(k)
+    e1 = (e0 + 1) % k
+    others = (e0 != i) & (e0 != j) & (e1 != i) & (e1 != j)
+    s0 = _turn(q, i, j, e0)
+    s1 = _turn(q, i, j, e1)
+    t0 = (q[e1, 0] - q[e0, 0]) * (a[1] - q[e0, 1]) - (q[e1, 1] - q[e0, 1]) * (a[0] - q[e0, 0])
+    t1 = (q[e1, 0] - q[e0, 0]) * (b[1] - q[e0, 1]) - (q[e1, 1] - q[e0, 1]) * (b[0] - q[e0, 0])
+    if (others & (s0 * s1 < 0) & (t0 * t1 < 0)).any():
+        return False
+    rest = np.flatnonzero((e0 != i) & (e0 != j))
+    d = b - a
+    if float(d @ d) == 0.0:  # two corners at one point
+        return False
+    along = ((q[rest] - a) @ d) / float(d @ d)
+    if ((np.abs(_turn(q, i, j, rest)) <= tol) & (along > 0) & (along < 1)).any():
+        return False
+    mx, my = 0.5 * (a + b)
+    y0, y1 = q[e0, 1], q[e1, 1]
+    span = (y0 > my) != (y1 > my)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = q[e0, 0] + (my - y0) * (q[e1, 0] - q[e0, 0]) / (y1 - y0)
+    return bool(np.count_nonzero(span & (mx < x_at)) % 2)
+
+
+def _optimal_triangles(q: np.ndarray, tol: float) -> list[tuple[int, int, int]] | None:
+    """The triangulation whose worst-shaped triangle is best (None if the diagonals allow none)."""
+    k = len(q)
+    ok = np.zeros((k, k), bool)
+    for i in range(k):
+        ok[i, (i + 1) % k] = ok[(i + 1) % k, i] = True
+        for j in range(i + 2, k):
+            if not ok[i, j]:
+                ok[i, j] = ok[j, i] = _inside_diagonal(q, i, j, tol)
+    best = np.full((k, k), -np.inf)
+    pick = np.full((k, k), -1)
+    for i in range(k - 1):
+        best[i, i + 1] = np.inf
+    for span in range(2, k):
+        for i in range(k - span):
+            j = i + span
+            if not ok[i, j]:
+                continue
+            for m in range(i + 1, j):
+                if ok[i, m] and ok[m, j] and _turn(q, i, m, j) >= -tol:
+                    score = min(best[i, m], best[m, j], _shape(q, i, m, j))
+                    if score > best[i, j]:
+                        best[i, j], pick[i, j] = score, m
+    if pick[0, k - 1] < 0:
+        return None
+    tris, todo = [], [(0, k - 1)]
+    while todo:
+        i, j = todo.pop()
+        if j - i < 2:
+            continue
+        m = int(pick[i, j])
+        tris.append((i, m, j))
+        todo += [(i, m), (m, j)]
+    return tris
+
+
+def _ear_triangles(q: np.ndarray, tol: float) -> list[tuple[int, int, int]] | None:
+    """Ear clipping, the best-shaped ear first; None when no ear can be cut (edges cross)."""
 
     def holds_another(a, b, c, idx):  # a corner other than a, b, c (and not on one of them) in or on (a b c)
         o = np.asarray(idx)
         o = o[~((q[o] == q[a]).all(axis=1) | (q[o] == q[b]).all(axis=1) | (q[o] == q[c]).all(axis=1))]
-        return bool(((side(a, b, o) >= -tol) & (side(b, c, o) >= -tol) & (side(c, a, o) >= -tol)).any())
+        return bool(((_turn(q, a, b, o) >= -tol) & (_turn(q, b, c, o) >= -tol) & (_turn(q, c, a, o) >= -tol)).any())
 
-    idx = list(range(k))
+    idx = list(range(len(q)))
     tris = []
     while len(idx) > 3:
         m = len(idx)
-        ear = next((j for j in range(m) if turn(idx[j - 1], idx[j], idx[(j + 1) % m]) > tol
-                    and not holds_another(idx[j - 1], idx[j], idx[(j + 1) % m], idx)), None)
+        ears = [j for j in range(m) if _turn(q, idx[j - 1], idx[j], idx[(j + 1) % m]) > tol
+                and not holds_another(idx[j - 1], idx[j], idx[(j + 1) % m], idx)]
+        ear = max(ears, key=lambda j: _shape(q, idx[j - 1], idx[j], idx[(j + 1) % m]), default=None)
         if ear is None:  # only straight corners left to cut (collinear runs): a zero-area triangle
-            ear = next((j for j in range(m) if abs(turn(idx[j - 1], idx[j], idx[(j + 1) % m])) <= tol), None)
+            ear = next((j for j in range(m) if abs(_turn(q, idx[j - 1], idx[j], idx[(j + 1) % m])) <= tol), None)
         if ear is None:
             return None
         tris.append((idx[ear - 1], idx[ear], idx[(ear + 1) % m]))
         del idx[ear]
     tris.append(tuple(idx))
-    area = np.array([turn(*t) for t in tris])
-    # a simple polygon's triangles tile it: none turns back, and they add up to its (projected) area
-    if (area < -tol).any() or not math.isclose(float(area.sum()), abs(float(normal[axis])), rel_tol=1e-9,
-                                               abs_tol=tol):
-        return None
-    return np.array(tris, dtype=np.int64)
+    return tris
 
 
 def scan_obj(path: str | Path) -> ObjScan:
@@ -251,7 +344,7 @@ def scan_obj(path: str | Path) -> ObjScan:
     out of range (negative relative indices are valid OBJ), faces with fewer than three corners,
     mixed corner formats within a material and mixed vertex formats (with and without colours);
     collects warnings for a missing material library, ignored statements and polygons whose edges
-    cross; ear-clips non-convex polygons (:attr:`ObjScan.concave`).
+    cross; triangulates non-convex polygons (:attr:`ObjScan.concave`).
 
     Raises
     ------
@@ -328,7 +421,7 @@ def scan_obj(path: str | Path) -> ObjScan:
                 scan.n_polygons += 1
                 p = np.array([q[:3] for q in points], dtype=np.float64)
                 if not _convex(p):
-                    tris = ear_clip(p)
+                    tris = triangulate_polygon(p)
                     if tris is None:
                         not_simple.append(n)
                     else:
@@ -382,7 +475,7 @@ def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> Tri
     ----------
     path : path-like
         OBJ file; vertices in the DSM's CRS [m], z up. Convex polygons are fan-triangulated (as
-        PyWavefront reads them), non-convex ones ear-clipped (:func:`ear_clip`), in file order.
+        PyWavefront reads them), non-convex ones triangulated (:func:`triangulate_polygon`), in file order.
     warn : callable, optional
         Receives each warning (missing material library, ignored statements, ...); default:
         :class:`~uhi_sim.errors.UhiSimWarning` through :mod:`warnings`.
@@ -447,7 +540,7 @@ def read_obj(path: str | Path, warn: Callable[[str], None] | None = None) -> Tri
 
 
 def _replace_fans(scan: ObjScan, by_name: dict[str, np.ndarray], path: Path, warn: Callable[[str], None]) -> None:
-    """Put each concave polygon's ear-clipped triangles where PyWavefront put its fan (in place).
+    """Put each concave polygon's triangles where PyWavefront put its fan (in place).
 
     ``by_name`` maps PyWavefront's material keys to their (n, 3, 3) triangles in file order. A polygon
     is replaced only where its fan is found exactly there (faces before any ``usemtl`` sit under a
