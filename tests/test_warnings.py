@@ -195,6 +195,38 @@ def test_tile_note_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path, monkey
     np.testing.assert_array_equal(dirs, plan.bins.directions)
 
 
+def test_view_size_limit_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path):
+    """render.max_pixels is checked against the views a run renders: with render.sun_bin, the bins'
+    directions. A limit the lowest hourly step exceeds but every bin's view fits: refused unbinned,
+    accepted binned; a limit below the lowest bin's view: refused binned too, naming the bin."""
+    from uhi_sim.errors import ConfigError
+    from uhi_sim.pipeline import scene_box
+    from uhi_sim.plan import make_plan
+    from uhi_sim.render.projection import image_size
+
+    def change(c, **render):
+        c["render"].update(render)
+        c["period"] = {"start": "2026-06-18T00:00:00Z", "end": "2026-06-23T00:00:00Z", "step": "1h"}
+
+    scene = prepare(load_config(_edit(small_project(tmp_path / "a"), lambda c: change(c, sun_bin=6.0))))
+    lo, hi = scene_box(scene.terrain, scene.trees, scene.origin)
+    p = scene.config.render.pixel_size
+
+    def pixels(dirs):
+        return max(int(np.prod(image_size(lo, hi, d, p))) for d in dirs)
+
+    steps = pixels(scene.sun.directions(scene.site.grid_north_offset)[scene.sun.up])
+    bins = pixels(make_plan(scene).bins.directions)
+    assert bins < steps  # the lowest hour's view is larger than any bin's
+    limit = float((bins + steps) // 2)
+    with pytest.raises(ConfigError, match=r"px sun view at the lowest sun \("):
+        prepare(load_config(_edit(small_project(tmp_path / "b"), lambda c: change(c, max_pixels=limit))))
+    prepare(load_config(_edit(small_project(tmp_path / "c"), lambda c: change(c, max_pixels=limit, sun_bin=6.0))))
+    with pytest.raises(ConfigError, match=r"px sun view at the lowest sun bin \("):
+        prepare(load_config(_edit(small_project(tmp_path / "d"), lambda c: change(c, max_pixels=bins / 2,
+                                                                                  sun_bin=6.0))))
+
+
 def test_partial_last_step_and_polar_night_warn(tmp_path):
     cfg = _edit(small_project(tmp_path), lambda c: c.update(
         site={"latitude": 80.0, "longitude": 11.6},

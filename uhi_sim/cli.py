@@ -238,7 +238,7 @@ def bench_frame(config, suns, reps, profile, out) -> None:
               help="[px] largest render target side (each tile draws the whole scene again).")
 @click.option("--season-run", "season", is_flag=True,
               help="Instead: run the season end to end through the pipeline (92 days hourly, --configs plans).")
-@click.option("--pixel-size", type=float, default=0.35, show_default=True, help="[m] --season-run's pixel size.")
+@click.option("--pixel-size", type=float, default=0.3, show_default=True, help="[m] --season-run's pixel size (the cheapest meeting the bar in the bench).")
 @click.option("--sun-bin", type=float, default=2.0, show_default=True, help="[deg] --season-run's render.sun_bin.")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/throughput"), show_default=True)
 @reports_errors

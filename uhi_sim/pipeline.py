@@ -232,16 +232,6 @@ def prepare(config: RunConfig) -> Scene:
         from uhi_sim.effects.sky import hemisphere_directions
 
         sky_dirs = hemisphere_directions(config.sky.directions)[0]
-    try:
-        check_view_size(config, terrain, trees, sun, site, origin, sky_dirs)
-    except ConfigError as exc:
-        outside = [n for n in notes if "lie outside the DSM" in n]
-        raise ConfigError(f"{config.source}: {exc}" + (f" (note: {outside[0]})" if outside else "")) from None
-    except (OverflowError, ValueError):
-        raise ConfigError(f"{config.source}: render.pixel_size: {config.render.pixel_size} m gives a sun view too "
-                          "large to compute; use a larger pixel_size") from None
-    notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size, config.render.refine,
-                                     config.render.refine if config.output.faces else 1)
     lo, hi = scene_box(terrain, trees, origin)
     sun_dirs = sun.directions(site.grid_north_offset)
     view_dirs = sun_dirs[sun.up]
@@ -250,6 +240,16 @@ def prepare(config: RunConfig) -> Scene:
         from uhi_sim.plan import sun_bins
 
         view_dirs = sun_bins(sun, sun_dirs, beam_steps(sun, config), config.render.sun_bin).directions
+    try:
+        check_view_size(config, lo, hi, view_dirs, sky_dirs)
+    except ConfigError as exc:
+        outside = [n for n in notes if "lie outside the DSM" in n]
+        raise ConfigError(f"{config.source}: {exc}" + (f" (note: {outside[0]})" if outside else "")) from None
+    except (OverflowError, ValueError):
+        raise ConfigError(f"{config.source}: render.pixel_size: {config.render.pixel_size} m gives a sun view too "
+                          "large to compute; use a larger pixel_size") from None
+    notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size, config.render.refine,
+                                     config.render.refine if config.output.faces else 1)
     if sky_dirs is not None:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)
@@ -297,18 +297,19 @@ def weather_notes(weather, site: SiteInfo, sun: SunPath) -> list[str]:
     return notes
 
 
-def check_view_size(config: RunConfig, terrain: TriangleMesh, trees: dict[str, TriangleMesh], sun: SunPath,
-                    site: SiteInfo, origin: np.ndarray, extra_dirs: np.ndarray | None = None) -> None:
+def check_view_size(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray,
+                    extra_dirs: np.ndarray | None = None) -> None:
     """Refuse pixel sizes whose largest view would not fit (config key ``render.pixel_size``).
 
+    ``lo``, ``hi`` (3,) [m]: the scene's box (local frame). ``sun_dirs`` (n, 3): the sun directions
+    rendered (with ``render.sun_bin``, the bins'; the lowest sun step may never be rendered).
     ``extra_dirs`` (n, 3): other render directions (the sky's hemisphere directions).
     """
     from uhi_sim.errors import ConfigError
     from uhi_sim.render.projection import image_size
 
-    lo, hi = scene_box(terrain, trees, origin)
-    dirs = sun.directions(site.grid_north_offset)[sun.up]
-    what = "sun view at the lowest sun"
+    dirs = sun_dirs
+    what = "sun view at the lowest sun" + (" bin" if config.render.sun_bin > 0 else "")
     if extra_dirs is not None and len(extra_dirs) and (not len(dirs) or extra_dirs[:, 2].min() < dirs[:, 2].min()):
         dirs, what = extra_dirs, "sky view at the lowest sky direction"
     if not len(dirs):
