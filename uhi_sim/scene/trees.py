@@ -86,7 +86,7 @@ class ConcavePolygon:
     corners : (k, 3) float64
         Corner positions in file order.
     triangles : (k - 2, 3) int64
-        Ear-clipped triangles as corner indices, each turning like the polygon.
+        Its triangles (:func:`triangulate_polygon`) as corner indices, each turning like the polygon.
     """
 
     line: int
