@@ -67,6 +67,7 @@ def test_bench_throughput_reports_the_bar(tmp_path):
     assert [r["pixel_size"] for r in res["gl"]] == [1.0, 0.5]
     for r in res["gl"]:
         assert 0.0 <= r["mae_max"] < 0.2 and r["fps"] > 0
+        assert 0.0 < r["mae_max_se"] < r["mae_max"]  # the sampling spread of the mean, smaller than it
     emb = res["embree"]
     accs = [a["mae_max"] for a in emb["accuracy"]]
     # Embree stops at the fewest rays meeting the bar (or its largest count)

@@ -220,6 +220,14 @@ class EmbreeFrame:
         return dt, self._fractions(len(normals), [item[0] for item in state] + tree_chunks, lits)
 
 
+def mae_and_se(err: np.ndarray) -> tuple[float, float]:
+    """Mean absolute error over the sampled faces and its standard error [-] (the spread a different
+    sample of as many faces would give: std / sqrt(n))."""
+    err = np.abs(np.asarray(err, dtype=np.float64))
+    se = float(err.std(ddof=1) / np.sqrt(len(err))) if len(err) > 1 else 0.0
+    return float(err.mean()), se
+
+
 def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: list[np.ndarray], echo=print
                   ) -> tuple[int, list[dict]]:
     """The fewest rays per face (1, 2, 3, 4, 6, 8, 16) whose sunlit fraction meets the bar against ``refs``."""
@@ -228,9 +236,10 @@ def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: li
     rows = []
     for k in (1, 2, 3, 4, 6, 8, 16):
         got = embree_sunlit_fraction(tri, dirs, faces=faces, samples=k)
-        maes = [float(np.abs(g - r).mean()) for g, r in zip(got, refs)]
-        rows.append({"samples": k, "mae": maes, "mae_max": max(maes)})
-        echo(f"  Embree {k:2d} rays/face: MAE {', '.join(f'{m:.4f}' for m in maes)}")
+        maes, ses = zip(*(mae_and_se(g - r) for g, r in zip(got, refs)))
+        rows.append({"samples": k, "mae": list(maes), "mae_se": list(ses), "mae_max": max(maes),
+                     "mae_max_se": ses[int(np.argmax(maes))]})
+        echo(f"  Embree {k:2d} rays/face: MAE {', '.join(f'{m:.4f} (se {e:.4f})' for m, e in zip(maes, ses))}")
         if max(maes) <= BAR:
             return k, rows
     return 16, rows
@@ -299,14 +308,16 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
             store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
             store.load_configuration(ts)
             store.view_bounds = (lo, hi)
-            maes, secs, split = [], [], []
+            maes, ses, secs, split = [], [], [], []
             try:
                 renderer.render(store, sun_dir(*suns[0]))  # warm-up (shader compilation)
                 renderer.times = PhaseTimes()
                 for (az, el), ref in zip(suns, refs):
                     lit, dt = gl_lit(renderer, store, normals, sun_dir(az, el), scene)
                     err = np.abs(lit[pick] - ref)
-                    maes.append(float(err.mean()))
+                    m_, se_ = mae_and_se(err)
+                    maes.append(m_)
+                    ses.append(se_)
                     is_tree = pick >= terrain.n_faces
                     split.append((float(err[~is_tree].mean()), float(err[is_tree].mean()) if is_tree.any() else 0.0))
                     secs.append(dt)
@@ -314,10 +325,11 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
             finally:
                 store.release()
                 renderer.release()
-            row = {"pixel_size": p, "mae_max": max(maes), "mae": maes, "mae_terrain_trees": split,
+            row = {"pixel_size": p, "mae_max": max(maes), "mae_max_se": ses[int(np.argmax(maes))], "mae": maes,
+                   "mae_se": ses, "mae_terrain_trees": split,
                    "frame_s": float(np.mean(secs)), "fps": 1.0 / float(np.mean(secs)), "phases": times}
             acc_rows.append(row)
-            echo(f"  GL pixel {p:5.3f} m: MAE {', '.join(f'{m:.4f}' for m in maes)} (terrain / trees "
+            echo(f"  GL pixel {p:5.3f} m: MAE {', '.join(f'{m:.4f} (se {e:.4f})' for m, e in zip(maes, ses))} (terrain / trees "
                  f"{', '.join(f'{a:.4f}/{b:.4f}' for a, b in split)})  frame {row['frame_s']:.2f} s")
             if row["mae_max"] <= BAR and (chosen is None or p > chosen["pixel_size"]):
                 chosen = row
@@ -459,7 +471,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
     lines.append(f"renderer: {res['renderer']}")
     import pandas as pd
 
-    pd.DataFrame([{k2: v for k2, v in r.items() if k2 not in ("phases", "mae", "frames_s", "phases_side_by_side")}
+    pd.DataFrame([{k2: v for k2, v in r.items() if k2 not in ("phases", "mae", "mae_se", "frames_s", "phases_side_by_side")}
                   for r in acc_rows]).to_csv(out_dir / "throughput.csv", index=False, float_format="%.6g")
     pd.DataFrame(res["season"]["rows"]).to_csv(out_dir / "season.csv", index=False, float_format="%.6g")
     for line in lines:
