@@ -247,58 +247,76 @@ def _shape(q: np.ndarray, a: int, b: int, c: int) -> float:
     return 2.0 * math.sqrt(3.0) * _turn(q, a, b, c) / d2 if d2 > 0 else 0.0
 
 
-def _inside_diagonal(q: np.ndarray, i: int, j: int, tol: float) -> bool:
-    """The segment between corners i and j runs inside the polygon: it crosses no edge, passes
-    through no other corner, and its midpoint is inside (even-odd rule)."""
+def _inside_diagonals(q: np.ndarray, tol: float) -> np.ndarray:
+    """(k, k) bool: which corner pairs the polygon's edges or a diagonal inside it join. A diagonal
+    crosses no edge, passes through no other corner, and its midpoint is inside (even-odd rule)."""
     k = len(q)
-    a, b = q[i], q[j]
+    ok = np.zeros((k, k), bool)
     e0 = np.arange(k)
     e1 = (e0 + 1) % k
-    others = (e0 != i) & (e0 != j) & (e1 != i) & (e1 != j)
-    s0 = _turn(q, i, j, e0)
-    s1 = _turn(q, i, j, e1)
-    t0 = (q[e1, 0] - q[e0, 0]) * (a[1] - q[e0, 1]) - (q[e1, 1] - q[e0, 1]) * (a[0] - q[e0, 0])
-    t1 = (q[e1, 0] - q[e0, 0]) * (b[1] - q[e0, 1]) - (q[e1, 1] - q[e0, 1]) * (b[0] - q[e0, 0])
-    if (others & (s0 * s1 < 0) & (t0 * t1 < 0)).any():
-        return False
-    rest = np.flatnonzero((e0 != i) & (e0 != j))
+    ok[e0, e1] = ok[e1, e0] = True
+    ii, jj = np.triu_indices(k, 2)
+    keep = ~((ii == 0) & (jj == k - 1))  # that pair is an edge
+    ii, jj = ii[keep], jj[keep]
+    if not len(ii):
+        return ok
+    a, b = q[ii], q[jj]  # (P, 2)
     d = b - a
-    if float(d @ d) == 0.0:  # two corners at one point
-        return False
-    along = ((q[rest] - a) @ d) / float(d @ d)
-    if ((np.abs(_turn(q, i, j, rest)) <= tol) & (along > 0) & (along < 1)).any():
-        return False
-    mx, my = 0.5 * (a + b)
-    y0, y1 = q[e0, 1], q[e1, 1]
-    span = (y0 > my) != (y1 > my)
+
+    def cross(u, v):
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    c0 = q[e0][None] - a[:, None]  # (P, k): corners relative to each diagonal's start
+    s0 = cross(d[:, None], c0)  # which side of the diagonal each corner lies on
+    s1 = s0[:, e1]
+    edge = (q[e1] - q[e0])[None]
+    t0 = cross(edge, a[:, None] - q[e0][None])  # which side of each edge the diagonal's ends lie on
+    t1 = cross(edge, b[:, None] - q[e0][None])
+    apart = (e0[None] != ii[:, None]) & (e0[None] != jj[:, None])
+    others = apart & (e1[None] != ii[:, None]) & (e1[None] != jj[:, None])
+    crosses = (others & (s0 * s1 < 0) & (t0 * t1 < 0)).any(axis=1)
+    dd = (d * d).sum(axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = q[e0, 0] + (my - y0) * (q[e1, 0] - q[e0, 0]) / (y1 - y0)
-    return bool(np.count_nonzero(span & (mx < x_at)) % 2)
+        along = (c0 * d[:, None]).sum(axis=2) / dd[:, None]
+    through = (apart & (np.abs(s0) <= tol) & (along > 0) & (along < 1)).any(axis=1)
+    mid = 0.5 * (a + b)
+    y0, y1 = q[e0, 1][None], q[e1, 1][None]
+    span = (y0 > mid[:, 1:2]) != (y1 > mid[:, 1:2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = q[e0, 0][None] + (mid[:, 1:2] - y0) * (q[e1, 0] - q[e0, 0])[None] / (y1 - y0)
+    inside = np.count_nonzero(span & (mid[:, 0:1] < x_at), axis=1) % 2 == 1
+    good = ~crosses & ~through & inside & (dd > 0)
+    ok[ii, jj] = ok[jj, ii] = good
+    return ok
 
 
 def _optimal_triangles(q: np.ndarray, tol: float) -> list[tuple[int, int, int]] | None:
     """The triangulation whose worst-shaped triangle is best (None if the diagonals allow none)."""
     k = len(q)
-    ok = np.zeros((k, k), bool)
-    for i in range(k):
-        ok[i, (i + 1) % k] = ok[(i + 1) % k, i] = True
-        for j in range(i + 2, k):
-            if not ok[i, j]:
-                ok[i, j] = ok[j, i] = _inside_diagonal(q, i, j, tol)
+    ok = _inside_diagonals(q, tol)
+    # every triangle (i, m, j): twice its signed area and its shape
+    u = q[None, :, None] - q[:, None, None]  # m - i
+    v = q[None, None, :] - q[:, None, None]  # j - i
+    turn = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    d2 = (u ** 2).sum(-1) + (v ** 2).sum(-1) + ((v - u) ** 2).sum(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shape = np.where(d2 > 0, 2.0 * math.sqrt(3.0) * turn / d2, 0.0)
     best = np.full((k, k), -np.inf)
     pick = np.full((k, k), -1)
-    for i in range(k - 1):
-        best[i, i + 1] = np.inf
+    best[np.arange(k - 1), np.arange(1, k)] = np.inf
     for span in range(2, k):
         for i in range(k - span):
             j = i + span
             if not ok[i, j]:
                 continue
-            for m in range(i + 1, j):
-                if ok[i, m] and ok[m, j] and _turn(q, i, m, j) >= -tol:
-                    score = min(best[i, m], best[m, j], _shape(q, i, m, j))
-                    if score > best[i, j]:
-                        best[i, j], pick[i, j] = score, m
+            m = np.arange(i + 1, j)
+            usable = ok[i, m] & ok[m, j] & (turn[i, m, j] >= -tol)
+            if not usable.any():
+                continue
+            score = np.where(usable, np.minimum(np.minimum(best[i, m], best[m, j]), shape[i, m, j]), -np.inf)
+            at = int(np.argmax(score))
+            if score[at] > -np.inf:
+                best[i, j], pick[i, j] = score[at], m[at]
     if pick[0, k - 1] < 0:
         return None
     tris, todo = [], [(0, k - 1)]
