@@ -422,3 +422,37 @@ def test_store_bounds_of_instanced_trees_without_their_merged_mesh(ctx):
     finally:
         store.release()
         renderer.release()
+
+
+def test_lit_fraction_known_values():
+    from uhi_sim.exposure import lit_fraction
+
+    visible = np.array([1, 3, 0, 0, 0, 2, 5], np.uint32)
+    total = np.array([4, 3, 0, 0, 6, 2, 5], np.uint32)
+    probe = np.array([0.9, 0.1, 3 / 7, 1.5, 0.7, 0.2, 0.3], np.float32)
+    cos = np.array([0.5, 0.1, 0.2, 0.9, 0.3, 0.0, -0.4])
+    got = lit_fraction(visible, total, probe, cos)
+    # fragments: visible / total; none: the probe's fraction, at most 1; n.s <= 0: nothing
+    np.testing.assert_array_equal(got, [0.25, 1.0, float(np.float32(3 / 7)), 1.0, 0.0, 0.0, 0.0])
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, database=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 5000))
+def test_lit_fraction_equals_its_formula_bit_for_bit(seed, n):
+    """The in-place lit_fraction (preallocated out, mask) gives the bits of its formula written out
+    with boolean indexing (uint32 counts, float32 probes, cosines of both signs and zeros)."""
+    from uhi_sim.exposure import lit_fraction
+
+    rng = np.random.default_rng(seed)
+    total = rng.integers(0, 40, n).astype(np.uint32)
+    visible = (total * rng.random(n)).astype(np.uint32)
+    probe = (rng.integers(0, 9, n) / 7).astype(np.float32)
+    cos = rng.normal(size=n)
+    cos[rng.random(n) < 0.1] = 0.0
+    want = np.empty(n)
+    has = total > 0
+    want[has] = visible[has] / total[has]
+    want[~has] = np.minimum(probe[~has].astype(np.float64), 1.0)
+    want[cos <= 0] = 0.0
+    got = lit_fraction(visible, total, probe, cos, out=np.full(n, np.nan), mask=np.ones(n + 3, bool))
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
