@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import shutil
 
 import numpy as np
@@ -141,6 +143,24 @@ def test_plan_command_prints_passes_and_an_estimate(block):
     assert "1. terrain" in out and "2. trees" in out and "3. trees (opaque parts)" in out
     assert "renders: 84 (36 sun + 48 sky), tree uploads: 2" in out
     assert "12 night steps" in out and "estimated time:" in out
+    assert "passes (render.order: configuration-major;" in out
+    assert re.search(r"tree faces add to it: up to \d[\d,]* per geometry against the DSM's \d[\d,]*", out), out
     assert not (tmp / "out").exists()  # nothing was run
     res = CliRunner().invoke(cli, ["plan", "--no-calibrate", str(path)])
     assert res.exit_code == 0 and "estimated time" not in res.output
+
+
+def test_plan_command_says_how_a_time_major_loop_runs(block):
+    tmp, dsm, tree, _ = block
+    import yaml
+
+    for share, want in ((False, "each sun view renders every geometry in turn"),
+                        (True, "the DSM drawn once per sun view, each configuration over a copy of it")):
+        data = config(tmp, dsm, [{"name": "baseline"}, {"name": "trees", "obj": [str(tree)]}], period=DAY,
+                      render={"order": "time-major", "share_static": share})
+        path = tmp / "tm.yaml"
+        path.write_text(yaml.safe_dump(data))
+        res = CliRunner().invoke(cli, ["plan", "--no-calibrate", str(path)])
+        assert res.exit_code == 0, res.output
+        assert f"geometries (render.order: time-major, all uploaded first; {want}" in res.output, res.output
+        assert "passes (render.order: configuration-major" not in res.output

@@ -119,7 +119,7 @@ def plan(config: Path, no_calibrate: bool) -> None:
     p = make_plan(scene)
     click.echo(f"plan for run {cfg.name!r} ({config}): {len(cfg.configurations)} configurations, "
                f"DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells ({scene.terrain.n_faces} faces)")
-    for line in p.lines():
+    for line in p.lines(cfg.render.order, cfg.render.share_static):
         click.echo(line)
     if no_calibrate:
         return
@@ -128,8 +128,11 @@ def plan(config: Path, no_calibrate: bool) -> None:
         click.echo("estimated time: 0 s (nothing to render)")
         return
     est = cal.estimate(p, cfg.render.pixel_size)
+    tree_faces = [g.trees.n_faces for g in p.geometries.values() if g.trees.n_faces]
+    trees = (f"; tree faces add to it: up to {max(tree_faces):,} per geometry against the DSM's "
+             f"{scene.terrain.n_faces:,}, and the calibration draws none" if tree_faces else "")
     click.echo(f"estimated time: {est:.1f} s for {p.n_renders} renders (calibration: {cal.samples} DSM-only renders on "
-               f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render)")
+               f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render{trees})")
 
 
 @cli.command()

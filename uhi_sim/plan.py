@@ -248,8 +248,9 @@ class Plan:
         return {k: out[k] for k in fx.variables}
 
     # -- description -------------------------------------------------------------------------
-    def lines(self) -> list[str]:
-        """A human-readable description: effects, geometries in render order, counts."""
+    def lines(self, order: str = "configuration-major", share_static: bool = False) -> list[str]:
+        """A human-readable description: effects, geometries in render order, counts; ``order`` and
+        ``share_static`` (``render.order``, ``render.share_static``) say how the loop runs them."""
         fx = self.effects
         n_steps = len(self.steps.render)
         out = [f"effects: {', '.join(fx.ordered)}"
@@ -269,7 +270,13 @@ class Plan:
         if "sky" in fx:
             out.append(f"sky directions: {len(self.sky_directions)} (lowest elevation "
                        f"{np.degrees(np.arcsin(self.sky_directions[:, 2].min())):.1f} deg)")
-        out.append("passes (one geometry upload each, in this order):")
+        if order == "time-major":
+            how = ("the DSM drawn once per sun view, each configuration over a copy of it (render.share_static)"
+                   if share_static else "each sun view renders every geometry in turn")
+            out.append(f"geometries (render.order: time-major, all uploaded first; {how}):")
+        else:
+            out.append("passes (render.order: configuration-major; one geometry upload each, then all its renders, "
+                       "in this order):")
         for i, g in enumerate(self.geometries.values(), 1):
             what = []
             if g.sun:
