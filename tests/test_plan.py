@@ -144,7 +144,8 @@ def test_plan_command_prints_passes_and_an_estimate(block):
     assert "renders: 84 (36 sun + 48 sky), tree uploads: 2" in out
     assert "12 night steps" in out and "estimated time:" in out
     assert "passes (render.order: configuration-major;" in out
-    assert re.search(r"tree faces add to it: up to \d[\d,]* per geometry against the DSM's \d[\d,]*", out), out
+    assert re.search(r"then \d sun views of the run's loop \(configuration-major, strategy orphan\) over its "
+                     r"geometries: [\d.]+ s, [\d.]+x the DSM-only fit", out), out
     assert not (tmp / "out").exists()  # nothing was run
     res = CliRunner().invoke(cli, ["plan", "--no-calibrate", str(path)])
     assert res.exit_code == 0 and "estimated time" not in res.output
@@ -164,3 +165,38 @@ def test_plan_command_says_how_a_time_major_loop_runs(block):
         assert res.exit_code == 0, res.output
         assert f"geometries (render.order: time-major, all uploaded first; {want}" in res.output, res.output
         assert "passes (render.order: configuration-major" not in res.output
+
+
+def test_the_estimate_scales_the_dsm_fit_by_the_pilot(block, monkeypatch):
+    """Without tree faces the estimate is the DSM-only fit; with them a pilot runs the run's own loop
+    (its order and shared static scene) over every geometry, and the fit is scaled by what it took."""
+    from uhi_sim import passes
+    from uhi_sim.plan import Calibration, calibrate, render_pixels
+
+    tmp, dsm, tree, _ = block
+    seen = []
+    real = passes.execute
+
+    def spy(plan, *a, **k):
+        seen.append((len(plan.geometries), len(plan.sky_directions), k.get("order"), k.get("share_static")))
+        return real(plan, *a, **k)
+
+    monkeypatch.setattr(passes, "execute", spy)
+    data = config(tmp, dsm, [{"name": "baseline"}, {"name": "trees", "obj": [str(tree)]}], period=DAY,
+                  render={"order": "time-major", "share_static": True})
+    scene = prepare(parse_config(data))
+    plan = make_plan(scene)
+    cal = calibrate(scene, plan)
+    # a warm-up draw of one tree geometry, then the pilot: both geometries, 3 views, the run's loop
+    assert seen == [(1, 1, "time-major", True), (2, 3, "time-major", True)]
+    assert cal.pilot_s > 0 and cal.pilot_views == 3
+    px = render_pixels(plan, scene.config.render.pixel_size)
+    model = len(px) * cal.fixed + cal.per_pixel * px.sum()
+    assert cal.estimate(plan, scene.config.render.pixel_size) == pytest.approx(
+        cal.pilot_factor * model + cal.pilot_upload_s, rel=1e-12)
+    bare = Calibration(0.01, 2e-9, 0.5, "x", 3)
+    assert bare.estimate(plan, 1.0) == pytest.approx(len(px) * 0.01 + 2e-9 * render_pixels(plan, 1.0).sum()
+                                                     + 0.5 * plan.n_uploads, rel=1e-12)
+    seen.clear()
+    no_trees = prepare(parse_config(config(tmp, dsm, [{"name": "baseline"}], period=DAY)))
+    assert calibrate(no_trees, make_plan(no_trees)).pilot_s is None and not seen

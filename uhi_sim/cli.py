@@ -128,11 +128,14 @@ def plan(config: Path, no_calibrate: bool) -> None:
         click.echo("estimated time: 0 s (nothing to render)")
         return
     est = cal.estimate(p, cfg.render.pixel_size)
-    tree_faces = [g.trees.n_faces for g in p.geometries.values() if g.trees.n_faces]
-    trees = (f"; tree faces add to it: up to {max(tree_faces):,} per geometry against the DSM's "
-             f"{scene.terrain.n_faces:,}, and the calibration draws none" if tree_faces else "")
+    pilot = ""
+    if cal.pilot_s is not None:
+        loop = cfg.render.order + (", static scene shared" if cfg.render.share_static else "")
+        pilot = (f"; then {cal.pilot_views} sun views of the run's loop ({loop}, strategy {cfg.render.strategy}) "
+                 f"over its geometries: {cal.pilot_s:.1f} s, {cal.pilot_factor:.2f}x the DSM-only fit"
+                 + (f", plus {cal.pilot_upload_s:.1f} s of uploads" if cal.pilot_upload_s >= 0.05 else ""))
     click.echo(f"estimated time: {est:.1f} s for {p.n_renders} renders (calibration: {cal.samples} DSM-only renders on "
-               f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render{trees})")
+               f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render{pilot})")
 
 
 @cli.command()

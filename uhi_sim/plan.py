@@ -401,18 +401,57 @@ def direct_plan(sun, grid_north_offset: float, bounds, n_static: int, sun_bin: f
 
 @dataclass(frozen=True)
 class Calibration:
-    """Measured cost of one render: ``seconds = fixed + per_pixel * pixels`` (DSM only, accumulation included)."""
+    """Measured cost of the renders: ``seconds = fixed + per_pixel * pixels`` per render of the DSM
+    alone (accumulation included), corrected, where the plan draws trees, by a pilot: the run's own
+    loop over every geometry at a few sun views.
+
+    Attributes
+    ----------
+    fixed, per_pixel : float
+        [s], [s per pixel] the DSM-only fit.
+    upload : float
+        [s] estimated upload of the largest tree geometry (used without a pilot).
+    renderer : str
+    samples : int
+        Sun views timed for the DSM-only fit.
+    pilot_s : float or None
+        [s] the pilot (``render.order``, ``render.strategy``, ``render.share_static``: every geometry
+        drawn and summed, uploaded too where the run uploads per render) without the uploads the run
+        makes once; None without tree faces.
+    pilot_views : int
+        Sun views the pilot rendered (the fewest pixels, the median and the 90th percentile).
+    pilot_factor : float
+        ``pilot_s`` over the DSM-only fit's prediction for the pilot's renders.
+    pilot_upload_s : float
+        [s] the uploads the run makes once (configuration-major, or the shared static scene).
+    """
 
     fixed: float
     per_pixel: float
     upload: float
     renderer: str
     samples: int
+    pilot_s: float | None = None
+    pilot_views: int = 0
+    pilot_factor: float = 1.0
+    pilot_upload_s: float = 0.0
 
     def estimate(self, plan: Plan, pixel_size: float) -> float:
-        """[s] estimated render time of the whole plan (plus one upload per tree geometry)."""
+        """[s] estimated render time of the whole plan, uploads included: the DSM-only fit over every
+        render, times the pilot's factor where there was a pilot."""
         px = render_pixels(plan, pixel_size)
-        return float(len(px) * self.fixed + self.per_pixel * px.sum() + self.upload * plan.n_uploads)
+        model = float(len(px) * self.fixed + self.per_pixel * px.sum())
+        if self.pilot_s is None:
+            return model + self.upload * plan.n_uploads
+        return self.pilot_factor * model + self.pilot_upload_s
+
+
+def view_pixels(bounds, directions: np.ndarray, pixel_size: float) -> np.ndarray:
+    """(n,) float64: pixels of the fitted view toward each direction (before tiling)."""
+    from uhi_sim.render.projection import image_size
+
+    lo, hi = bounds
+    return np.array([np.prod(image_size(lo, hi, d, pixel_size)) for d in directions], dtype=np.float64)
 
 
 def render_pixels(plan: Plan, pixel_size: float) -> np.ndarray:
@@ -424,9 +463,11 @@ def render_pixels(plan: Plan, pixel_size: float) -> np.ndarray:
     return np.array([w * h for w, h in sizes], dtype=np.float64)
 
 
-def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
+def calibrate(scene, plan: Plan, samples: int = 3, pilot: bool = True) -> Calibration | None:
     """Time a few real renders of the DSM alone (the planned directions with the fewest, median and
-    most pixels) and fit the cost per render. None when the plan renders nothing."""
+    most pixels) and fit the cost per render; then, where the plan draws trees and ``pilot``, run the
+    run's own loop over every geometry at those directions (:class:`Calibration`). None when the
+    plan renders nothing."""
     from uhi_sim.passes import run_geometry
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import describe, gl_context
@@ -464,4 +505,64 @@ def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
         a, b = float(y.mean()), 0.0
     tree_faces = max((g.trees.n_faces for g in plan.geometries.values()), default=0)
     per_upload = upload * tree_faces / max(scene.terrain.n_faces, 1)
-    return Calibration(max(float(a), 0.0), float(b), per_upload, name, len(pick))
+    a = max(float(a), 0.0)
+    cal = Calibration(a, float(b), per_upload, name, len(pick))
+    if not pilot or not any(g.trees.n_faces and plan.renders(g) for g in plan.geometries.values()):
+        return cal
+    # the pilot: the run's loop over every geometry, at the views with the fewest pixels, the median
+    # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
+    sun_px = view_pixels(plan.bounds, plan.sun_views, cfg.pixel_size)
+    if not len(sun_px):
+        return cal
+    by = np.argsort(sun_px)
+    views = sorted({int(by[0]), int(by[len(by) // 2]), int(by[int(0.9 * (len(by) - 1))])})
+    pilot_s, upload_s = _pilot(scene, plan, plan.sun_views[views])
+    n_geoms = sum(1 for g in plan.geometries.values() if plan.renders(g))
+    model = n_geoms * float(np.sum(a + b * sun_px[views]))
+    return Calibration(a, float(b), per_upload, name, len(pick), pilot_s, len(views),
+                       pilot_s / max(model, 1e-12), upload_s)
+
+
+def _pilot(scene, plan: Plan, directions: np.ndarray) -> tuple[float, float]:
+    """Run the run's loop over every geometry of ``plan`` at ``directions`` (counts summed and
+    dropped), after a warm-up draw of one tree geometry. Returns ([s] its time without the uploads
+    the run makes once, [s] those uploads)."""
+    from uhi_sim.passes import execute
+    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.context import gl_context
+    from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
+
+    cfg = scene.config.render
+    # every geometry renders the directions through the sky pass, which takes any direction
+    geoms = {k: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users), source=g.source)
+             for k, g in plan.geometries.items() if plan.renders(g)}
+    zeros = np.zeros((len(directions), 3))
+    pilot = Plan(plan.effects, plan.steps, directions, zeros, geoms, {}, plan.bounds, plan.n_static, 0.0,
+                 plan.sun_directions)
+    first = next(g for g in geoms.values() if g.trees.n_faces)
+    warm_plan = Plan(plan.effects, plan.steps, directions[:1], zeros[:1], {first.key: first}, {}, plan.bounds,
+                     plan.n_static, 0.0, plan.sun_directions)
+    capacity = None
+    if cfg.strategy in ("subdata", "persistent"):
+        from uhi_sim.pipeline import subdata_capacity
+
+        capacity = subdata_capacity(scene.config, scene, [c.name for c in scene.config.configurations])
+    with gl_context() as ctx:
+        renderer = SunViewRenderer.from_config(ctx, cfg, all_faces=scene.config.output.faces)
+        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.strategy, capacity)
+        store.view_bounds = scene.view_bounds
+        try:
+            # warm-up: the tree shaders' first draw compiles them
+            execute(warm_plan, renderer, store, scene, lambda *_: None, order=cfg.order,
+                    share_static=cfg.share_static)
+            renderer.times = PhaseTimes()
+            t0 = time.perf_counter()
+            execute(pilot, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
+            total = time.perf_counter() - t0
+        finally:
+            store.release()
+            renderer.release()
+    once = cfg.order == "configuration-major" or cfg.share_static
+    upload = renderer.times.upload if once else 0.0
+    return max(total - upload, 0.0), upload
+
