@@ -456,18 +456,23 @@ def view_pixels(bounds, directions: np.ndarray, pixel_size: float) -> np.ndarray
 
 def render_pixels(plan: Plan, pixel_size: float) -> np.ndarray:
     """(n_renders,) float64: pixels of each planned render (the fitted sun view, before tiling)."""
-    from uhi_sim.render.projection import image_size
-
-    lo, hi = plan.bounds
-    sizes = [image_size(lo, hi, d, pixel_size) for d in plan.render_directions()]
-    return np.array([w * h for w, h in sizes], dtype=np.float64)
+    return view_pixels(plan.bounds, plan.render_directions(), pixel_size)
 
 
-def calibrate(scene, plan: Plan, samples: int = 3, pilot: bool = True) -> Calibration | None:
+def _directions_plan(plan: Plan, directions: np.ndarray, geometries) -> Plan:
+    """A plan that renders ``directions`` (n, 3) for each of ``geometries``, through the sky pass
+    (which takes any direction), with ``plan``'s steps and view box."""
+    geoms = {g.key: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users), source=g.source)
+             for g in geometries}
+    return Plan(plan.effects, plan.steps, np.asarray(directions), np.zeros((len(directions), 3)), geoms, {},
+                plan.bounds, plan.n_static, 0.0, plan.sun_directions)
+
+
+def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
     """Time a few real renders of the DSM alone (the planned directions with the fewest, median and
-    most pixels) and fit the cost per render; then, where the plan draws trees and ``pilot``, run the
-    run's own loop over every geometry at those directions (:class:`Calibration`). None when the
-    plan renders nothing."""
+    most pixels) and fit the cost per render; then, where the plan draws trees, run the run's own loop
+    over every geometry at a few sun views (:class:`Calibration`). One GL context, renderer and store
+    (the run's strategy) for both. None when the plan renders nothing."""
     from uhi_sim.passes import run_geometry
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import describe, gl_context
@@ -480,18 +485,32 @@ def calibrate(scene, plan: Plan, samples: int = 3, pilot: bool = True) -> Calibr
     px = render_pixels(plan, cfg.pixel_size)
     order = np.argsort(px)
     pick = sorted({int(order[0]), int(order[len(order) // 2]), int(order[-1])})[:samples]
-    probe = Plan(plan.effects, plan.steps, np.array([dirs[i] for i in pick]), np.zeros((len(pick), 3)),
-                 {TERRAIN: Geometry(TERRAIN, TERRAIN, empty_mesh(), sky=True)}, {}, plan.bounds,
-                 plan.n_static, 0.0, plan.sun_directions)
+    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]), [Geometry(TERRAIN, TERRAIN, empty_mesh())])
+    # the pilot: the run's loop over every geometry, at the sun views with the fewest pixels, the median
+    # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
+    geoms = [g for g in plan.geometries.values() if plan.renders(g)]
+    sun_px = view_pixels(plan.bounds, plan.sun_views, cfg.pixel_size)
+    views: list[int] = []
+    if len(sun_px) and any(g.trees.n_faces for g in geoms):
+        by = np.argsort(sun_px)
+        views = sorted({int(by[0]), int(by[len(by) // 2]), int(by[int(0.9 * (len(by) - 1))])})
+    capacity = None
+    if views and cfg.strategy in ("subdata", "persistent"):
+        from uhi_sim.pipeline import subdata_capacity
+
+        capacity = subdata_capacity(scene.config, scene, [c.name for c in scene.config.configurations])
     with gl_context() as ctx:
         renderer = SunViewRenderer.from_config(ctx, cfg, all_faces=scene.config.output.faces)
         t0 = time.perf_counter()
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
+        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.strategy, capacity)
+        store.view_bounds = scene.view_bounds
         upload = time.perf_counter() - t0
         try:
             run_geometry(renderer, store, scene, probe, probe.geometries[TERRAIN])  # warm-up (shader compile)
             timings: list[float] = []
             run_geometry(renderer, store, scene, probe, probe.geometries[TERRAIN], timings=timings)
+            pilot = _pilot(renderer, store, scene, _directions_plan(plan, plan.sun_views[views], geoms)) \
+                if views else None
         finally:
             store.release()
             renderer.release()
@@ -506,63 +525,30 @@ def calibrate(scene, plan: Plan, samples: int = 3, pilot: bool = True) -> Calibr
     tree_faces = max((g.trees.n_faces for g in plan.geometries.values()), default=0)
     per_upload = upload * tree_faces / max(scene.terrain.n_faces, 1)
     a = max(float(a), 0.0)
-    cal = Calibration(a, float(b), per_upload, name, len(pick))
-    if not pilot or not any(g.trees.n_faces and plan.renders(g) for g in plan.geometries.values()):
-        return cal
-    # the pilot: the run's loop over every geometry, at the views with the fewest pixels, the median
-    # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
-    sun_px = view_pixels(plan.bounds, plan.sun_views, cfg.pixel_size)
-    if not len(sun_px):
-        return cal
-    by = np.argsort(sun_px)
-    views = sorted({int(by[0]), int(by[len(by) // 2]), int(by[int(0.9 * (len(by) - 1))])})
-    pilot_s, upload_s = _pilot(scene, plan, plan.sun_views[views])
-    n_geoms = sum(1 for g in plan.geometries.values() if plan.renders(g))
-    model = n_geoms * float(np.sum(a + b * sun_px[views]))
+    if pilot is None:
+        return Calibration(a, float(b), per_upload, name, len(pick))
+    pilot_s, upload_s = pilot
+    model = len(geoms) * float(np.sum(a + b * sun_px[views]))
     return Calibration(a, float(b), per_upload, name, len(pick), pilot_s, len(views),
                        pilot_s / max(model, 1e-12), upload_s)
 
 
-def _pilot(scene, plan: Plan, directions: np.ndarray) -> tuple[float, float]:
-    """Run the run's loop over every geometry of ``plan`` at ``directions`` (counts summed and
-    dropped), after a warm-up draw of one tree geometry. Returns ([s] its time without the uploads
-    the run makes once, [s] those uploads)."""
+def _pilot(renderer, store, scene, pilot: Plan) -> tuple[float, float]:
+    """Run the run's loop (``render.order``, ``render.share_static``) over ``pilot`` (counts summed
+    and dropped), after a warm-up draw of its first tree geometry. Returns ([s] its time without the
+    uploads the run makes once, [s] those uploads)."""
     from uhi_sim.passes import execute
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import gl_context
-    from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
+    from uhi_sim.render.sunview import PhaseTimes
 
     cfg = scene.config.render
-    # every geometry renders the directions through the sky pass, which takes any direction
-    geoms = {k: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users), source=g.source)
-             for k, g in plan.geometries.items() if plan.renders(g)}
-    zeros = np.zeros((len(directions), 3))
-    pilot = Plan(plan.effects, plan.steps, directions, zeros, geoms, {}, plan.bounds, plan.n_static, 0.0,
-                 plan.sun_directions)
-    first = next(g for g in geoms.values() if g.trees.n_faces)
-    warm_plan = Plan(plan.effects, plan.steps, directions[:1], zeros[:1], {first.key: first}, {}, plan.bounds,
-                     plan.n_static, 0.0, plan.sun_directions)
-    capacity = None
-    if cfg.strategy in ("subdata", "persistent"):
-        from uhi_sim.pipeline import subdata_capacity
-
-        capacity = subdata_capacity(scene.config, scene, [c.name for c in scene.config.configurations])
-    with gl_context() as ctx:
-        renderer = SunViewRenderer.from_config(ctx, cfg, all_faces=scene.config.output.faces)
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.strategy, capacity)
-        store.view_bounds = scene.view_bounds
-        try:
-            # warm-up: the tree shaders' first draw compiles them
-            execute(warm_plan, renderer, store, scene, lambda *_: None, order=cfg.order,
-                    share_static=cfg.share_static)
-            renderer.times = PhaseTimes()
-            t0 = time.perf_counter()
-            execute(pilot, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
-            total = time.perf_counter() - t0
-        finally:
-            store.release()
-            renderer.release()
+    first = next(g for g in pilot.geometries.values() if g.trees.n_faces)
+    warm = _directions_plan(pilot, pilot.sky_directions[:1], [first])
+    # warm-up: the tree shaders' first draw compiles them
+    execute(warm, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
+    renderer.times = PhaseTimes()
+    t0 = time.perf_counter()
+    execute(pilot, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
+    total = time.perf_counter() - t0
     once = cfg.order == "configuration-major" or cfg.share_static
     upload = renderer.times.upload if once else 0.0
     return max(total - upload, 0.0), upload
-
