@@ -19,6 +19,7 @@ Writes ``outputs/bench/throughput/throughput.{csv,json}``.
 
 from __future__ import annotations
 
+import copy
 import json
 import time
 from pathlib import Path
@@ -143,6 +144,14 @@ class EmbreeFrame:
         self.bary = sample_barycentrics(samples)
         self.threads = threads
         self.eps = max(1e-6 * float(np.linalg.norm(hi - lo)), 64.0 * float(np.spacing(np.float32(np.abs(self.local).max()))))
+
+    def with_samples(self, samples: int) -> "EmbreeFrame":
+        """The same BVHs, ``samples`` rays per face."""
+        from uhi_sim.validation.reference import sample_barycentrics
+
+        other = copy.copy(self)
+        other.bary = sample_barycentrics(samples)
+        return other
 
     def _origins(self, idx: np.ndarray, normals: np.ndarray) -> np.ndarray:
         pts = np.matmul(self.bary[None], self.local[idx]) + (self.eps * normals[idx])[:, None, :]
@@ -345,7 +354,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         # drawn once), and an Embree frame
         p = chosen["pixel_size"]
         scene_e = EmbreeFrame(tri, k, n_static=terrain.n_faces)
-        scene_16 = EmbreeFrame(tri, 16)  # the ray count of the validation reference (tests/test_validation.py)
+        scene_16 = scene_e.with_samples(16)  # the ray count of the validation reference (tests/test_validation.py)
         ref16_s: list[float] = []
         renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
         store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
