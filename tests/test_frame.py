@@ -137,9 +137,18 @@ def test_no_per_frame_allocation(ctx):
         renderer.release()
 
 
-def test_shared_static_equals_one_render_per_configuration_tiled(ctx):
-    """render_shared (DSM once, configurations over copies) == render of each configuration, over 36 tiles."""
+@pytest.mark.parametrize("headers", [None, 3])
+def test_shared_static_equals_one_render_per_configuration_tiled(ctx, monkeypatch, headers):
+    """render_shared (DSM once, configurations over copies) == render of each configuration, over 36 tiles.
+
+    The DSM's probe list is made once per tile and shared by the configurations; with ``headers`` 3
+    the per-dispatch probe headers run out (and are reset) every few dispatches, in the middle of
+    the tiles, and the shared list's own header must survive that."""
+    from uhi_sim.render import sunview
     from uhi_sim.render.buffers import TreeBuffers
+
+    if headers is not None:
+        monkeypatch.setattr(sunview, "STATIC_HEADER", headers)
 
     terrain, origin, trees = block_scene(60)
     inst = trees.instances
@@ -163,6 +172,10 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx):
         for i, got in enumerate(shared):
             for a, b in zip(got, streamed[i]):
                 np.testing.assert_array_equal(a, b)
+        n_dsm = 1 + terrain.n_faces
+        for got in shared:  # DSM faces are probed (their list is the shared one) and some are shaded
+            lit, probed = got[0][:n_dsm], got[2][:n_dsm]
+            assert probed.sum() > 20 and (lit < got[1][:n_dsm]).sum() > 100
         for ts, got in zip((trees, other), shared):
             store.load_configuration(ts)
             c = renderer.render(store, SUN)

@@ -74,6 +74,9 @@ EDGE_ON_SLOPE = 1000.0
 
 #: probe dispatches per frame whose headers are reset together (more: another reset, which waits)
 PROBE_HEADERS = 1024
+#: the last header is kept for the DSM's probe selection, shared by the configurations of a tile
+#: (:meth:`SunViewRenderer.render_shared`); the others serve one dispatch each
+STATIC_HEADER = PROBE_HEADERS - 1
 #: the probe selections' headers before a frame: count 0, then the indirect dispatch size (0, 1, 1)
 _HEADERS_RESET = np.tile(np.array([0, 0, 1, 1], dtype=np.uint32), PROBE_HEADERS).tobytes()
 
@@ -425,6 +428,7 @@ class SunViewRenderer:
         self._shared_cpu: list[np.ndarray] | None = None  # render_shared(on_frame=): one set for all
         self._last_tile = None
         self._selected: object = None  # probe list (probe_select.comp), grown as needed
+        self._static_selected: object = None  # the DSM's probe list in render_shared, shared per tile
         self._headers = ctx.buffer(_HEADERS_RESET)  # one per probe dispatch of a frame
         self._header = 0  # the next unused header
         self._wanted = ctx.buffer(reserve=4096)  # bit mask of the faces counted in the finer view (_set_wanted)
@@ -503,13 +507,16 @@ class SunViewRenderer:
             d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first, instances=max(d.instances, 1))
         ctx.disable(moderngl.CULL_FACE)
 
-    def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile) -> None:
+    def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile, selected: Draw | None = None) -> None:
         """Probe the sun-facing faces still below ``probe_below`` fragments against the depth buffer.
 
         Per draw, ``probe_select.comp`` lists those faces (one invocation per face, most return after
         reading their fragment count) and sizes an indirect dispatch of ``probe.comp``, which tests
         the listed faces' probe points against the depth texture. No point is rasterised, nothing
         comes back to the CPU, and the heavy work scales with the faces probed, not with the scene.
+
+        ``selected``: a draw (one of ``draws``) whose list :meth:`_select_static` already made for
+        this tile; it is probed from that list, without a selection of its own.
         """
         ctx = self.ctx
         ctx.memory_barrier()  # the fragment counts and the depth buffer are read by the probes
@@ -517,32 +524,62 @@ class SunViewRenderer:
         target.depth.use(location=0)
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
-        select["u_probe_below"].value = self.probe_below
         self._selected = _grown(ctx, self._selected, 4 * max((d.n_ids for d in draws), default=1))
-        self._selected.bind_to_storage_buffer(5)
         self._headers.bind_to_storage_buffer(6)
         for d in draws:
-            n = d.n_ids
-            if self._header == PROBE_HEADERS:  # a frame of very many tiles: reset (waits for the device)
+            if d is selected:
+                self._static_selected.bind_to_storage_buffer(5)
+                self._probe_uniforms(d, (prog,), STATIC_HEADER)
+                prog.run_indirect(self._headers, offset=16 * STATIC_HEADER + 4)
+                continue
+            if self._header == STATIC_HEADER:  # a frame of very many tiles: reset (waits for the device)
                 self._reset_headers()
             h = self._header
             self._header += 1
-            select["u_header"].value = h
-            prog["u_header"].value = h
-            d.probes.bind_to_storage_buffer(3)
-            if d.placements is not None:
-                d.placements.bind_to_storage_buffer(4)
-            first, fpi = (0, d.n_faces) if d.instances else (d.probe_first, 0)
-            for p in (select, prog):
-                p["u_first"].value = first
-                p["u_faces_per_instance"].value = fpi
-                p["u_id_base"].value = d.id_base
-            select["u_n"].value = n
-            groups = -(-n // 256)
-            gx = min(groups, 65535)
-            select.run(gx, -(-groups // gx))
+            self._selected.bind_to_storage_buffer(5)
+            self._run_select(d, h)
             ctx.memory_barrier()  # the list and the dispatch size are read next
+            self._probe_uniforms(d, (prog,), h)
             prog.run_indirect(self._headers, offset=16 * h + 4)
+
+    def _probe_uniforms(self, d: Draw, programs: tuple, header: int) -> None:
+        """Bind draw ``d``'s probe records and placements and set its uniforms in ``programs``."""
+        d.probes.bind_to_storage_buffer(3)
+        if d.placements is not None:
+            d.placements.bind_to_storage_buffer(4)
+        first, fpi = (0, d.n_faces) if d.instances else (d.probe_first, 0)
+        for p in programs:
+            p["u_header"].value = header
+            p["u_first"].value = first
+            p["u_faces_per_instance"].value = fpi
+            p["u_id_base"].value = d.id_base
+
+    def _run_select(self, d: Draw, header: int) -> None:
+        """List draw ``d``'s faces that need probes into the bound selection buffer, under ``header``."""
+        select = self.programs["probe_select"]
+        select["u_probe_below"].value = self.probe_below
+        self._probe_uniforms(d, (select,), header)
+        n = d.n_ids
+        select["u_n"].value = n
+        groups = -(-n // 256)
+        gx = min(groups, 65535)
+        select.run(gx, -(-groups // gx))
+
+    def _select_static(self, d: Draw) -> None:
+        """List the faces of the DSM's draw ``d`` that need probes in this tile, for every configuration.
+
+        A DSM face's fragment count does not depend on the trees, so neither does the selection
+        (:meth:`render_shared`): it is made once per tile, under the reserved header
+        ``STATIC_HEADER``, from the DSM's fragment counts (bound), and each configuration's
+        :meth:`_probe` dispatches from it. Called with the device idle (after the DSM's draw).
+        """
+        ctx = self.ctx
+        self._headers.write(_HEADERS_RESET[:16], offset=16 * STATIC_HEADER)
+        self._static_selected = _grown(ctx, self._static_selected, 4 * max(d.n_ids, 1))
+        self._static_selected.bind_to_storage_buffer(5)
+        self._headers.bind_to_storage_buffer(6)
+        ctx.memory_barrier()  # the DSM's fragment counts are read
+        self._run_select(d, STATIC_HEADER)
 
     def _set_wanted(self, ids: np.ndarray | None, n_ids: int = 0) -> None:
         """Count and probe only faces ``ids`` (slots), through a bit mask on the device; None: every face.
@@ -562,9 +599,10 @@ class SunViewRenderer:
             self.programs[name]["u_use_wanted"].value = int(on)
 
     def _reset_headers(self) -> None:
-        """Zero every probe header (at a frame's start the device is idle: nothing waits)."""
+        """Zero every probe header but ``STATIC_HEADER`` (at a frame's start the device is idle:
+        nothing waits); the shared DSM list's header is reset where it is made (:meth:`_select_static`)."""
         if self._header:
-            self._headers.write(_HEADERS_RESET)
+            self._headers.write(_HEADERS_RESET[:16 * STATIC_HEADER])
             self._header = 0
 
     def _count(self, target: _Target, tile) -> None:
@@ -743,6 +781,12 @@ class SunViewRenderer:
             self._draw(static_draws, mat)
             ctx.finish()
             self.times.render += time.perf_counter() - ta
+            shared = static_draws[0] if probes and len(static_draws) == 1 else None
+            if shared is not None:  # the DSM's faces that need probes: the same for every configuration
+                tb = time.perf_counter()
+                self._select_static(shared)
+                ctx.finish()
+                self.times.probe += time.perf_counter() - tb
             for c, counters in zip(configurations, self._shared):
                 tb = time.perf_counter()
                 _copy_whole(ctx, self._target, self._stash)
@@ -755,7 +799,7 @@ class SunViewRenderer:
                 self._frame_passes(self._target, c.draws, tile, mat, False, clear=False)
                 if probes:  # the DSM's faces and the trees', against this configuration's depth
                     tc = time.perf_counter()
-                    self._probe(self._target, static_draws + c.draws, mat, tile)
+                    self._probe(self._target, static_draws + c.draws, mat, tile, selected=shared)
                     ctx.finish()
                     self.times.probe += time.perf_counter() - tc
         self._target.fbo.scissor = None
@@ -849,10 +893,10 @@ class SunViewRenderer:
         return ids.reshape(tile.height, tile.width)[::-1].copy()
 
     def release(self) -> None:
-        for b in (self._selected, self._headers, self._wanted):
+        for b in (self._selected, self._static_selected, self._headers, self._wanted):
             if b is not None:
                 b.release()
-        self._selected = self._headers = self._wanted = None
+        self._selected = self._static_selected = self._headers = self._wanted = None
         for p in self.programs.values():
             p.release()
         for c in [self.counters, self._static_counters, self._fine_counters] + self._shared:
