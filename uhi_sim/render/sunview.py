@@ -520,7 +520,7 @@ class SunViewRenderer:
         """
         ctx = self.ctx
         ctx.memory_barrier()  # the fragment counts and the depth buffer are read by the probes
-        select, prog = self.programs["probe_select"], self.programs["probe"]
+        prog = self.programs["probe"]
         target.depth.use(location=0)
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
