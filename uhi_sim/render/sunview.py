@@ -524,7 +524,7 @@ class SunViewRenderer:
         target.depth.use(location=0)
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
-        self._selected = _grown(ctx, self._selected, 4 * max((d.n_ids for d in draws), default=1))
+        self._selected = _grown(ctx, self._selected, 4 * max((d.n_ids for d in draws if d is not selected), default=1))
         self._headers.bind_to_storage_buffer(6)
         for d in draws:
             if d is selected:
