@@ -280,9 +280,9 @@ def test_refining_top_faces_never_joins_the_trees_table(ctx):
         counts = renderer.render(store, SUN)
         assert counts.refined is not None and counts.refined.size > 0
         assert not store.faces.built and store.static_faces.built
-        top_only, _ = renderer._refine_plan(store.faces, counts.view, SUN, counts.total)
+        top_only, _ = renderer._refine_plan(store.faces, counts.view, SUN, store.n_ids)
         assert not store.faces.built
-        all_kinds, _ = every._refine_plan(store.faces, counts.view, SUN, counts.total)
+        all_kinds, _ = every._refine_plan(store.faces, counts.view, SUN, store.n_ids)
         kind = np.concatenate([terrain.kind, np.full(trees.n_faces, 255)])
         np.testing.assert_array_equal(top_only, all_kinds[kind[all_kinds - 1] == TOP])
         assert all_kinds.size > top_only.size  # walls and tree faces are small too
@@ -469,3 +469,73 @@ def test_lit_fraction_equals_its_formula_bit_for_bit(seed, n):
     want[cos <= 0] = 0.0
     got = lit_fraction(visible, total, probe, cos, out=np.full(n, np.nan), mask=np.ones(n + 3, bool))
     assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def _open_trees(trees: TreeSet) -> TreeSet:
+    """``trees`` merged, every third face dropped: an open mesh, drawn two-sided (no back-face culling)."""
+    from uhi_sim.scene.mesh import TriangleMesh
+
+    m = trees.mesh
+    keep = np.arange(m.n_faces) % 3 != 0
+    open_mesh = TriangleMesh(m.vertices, m.faces[keep], m.kind[keep], m.cell[keep], m.material[keep],
+                             list(m.material_names))
+    assert not open_mesh.closed_outward
+    return TreeSet(open_mesh, None, trees.origin)
+
+
+@pytest.mark.parametrize("strategy", ["instanced", "orphan", "subdata", "persistent"])
+def test_trees_that_only_occlude_leave_the_dsm_counts_unchanged(ctx, strategy):
+    """count_trees False (a run that writes cell values only): the DSM's three counts are the ones a
+    renderer counting every face gives, to the bit, with refinement of top faces and 36 tiles, for
+    closed instanced trees (culled) and an open merged mesh (two-sided), through render and
+    render_shared; the counts stop at the DSM's ids and no tree id reaches the index map."""
+    from uhi_sim.render.buffers import TreeBuffers
+
+    terrain, origin, closed = block_scene(60)
+    configurations = [closed, _open_trees(closed)]
+    # one renderer (a store's draws are bound to its programs), switched between the two
+    renderer = SunViewRenderer(ctx, 0.5, max_tile=64, refine=4, refine_below=4.0, refine_kinds=(TOP,))
+
+    def render(count_trees: bool):
+        renderer.count_trees = count_trees
+        return renderer.render(store, SUN)
+
+    store = GeometryStore(ctx, renderer.programs, terrain, origin, strategy,
+                          capacity=(max(c.n_vertices for c in configurations) * 2,
+                                    max(c.n_faces for c in configurations))
+                          if strategy in ("subdata", "persistent") else None)
+    box = store.bounds
+    store.view_bounds = (box[0] - 5.0, box[1] + np.array([5.0, 5.0, 20.0]))
+    n = 1 + terrain.n_faces
+    resident = []
+    try:
+        assert renderer.view_for(store, SUN).tiled
+        for ts in configurations:
+            store.load_configuration(ts)
+            assert any(d.cull for d in store.dynamic_draws) == (ts is closed)
+            ref = render(True)
+            assert len(ref.total) == store.n_ids
+            ref = [a[:n].copy() for a in (ref.visible, ref.total, ref.probe)]
+            got = render(False)
+            assert len(got.total) == n and got.refined.size > 0
+            for a, b in zip((got.visible, got.total, got.probe), ref):
+                np.testing.assert_array_equal(a, b)
+            assert (ref[0] < ref[1]).sum() > 100  # the trees and blocks do shade DSM faces
+            assert renderer.last_index_map(got.view.tiles[-1]).max() < n
+            if strategy == "instanced":
+                tb = TreeBuffers(ctx, renderer.programs, instanced=True)
+                tb.load(ts, origin, n)
+                resident.append((tb, ref))
+        if resident:
+            renderer.count_trees = False
+            shared = renderer.render_shared(store, [tb for tb, _ in resident], SUN)
+            for c, (_, ref) in zip(shared, resident):
+                assert len(c.total) == n
+                for a, b in zip((c.visible, c.total, c.probe), ref):
+                    np.testing.assert_array_equal(a, b)
+            assert all(tb.faces is None for tb, _ in resident)  # no tree face table is built for them
+    finally:
+        for tb, _ in resident:
+            tb.release()
+        store.release()
+        renderer.release()

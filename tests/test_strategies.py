@@ -87,6 +87,21 @@ def test_same_values_as_orphan_configuration_major(results, variant):
             np.testing.assert_array_equal(ds[var].values, ref[name][var].values, err_msg=f"{name}.{var}")
 
 
+@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: f"{v[0]}-{v[1]}{'-shared' if v[2] else ''}")
+def test_cell_values_without_face_output_equal_those_with_it(inputs, results, variant, tmp_path):
+    """Without ``output.faces`` the trees only occlude (their faces are neither counted, probed nor
+    summed): the cell values are those of the run that computes every face, bit for bit."""
+    data = _config(inputs, *variant)
+    data["output"].update(faces=False, dir=str(tmp_path / "cells"))
+    cfg = parse_config(data, base_dir=inputs)
+    run(cfg, progress=False, echo=lambda *a: None)
+    for name, ref in results[variant].items():
+        ds = xr.load_dataset(cfg.output_dir / f"{name}.nc")
+        assert "face_sun_hours" not in ds
+        for var in ("sun_hours", "direct_irradiation"):
+            np.testing.assert_array_equal(ds[var].values, ref[var].values, err_msg=f"{name}.{var}")
+
+
 def test_instanced_positions_equal_the_merged_obj(results):
     """park_trees.csv + the Kenney model rebuilds park.obj (4 decimals), so the results agree closely."""
     ref = results[VARIANTS[0]]
@@ -179,7 +194,20 @@ def test_orders_agree_with_sky_and_transmission(inputs):
         run(cfg, progress=False, echo=lambda *a: None)
         out[(strategy, order, share)] = {c: xr.load_dataset(cfg.output_dir / f"{c}.nc")
                                          for c in ("park_obj", "park_instanced", "mixed")}
+    # cell values only (the trees not counted): the canopy's transmission from the DSM faces' sums alone
+    data = _config(inputs, "instanced", "time-major", True)
+    data["effects"] = effects
+    data["sky"] = {"directions": 16}
+    data["output"].update(faces=False, dir=str(inputs / f"fx-{len(effects)}-cells"))
+    cfg = parse_config(data, base_dir=inputs)
+    run(cfg, progress=False, echo=lambda *a: None)
+    cells = {c: xr.load_dataset(cfg.output_dir / f"{c}.nc") for c in ("park_obj", "park_instanced", "mixed")}
     ref, *others = out.values()
+    for name, ds in cells.items():
+        assert ds["transmitted_irradiation"].max() > 0
+        for var in ds.data_vars:
+            if var != "spatial_ref":
+                np.testing.assert_array_equal(ds[var].values, ref[name][var].values, err_msg=f"{name}.{var}")
     for other in others:
         for name, ds in other.items():
             assert "sky_view_factor" in ds

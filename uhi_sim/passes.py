@@ -68,10 +68,11 @@ def work_arrays(n: int) -> dict[str, np.ndarray]:
 
 
 def _take_arrays(sums, scene, trees, work: dict | None) -> None:
-    """Give ``sums`` the geometry's face ``normals`` (a :class:`FaceNormals`: the DSM's, then ``trees``')
-    and its views of the per-frame work arrays (``work``, or its own when None): ``lit``, ``cos``,
-    ``scratch``, ``work``, ``mask``."""
-    sums.normals = FaceNormals([scene.terrain.normals] + ([trees.normals] if trees.n_faces else []))
+    """Give ``sums`` the geometry's face ``normals`` (a :class:`FaceNormals`: the DSM's, then ``trees``';
+    the DSM's alone for ``trees`` None: a renderer that does not count the trees) and its views of the
+    per-frame work arrays (``work``, or its own when None): ``lit``, ``cos``, ``scratch``, ``work``, ``mask``."""
+    tree_normals = [trees.normals] if trees is not None and trees.n_faces else []
+    sums.normals = FaceNormals([scene.terrain.normals] + tree_normals)
     n = len(sums.normals)
     work = work_arrays(n) if work is None else work  # at least n long
     sums.lit, sums.cos, sums.scratch, sums.work = (work[k][:n] for k in ("lit", "cos", "scratch", "work"))
@@ -83,12 +84,13 @@ class _Sums:
 
     ``work`` (optional, :func:`work_arrays` at least as long as the geometry) holds the per-frame work
     arrays shared by every geometry of a time-major run (one frame is summed at a time), so they exist
-    once per run, not once per configuration.
+    once per run, not once per configuration. ``trees_counted`` False (the renderer's
+    ``count_trees``): only the DSM's faces are summed, as only theirs are counted.
     """
 
-    def __init__(self, scene, plan, geometry, work: dict | None = None):
+    def __init__(self, scene, plan, geometry, work: dict | None = None, trees_counted: bool = True):
         self.geometry = geometry
-        _take_arrays(self, scene, geometry.trees, work)
+        _take_arrays(self, scene, geometry.trees if trees_counted else None, work)
         n = len(self.normals)
         self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
@@ -186,7 +188,7 @@ def run_geometry(renderer, store, scene, plan, geometry, progress=None, counts: 
     """
     view = _FixedView(store, plan.bounds)
     counts = counts if counts is not None else PassCounts()
-    sums = _Sums(scene, plan, geometry)
+    sums = _Sums(scene, plan, geometry, trees_counted=renderer.count_trees)
     for kind, directions, _ in _passes(plan, [geometry]):
         for k, direction in enumerate(directions):
             t0 = time.perf_counter()
@@ -281,7 +283,7 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
     counts = counts if counts is not None else PassCounts()
     # shared by every geometry: one frame is summed at a time
     work = work_arrays(scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0))
-    sums = {g.key: _Sums(scene, plan, g, work) for g in geometries}
+    sums = {g.key: _Sums(scene, plan, g, work, renderer.count_trees) for g in geometries}
     view = _FixedView(store, plan.bounds)
     t = renderer.times
     resident: dict[str, TreeBuffers] = {}

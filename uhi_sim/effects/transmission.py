@@ -93,7 +93,9 @@ def through_canopy(full: np.ndarray, opaque: np.ndarray, index: np.ndarray) -> n
     opaque : (k,) float64
         The same quantity in the opaque-only scene.
     index : (k,) int64
-        Faces of the opaque-only scene in the whole scene (canopy faces themselves get 0).
+        Faces of the opaque-only scene in the whole scene (canopy faces themselves get 0). Where
+        only the DSM's faces were summed (a run that writes cell values only: ``full`` and
+        ``opaque`` both ``n_static`` long), its first ``len(opaque)`` entries are used.
 
     Returns
     -------
@@ -101,5 +103,6 @@ def through_canopy(full: np.ndarray, opaque: np.ndarray, index: np.ndarray) -> n
     canopy [1] (to be multiplied by ``tau``).
     """
     out = np.zeros_like(full)
+    index = index[: len(opaque)]
     out[index] = np.maximum(opaque - full[index], 0.0)
     return out

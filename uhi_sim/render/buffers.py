@@ -142,6 +142,8 @@ class Draw:
         Back faces culled: the DSM (a height field seen from above) and trees whose meshes are closed
         (:attr:`~uhi_sim.scene.mesh.TriangleMesh.closed_outward`): their back faces are always
         hidden behind their own front faces (and get no sun: n.s <= 0).
+    static : bool
+        The DSM's draw (ids ``1 ..``); the others draw a configuration's trees.
     """
 
     vao: object
@@ -154,6 +156,7 @@ class Draw:
     instances: int = 0
     placements: object = None
     cull: bool = False
+    static: bool = False
 
     @property
     def n_ids(self) -> int:
@@ -371,11 +374,12 @@ def closed_draw(trees: TreeSet, with_instances: bool) -> bool:
 
 
 def _draw_over(ctx, programs: dict, bufs: list, n_faces: int, id_base: int, first_face: int = 0,
-               cull: bool = False) -> Draw:
+               cull: bool = False, static: bool = False) -> Draw:
     """A draw of ``n_faces`` faces from face ``first_face`` of three buffers (vertices, indices, probes)."""
     vbo, ibo, pbo = bufs
     vao = ctx.vertex_array(programs["sunview"], [(vbo, *VERTEX_FORMAT)], index_buffer=ibo, index_element_size=4)
-    return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull)
+    return Draw(vao, pbo, 3 * n_faces, n_faces, id_base, first=3 * first_face, probe_first=first_face, cull=cull,
+                static=static)
 
 
 class _Buffers:
@@ -395,8 +399,9 @@ class _Buffers:
     def nbytes(self) -> int:
         return sum(b.size for b in self.bufs)
 
-    def draw(self, n_faces: int, id_base: int, first_face: int = 0, cull: bool = False) -> Draw:
-        return _draw_over(self.ctx, self.programs, self.bufs, n_faces, id_base, first_face, cull)
+    def draw(self, n_faces: int, id_base: int, first_face: int = 0, cull: bool = False,
+             static: bool = False) -> Draw:
+        return _draw_over(self.ctx, self.programs, self.bufs, n_faces, id_base, first_face, cull, static)
 
     def release(self) -> None:
         for b in self.bufs:
@@ -654,7 +659,7 @@ class GeometryStore:
     def _upload_static(self) -> None:
         self._static = _Buffers(self.ctx, self.programs, self._static_arrays)
         self.bytes_uploaded += self._static.nbytes
-        self._static_draw = self._static.draw(self.n_static, 1, cull=True) if self.n_static else None
+        self._static_draw = self._static.draw(self.n_static, 1, cull=True, static=True) if self.n_static else None
 
     def _release_static(self) -> None:
         self._release_static_draws()
@@ -681,7 +686,7 @@ class GeometryStore:
         if old is not None:
             old.release()
         self._capacity = (cap_vertices, cap_faces)
-        self._static_draw = self._static.draw(self.n_static, 1, cull=True) if self.n_static else None
+        self._static_draw = self._static.draw(self.n_static, 1, cull=True, static=True) if self.n_static else None
 
     def _release_static_draws(self) -> None:
         if self._sub_draw is not None:

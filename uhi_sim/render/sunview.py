@@ -119,7 +119,8 @@ class FrameCounts:
         Pixels in the index map; fragments before the depth test; probe points that passed (faces
         with fragments read 0: their counts come from the index map). For a face
         without a fragment, ``total`` is ``PROBE_POINTS`` and ``visible`` the points that passed.
-        Views into the renderer's preallocated arrays: valid until the next frame.
+        Views into the renderer's preallocated arrays: valid until the next frame. ``1 + n_static``
+        long instead when the renderer does not count the trees (``SunViewRenderer.count_trees``).
     view : SunView
     refined : (m,) int64
         Ids whose three counts come from the finer view (small faces, see ``SunViewRenderer.refine``).
@@ -395,6 +396,12 @@ class SunViewRenderer:
     probe_below : int
         Faces with fewer fragments than this are probed (1: faces without a fragment; larger values
         only cost time, for benchmarks: the counts of faces with fragments come from the index map).
+    count_trees : bool
+        Count the trees' faces too (default). False: the trees only occlude (a run whose tree faces'
+        values are not written, only the DSM's cells): they are drawn into the depth buffer as
+        always, but their fragments are not counted, they leave background in the index map and
+        are not probed, and a frame's counts cover the DSM's ids only (``1 + n_static`` long). The
+        DSM's counts are the same either way.
 
     Notes
     -----
@@ -409,7 +416,7 @@ class SunViewRenderer:
 
     def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE, *,
                  refine: int = 1, refine_below: float = 1.0, probe_below: int = 1,
-                 refine_kinds: tuple[int, ...] | None = None):
+                 refine_kinds: tuple[int, ...] | None = None, count_trees: bool = True):
         self.ctx = ctx
         self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
@@ -418,6 +425,7 @@ class SunViewRenderer:
         self.refine_below = float(refine_below)
         self.refine_kinds = None if refine_kinds is None else tuple(int(k) for k in refine_kinds)
         self.probe_below = int(probe_below)
+        self.count_trees = bool(count_trees)
         self.programs = make_programs(ctx)
         self._target: _Target | None = None
         self._stash: _Target | None = None
@@ -440,12 +448,13 @@ class SunViewRenderer:
         """A renderer with a run's ``render`` settings (:class:`uhi_sim.config.Render`).
 
         ``all_faces`` False refines only the DSM's top faces (the ones cell values come from: a run
-        without ``output.faces``); trees, walls and skirts then only occlude, at the normal pixel size.
+        without ``output.faces``); trees, walls and skirts then only occlude, at the normal pixel size,
+        and the trees' faces are not counted at all (``count_trees``).
         """
         from uhi_sim.scene.mesh import TOP
 
         return cls(ctx, render.pixel_size, render.max_tile, refine=render.refine, refine_below=render.refine_below,
-                   refine_kinds=None if all_faces else (TOP,))
+                   refine_kinds=None if all_faces else (TOP,), count_trees=all_faces)
 
     # -- resources -------------------------------------------------------------------------
     def _ensure_target(self, width: int, height: int, stash: bool = False) -> None:
@@ -487,6 +496,14 @@ class SunViewRenderer:
         prog["u_axis_w"].value = tuple(float(v) for v in dw)
         prog["u_pixel"].value = tuple(float(p) for p in pixel)
 
+    def _counted(self, d: Draw) -> bool:
+        """Whether draw ``d``'s fragments are counted (every draw, or the DSM's alone: ``count_trees``)."""
+        return self.count_trees or d.static
+
+    def n_counted(self, n_static: int, n_ids: int) -> int:
+        """Length of a frame's counts: ``n_ids``, or ``1 + n_static`` when the trees only occlude."""
+        return n_ids if self.count_trees else 1 + n_static
+
     def _draw(self, draws: list[Draw], mat: bytes) -> None:
         import moderngl
 
@@ -504,6 +521,7 @@ class SunViewRenderer:
                 prog = self.programs["sunview"]
             prog["u_view_proj"].write(mat)
             prog["u_id_base"].value = d.id_base
+            prog["u_count"].value = int(self._counted(d))
             d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first, instances=max(d.instances, 1))
         ctx.disable(moderngl.CULL_FACE)
 
@@ -516,8 +534,10 @@ class SunViewRenderer:
         comes back to the CPU, and the heavy work scales with the faces probed, not with the scene.
 
         ``selected``: a draw (one of ``draws``) whose list :meth:`_select_static` already made for
-        this tile; it is probed from that list, without a selection of its own.
+        this tile; it is probed from that list, without a selection of its own. Draws that only
+        occlude (``count_trees`` False) are not probed.
         """
+        draws = [d for d in draws if self._counted(d)]
         ctx = self.ctx
         ctx.memory_barrier()  # the fragment counts and the depth buffer are read by the probes
         prog = self.programs["probe"]
@@ -662,7 +682,7 @@ class SunViewRenderer:
         n_ids = len(total)
         if self.refine > 1:
             ta = time.perf_counter()
-            refined, fine = self._refine_plan(faces, view, sun_local, total)
+            refined, fine = self._refine_plan(faces, view, sun_local, 1 + sum(d.n_ids for d in draws))
             self.times.setup += time.perf_counter() - ta
             if refined.size:
                 k = self.refine
@@ -721,12 +741,13 @@ class SunViewRenderer:
             Run the probe pass for faces that cover no pixel centre.
         """
         t0 = time.perf_counter()
-        n_ids = store.n_ids
+        n_ids = self.n_counted(store.n_static, store.n_ids)
         view, _ = self._start_frame(store, sun_local, stash=False)
         draws = store.draws
         self.times.setup += time.perf_counter() - t0
         visible, total, hits = self._draw_tiles(self.counters, draws, view.tiles, n_ids, probes)
-        counts = self._finish(FrameCounts(visible, total, hits, view), store.faces, draws, sun_local, probes)
+        faces = store.faces if self.count_trees else store.static_faces
+        counts = self._finish(FrameCounts(visible, total, hits, view), faces, draws, sun_local, probes)
         self.times.frames += 1
         return counts
 
@@ -751,7 +772,8 @@ class SunViewRenderer:
         faces : list of FaceTable, optional
             Each configuration's face table (:meth:`GeometryStore.faces_with`); needed for the
             refinement and duplicate rules; default: built once per configuration from its
-            ``TreeBuffers.trees`` and kept in ``TreeBuffers.faces``.
+            ``TreeBuffers.trees`` and kept in ``TreeBuffers.faces`` (the DSM's alone when the trees
+            are not counted: ``count_trees``).
         on_frame : callable(i, FrameCounts), optional
             Called with each configuration's counts in turn, which are valid only during the call:
             the configurations share one set of CPU arrays (without it every configuration keeps its
@@ -769,7 +791,7 @@ class SunViewRenderer:
             self._shared.append(Counters(ctx))
         self._static_counters.clear(n_static_ids)
         for c, counters in zip(configurations, self._shared):
-            counters.clear(n_static_ids + c.n_faces)
+            counters.clear(self.n_counted(store.n_static, n_static_ids + c.n_faces))
         static_draws = store.static_draws
         self.times.setup += time.perf_counter() - t0
         for tile in view.tiles:
@@ -804,16 +826,18 @@ class SunViewRenderer:
                     self.times.probe += time.perf_counter() - tc
         self._target.fbo.scissor = None
         ctx.memory_barrier()
-        n_max = n_static_ids + max((c.n_faces for c in configurations), default=0)
+        n_max = self.n_counted(store.n_static, n_static_ids + max((c.n_faces for c in configurations), default=0))
         if on_frame is not None and (self._shared_cpu is None or len(self._shared_cpu[0]) < n_max):
             self._shared_cpu = _cpu_counters(n_max)
         out = []
         for i, (c, counters) in enumerate(zip(configurations, self._shared)):
             ta = time.perf_counter()
             arrays = self._shared_cpu if on_frame is not None else None
-            visible, total, hits = counters.read(n_static_ids + c.n_faces, arrays)
+            visible, total, hits = counters.read(self.n_counted(store.n_static, n_static_ids + c.n_faces), arrays)
             self.times.readback += time.perf_counter() - ta
-            if faces is not None:
+            if not self.count_trees:
+                table = store.static_faces
+            elif faces is not None:
                 table = faces[i]
             else:  # built once per resident configuration
                 if c.faces is None:
@@ -829,7 +853,7 @@ class SunViewRenderer:
         return None if on_frame is not None else out
 
     # -- refinement of small faces ------------------------------------------------------------
-    def _refine_plan(self, faces: FaceTable, view: SunView, sun_local: np.ndarray, total: np.ndarray
+    def _refine_plan(self, faces: FaceTable, view: SunView, sun_local: np.ndarray, n_drawn: int
                      ) -> tuple[np.ndarray, list[Tile]]:
         """Ids of the faces to re-render in the finer view, and the tiles of that view that hold them.
 
@@ -871,7 +895,7 @@ class SunViewRenderer:
         t = min(self.max_tile, REFINE_BLOCK)
         nbx = -(-fine.width // t)
         rects = _block_rects(x0, y0, x1, y1, t, nbx)
-        merged = _merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * len(total))
+        merged = _merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * n_drawn)
         tiles = [fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0) for rx0, ry0, rx1, ry1 in merged]
         return idx + 1, tiles
 

@@ -53,7 +53,8 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     ctx : moderngl.Context, optional
         An existing context (default: a new one for this call).
     all_faces : bool
-        Refine every kind of face (the validation), or only top faces (a run without ``output.faces``).
+        Refine and count every kind of face (the validation), or refine only top faces and count only
+        the DSM's (a run without ``output.faces``; ``faces`` then must be DSM faces).
 
     Returns
     -------
@@ -66,9 +67,12 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     from uhi_sim.render.sunview import SunViewRenderer
 
     sun_dirs = np.atleast_2d(np.asarray(sun_dirs, dtype=np.float64))
-    normals = np.concatenate([terrain.normals, trees.normals]) if trees.n_faces else terrain.normals
+    # without all_faces the trees only occlude: the renderer counts the DSM's faces alone
+    normals = np.concatenate([terrain.normals, trees.normals]) if trees.n_faces and all_faces else terrain.normals
     lit = np.zeros(len(normals))
     sel = np.arange(len(normals)) if faces is None else np.asarray(faces)
+    if sel.size and sel.max() >= len(normals):
+        raise ValueError("faces: tree faces are counted only with all_faces=True")
     out = np.zeros((len(sun_dirs), len(sel)))
     with gl_context() if ctx is None else contextlib.nullcontext(ctx) as c:
         renderer = SunViewRenderer.from_config(c, render, all_faces=all_faces)

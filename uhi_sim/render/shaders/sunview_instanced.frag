@@ -8,13 +8,18 @@ layout(std430, binding = 0) buffer Totals { uint totals[]; };
 // in the finer view only the refined faces' counts are used: only theirs are counted
 layout(std430, binding = 7) readonly buffer Wanted { uint wanted[]; };  // bit per slot
 uniform uint u_use_wanted;
+// 0: the draw only occludes (trees in a run whose tree faces' values are not written): its
+// fragments are not counted and it leaves 0 (background) in the index map, so neither the
+// count pass nor the probes spend anything on it; its depths are written as for any face
+uniform uint u_count;
 flat in uint v_id;
 out uint out_id;
 
 void main() {
     uint id = v_id;
-    if (u_use_wanted == 0u || (wanted[id >> 5] & (1u << (id & 31u))) != 0u) atomicAdd(totals[id], 1u);
+    if (u_count != 0u && (u_use_wanted == 0u || (wanted[id >> 5] & (1u << (id & 31u))) != 0u))
+        atomicAdd(totals[id], 1u);
     float z = gl_FragCoord.z;
     gl_FragDepth = fwidth(z) > u_edge_on ? 1.0 : (gl_FrontFacing ? z : min(z + u_back_bias, 1.0));
-    out_id = id;
+    out_id = u_count != 0u ? id : 0u;
 }
