@@ -77,6 +77,14 @@ def test_bench_throughput_reports_the_bar(tmp_path):
     # Embree with the static scene shared casts the same rays: the same fractions as the whole scene's
     assert emb["shared"]["max_abs_diff_vs_whole_scene"] == 0.0
     assert res["fps_ratio_shared_over_embree_shared"] > 0
+    # cells only: GL at a swept pixel size, its DSM-face MAE the one it was chosen by; Embree's shared
+    # rays from the DSM faces alone give the whole scene's fractions
+    co = res["cells_only"]
+    row = next(r for r in res["gl"] if r["pixel_size"] == co["pixel_size"])
+    assert co["mae_terrain"] == max(t for t, _ in row["mae_terrain_trees"])
+    assert co["embree_shared"]["max_abs_diff_vs_whole_scene"] == 0.0
+    assert co["ratio_gl_over_embree"] > 0 and co["ratio_shared_over_embree_shared"] > 0
+    assert co["embree_samples"] == co["embree_accuracy"][-1]["samples"]
     season = res["season"]
     # binning the sun's directions renders fewer views, never more
     renders = [season["renders"][k] for k in ("0.0", "1.0", "2.0", "4.0")]

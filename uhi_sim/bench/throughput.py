@@ -254,6 +254,112 @@ def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: li
     return 16, rows
 
 
+def _terrain_mae(row: dict) -> float:
+    """The worse of the suns' MAE over the sampled DSM faces alone (a row of the pixel sweep)."""
+    return max(t for t, _ in row["mae_terrain_trees"])
+
+
+def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarray, dirs: np.ndarray,
+               pick: np.ndarray, refs: list, acc_rows: list, scene_e: "EmbreeFrame", tri: np.ndarray,
+               max_tile: int, configs: int, reps: int, echo=print) -> dict:
+    """What a run without ``output.faces`` computes, GL against Embree side by side: the DSM's faces
+    counted (the cells come from them), the trees only occluding.
+
+    GL at the largest swept pixel size whose MAE over the sampled DSM faces meets the bar (a frame's
+    DSM counts do not depend on whether the trees are counted: tests/test_frame.py), with
+    ``count_trees`` False; Embree with the fewest rays meeting the bar on the same faces, cast from
+    the DSM's sun-facing faces only (against the whole scene; shared: against the DSM's BVH once per
+    sun position, then the rays it left lit against each configuration's trees). Timed interleaved,
+    medians, as the per-face comparison.
+    """
+    from uhi_sim.passes import FrameSums, work_arrays
+    from uhi_sim.render.buffers import GeometryStore, TreeBuffers
+    from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
+
+    n_t = terrain.n_faces
+    meeting = [r for r in acc_rows if _terrain_mae(r) <= BAR]
+    row = max(meeting, key=lambda r: r["pixel_size"]) if meeting else min(acc_rows, key=_terrain_mae)
+    p = row["pixel_size"]
+    is_t = pick < n_t
+    echo(f"cells only (the trees occlude, only the DSM's faces counted): GL pixel {p} m (DSM-face MAE "
+         f"{_terrain_mae(row):.4f}); Embree on the {int(is_t.sum())} sampled DSM faces:")
+    k, emb = embree_at_bar(tri, dirs, pick[is_t], [r[is_t] for r in refs], echo)
+    em = scene_e.with_samples(k)
+    renderer = SunViewRenderer(ctx, p, max_tile=max_tile, count_trees=False)
+    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
+    store.load_configuration(ts)
+    store.view_bounds = bounds
+    resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in others]
+    scene = SimpleNamespace(terrain=terrain)
+    work = work_arrays(n_t)
+    own = FrameSums(scene, None, work)
+    sums = [FrameSums(scene, None, work) for _ in others]
+    gl_s, sh1_s, shk_s, em_s, es_static_s, es_cfg_s = [], [], [], [], [], []
+    phase_cm, phase_sh = PhaseTimes(), PhaseTimes()
+    es_diff = 0.0
+    none = np.zeros(0, dtype=np.int64)
+    try:
+        for tb, o in zip(resident, others):
+            tb.load(o, origin, 1 + n_t)
+        renderer.render_shared(store, resident, dirs[0])  # warm-up
+        for rep_ in range(reps):
+            for d in dirs:
+                renderer.times = phase_cm
+                ta = time.perf_counter()
+                c = renderer.render(store, d)
+                tb_ = time.perf_counter()
+                own.add(c, d, 1.0, 1.0)
+                phase_cm.accumulate += time.perf_counter() - tb_
+                gl_s.append(time.perf_counter() - ta)
+                renderer.times = phase_sh
+                for subset, acc in ((resident[:1], sh1_s), (resident, shk_s)):
+                    ta = time.perf_counter()
+                    frames = renderer.render_shared(store, subset, d)
+                    tb_ = time.perf_counter()
+                    for f, s_ in zip(frames, sums):
+                        s_.add(f, d, 1.0, 1.0)
+                    phase_sh.accumulate += time.perf_counter() - tb_
+                    acc.append(time.perf_counter() - ta)
+                facing = np.flatnonzero(normals[:n_t] @ d > 0)
+                check = rep_ == 0  # the fractions of the first round compared (outside the timing)
+                got = em.frame(facing, d, normals, keep=check)
+                em_s.append(got[0] if check else got)
+                dt_s, state = em.static_pass(facing, d, normals)
+                es_static_s.append(dt_s)
+                got_s = em.configuration_pass(state, none, d, normals, keep=check)
+                es_cfg_s.append(got_s[0] if check else got_s)
+                del state
+                if check:
+                    es_diff = max(es_diff, float(np.abs(got[1] - got_s[1]).max()))
+    finally:
+        for tb in resident:
+            tb.release()
+        store.release()
+        renderer.release()
+    gl_frame = float(np.median(gl_s))
+    one, many = float(np.median(sh1_s)), float(np.median(shk_s))
+    per_cfg = (many - one) / max(len(others) - 1, 1)
+    static_once = max(one - per_cfg, 0.0)
+    em_frame = float(np.median(em_s))
+    es_static, es_cfg = float(np.median(es_static_s)), float(np.median(es_cfg_s))
+    out = {"pixel_size": p, "mae_terrain": _terrain_mae(row), "embree_samples": k, "embree_accuracy": emb,
+           "gl_frame_s": gl_frame, "gl_frames_s": gl_s,
+           "gl_phases": {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()},
+           "shared": {"one_config_s": one, f"{len(others)}_configs_s": many, "per_config_s": per_cfg,
+                      "static_once_s": static_once, "frame_s_at_configs": (static_once + configs * per_cfg) / configs,
+                      "phases_per_config_frame": {k2: v / max(phase_sh.frames, 1) for k2, v in phase_sh.phases().items()}},
+           "embree_frame_s": em_frame, "embree_frames_s": em_s,
+           "embree_shared": {"static_once_s": es_static, "per_config_s": es_cfg,
+                             "frame_s_at_configs": (es_static + configs * es_cfg) / configs,
+                             "max_abs_diff_vs_whole_scene": es_diff}}
+    out["ratio_gl_over_embree"] = em_frame / gl_frame
+    out["ratio_shared_over_embree_shared"] = out["embree_shared"]["frame_s_at_configs"] / out["shared"]["frame_s_at_configs"]
+    echo(f"cells only, side by side: GL {gl_frame:.2f} s (one configuration), shared static {static_once:.2f} s + "
+         f"{per_cfg:.2f} s per configuration; Embree at {k} rays/face {em_frame:.2f} s, shared {es_static:.2f} s + "
+         f"{es_cfg:.2f} s per configuration (fractions equal to the whole scene's within {es_diff:.2g})")
+    return out
+
+
 def season_renders(bins: tuple[float, ...] = (1.0, 2.0, 4.0)) -> dict[float, int]:
     """Sun views a season needs: 0 -> every sun-up hour; d -> the number of ``d``-degree sky bins
     those hours fall into (:func:`uhi_sim.sun.bin_sun_directions`, ``render.sun_bin``)."""
@@ -438,6 +544,9 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                          "frame_s_at_configs": season_frame, "configs": configs,
                          "phases_per_config_frame": {k2: v / max(phase_sh.frames, 1)
                                                      for k2, v in phase_sh.phases().items()}}
+        # 5. cells only: a run without output.faces (the trees occlude, only the DSM's faces are counted)
+        res["cells_only"] = cells_only(ctx, terrain, origin, ts, others, (lo, hi), normals, dirs, pick, refs,
+                                       acc_rows, scene_e, tri, max_tile, configs, reps, echo)
         echo(f"side by side ({reps} x {len(dirs)} suns): GL {chosen['frame_s']:.2f} s (one configuration), "
              f"shared static {static_once:.2f} s + {per_cfg:.2f} s per configuration, Embree at {k} rays/face "
              f"{frame:.2f} s per frame (BVH build {scene_e.build_s:.1f} s once per configuration); Embree with "
@@ -451,7 +560,9 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                "configuration_major_min": n * configs * chosen["frame_s"] / 60,
                "time_major_shared_min": n * (static_once + configs * per_cfg) / 60,
                "embree_min": n * configs * frame / 60,
-               "embree_shared_min": n * (es_static + configs * es_cfg) / 60}
+               "embree_shared_min": n * (es_static + configs * es_cfg) / 60,
+               "cells_only_shared_min": n * configs * res["cells_only"]["shared"]["frame_s_at_configs"] / 60,
+               "cells_only_embree_shared_min": n * configs * res["cells_only"]["embree_shared"]["frame_s_at_configs"] / 60}
         res["season"]["rows"].append(row)
     res["fps_ratio_gl_over_embree"] = chosen["fps"] / res["embree"]["fps"]
     res["fps_ratio_shared_over_embree"] = frame / season_frame
@@ -471,12 +582,20 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         f"Embree at 16 rays/face (the validation reference's count): {res['embree']['frame_s_16_rays']:.2f} s per "
         f"frame; GL one configuration: {res['fps_ratio_gl_over_embree_16']:.1f}x that",
     ]
+    co = res["cells_only"]
+    lines.append(f"cells only (a run without output.faces; GL {co['pixel_size']} m, Embree {co['embree_samples']} "
+                 f"rays/face, each the cheapest meeting the bar on DSM faces): GL one configuration "
+                 f"{co['gl_frame_s']:.2f} s = {co['ratio_gl_over_embree']:.2f}x Embree ({co['embree_frame_s']:.2f} s); "
+                 f"shared static {co['shared']['frame_s_at_configs']:.2f} s per configuration and sun position = "
+                 f"{co['ratio_shared_over_embree_shared']:.2f}x Embree shared "
+                 f"({co['embree_shared']['frame_s_at_configs']:.2f} s)")
     for row in res["season"]["rows"]:
         what = "every sun-up hour" if row["sun_bin_deg"] == 0 else f"render.sun_bin {row['sun_bin_deg']:g} deg"
         lines.append(f"season, {what}: {row['renders']} sun views x {configs} configurations: configuration-major "
                      f"{row['configuration_major_min']:.0f} min, time-major + shared static "
                      f"{row['time_major_shared_min']:.0f} min, Embree {row['embree_min']:.0f} min "
-                     f"({row['embree_shared_min']:.0f} min shared) (bar: 30 min)")
+                     f"({row['embree_shared_min']:.0f} min shared); cells only: shared {row['cells_only_shared_min']:.0f} "
+                     f"min, Embree shared {row['cells_only_embree_shared_min']:.0f} min (bar: 30 min)")
     lines.append(f"renderer: {res['renderer']}")
     import pandas as pd
 
