@@ -254,6 +254,53 @@ def embree_at_bar(tri: np.ndarray, dirs: np.ndarray, faces: np.ndarray, refs: li
     return 16, rows
 
 
+class _SideBySide:
+    """The interleaved frame times of one comparison (medians taken by the caller): GL one configuration
+    and the shared static scene with one and with every resident configuration; Embree over the whole
+    scene and with the static scene shared (``es_diff``: the largest difference of their fractions)."""
+
+    def __init__(self):
+        from uhi_sim.render.sunview import PhaseTimes
+
+        self.gl, self.sh1, self.shk, self.em, self.es_static, self.es_cfg = [], [], [], [], [], []
+        self.phase_cm, self.phase_sh = PhaseTimes(), PhaseTimes()
+        self.es_diff = 0.0
+
+    def gl_frames(self, renderer, store, resident: list, own, sums: list, d: np.ndarray) -> None:
+        """One sun ``d``: a frame of the store's configuration, then shared frames of one and all of ``resident``,
+        each with its per-face sums (allocated once, as a run does it)."""
+        renderer.times = self.phase_cm
+        ta = time.perf_counter()
+        c = renderer.render(store, d)
+        tb = time.perf_counter()
+        own.add(c, d, 1.0, 1.0)
+        self.phase_cm.accumulate += time.perf_counter() - tb
+        self.gl.append(time.perf_counter() - ta)
+        renderer.times = self.phase_sh
+        for subset, acc in ((resident[:1], self.sh1), (resident, self.shk)):
+            ta = time.perf_counter()
+            frames = renderer.render_shared(store, subset, d)
+            tb = time.perf_counter()
+            for f, s_ in zip(frames, sums):
+                s_.add(f, d, 1.0, 1.0)
+            self.phase_sh.accumulate += time.perf_counter() - tb
+            acc.append(time.perf_counter() - ta)
+
+    def embree_frames(self, em: "EmbreeFrame", static_faces: np.ndarray, tree_faces: np.ndarray, d: np.ndarray,
+                      normals: np.ndarray, check: bool) -> None:
+        """One sun ``d``: Embree from the sun-facing ``static_faces`` and ``tree_faces`` over the whole
+        scene, then shared; with ``check`` the two passes' fractions are compared (outside the timing)."""
+        got = em.frame(np.concatenate([static_faces, tree_faces]), d, normals, keep=check)
+        self.em.append(got[0] if check else got)
+        dt_s, state = em.static_pass(static_faces, d, normals)
+        self.es_static.append(dt_s)
+        got_s = em.configuration_pass(state, tree_faces, d, normals, keep=check)
+        self.es_cfg.append(got_s[0] if check else got_s)
+        del state
+        if check:
+            self.es_diff = max(self.es_diff, float(np.abs(got[1] - got_s[1]).max()))
+
+
 def _terrain_mae(row: dict) -> float:
     """The worse of the suns' MAE over the sampled DSM faces alone (a row of the pixel sweep)."""
     return max(t for t, _ in row["mae_terrain_trees"])
@@ -274,7 +321,7 @@ def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarr
     """
     from uhi_sim.passes import FrameSums, work_arrays
     from uhi_sim.render.buffers import GeometryStore, TreeBuffers
-    from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
+    from uhi_sim.render.sunview import SunViewRenderer
 
     n_t = terrain.n_faces
     meeting = [r for r in acc_rows if _terrain_mae(r) <= BAR]
@@ -294,9 +341,7 @@ def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarr
     work = work_arrays(n_t)
     own = FrameSums(scene, None, work)
     sums = [FrameSums(scene, None, work) for _ in others]
-    gl_s, sh1_s, shk_s, em_s, es_static_s, es_cfg_s = [], [], [], [], [], []
-    phase_cm, phase_sh = PhaseTimes(), PhaseTimes()
-    es_diff = 0.0
+    sb = _SideBySide()
     none = np.zeros(0, dtype=np.int64)
     try:
         for tb, o in zip(resident, others):
@@ -304,51 +349,27 @@ def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarr
         renderer.render_shared(store, resident, dirs[0])  # warm-up
         for rep_ in range(reps):
             for d in dirs:
-                renderer.times = phase_cm
-                ta = time.perf_counter()
-                c = renderer.render(store, d)
-                tb_ = time.perf_counter()
-                own.add(c, d, 1.0, 1.0)
-                phase_cm.accumulate += time.perf_counter() - tb_
-                gl_s.append(time.perf_counter() - ta)
-                renderer.times = phase_sh
-                for subset, acc in ((resident[:1], sh1_s), (resident, shk_s)):
-                    ta = time.perf_counter()
-                    frames = renderer.render_shared(store, subset, d)
-                    tb_ = time.perf_counter()
-                    for f, s_ in zip(frames, sums):
-                        s_.add(f, d, 1.0, 1.0)
-                    phase_sh.accumulate += time.perf_counter() - tb_
-                    acc.append(time.perf_counter() - ta)
-                facing = np.flatnonzero(normals[:n_t] @ d > 0)
-                check = rep_ == 0  # the fractions of the first round compared (outside the timing)
-                got = em.frame(facing, d, normals, keep=check)
-                em_s.append(got[0] if check else got)
-                dt_s, state = em.static_pass(facing, d, normals)
-                es_static_s.append(dt_s)
-                got_s = em.configuration_pass(state, none, d, normals, keep=check)
-                es_cfg_s.append(got_s[0] if check else got_s)
-                del state
-                if check:
-                    es_diff = max(es_diff, float(np.abs(got[1] - got_s[1]).max()))
+                sb.gl_frames(renderer, store, resident, own, sums, d)
+                sb.embree_frames(em, np.flatnonzero(normals[:n_t] @ d > 0), none, d, normals, check=rep_ == 0)
     finally:
         for tb in resident:
             tb.release()
         store.release()
         renderer.release()
-    gl_frame = float(np.median(gl_s))
-    one, many = float(np.median(sh1_s)), float(np.median(shk_s))
+    gl_frame = float(np.median(sb.gl))
+    one, many = float(np.median(sb.sh1)), float(np.median(sb.shk))
     per_cfg = (many - one) / max(len(others) - 1, 1)
     static_once = max(one - per_cfg, 0.0)
-    em_frame = float(np.median(em_s))
-    es_static, es_cfg = float(np.median(es_static_s)), float(np.median(es_cfg_s))
+    em_frame = float(np.median(sb.em))
+    es_static, es_cfg, es_diff = float(np.median(sb.es_static)), float(np.median(sb.es_cfg)), sb.es_diff
+    phase_cm, phase_sh = sb.phase_cm, sb.phase_sh
     out = {"pixel_size": p, "mae_terrain": _terrain_mae(row), "embree_samples": k, "embree_accuracy": emb,
-           "gl_frame_s": gl_frame, "gl_frames_s": gl_s,
+           "gl_frame_s": gl_frame, "gl_frames_s": sb.gl,
            "gl_phases": {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()},
            "shared": {"one_config_s": one, f"{len(others)}_configs_s": many, "per_config_s": per_cfg,
                       "static_once_s": static_once, "frame_s_at_configs": (static_once + configs * per_cfg) / configs,
                       "phases_per_config_frame": {k2: v / max(phase_sh.frames, 1) for k2, v in phase_sh.phases().items()}},
-           "embree_frame_s": em_frame, "embree_frames_s": em_s,
+           "embree_frame_s": em_frame, "embree_frames_s": sb.em,
            "embree_shared": {"static_once_s": es_static, "per_config_s": es_cfg,
                              "frame_s_at_configs": (es_static + configs * es_cfg) / configs,
                              "max_abs_diff_vs_whole_scene": es_diff}}
@@ -473,43 +494,17 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         work = work_arrays(terrain.n_faces + max(o.n_faces for o in others))  # shared, as in a time-major run
         sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), work) for o in others]
         own = FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces))
-        gl_s, em_s, sh1_s, shk_s, es_static_s, es_cfg_s = [], [], [], [], [], []
-        es_diff = 0.0
-        phase_cm, phase_sh = PhaseTimes(), PhaseTimes()
+        sb = _SideBySide()
         try:
             for tb_, o in zip(resident, others):
                 tb_.load(o, origin, 1 + terrain.n_faces)
             renderer.render_shared(store, resident, dirs[0])  # warm-up
             for _rep in range(reps):
                 for d in dirs:
-                    renderer.times = phase_cm
-                    ta = time.perf_counter()  # as a run does it: the per-face sums allocated once
-                    c_ = renderer.render(store, d)
-                    tb = time.perf_counter()
-                    own.add(c_, d, 1.0, 1.0)
-                    phase_cm.accumulate += time.perf_counter() - tb
-                    gl_s.append(time.perf_counter() - ta)
-                    renderer.times = phase_sh
-                    for subset, acc in ((resident[:1], sh1_s), (resident, shk_s)):
-                        ta = time.perf_counter()
-                        frames = renderer.render_shared(store, subset, d)
-                        tb = time.perf_counter()
-                        for f, s_ in zip(frames, sums):
-                            s_.add(f, d, 1.0, 1.0)
-                        phase_sh.accumulate += time.perf_counter() - tb
-                        acc.append(time.perf_counter() - ta)
+                    sb.gl_frames(renderer, store, resident, own, sums, d)
                     facing = np.flatnonzero(normals @ d > 0)
-                    check = _rep == 0  # the fractions of the first round compared (outside the timing)
-                    got = scene_e.frame(facing, d, normals, keep=check)
-                    em_s.append(got[0] if check else got)
-                    dt_s, state = scene_e.static_pass(facing[facing < terrain.n_faces], d, normals)
-                    es_static_s.append(dt_s)
-                    got_s = scene_e.configuration_pass(state, facing[facing >= terrain.n_faces], d, normals,
-                                                       keep=check)
-                    es_cfg_s.append(got_s[0] if check else got_s)
-                    del state
-                    if check:
-                        es_diff = max(es_diff, float(np.abs(got[1] - got_s[1]).max()))
+                    sb.embree_frames(scene_e, facing[facing < terrain.n_faces], facing[facing >= terrain.n_faces], d,
+                                     normals, check=_rep == 0)
                     if _rep == 0:
                         ref16_s.append(scene_16.frame(facing, d, normals))
         finally:
@@ -517,12 +512,13 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                 tb_.release()
             store.release()
             renderer.release()
+        gl_s, em_s, phase_cm, phase_sh, es_diff = sb.gl, sb.em, sb.phase_cm, sb.phase_sh, sb.es_diff
         chosen["frame_s"] = float(np.median(gl_s))
         chosen["fps"] = 1.0 / chosen["frame_s"]
         chosen["frames_s"] = gl_s
         chosen["phases_side_by_side"] = {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()}
         frame = float(np.median(em_s))
-        es_static, es_cfg = float(np.median(es_static_s)), float(np.median(es_cfg_s))
+        es_static, es_cfg = float(np.median(sb.es_static)), float(np.median(sb.es_cfg))
         es_frame = (es_static + configs * es_cfg) / configs  # per configuration and sun position
         res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
                          "bvh_build_s": scene_e.build_s, "frame_s_16_rays": float(np.median(ref16_s)),
@@ -535,7 +531,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                                     "note": "per sun position the DSM faces' rays against the DSM's BVH once; per "
                                     "configuration the rays it left lit against the trees' BVH, the trees' rays "
                                     "against the trees' and then the DSM's"}}
-        one, many = float(np.median(sh1_s)), float(np.median(shk_s))
+        one, many = float(np.median(sb.sh1)), float(np.median(sb.shk))
         per_cfg = (many - one) / max(resident_n - 1, 1)
         static_once = max(one - per_cfg, 0.0)
         season_frame = (static_once + configs * per_cfg) / configs  # per configuration and sun position
