@@ -145,7 +145,10 @@ def test_dsm_without_crs_but_with_site_warns(tmp_path):
 
 
 def test_many_faces_smaller_than_a_pixel_warn_with_share_and_fix(tmp_path):
-    cfg = small_project(tmp_path)
+    """Tree faces too small for a value of their own, where their values are written (output.faces); a run
+    that writes cell values only does not count them (the trees only occlude) and is not warned."""
+    cfg = small_project(tmp_path, output={"dir": "out", "maps": False, "faces": True},
+                        render={"pixel_size": 0.5, "refine": 1})
     # 400 leaves of 0.01 m2 (a 0.5 m pixel is 0.25 m2) and 100 faces of a big box
     rng = np.random.default_rng(1)
     lines, n = [], 0
@@ -161,6 +164,9 @@ def test_many_faces_smaller_than_a_pixel_warn_with_share_and_fix(tmp_path):
                         r"pixel \(0\.5 m x 0\.5 m\): each is decided from a pixel or two or its probe points; "
                         r"render\.pixel_size: 0\.1 would give 90% of them at least one pixel \(more pixels per view, "
                         r"slower\)", w), w
+    cells = _edit(cfg, lambda c: c["output"].update(faces=False))
+    _, warnings = validate(cells)
+    assert not [w for w in warnings if "smaller than one sun-view pixel" in w], warnings
 
 
 def test_tiled_sun_views_warn(tmp_path):

@@ -100,21 +100,21 @@ def _suggest(area: np.ndarray, refine: int = 1) -> str:
 
 
 def small_face_notes(terrain: TriangleMesh, trees: dict[str, TriangleMesh], keys: dict[str, str],
-                     pixel_size: float, refine: int = 1, refine_trees: int | None = None) -> list[str]:
+                     pixel_size: float, refine: int = 1) -> list[str]:
     """Warn where many faces are smaller than one pixel of the view that counts them.
 
     Faces under ``render.refine_below`` pixels are counted in a view with pixels ``refine`` times
     smaller (``pixel_size / refine``); a face smaller than one pixel of that view covers one pixel
     centre or none there, so its sunlit fraction rests on a pixel or two or on its probe points and
     its own value is coarse (cell means over many faces are still fair). Tree meshes with identical
-    geometry (same ``keys`` value) are counted once. ``refine_trees`` (default ``refine``) is the
-    factor for tree faces (1 when only cell values are written: trees then only occlude).
+    geometry (same ``keys`` value) are counted once. Pass ``trees`` only where their faces' values are
+    written (``output.faces``): otherwise the trees only occlude, their faces are not counted, and a
+    crown's shadow depends on the crown's size against a pixel, not on its faces'.
     """
     def view(factor: int) -> tuple[float, str]:
         pixel = pixel_size / max(int(factor), 1)
         return pixel, f"{pixel:g} m x {pixel:g} m" + (", render.pixel_size / render.refine" if factor > 1 else "")
 
-    refine_trees = refine if refine_trees is None else refine_trees
     pixel, where = view(refine)
     px = pixel ** 2
     notes = []
@@ -132,12 +132,11 @@ def small_face_notes(terrain: TriangleMesh, trees: dict[str, TriangleMesh], keys
         names += group
     if areas:
         area = np.concatenate(areas)
-        pixel, where = view(refine_trees)
-        small = area < pixel ** 2
+        small = area < px
         if small.sum() >= SMALL_FACE_COUNT and small.mean() >= SMALL_FACE_SHARE:
             notes.append(f"trees: {100 * small.mean():.0f}% of the {len(area):,} tree faces (configurations "
                          f"{_names(names)}) are smaller than one sun-view pixel ({where}): "
-                         f"each is decided from a pixel or two or its probe points; {_suggest(area, refine_trees)}")
+                         f"each is decided from a pixel or two or its probe points; {_suggest(area, refine)}")
     return notes
 
 

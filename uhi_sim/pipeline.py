@@ -248,8 +248,9 @@ def prepare(config: RunConfig) -> Scene:
     except (OverflowError, ValueError):
         raise ConfigError(f"{config.source}: render.pixel_size: {config.render.pixel_size} m gives a sun view too "
                           "large to compute; use a larger pixel_size") from None
-    notes += checks.small_face_notes(terrain, trees, keys, config.render.pixel_size, config.render.refine,
-                                     config.render.refine if config.output.faces else 1)
+    # the trees' faces are counted (and can be too small for a value of their own) only with output.faces
+    notes += checks.small_face_notes(terrain, trees if config.output.faces else {}, keys,
+                                     config.render.pixel_size, config.render.refine)
     if sky_dirs is not None:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)
