@@ -35,6 +35,10 @@ right where the index map alone would not:
 :meth:`SunViewRenderer.render_shared` (``render.share_static``) draws the DSM once per sun position
 and every configuration over a copy of its depth and index buffers; each configuration's counts then
 go through the same three rules, so it gives what :meth:`SunViewRenderer.render` gives.
+
+With ``count_trees`` off (a run that writes cell values only) the trees still write their depths but
+leave background (0) in the index map and count nothing: the counts cover the DSM's ids alone, and
+are the ones a renderer counting every face gives them.
 """
 
 from __future__ import annotations
