@@ -866,7 +866,8 @@ class SunViewRenderer:
         smaller) is rendered only over the bounding rectangles of those faces, one per
         ``REFINE_BLOCK``-sized block of it, blocks merged where that is cheaper
         (:func:`_merge_blocks`); a face that crosses a block edge is counted in both rectangles,
-        which together hold all of it.
+        which together hold all of it. ``n_drawn``: the face ids each pass draws (1 + every draw's
+        faces, counted or not), which sets what a merge that saves a pass is worth.
         """
         if self.refine_kinds is not None and TREE not in self.refine_kinds:
             # tree faces are never refined then, and the DSM's faces lead every table
