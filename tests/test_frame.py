@@ -539,3 +539,34 @@ def test_trees_that_only_occlude_leave_the_dsm_counts_unchanged(ctx, strategy):
             tb.release()
         store.release()
         renderer.release()
+
+
+@pytest.fixture(scope="module")
+def occluder_scene():
+    """The block scene's store and one renderer (both counting modes), shared by the examples below."""
+    with gl_context() as c:
+        terrain, origin, trees = block_scene(60)
+        renderer = SunViewRenderer(c, 0.5, max_tile=96, refine=4, refine_kinds=(TOP,))
+        store = _store(c, renderer, terrain, origin, trees)
+        box = store.bounds
+        store.view_bounds = (box[0] - 5.0, box[1] + np.array([5.0, 5.0, 20.0]))
+        yield renderer, store, 1 + terrain.n_faces
+        store.release()
+        renderer.release()
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, database=None)
+@given(azimuth=st.floats(0.0, 360.0), elevation=st.floats(2.0, 89.0))
+def test_dsm_counts_do_not_depend_on_counting_the_trees_at_any_sun(occluder_scene, azimuth, elevation):
+    """From grazing (2 deg: long, tiled views) to near-zenith suns, the DSM's counts with the trees only
+    occluding are those of a renderer counting every face, to the bit."""
+    renderer, store, n = occluder_scene
+    a, e = np.radians(azimuth), np.radians(elevation)
+    sun = np.array([np.sin(a) * np.cos(e), np.cos(a) * np.cos(e), np.sin(e)])
+    renderer.count_trees = True
+    ref = renderer.render(store, sun)
+    ref = [x[:n].copy() for x in (ref.visible, ref.total, ref.probe)]
+    renderer.count_trees = False
+    got = renderer.render(store, sun)
+    for x, y in zip((got.visible, got.total, got.probe), ref):
+        np.testing.assert_array_equal(x, y)
