@@ -265,10 +265,35 @@ class _SideBySide:
         self.gl, self.sh1, self.shk, self.em, self.es_static, self.es_cfg = [], [], [], [], [], []
         self.phase_cm, self.phase_sh = PhaseTimes(), PhaseTimes()
         self.es_diff = 0.0
+        self.resident = 0
+
+    @staticmethod
+    def per_frame(phases) -> dict[str, float]:
+        """[s] each phase of ``phases`` (a PhaseTimes) per frame."""
+        return {k: v / max(phases.frames, 1) for k, v in phases.phases().items()}
+
+    def gl_shared(self, configs: int) -> dict:
+        """GL's shared static scene from the medians [s]: the DSM once per sun position, each configuration's
+        part (from the frames of one and of every resident configuration), and per configuration and sun
+        position at ``configs`` configurations."""
+        one, many = float(np.median(self.sh1)), float(np.median(self.shk))
+        per_cfg = (many - one) / max(self.resident - 1, 1)
+        static_once = max(one - per_cfg, 0.0)
+        return {"one_config_s": one, f"{self.resident}_configs_s": many, "per_config_s": per_cfg,
+                "static_once_s": static_once, "frame_s_at_configs": (static_once + configs * per_cfg) / configs,
+                "phases_per_config_frame": self.per_frame(self.phase_sh)}
+
+    def embree_shared(self, configs: int) -> dict:
+        """Embree's shared static scene from the medians [s], as :meth:`gl_shared`."""
+        es_static, es_cfg = float(np.median(self.es_static)), float(np.median(self.es_cfg))
+        return {"static_once_s": es_static, "per_config_s": es_cfg,
+                "frame_s_at_configs": (es_static + configs * es_cfg) / configs,
+                "max_abs_diff_vs_whole_scene": self.es_diff}
 
     def gl_frames(self, renderer, store, resident: list, own, sums: list, d: np.ndarray) -> None:
         """One sun ``d``: a frame of the store's configuration, then shared frames of one and all of ``resident``,
         each with its per-face sums (allocated once, as a run does it)."""
+        self.resident = len(resident)
         renderer.times = self.phase_cm
         ta = time.perf_counter()
         c = renderer.render(store, d)
@@ -356,28 +381,17 @@ def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarr
             tb.release()
         store.release()
         renderer.release()
-    gl_frame = float(np.median(sb.gl))
-    one, many = float(np.median(sb.sh1)), float(np.median(sb.shk))
-    per_cfg = (many - one) / max(len(others) - 1, 1)
-    static_once = max(one - per_cfg, 0.0)
-    em_frame = float(np.median(sb.em))
-    es_static, es_cfg, es_diff = float(np.median(sb.es_static)), float(np.median(sb.es_cfg)), sb.es_diff
-    phase_cm, phase_sh = sb.phase_cm, sb.phase_sh
+    gl_frame, em_frame = float(np.median(sb.gl)), float(np.median(sb.em))
+    gl, es = sb.gl_shared(configs), sb.embree_shared(configs)
     out = {"pixel_size": p, "mae_terrain": _terrain_mae(row), "embree_samples": k, "embree_accuracy": emb,
-           "gl_frame_s": gl_frame, "gl_frames_s": sb.gl,
-           "gl_phases": {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()},
-           "shared": {"one_config_s": one, f"{len(others)}_configs_s": many, "per_config_s": per_cfg,
-                      "static_once_s": static_once, "frame_s_at_configs": (static_once + configs * per_cfg) / configs,
-                      "phases_per_config_frame": {k2: v / max(phase_sh.frames, 1) for k2, v in phase_sh.phases().items()}},
-           "embree_frame_s": em_frame, "embree_frames_s": sb.em,
-           "embree_shared": {"static_once_s": es_static, "per_config_s": es_cfg,
-                             "frame_s_at_configs": (es_static + configs * es_cfg) / configs,
-                             "max_abs_diff_vs_whole_scene": es_diff}}
+           "gl_frame_s": gl_frame, "gl_frames_s": sb.gl, "gl_phases": sb.per_frame(sb.phase_cm), "shared": gl,
+           "embree_frame_s": em_frame, "embree_frames_s": sb.em, "embree_shared": es}
     out["ratio_gl_over_embree"] = em_frame / gl_frame
-    out["ratio_shared_over_embree_shared"] = out["embree_shared"]["frame_s_at_configs"] / out["shared"]["frame_s_at_configs"]
-    echo(f"cells only, side by side: GL {gl_frame:.2f} s (one configuration), shared static {static_once:.2f} s + "
-         f"{per_cfg:.2f} s per configuration; Embree at {k} rays/face {em_frame:.2f} s, shared {es_static:.2f} s + "
-         f"{es_cfg:.2f} s per configuration (fractions equal to the whole scene's within {es_diff:.2g})")
+    out["ratio_shared_over_embree_shared"] = es["frame_s_at_configs"] / gl["frame_s_at_configs"]
+    echo(f"cells only, side by side: GL {gl_frame:.2f} s (one configuration), shared static {gl['static_once_s']:.2f} s + "
+         f"{gl['per_config_s']:.2f} s per configuration; Embree at {k} rays/face {em_frame:.2f} s, shared "
+         f"{es['static_once_s']:.2f} s + {es['per_config_s']:.2f} s per configuration (fractions equal to the whole "
+         f"scene's within {sb.es_diff:.2g})")
     return out
 
 
@@ -512,34 +526,26 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                 tb_.release()
             store.release()
             renderer.release()
-        gl_s, em_s, phase_cm, phase_sh, es_diff = sb.gl, sb.em, sb.phase_cm, sb.phase_sh, sb.es_diff
-        chosen["frame_s"] = float(np.median(gl_s))
+        chosen["frame_s"] = float(np.median(sb.gl))
         chosen["fps"] = 1.0 / chosen["frame_s"]
-        chosen["frames_s"] = gl_s
-        chosen["phases_side_by_side"] = {k2: v / max(phase_cm.frames, 1) for k2, v in phase_cm.phases().items()}
-        frame = float(np.median(em_s))
-        es_static, es_cfg = float(np.median(sb.es_static)), float(np.median(sb.es_cfg))
-        es_frame = (es_static + configs * es_cfg) / configs  # per configuration and sun position
-        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": em_s,
+        chosen["frames_s"] = sb.gl
+        chosen["phases_side_by_side"] = sb.per_frame(sb.phase_cm)
+        frame = float(np.median(sb.em))
+        es = sb.embree_shared(configs)
+        es_static, es_cfg, es_frame, es_diff = (es[key] for key in ("static_once_s", "per_config_s", "frame_s_at_configs",
+                                                                  "max_abs_diff_vs_whole_scene"))
+        res["embree"] = {"accuracy": emb, "samples": k, "frame_s": frame, "fps": 1 / frame, "frames_s": sb.em,
                          "bvh_build_s": scene_e.build_s, "frame_s_16_rays": float(np.median(ref16_s)),
                          "note": "every sun-facing face, k rays each, OCCLUDED queries on 2 threads; the BVH is "
                          "built once per configuration (not in the frame time)",
-                         "shared": {"static_once_s": es_static, "per_config_s": es_cfg, "frame_s_at_configs": es_frame,
-                                    "static_bvh_build_s": scene_e.static_build_s,
+                         "shared": {**es, "static_bvh_build_s": scene_e.static_build_s,
                                     "trees_bvh_build_s": scene_e.trees_build_s,
-                                    "max_abs_diff_vs_whole_scene": es_diff,
                                     "note": "per sun position the DSM faces' rays against the DSM's BVH once; per "
                                     "configuration the rays it left lit against the trees' BVH, the trees' rays "
                                     "against the trees' and then the DSM's"}}
-        one, many = float(np.median(sb.sh1)), float(np.median(sb.shk))
-        per_cfg = (many - one) / max(resident_n - 1, 1)
-        static_once = max(one - per_cfg, 0.0)
-        season_frame = (static_once + configs * per_cfg) / configs  # per configuration and sun position
-        res["shared"] = {"resident": resident_n, "one_config_s": one, f"{resident_n}_configs_s": many,
-                         "per_config_s": per_cfg, "static_once_s": static_once,
-                         "frame_s_at_configs": season_frame, "configs": configs,
-                         "phases_per_config_frame": {k2: v / max(phase_sh.frames, 1)
-                                                     for k2, v in phase_sh.phases().items()}}
+        res["shared"] = {"resident": resident_n, **sb.gl_shared(configs), "configs": configs}
+        static_once, per_cfg, season_frame = (res["shared"][key] for key in ("static_once_s", "per_config_s",
+                                                                             "frame_s_at_configs"))
         # 5. cells only: a run without output.faces (the trees occlude, only the DSM's faces are counted)
         res["cells_only"] = cells_only(ctx, terrain, origin, ts, others, (lo, hi), normals, dirs, pick, refs,
                                        acc_rows, scene_e, tri, max_tile, configs, reps, echo)
