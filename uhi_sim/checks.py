@@ -111,11 +111,8 @@ def small_face_notes(terrain: TriangleMesh, trees: dict[str, TriangleMesh], keys
     written (``output.faces``): otherwise the trees only occlude, their faces are not counted, and a
     crown's shadow depends on the crown's size against a pixel, not on its faces'.
     """
-    def view(factor: int) -> tuple[float, str]:
-        pixel = pixel_size / max(int(factor), 1)
-        return pixel, f"{pixel:g} m x {pixel:g} m" + (", render.pixel_size / render.refine" if factor > 1 else "")
-
-    pixel, where = view(refine)
+    pixel = pixel_size / max(int(refine), 1)  # the view that counts the faces
+    where = f"{pixel:g} m x {pixel:g} m" + (", render.pixel_size / render.refine" if refine > 1 else "")
     px = pixel ** 2
     notes = []
     small = terrain.area < px
