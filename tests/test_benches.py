@@ -90,6 +90,15 @@ def test_bench_throughput_reports_the_bar(tmp_path):
     renders = [season["renders"][k] for k in ("0.0", "1.0", "2.0", "4.0")]
     assert renders == sorted(renders, reverse=True) and renders[-1] < renders[0]
     assert (tmp_path / "season.csv").stat().st_size > 0
+    # the plot's bars are the side-by-side times, each loop's phases adding up to its time
+    from uhi_sim.bench.throughput import frame_bars
+
+    totals = [sum(phases.values()) for _, phases in frame_bars(res)]
+    assert totals[0] == pytest.approx(res["gl_chosen"]["frame_s"])
+    assert totals[1] == pytest.approx(res["shared"]["frame_s_at_configs"])
+    assert totals[2] == res["embree"]["frame_s"] and totals[6] == co["embree_frame_s"]
+    assert totals[5] == pytest.approx(co["shared"]["frame_s_at_configs"])
+    assert (tmp_path / "throughput.png").stat().st_size > 10_000
 
 
 def test_bench_frame_on_the_demo(tmp_path):

@@ -604,9 +604,100 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
     pd.DataFrame([{k2: v for k2, v in r.items() if k2 not in ("phases", "mae", "mae_se", "frames_s", "phases_side_by_side")}
                   for r in acc_rows]).to_csv(out_dir / "throughput.csv", index=False, float_format="%.6g")
     pd.DataFrame(res["season"]["rows"]).to_csv(out_dir / "season.csv", index=False, float_format="%.6g")
+    plot(res, out_dir / "throughput.png")
+    lines.append(f"wrote {out_dir}/throughput.csv, throughput.json, season.csv, throughput.png")
     for line in lines:
         echo(line)
     return res
+
+
+def frame_bars(res: dict) -> list[tuple[str, dict[str, float]]]:
+    """[s] per configuration and sun position of every loop the bench timed side by side, by phase where
+    the frame has phases (GL; Embree's frame is one phase, ``rays``): (label, {phase: seconds}) pairs.
+
+    A shared loop's time is the static scene's once per sun position spread over the configurations, plus
+    one configuration's (``frame_s_at_configs``). Each bar's phases keep the shares they had in the frames
+    timed (for a shared loop: its frames of one and of every resident configuration) and are scaled to the
+    bar's time.
+    """
+    def scaled(phases: dict, total: float) -> dict:
+        s = sum(phases.values())
+        return {k: v * total / s for k, v in phases.items() if v > 0} if s > 0 else {"frame": total}
+
+    g, e, sh, co = res["gl_chosen"], res["embree"], res["shared"], res["cells_only"]
+    n = res["shared"]["configs"]
+    px, k, kc, pc = g["pixel_size"], e["samples"], co["embree_samples"], co["pixel_size"]
+    return [
+        (f"GL {px:g} m, one configuration", scaled(g["phases_side_by_side"], g["frame_s"])),
+        (f"GL {px:g} m, shared static, {n} configurations",
+         scaled(sh["phases_per_config_frame"], sh["frame_s_at_configs"])),
+        (f"Embree {k} rays/face", {"rays": e["frame_s"]}),
+        (f"Embree {k} rays/face, shared static", {"rays": e["shared"]["frame_s_at_configs"]}),
+        (f"cells only: GL {pc:g} m, one configuration", scaled(co["gl_phases"], co["gl_frame_s"])),
+        (f"cells only: GL {pc:g} m, shared static", scaled(co["shared"]["phases_per_config_frame"],
+                                                           co["shared"]["frame_s_at_configs"])),
+        (f"cells only: Embree {kc} rays/face", {"rays": co["embree_frame_s"]}),
+        (f"cells only: Embree {kc} rays/face, shared static", {"rays": co["embree_shared"]["frame_s_at_configs"]}),
+    ]
+
+
+def plot(res: dict, path: Path) -> None:
+    """``throughput.png``: what accuracy costs (per-face MAE against frame time, GL's pixel sizes and Embree
+    at the bar), and every loop's time per configuration and sun position by phase, with the issue's 3x
+    Embree line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(14, 5.5), gridspec_kw={"width_ratios": [1, 1.4]})
+    gl = res["gl"]
+    ax0.plot([r["frame_s"] for r in gl], [r["mae_max"] for r in gl], "o-", color="tab:blue",
+             label="GL, one configuration (pixel sweep)")
+    for r in gl:
+        ax0.annotate(f"{r['pixel_size']:g} m", (r["frame_s"], r["mae_max"]), textcoords="offset points",
+                     xytext=(5, 4), fontsize=8)
+    e, g, sh = res["embree"], res["gl_chosen"], res["shared"]
+    emae = e["accuracy"][-1]["mae_max"]
+    ax0.errorbar([g["frame_s"]], [g["mae_max"]], yerr=[g["mae_max_se"]], fmt="s", color="tab:blue", ms=8,
+                 label=f"GL {g['pixel_size']:g} m side by side")
+    ax0.plot([sh["frame_s_at_configs"]], [g["mae_max"]], "D", color="tab:cyan", ms=8,
+             label=f"GL shared static ({sh['configs']} configurations)")
+    ax0.errorbar([e["frame_s"]], [emae], yerr=[e["accuracy"][-1]["mae_max_se"]], fmt="^", color="tab:red", ms=9,
+                 label=f"Embree {e['samples']} rays/face")
+    ax0.plot([e["shared"]["frame_s_at_configs"]], [emae], "v", color="tab:orange", ms=9,
+             label="Embree shared static")
+    ax0.axhline(res["bar"], color="k", ls="--", lw=1, label=f"bar: MAE {res['bar']:g}")
+    ax0.axvline(e["frame_s"] / 3, color="tab:red", ls=":", lw=1, label="3x Embree's frames per second")
+    ax0.set_xlabel("time per configuration and sun position [s]")
+    ax0.set_ylabel("per-face MAE of the sunlit fraction (worse of 2 suns)")
+    ax0.set_title("what accuracy costs")
+    ax0.set_ylim(bottom=0)
+    ax0.legend(fontsize=7)
+    ax0.set_xlim(0, 1.15 * max([r["frame_s"] for r in gl] + [e["frame_s"], g["frame_s"]]))
+    bars = frame_bars(res)
+    colours = dict(upload="tab:cyan", setup="tab:gray", render="tab:blue", probe="tab:green", count="tab:purple",
+                   copy="tab:pink", readback="tab:olive", accumulate="tab:brown", rays="tab:red", frame="tab:blue")
+    shown: set[str] = set()
+    for i, (label, phases) in enumerate(bars):
+        left = 0.0
+        for ph, v in phases.items():
+            ax1.barh(i, v, left=left, color=colours.get(ph, "black"), label=None if ph in shown else ph)
+            shown.add(ph)
+            left += v
+        ax1.text(left, i, f" {left:.3g} s", va="center", fontsize=8)
+    for i0, base in ((0, res["embree"]["frame_s"]), (4, res["cells_only"]["embree_frame_s"])):
+        ax1.plot([base / 3] * 2, [i0 - 0.45, i0 + 3.45], color="k", ls=":", lw=1)
+    ax1.set_yticks(range(len(bars)), [b[0] for b in bars], fontsize=8)
+    ax1.invert_yaxis()
+    ax1.set_xlabel("time per configuration and sun position [s] (dotted: 3x Embree's frames per second)")
+    ax1.set_title("at the bar, side by side, by phase")
+    ax1.legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"uhi-sim bench throughput: {res['faces']:,} faces ({res['trees']:,} trees); {res.get('renderer', '')}",
+                 fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def run_season(out_dir: Path, cells: int, trees: int, configs: int, pixel_size: float, sun_bin: float,
