@@ -625,7 +625,7 @@ def frame_bars(res: dict) -> list[tuple[str, dict[str, float]]]:
         return {k: v * total / s for k, v in phases.items() if v > 0} if s > 0 else {"frame": total}
 
     g, e, sh, co = res["gl_chosen"], res["embree"], res["shared"], res["cells_only"]
-    n = res["shared"]["configs"]
+    n = sh["configs"]
     px, k, kc, pc = g["pixel_size"], e["samples"], co["embree_samples"], co["pixel_size"]
     return [
         (f"GL {px:g} m, one configuration", scaled(g["phases_side_by_side"], g["frame_s"])),
@@ -686,8 +686,9 @@ def plot(res: dict, path: Path) -> None:
             shown.add(ph)
             left += v
         ax1.text(left, i, f" {left:.3g} s", va="center", fontsize=8)
-    for i0, base in ((0, res["embree"]["frame_s"]), (4, res["cells_only"]["embree_frame_s"])):
-        ax1.plot([base / 3] * 2, [i0 - 0.45, i0 + 3.45], color="k", ls=":", lw=1)
+    half = len(bars) // 2  # the per-face loops, then the cells-only ones (frame_bars)
+    for i0, base in ((0, res["embree"]["frame_s"]), (half, res["cells_only"]["embree_frame_s"])):
+        ax1.plot([base / 3] * 2, [i0 - 0.45, i0 + half - 0.55], color="k", ls=":", lw=1)
     ax1.set_yticks(range(len(bars)), [b[0] for b in bars], fontsize=8)
     ax1.invert_yaxis()
     ax1.set_xlabel("time per configuration and sun position [s] (dotted: 3x Embree's frames per second)")
