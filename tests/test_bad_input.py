@@ -165,6 +165,11 @@ CASES = [
     ("pixel-size-too-small", edit(_set("render.pixel_size", 0.0001)),
      r"run\.yaml: render\.pixel_size: 0\.0001 m makes a \d+ x \d+ px sun view .* over render\.max_pixels = 2e\+09; "
      r"use a larger pixel_size", True),
+    # a tree OBJ in local coordinates (not the DSM's CRS): the trees, not the pixel size, are named first
+    ("obj-in-local-coordinates", obj(box_obj_text(3, 6, 10, 14, 2, 6)),
+     r"run\.yaml: configuration 'c1': all its trees lie outside the DSM \(x 690000\.0\.\.690040\.0, y 5336000\.0\.\."
+     r"5336040\.0\); check their CRS; with them the sun view at the lowest sun \(\d+\.\d deg\) would be \d+ x \d+ px "
+     r"at render\.pixel_size 0\.5 m, over render\.max_pixels = 2e\+09$", False),
     ("period-and-sun", edit(_set("sun", {"positions": [{"azimuth": 180, "elevation": 45}]})),
      r"run\.yaml: give exactly one of 'period' .* or 'sun'", False),
     ("output-dir-is-a-file", edit(_set("output.dir", "out/notes.txt")),

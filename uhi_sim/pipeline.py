@@ -240,10 +240,17 @@ def prepare(config: RunConfig) -> Scene:
         from uhi_sim.plan import sun_bins
 
         view_dirs = sun_bins(sun, sun_dirs, beam_steps(sun, config), config.render.sun_bin).directions
+    outside = [n for n in notes if "lie outside the DSM" in n]
+    excess = None
+    if outside:  # trees far outside the DSM (a wrong CRS) make the view too large: if so, say that first
+        with contextlib.suppress(OverflowError, ValueError):
+            if check_view_size(config, *scene_box(terrain, {}, origin), view_dirs, sky_dirs, raise_=False) is None:
+                excess = check_view_size(config, lo, hi, view_dirs, sky_dirs, raise_=False)
+    if excess is not None:
+        raise ConfigError(f"{config.source}: {outside[0]}; with them {excess}")
     try:
         check_view_size(config, lo, hi, view_dirs, sky_dirs)
     except ConfigError as exc:
-        outside = [n for n in notes if "lie outside the DSM" in n]
         raise ConfigError(f"{config.source}: {exc}" + (f" (note: {outside[0]})" if outside else "")) from None
     except (OverflowError, ValueError):
         raise ConfigError(f"{config.source}: render.pixel_size: {config.render.pixel_size} m gives a sun view too "
@@ -299,12 +306,14 @@ def weather_notes(weather, site: SiteInfo, sun: SunPath) -> list[str]:
 
 
 def check_view_size(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray,
-                    extra_dirs: np.ndarray | None = None) -> None:
+                    extra_dirs: np.ndarray | None = None, raise_: bool = True) -> str | None:
     """Refuse pixel sizes whose largest view would not fit (config key ``render.pixel_size``).
 
     ``lo``, ``hi`` (3,) [m]: the scene's box (local frame). ``sun_dirs`` (n, 3): the sun directions
     rendered (with ``render.sun_bin``, the bins'; the lowest sun step may never be rendered).
     ``extra_dirs`` (n, 3): other render directions (the sky's hemisphere directions).
+    With ``raise_=False`` nothing is raised: the return value is the size the largest view would
+    have ("the sun view at ... would be W x H px, over render.max_pixels = ..."), or None if it fits.
     """
     from uhi_sim.errors import ConfigError
     from uhi_sim.render.projection import image_size
@@ -314,14 +323,18 @@ def check_view_size(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs:
     if extra_dirs is not None and len(extra_dirs) and (not len(dirs) or extra_dirs[:, 2].min() < dirs[:, 2].min()):
         dirs, what = extra_dirs, "sky view at the lowest sky direction"
     if not len(dirs):
-        return
+        return None
     worst = dirs[np.argmin(dirs[:, 2])]
     w, h = image_size(lo, hi, worst, config.render.pixel_size)
-    if w * h > config.render.max_pixels:
-        raise ConfigError(
-            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px {what} "
-            f"({np.degrees(np.arcsin(worst[2])):.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
-            "use a larger pixel_size" + (" or fewer sky.directions" if "sky" in what else ""))
+    if w * h <= config.render.max_pixels:
+        return None
+    if not raise_:
+        return (f"the {what} ({np.degrees(np.arcsin(worst[2])):.1f} deg) would be {w} x {h} px at "
+                f"render.pixel_size {config.render.pixel_size} m, over render.max_pixels = {config.render.max_pixels:.3g}")
+    raise ConfigError(
+        f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px {what} "
+        f"({np.degrees(np.arcsin(worst[2])):.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
+        "use a larger pixel_size" + (" or fewer sky.directions" if "sky" in what else ""))
 
 
 @contextlib.contextmanager
