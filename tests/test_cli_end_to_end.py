@@ -87,7 +87,7 @@ def test_run_writes_netcdf_on_the_dsm_grid_and_a_ranking(project: Path):
         assert ds["sun_hours"].attrs["grid_mapping"] == "spatial_ref"
         assert np.isnan(ds["sun_hours"].values[30, 30])
         assert np.isfinite(ds["sun_hours"].values).sum() == 40 * 40 - 1
-        assert ds.attrs["period_step"] and ds.attrs["input_hash"]
+        assert ds.attrs["period_step"] == "P0DT2H0M0S" and ds.attrs["input_hash"]  # ISO 8601 duration
         tree = ds["direct_irradiation"].values
     with xr.open_dataset(out / "baseline.nc") as ds:
         base = ds["direct_irradiation"].values

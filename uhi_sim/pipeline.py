@@ -462,7 +462,7 @@ def _attrs(scene: Scene, conf: Configuration, bins=None) -> dict:
         a.update(sky_directions=cfg.sky.directions, sky_model="isotropic (SVF x DHI), no ground reflection")
     if cfg.period is not None:
         a.update(period_start=cfg.period.start.isoformat(), period_end=cfg.period.end.isoformat(),
-                 period_step=str(cfg.period.step), time_reference="UTC")
+                 period_step=cfg.period.step.isoformat(), time_reference="UTC")
     else:
         a.update(period="design-sun positions (config key 'sun.positions')")
     return a
