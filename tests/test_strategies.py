@@ -172,7 +172,8 @@ def test_geojson_positions(tmp_path):
         {"type": "Feature", "geometry": {"type": "Point", "coordinates": [4.0, 5.0]},
          "properties": {"z": 6.0, "height": 7.0}}]}
     (tmp_path / "t.geojson").write_text(json.dumps(doc))
-    cols = read_positions(tmp_path / "t.geojson")
+    cols, crs = read_positions(tmp_path / "t.geojson")
+    assert crs == "OGC:CRS84"  # no 'crs' member, coordinates that can be longitude/latitude: RFC 7946
     np.testing.assert_array_equal(cols["x"], [1.0, 4.0])
     np.testing.assert_array_equal(cols["z"], [3.0, 6.0])
     np.testing.assert_array_equal(cols["height"], [9.0, 7.0])

@@ -199,6 +199,25 @@ class TreePositions(_Model):
                             "rotation [deg] counter-clockwise about +z) or GeoJSON points")
     model: Path = Field(description="one Wavefront OBJ tree model; scaled by height / model height")
     up: Literal["y", "z"] = Field(default="y", description="the model's up axis")
+    crs: str | None = Field(default=None, description="CRS of the positions' x, y (e.g. 'EPSG:4326', x = longitude); "
+                            "default: the DSM's for CSV x, y, WGS84 for CSV lon, lat, a GeoJSON's 'crs' member "
+                            "or else WGS84 (RFC 7946)")
+
+    @field_validator("crs")
+    @classmethod
+    def _check_crs(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        import rasterio
+        from rasterio.crs import CRS
+        from rasterio.errors import CRSError
+
+        try:
+            with rasterio.Env():  # GDAL's errors as exceptions only, not also on stderr
+                CRS.from_user_input(v)
+        except (CRSError, ValueError):
+            raise ValueError(f"unknown CRS {v!r} (use an authority code like 'EPSG:4326' or 'EPSG:25832')") from None
+        return v
 
 
 class Configuration(_Model):

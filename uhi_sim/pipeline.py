@@ -39,7 +39,8 @@ from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
 from uhi_sim.scene.trees import (TreeFaces, TreeSet, load_configuration, material_libraries, place_instances,
-                                 read_positions, read_tree_model, vertex_bounds, vertices_inside)
+                                 positions_in_dsm_crs, read_positions, read_tree_model, vertex_bounds,
+                                 vertices_inside)
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
 log = logging.getLogger(__name__)
@@ -147,6 +148,8 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
             g.update(json.dumps([c.cdsm.band, c.cdsm.trunk_fraction]).encode())
         if c.trees is not None:
             g.update(f"trees up={c.trees.up}".encode())
+            if c.trees.crs is not None:
+                g.update(f"crs={c.trees.crs}".encode())
         keys[c.name] = g.hexdigest()
         h = common.copy()
         h.update(g.digest())
@@ -210,7 +213,8 @@ def prepare(config: RunConfig) -> Scene:
             key = (str(c.trees.model), c.trees.up)
             if key not in models:
                 models[key] = read_tree_model(c.trees.model, c.trees.up)
-            cols = read_positions(c.trees.positions)
+            cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
+            cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
             inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
         tree_sets[c.name] = TreeSet(mesh, inst, origin)
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
@@ -279,7 +283,8 @@ def _ground(dsm: Dsm, source: Path):
         bad = np.flatnonzero(~np.isfinite(z))
         if len(bad):
             raise InputFileError(f"{source}: {len(bad)} tree(s) without z lie outside the DSM or on nodata "
-                                 f"(first at x={x[bad[0]]:.2f}, y={y[bad[0]]:.2f}); add a z column")
+                                 f"(first at x={x[bad[0]]:.2f}, y={y[bad[0]]:.2f}); check their CRS (key "
+                                 "trees.crs) or add a z column")
         return z
 
     return ground

@@ -771,14 +771,35 @@ class TreeInstances:
                             np.tile(m.material, self.n), list(m.material_names))
 
 
-def read_positions(path: str | Path) -> dict[str, np.ndarray]:
+#: longitude/latitude on WGS84, longitude first (RFC 7946 GeoJSON; CSV columns lon, lat)
+LONLAT = "OGC:CRS84"
+
+
+def read_positions(path: str | Path, crs: str | None = None,
+                   warn: Callable[[str], None] | None = None) -> tuple[dict[str, np.ndarray], str | None]:
     """Tree positions from a CSV (columns x, y, optional z, height or scale, rotation) or GeoJSON points.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV with columns ``x, y`` (or ``lon, lat`` / ``longitude, latitude`` [deg], WGS84), optional
+        ``z`` [m], ``height`` [m] or ``scale``, ``rotation`` [deg]; or GeoJSON Point features,
+        ``[x, y(, z)]`` coordinates, ``height``/``scale``/``rotation``/``z`` properties.
+    crs : str, optional
+        The CRS of the positions (config key ``trees.crs``), over what the file says.
+    warn : callable, optional
+        Called with a one-line note (a GeoJSON read in the DSM's CRS against RFC 7946).
 
     Returns
     -------
-    dict
-        ``x``, ``y`` (n,) float64 [m]; ``z``, ``height``, ``scale``, ``rotation`` (n,) float64 or absent.
-        GeoJSON: Point features, ``[x, y(, z)]`` coordinates, ``height``/``scale``/``rotation``/``z`` properties.
+    cols : dict
+        ``x``, ``y`` (n,) float64 [m or deg]; ``z``, ``height``, ``scale``, ``rotation`` (n,) float64
+        or absent.
+    crs : str or None
+        The CRS of ``x``, ``y`` (:func:`positions_in_dsm_crs` moves them to the DSM's); None: already
+        the DSM's. Without ``crs``: CSV ``x, y`` are in the DSM's CRS, ``lon, lat`` are :data:`LONLAT`;
+        GeoJSON follows its ``crs`` member, else RFC 7946 (:data:`LONLAT`), except that coordinates
+        which cannot be longitude/latitude are read in the DSM's CRS, with a note.
 
     Raises
     ------
@@ -793,10 +814,13 @@ def read_positions(path: str | Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputFileError(f"{path}: tree positions file not found")
     cols: dict[str, np.ndarray] = {}
+    geojson = path.suffix.lower() in (".geojson", ".json")
+    file_crs = None
     try:
-        if path.suffix.lower() in (".geojson", ".json"):
+        if geojson:
             doc = json.loads(path.read_text(encoding="utf-8"))
             feats = doc.get("features", []) if isinstance(doc, dict) else []
+            file_crs = _geojson_crs(doc) if isinstance(doc, dict) else None
             rows = []
             for f in feats:
                 g = f.get("geometry") or {}
@@ -812,10 +836,17 @@ def read_positions(path: str | Path) -> dict[str, np.ndarray]:
     except (ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError, pd.errors.ParserError) as exc:
         raise InputFileError(f"{path}: cannot read tree positions ({exc})") from None
     frame.columns = [str(c).strip().lower() for c in frame.columns]
+    if not geojson and not {"x", "y"} <= set(frame.columns):
+        for lon, lat in (("lon", "lat"), ("longitude", "latitude")):
+            if {lon, lat} <= set(frame.columns):
+                frame = frame.drop(columns=[c for c in ("x", "y") if c in frame.columns])
+                frame = frame.rename(columns={lon: "x", lat: "y"})
+                file_crs = LONLAT
+                break
     missing = [c for c in ("x", "y") if c not in frame.columns]
     if missing:
-        raise InputFileError(f"{path}: tree positions need columns x and y (missing {', '.join(missing)}); "
-                             "optional: z, height or scale, rotation")
+        raise InputFileError(f"{path}: tree positions need columns x and y (missing {', '.join(missing)}) "
+                             "or lon and lat; optional: z, height or scale, rotation")
     for c in ("x", "y", "z", "height", "scale", "rotation"):
         if c in frame.columns:
             try:
@@ -832,7 +863,79 @@ def read_positions(path: str | Path) -> dict[str, np.ndarray]:
     for c in ("height", "scale"):
         if c in cols and (cols[c] <= 0).any():
             raise InputFileError(f"{path}: column {c!r} must be > 0")
-    return cols
+    if crs is not None:
+        return cols, crs
+    if geojson and file_crs is None:
+        if len(cols["x"]) and (np.abs(cols["x"]).max() > 180 or np.abs(cols["y"]).max() > 90):
+            if warn is not None:
+                warn(f"{path.name}: no 'crs' member and coordinates that are not longitude/latitude "
+                     f"(up to x={np.abs(cols['x']).max():.1f}): read in the DSM's CRS (RFC 7946 GeoJSON is "
+                     "WGS84; give trees.crs or a 'crs' member to say which CRS)")
+            return cols, None
+        return cols, LONLAT
+    return cols, file_crs
+
+
+def _geojson_crs(doc: dict) -> str | None:
+    """The CRS a GeoJSON's (2008 specification) ``crs`` member names, e.g. ``urn:ogc:def:crs:EPSG::27700``."""
+    member = doc.get("crs")
+    if member is None:
+        return None
+    name = (member.get("properties") or {}).get("name") if isinstance(member, dict) else None
+    if not isinstance(name, str) or member.get("type") != "name":
+        raise ValueError(f"'crs' member {member!r} is not a named CRS ({{\"type\": \"name\", \"properties\": "
+                         "{\"name\": \"EPSG:...\"}}})")
+    return name
+
+
+def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_wkt: str | None,
+                         source: Path) -> dict[str, np.ndarray]:
+    """``cols`` with ``x``, ``y`` moved from ``crs`` into the DSM's CRS [m] (None: already there).
+
+    Heights (``z``, ``height``) and rotations are kept as given.
+
+    Raises
+    ------
+    InputFileError
+        ``crs`` unknown, or given while the DSM has no CRS.
+    """
+    if crs is None:
+        return cols
+    import rasterio
+    from rasterio.crs import CRS
+    from rasterio.errors import CRSError
+    from rasterio.warp import transform
+
+    try:
+        with rasterio.Env():  # GDAL's errors as exceptions only, not also on stderr
+            src = CRS.from_user_input(crs)
+    except (CRSError, ValueError) as exc:
+        raise InputFileError(f"{source}: unknown CRS {crs!r} of the tree positions ({exc})") from None
+    if dsm_crs_wkt is None:
+        raise InputFileError(f"{source}: the tree positions are in {crs}, but the DSM has no CRS to move them "
+                             "into; give x, y in the DSM's grid")
+    dst = CRS.from_wkt(dsm_crs_wkt)
+    if src == dst or not len(cols["x"]):
+        return cols
+    if src.is_geographic:
+        bad = np.flatnonzero((np.abs(cols["x"]) > 180) | (np.abs(cols["y"]) > 90))
+        if len(bad):
+            b = int(bad[0])
+            raise InputFileError(f"{source}: {len(bad)} tree position(s) are not longitude/latitude in {crs} "
+                                 f"(first: tree {b + 1} at x={cols['x'][b]:.2f}, y={cols['y'][b]:.2f}); check their "
+                                 "CRS (key trees.crs, or the GeoJSON's 'crs' member)")
+    try:
+        with rasterio.Env():
+            x, y = transform(src, dst, cols["x"].tolist(), cols["y"].tolist())
+    except Exception as exc:  # PROJ's errors (rasterio._err.CPLE_*) have no public class
+        raise InputFileError(f"{source}: the tree positions cannot be moved from {crs} into the DSM's CRS "
+                             f"({exc}); check their CRS (key trees.crs)") from None
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        bad = int(np.flatnonzero(~(np.isfinite(x) & np.isfinite(y)))[0])
+        raise InputFileError(f"{source}: tree {bad + 1} (x={cols['x'][bad]}, y={cols['y'][bad]}) cannot be moved "
+                             f"from {crs} into the DSM's CRS")
+    return {**cols, "x": x, "y": y}
 
 
 def place_instances(model: TreeModel, cols: dict[str, np.ndarray], ground=None) -> TreeInstances:
