@@ -111,6 +111,31 @@ def test_run_writes_netcdf_on_the_dsm_grid_and_a_ranking(project: Path):
     assert r.returncode == 0 and "one-tree" in r.stdout and "baseline" in r.stdout
 
 
+def test_rank_refuses_results_not_computed_alike(project: Path):
+    """`uhi-sim rank DIR` ranks only results of the same period, site, grid and settings: another
+    period's file in the folder is named with the attribute that differs (exit status 2, one line)."""
+    assert _cli("run", "run.yaml", "--no-progress", cwd=project).returncode == 0
+    src = (project / "run.yaml").read_text()
+    (project / "later.yaml").write_text(src.replace("2026-06-21T00:00:00Z, end: 2026-06-22T00:00:00Z",
+                                                    "2026-07-21T00:00:00Z, end: 2026-07-22T00:00:00Z")
+                                        .replace("dir: out", "dir: later"))
+    assert _cli("run", "later.yaml", "--no-progress", cwd=project).returncode == 0
+    # a result written before period_step became an ISO 8601 duration still ranks with the new ones
+    with xr.open_dataset(project / "out" / "same-tree.nc") as ds:
+        old = ds.load()
+    old.attrs["period_step"] = "0 days 02:00:00"
+    old.to_netcdf(project / "out" / "same-tree.nc")
+    assert _cli("rank", "out", cwd=project).returncode == 0
+    (project / "later" / "one-tree.nc").rename(project / "out" / "july.nc")
+    before = (project / "out" / "ranking.csv").read_bytes()
+    r = _cli("rank", "out", cwd=project)
+    assert r.returncode == 2 and not r.stdout
+    assert re.fullmatch(r"uhi-sim: error: out: baseline\.nc and july\.nc were not computed alike \(period_start: "
+                        r"2026-06-21T00:00:00\+00:00 vs 2026-07-21T00:00:00\+00:00\); rank the results of one run "
+                        r"together, or move the others out of the folder\n", r.stderr), r.stderr
+    assert (project / "out" / "ranking.csv").read_bytes() == before
+
+
 def test_validate_checks_without_writing(project: Path):
     p = _cli("validate", "run.yaml", cwd=project)
     assert p.returncode == 0, p.stderr

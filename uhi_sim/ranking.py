@@ -25,8 +25,18 @@ def result_files(folder: Path) -> list[Path]:
     return sorted(p for p in Path(folder).glob("*.nc") if not p.name.startswith("."))
 
 
-def metrics(path: Path) -> dict:
-    """Mean sun hours [h] and direct irradiation [Wh m-2] over the valid cells of one result file."""
+#: global attributes that must agree for two results to be ranked together: the period or design
+#: suns, the site, the effects and irradiance source (``sampling``) and the accuracy settings
+COMPARABLE = ("period_start", "period_end", "period_step", "period", "sun_positions", "site_latitude_deg",
+              "site_longitude_deg", "effects", "sampling", "pixel_size_m", "refine", "sun_bin_deg")
+
+
+def metrics(path: Path, signature: dict | None = None) -> dict:
+    """Mean sun hours [h] and direct irradiation [Wh m-2] over the valid cells of one result file.
+
+    ``signature``: when given, filled with what must agree for results to be compared: the
+    :data:`COMPARABLE` attributes (durations and times normalised) and the grid (``x``, ``y``).
+    """
     try:
         with xr.open_dataset(path) as ds:
             name = ds.attrs.get("configuration", path.stem)
@@ -37,9 +47,54 @@ def metrics(path: Path) -> dict:
                              ("direct_irradiation", "mean_direct_irradiation_Wh_m2")):
                 # a run without effect 'direct' has no beam variables: NaN, ranked last
                 means[col] = float(np.nanmean(ds[var].values.astype(np.float64))) if var in ds else float("nan")
+            if signature is not None:
+                signature.update(_signature(ds))
     except (OSError, KeyError, ValueError) as exc:
         raise InputFileError(f"{path}: not a uhi-sim result ({exc})") from None
     return {"name": str(name), **means}
+
+
+def _signature(ds: xr.Dataset) -> dict:
+    sig = {}
+    for key in COMPARABLE:
+        v = ds.attrs.get(key)
+        if key == "period_step" and v is not None:
+            v = pd.Timedelta(v)  # '0 days 01:00:00' (before) and 'P0DT1H0M0S' are the same step
+        elif key in ("period_start", "period_end") and v is not None:
+            v = pd.Timestamp(v)
+        elif isinstance(v, np.generic):
+            v = v.item()
+        sig[key] = v
+    for axis in ("y", "x"):
+        c = ds[axis].values if axis in ds.coords else np.array([])
+        sig[f"grid {axis}"] = (len(c), float(c[0]) if len(c) else None, float(c[-1]) if len(c) else None)
+    return sig
+
+
+def check_comparable(folder: Path, signatures: list[tuple[Path, dict]]) -> None:
+    """Refuse to rank results that were not computed alike (another period, site, grid, effect or
+    accuracy setting): their means would not compare scenarios."""
+    if not signatures:
+        return
+    first, ref = signatures[0]
+    for path, sig in signatures[1:]:
+        for key, want in ref.items():
+            got = sig.get(key)
+            if got != want:
+                raise InputFileError(
+                    f"{folder}: {first.name} and {path.name} were not computed alike ({key}: {_show(want)} vs "
+                    f"{_show(got)}); rank the results of one run together, or move the others out of the folder")
+
+
+def _show(v) -> str:
+    if isinstance(v, pd.Timedelta):
+        return v.isoformat()
+    if isinstance(v, pd.Timestamp):
+        return v.isoformat()
+    if isinstance(v, tuple) and len(v) == 3:
+        return f"{v[0]} cells from {v[1]:.2f} to {v[2]:.2f}" if v[1] is not None else "none"
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def rank_table(rows: list[dict]) -> pd.DataFrame:
@@ -64,14 +119,27 @@ def rank_table(rows: list[dict]) -> pd.DataFrame:
 
 
 def rank_folder(folder: Path, write: bool = True) -> pd.DataFrame:
-    """Rank every result in ``folder``; writes ``folder/ranking.csv`` when ``write``."""
+    """Rank every result in ``folder``; writes ``folder/ranking.csv`` when ``write``.
+
+    Raises
+    ------
+    InputFileError
+        No such folder, no results, a file that is not a uhi-sim result, or results not computed alike
+        (:data:`COMPARABLE`, the grid): nothing is written then.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(f"{folder}: no such results folder")
     files = result_files(folder)
     if not files:
         raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
-    df = rank_table([metrics(p) for p in files])
+    rows, signatures = [], []
+    for p in files:
+        sig: dict = {}
+        rows.append(metrics(p, sig))
+        signatures.append((p, sig))
+    check_comparable(folder, signatures)
+    df = rank_table(rows)
     if write:
         write_text_atomic(df.to_csv(index=False, float_format="%.6g"), folder / "ranking.csv")
     return df
