@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from uhi_sim.errors import InputFileError, UhiSimWarning
+from uhi_sim.scene.geojson import LONLAT, coordinates_crs, is_geojson, read_features
 from uhi_sim.scene.mesh import TREE, TriangleMesh, empty_mesh
 
 log = logging.getLogger(__name__)
@@ -771,10 +772,6 @@ class TreeInstances:
                             np.tile(m.material, self.n), list(m.material_names))
 
 
-#: longitude/latitude on WGS84, longitude first (RFC 7946 GeoJSON; CSV columns lon, lat)
-LONLAT = "OGC:CRS84"
-
-
 def read_positions(path: str | Path, crs: str | None = None,
                    warn: Callable[[str], None] | None = None) -> tuple[dict[str, np.ndarray], str | None]:
     """Tree positions from a CSV (columns x, y, optional z, height or scale, rotation) or GeoJSON points.
@@ -806,21 +803,17 @@ def read_positions(path: str | Path, crs: str | None = None,
     InputFileError
         Missing or malformed file, missing x/y, non-finite values.
     """
-    import json
-
     import pandas as pd
 
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: tree positions file not found")
     cols: dict[str, np.ndarray] = {}
-    geojson = path.suffix.lower() in (".geojson", ".json")
+    geojson = is_geojson(path)
     file_crs = None
     try:
         if geojson:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-            feats = doc.get("features", []) if isinstance(doc, dict) else []
-            file_crs = _geojson_crs(doc) if isinstance(doc, dict) else None
+            feats, file_crs = read_features(path)
             rows = []
             for f in feats:
                 g = f.get("geometry") or {}
@@ -865,27 +858,9 @@ def read_positions(path: str | Path, crs: str | None = None,
             raise InputFileError(f"{path}: column {c!r} must be > 0")
     if crs is not None:
         return cols, crs
-    if geojson and file_crs is None:
-        if len(cols["x"]) and (np.abs(cols["x"]).max() > 180 or np.abs(cols["y"]).max() > 90):
-            if warn is not None:
-                warn(f"{path.name}: no 'crs' member and coordinates that are not longitude/latitude "
-                     f"(up to x={np.abs(cols['x']).max():.1f}): read in the DSM's CRS (RFC 7946 GeoJSON is "
-                     "WGS84; give trees.crs or a 'crs' member to say which CRS)")
-            return cols, None
-        return cols, LONLAT
+    if geojson:
+        return cols, coordinates_crs(file_crs, cols["x"], cols["y"], path, warn, hint="trees.crs or a 'crs' member")
     return cols, file_crs
-
-
-def _geojson_crs(doc: dict) -> str | None:
-    """The CRS a GeoJSON's (2008 specification) ``crs`` member names, e.g. ``urn:ogc:def:crs:EPSG::27700``."""
-    member = doc.get("crs")
-    if member is None:
-        return None
-    name = (member.get("properties") or {}).get("name") if isinstance(member, dict) else None
-    if not isinstance(name, str) or member.get("type") != "name":
-        raise ValueError(f"'crs' member {member!r} is not a named CRS ({{\"type\": \"name\", \"properties\": "
-                         "{\"name\": \"EPSG:...\"}}})")
-    return name
 
 
 def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_wkt: str | None,
