@@ -30,6 +30,13 @@ render:
 output:
   dir: ../outputs/demo
 
+# Besides the mean over every cell, rank the configurations over areas of interest (GeoJSON polygons
+# or a mask raster on the DSM's grid): ranking_street.csv, ranking_park.csv.
+ranking:
+  areas:
+    street: ../data/demo/street_area.geojson   # the east-west street canyon
+    park: ../data/demo/park_area.geojson       # the park in the south-west
+
 # Physical effects (default: [direct]). Each extra effect costs renders only when the scene needs it;
 # `uhi-sim plan configs/demo.yaml` prints the passes and an estimated time without running them.
 # effects: [direct, transmission, sky, global]

@@ -26,7 +26,8 @@ TILE_SAMPLES = 2000
 
 
 def input_files(config: RunConfig) -> list[tuple[str, Path]]:
-    """(config key, path) of every input file the run reads (DSM, OBJ, tree positions + model, rasters, weather)."""
+    """(config key, path) of every input file the run reads (DSM, OBJ, tree positions + model, rasters, weather,
+    ranking areas)."""
     items = [("dsm", config.dsm.path)]
     if config.irradiance.file is not None:
         items.append(("irradiance.file", config.irradiance.file))
@@ -37,6 +38,7 @@ def input_files(config: RunConfig) -> list[tuple[str, Path]]:
         if c.trees is not None:
             items += [(f"configurations[{i}].trees.positions", c.trees.positions),
                       (f"configurations[{i}].trees.model", c.trees.model)]
+    items += [(f"ranking.areas.{name}", Path(p)) for name, p in config.ranking.areas.items()]
     return items
 
 

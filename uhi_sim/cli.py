@@ -97,8 +97,9 @@ def validate(config: Path, no_gl: bool) -> None:
     n_trees = sum(m.n_faces for m in scene.trees.values())
     click.echo(f"{config}: OK: DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells at {scene.dsm.cell_size:g} m "
                f"({scene.terrain.n_faces} faces), {len(cfg.configurations)} configurations ({n_trees} tree faces), "
-               f"{len(scene.sun)} sun positions ({int(scene.sun.up.sum())} with the sun up); GL: {renderer}; "
-               f"{len(scene.warnings)} warning(s)")
+               f"{len(scene.sun)} sun positions ({int(scene.sun.up.sum())} with the sun up); "
+               + "".join(f"area {a!r}: {int((m & scene.dsm.valid).sum())} cells; " for a, m in scene.areas.items())
+               + f"GL: {renderer}; {len(scene.warnings)} warning(s)")
 
 
 @cli.command()
@@ -138,14 +139,33 @@ def plan(config: Path, no_calibrate: bool) -> None:
                f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render{pilot})")
 
 
+def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
+    from uhi_sim.config import SAFE_NAME
+    from uhi_sim.errors import ConfigError
+
+    out = {}
+    for v in values:
+        name, sep, path = v.partition("=")
+        if not sep or not name or not path:
+            raise ConfigError(f"--area {v!r}: give NAME=FILE (a GeoJSON of polygons or a mask raster on the grid)")
+        if not SAFE_NAME.match(name):
+            raise ConfigError(f"--area {v!r}: the name {name!r} is not file-safe: use letters, digits, '_', '-', '.'")
+        out[name] = Path(path)
+    return out
+
+
 @cli.command()
 @click.argument("folder", type=click.Path(path_type=Path))
+@click.option("--area", "areas", multiple=True, metavar="NAME=FILE",
+              help="Also rank over an area of interest (GeoJSON polygons or a mask raster on the results' grid); "
+                   "writes FOLDER/ranking_NAME.csv. Repeatable.")
 @reports_errors
-def rank(folder: Path) -> None:
+def rank(folder: Path, areas: tuple[str, ...]) -> None:
     """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
-    from uhi_sim.ranking import format_table, rank_folder
+    from uhi_sim.ranking import format_rankings, rank_folder
 
-    click.echo(format_table(rank_folder(folder)))
+    table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn)
+    click.echo(format_rankings(table, by_area))
 
 
 @cli.group()

@@ -316,6 +316,22 @@ class Output(_Model):
         default=None, description="write only these variables (they also turn on the effects they need)")
 
 
+class Ranking(_Model):
+    """What the ranking compares, besides the mean over every valid cell."""
+
+    areas: dict[str, Path] = Field(
+        default_factory=dict,
+        description="named areas of interest, each ranked on its own (ranking_<name>.csv): polygons (GeoJSON, "
+        "its 'crs' member or WGS84) or a mask raster on the DSM's grid (non-zero = inside)")
+
+    @field_validator("areas")
+    @classmethod
+    def _safe_names(cls, v: dict[str, Path]) -> dict[str, Path]:
+        for name in v:
+            Configuration._safe(name)  # the name is part of a file name
+        return v
+
+
 class Sky(_Model):
     """The isotropic sky (effect ``sky``)."""
 
@@ -353,6 +369,7 @@ class RunConfig(_Model):
     mesh: Mesh = Mesh()
     render: Render = Render()
     output: Output = Output()
+    ranking: Ranking = Ranking()
     effects: list[EffectName] = Field(default_factory=lambda: ["direct"], min_length=1,
                                       description="physical effects to simulate")
     transmissivity: Transmissivity = Transmissivity()
@@ -506,6 +523,9 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
     irr = data.get("irradiance")
     if isinstance(irr, dict) and isinstance(irr.get("file"), str):
         irr["file"] = res(irr["file"])
+    rk = data.get("ranking")
+    if isinstance(rk, dict) and isinstance(rk.get("areas"), dict):
+        data["ranking"] = {**rk, "areas": {k: (res(v) if isinstance(v, str) else v) for k, v in rk["areas"].items()}}
 
 
 def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>") -> RunConfig:

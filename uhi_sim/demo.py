@@ -11,6 +11,8 @@ repository's ``data/`` folder, and the files go to ``OUT_DIR/demo/``:
 * ``park_trees.csv`` / ``street_trees.csv``: one row per tree (x, y, z, height, rotation), for
   instanced rendering.
 * ``tree.mtl``: the Kenney material library, which the OBJ files refer to.
+* ``street_area.geojson`` / ``park_area.geojson``: the street canyon and the park as polygons
+  (areas of interest the demo ranks on their own).
 * ``README.md``: a description of the scene.
 
 The output is byte-identical on every run. The random generator has a fixed seed, the GeoTIFF is
@@ -415,6 +417,24 @@ def write_csv(path: pathlib.Path, trees: list[Tree]) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+#: areas of interest ranked on their own by configs/demo.yaml (``ranking.areas``)
+AREAS = {"street": (STREET, "the east-west street canyon"), "park": (PARK, "the park")}
+
+
+def write_area(path: pathlib.Path, rect: Rect, name: str, description: str) -> None:
+    """One rectangle of cells as a GeoJSON polygon in the DSM's CRS (a named ``crs`` member, as QGIS
+    writes it), its ring counter-clockwise (RFC 7946), its edges on cell boundaries."""
+    import json
+
+    x0, y0, x1, y1 = rect.bounds()
+    ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]
+    doc = {"type": "FeatureCollection", "name": f"{name}_area",
+           "crs": {"type": "name", "properties": {"name": f"urn:ogc:def:crs:EPSG::{CRS_EPSG}"}},
+           "features": [{"type": "Feature", "properties": {"name": name, "description": description},
+                         "geometry": {"type": "Polygon", "coordinates": [ring]}}]}
+    path.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8", newline="\n")
+
+
 def _rc(rect: Rect) -> str:
     return f"rows {rect.r0}-{rect.r1 - 1}, cols {rect.c0}-{rect.c1 - 1}"
 
@@ -482,6 +502,12 @@ Open spaces (no buildings):
 |----|------|-----------------------|---------------------|-----------:|---------:|
 {table}
 
+## Areas of interest: `street_area.geojson`, `park_area.geojson`
+
+Polygons in EPSG:{CRS_EPSG} (a named `crs` member) on cell boundaries, ranked on their own by
+`configs/demo.yaml` (`ranking.areas`): `street_area.geojson` is the street canyon ({_rc(STREET)}),
+`park_area.geojson` the park ({_rc(PARK)}).
+
 ## Tree plans: `park.obj`, `street.obj` (and `park_trees.csv`, `street_trees.csv`)
 
 * `park.obj`: {n_park} trees scattered at random in the park, at least {PARK_TREE_SPACING:g} m
@@ -548,6 +574,7 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
         "street_csv": demo / "street_trees.csv",
         "mtl": demo / "tree.mtl",
         "readme": demo / "README.md",
+        **{f"{name}_area": demo / f"{name}_area.geojson" for name in AREAS},
     }
     write_dsm(paths["dsm"], dsm)
     for plan, trees in plans.items():
@@ -556,6 +583,8 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
     src_mtl = TREE_MODEL.with_name("tree.mtl")
     if src_mtl.resolve() != paths["mtl"].resolve():
         shutil.copyfile(src_mtl, paths["mtl"])
+    for name, (rect, description) in AREAS.items():
+        write_area(paths[f"{name}_area"], rect, name, description)
     paths["readme"].write_text(_readme(ground, dsm, plans, model), encoding="utf-8", newline="\n")
     return paths
 

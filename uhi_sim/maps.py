@@ -10,10 +10,13 @@ import xarray as xr
 from uhi_sim.ranking import BASELINE, result_files
 
 
-def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None) -> Path:
+def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None,
+             areas: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``folder/maps.png``: one column per configuration (sun hours, direct, change vs baseline).
 
-    ``names`` picks the configurations (default: every result file in the folder).
+    ``names`` picks the configurations (default: every result file in the folder). ``areas``: name ->
+    (rows, cols) bool masks of the areas of interest, outlined (on cell boundaries) and named on the
+    bottom row.
     """
     import matplotlib
 
@@ -48,6 +51,14 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
             axes[2, j].set_title(f"{name} - baseline [kWh m-2]", fontsize=9)
         for ax in axes[:, j]:
             ax.tick_params(labelsize=6)
+        for a, mask in (areas or {}).items():
+            if mask.shape != sh.shape or len(x) < 2 or len(y) < 2:
+                continue
+            ax = axes[-1, j]
+            ax.contour(x, y, mask.astype(np.float32), levels=[0.5], colors="k", linewidths=0.7)
+            r, c = np.nonzero(mask)
+            ax.text(float(np.mean(x[c])), float(np.mean(y[r])), a, fontsize=7, ha="center", va="center",
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
     fig.colorbar(im0, ax=axes[0, :].tolist(), shrink=0.8)
     fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
     if base is not None:

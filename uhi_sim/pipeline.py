@@ -34,7 +34,7 @@ from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError, OutputError, UhiSimWarning
 from uhi_sim.exposure import FaceAccumulator, cell_values
-from uhi_sim.output import add_faces, grid_dataset, write_atomic, write_text_atomic
+from uhi_sim.output import add_faces, grid_dataset, write_atomic
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
@@ -89,6 +89,8 @@ class Scene:
     #: ((3,), (3,)) float64 [m]: box of the DSM and every configuration, local frame; all sun views are
     #: fitted to it, so every configuration (and order, and strategy) sees the same pixels
     view_bounds: tuple | None = None
+    #: name -> (rows, cols) bool: the cells of each area of interest (config key ``ranking.areas``)
+    areas: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _file_digest(path: Path, h: "hashlib._Hash") -> None:
@@ -113,7 +115,8 @@ def input_hashes(config: RunConfig) -> tuple[dict[str, str], dict[str, str]]:
     fx = resolve(config)
     common = hashlib.sha256()
     common.update(__version__.encode())
-    settings = config.model_dump(mode="json", exclude={"configurations", "output", "base_dir", "name", "effects"})
+    settings = config.model_dump(mode="json", exclude={"configurations", "output", "ranking", "base_dir", "name",
+                                                       "effects"})
     settings.get("dsm", {}).pop("path", None)
     settings["output_faces"] = config.output.faces  # changes what the file holds
     settings["effects"] = sorted(fx.effects)
@@ -171,6 +174,7 @@ def prepare(config: RunConfig) -> Scene:
     checks.check_input_files(config)
     checks.check_output_dir(config)
     dsm = read_dsm(config.dsm.path, config.dsm.band)
+    areas = area_masks(config, dsm, notes.append)
     site = resolve_site(config, dsm)
     weather = None
     if config.irradiance.model == "weather":
@@ -266,9 +270,23 @@ def prepare(config: RunConfig) -> Scene:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)
     scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, list(dict.fromkeys(notes)),
-                  tree_sets=tree_sets, view_bounds=(lo, hi))
+                  tree_sets=tree_sets, view_bounds=(lo, hi), areas=areas)
     scene.prepare_s = time.perf_counter() - t_start
     return scene
+
+
+def area_masks(config: RunConfig, dsm: Dsm, warn) -> dict[str, np.ndarray]:
+    """name -> (rows, cols) bool: the DSM cells of each ``ranking.areas`` entry."""
+    from uhi_sim.areas import Grid, area_mask
+
+    out = {}
+    for name, path in config.ranking.areas.items():
+        key = f"ranking.areas.{name}"
+        mask = area_mask(path, Grid.of_dsm(dsm), key, warn)
+        if not (mask & dsm.valid).any():
+            raise InputFileError(f"{path}: the area {key} covers only nodata cells of the DSM")
+        out[name] = mask
+    return out
 
 
 def _ground(dsm: Dsm, source: Path):
@@ -656,7 +674,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     from uhi_sim.maps import plot_run
     from uhi_sim.passes import execute
     from uhi_sim.plan import make_plan
-    from uhi_sim.ranking import format_table
+    from uhi_sim.ranking import format_rankings, write_rankings
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import check_gl, describe, gl_context
     from uhi_sim.render.sunview import SunViewRenderer
@@ -699,9 +717,9 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             echo(f"overwriting {len(rp.overwritten)} earlier result(s) in {out_dir} "
                  "(--resume keeps finished ones)")
         if todo:  # the ranking and maps describe a complete run: none until this one is complete
-            for name in ("ranking.csv", "maps.png"):
+            for path in [out_dir / "ranking.csv", out_dir / "maps.png", *out_dir.glob("ranking_*.csv")]:
                 with contextlib.suppress(FileNotFoundError):
-                    (out_dir / name).unlink()
+                    path.unlink()
         plan = make_plan(scene, todo)
         summary.computed += [r.name for r in plan.recipes.values() if r.new]
         summary.reused += [r.name for r in plan.recipes.values() if not r.new]
@@ -748,21 +766,24 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                     note(f"render.strategy {rcfg.strategy}: {store.reallocations} configuration(s) were larger than "
                          "the reserved capacity and re-allocated the buffers (check render.capacity)")
         t0 = time.perf_counter()
-        table = rank_folder_for(out_dir, config)
-        write_text_atomic(table.to_csv(index=False, float_format="%.6g"), out_dir / "ranking.csv")
+        table, by_area = rank_folder_for(out_dir, config, scene.areas)
+        write_rankings(out_dir, table, by_area, prune=True)
         if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(resolve_effects(config).variables):
-            plot_run(out_dir, names=[c.name for c in config.configurations])
+            plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
         summary.phases = {"prepare": scene.prepare_s, **summary.phases, "ranking+maps": time.perf_counter() - t0}
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
-    echo(format_table(table))
+    cells = {a: int((m & scene.dsm.valid).sum()) for a, m in scene.areas.items()}
+    echo(format_rankings(table, by_area, cells))
     return summary
 
 
-def rank_folder_for(out_dir: Path, config: RunConfig):
-    """Rank exactly this run's configurations (other .nc files in the folder are left out)."""
-    from uhi_sim.ranking import metrics, rank_table
+def rank_folder_for(out_dir: Path, config: RunConfig, areas: dict[str, np.ndarray] | None = None):
+    """Rank exactly this run's configurations (other .nc files in the folder are left out), over every
+    valid cell and over each area of interest: (table, {area: table})."""
+    from uhi_sim.ranking import area_tables, metrics, rank_table
 
-    return rank_table([metrics(out_dir / f"{c.name}.nc") for c in config.configurations])
+    rows = [metrics(out_dir / f"{c.name}.nc", areas=areas) for c in config.configurations]
+    return rank_table(rows), area_tables(rows)
 
 
 def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_size: float = 0.5,

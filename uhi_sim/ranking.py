@@ -31,27 +31,42 @@ COMPARABLE = ("period_start", "period_end", "period_step", "period", "sun_positi
               "site_longitude_deg", "effects", "sampling", "pixel_size_m", "refine", "sun_bin_deg")
 
 
-def metrics(path: Path, signature: dict | None = None) -> dict:
+def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarray] | None = None) -> dict:
     """Mean sun hours [h] and direct irradiation [Wh m-2] over the valid cells of one result file.
 
     ``signature``: when given, filled with what must agree for results to be compared: the
     :data:`COMPARABLE` attributes (durations and times normalised) and the grid (``x``, ``y``).
+    ``areas``: name -> (rows, cols) bool masks (:mod:`uhi_sim.areas`); the row then also holds
+    ``areas``: name -> the same means over the valid cells inside.
     """
     try:
         with xr.open_dataset(path) as ds:
             name = ds.attrs.get("configuration", path.stem)
             if "configuration" not in ds.attrs and "sun_hours" not in ds:
                 raise KeyError("sun_hours")
-            means = {}
-            for var, col in (("sun_hours", "mean_sun_hours_h"),
-                             ("direct_irradiation", "mean_direct_irradiation_Wh_m2")):
-                # a run without effect 'direct' has no beam variables: NaN, ranked last
-                means[col] = float(np.nanmean(ds[var].values.astype(np.float64))) if var in ds else float("nan")
+            values = {col: ds[var].values.astype(np.float64) if var in ds else None
+                      for var, col in (("sun_hours", "mean_sun_hours_h"),
+                                       ("direct_irradiation", "mean_direct_irradiation_Wh_m2"))}
             if signature is not None:
                 signature.update(_signature(ds))
     except (OSError, KeyError, ValueError) as exc:
         raise InputFileError(f"{path}: not a uhi-sim result ({exc})") from None
-    return {"name": str(name), **means}
+
+    def means(mask=None) -> dict:
+        # a run without effect 'direct' has no beam variables: NaN, ranked last
+        return {col: float("nan") if v is None else float(np.nanmean(v if mask is None else v[mask]))
+                for col, v in values.items()}
+
+    row = {"name": str(name), **means()}
+    if areas:
+        shape = next(v.shape for v in values.values() if v is not None) if any(
+            v is not None for v in values.values()) else None
+        for a, mask in areas.items():
+            if shape is not None and mask.shape != shape:
+                raise InputFileError(f"{path}: its grid ({shape[0]} x {shape[1]} cells) is not the area {a!r}'s "
+                                     f"({mask.shape[0]} x {mask.shape[1]})")
+        row["areas"] = {a: means(mask) for a, mask in areas.items()}
+    return row
 
 
 def _signature(ds: xr.Dataset) -> dict:
@@ -118,31 +133,72 @@ def rank_table(rows: list[dict]) -> pd.DataFrame:
     return df[COLUMNS]
 
 
-def rank_folder(folder: Path, write: bool = True) -> pd.DataFrame:
-    """Rank every result in ``folder``; writes ``folder/ranking.csv`` when ``write``.
+def area_tables(rows: list[dict]) -> dict[str, pd.DataFrame]:
+    """name -> the ranking over each area of interest, from :func:`metrics` rows made with ``areas``."""
+    names = list(rows[0].get("areas", {})) if rows else []
+    return {a: rank_table([{"name": r["name"], **r["areas"][a]} for r in rows]) for a in names}
+
+
+def area_file(folder: Path, area: str) -> Path:
+    return Path(folder) / f"ranking_{area}.csv"
+
+
+def write_rankings(folder: Path, table: pd.DataFrame, areas: dict[str, pd.DataFrame], prune: bool = False) -> None:
+    """``ranking.csv`` and one ``ranking_<area>.csv`` per area, each written atomically. ``prune`` (a
+    run): the area rankings of areas no longer asked for are removed, so that the folder describes
+    the run just made."""
+    folder = Path(folder)
+    if prune:
+        for old in folder.glob("ranking_*.csv"):
+            if old.stem[len("ranking_"):] not in areas:
+                old.unlink(missing_ok=True)
+    write_text_atomic(table.to_csv(index=False, float_format="%.6g"), folder / "ranking.csv")
+    for a, df in areas.items():
+        write_text_atomic(df.to_csv(index=False, float_format="%.6g"), area_file(folder, a))
+
+
+def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None = None,
+                warn=None) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
+    """Rank every result in ``folder``, over every valid cell and over each area of ``areas`` (name ->
+    GeoJSON or mask raster, :func:`uhi_sim.areas.area_mask` on the results' grid); writes
+    ``folder/ranking.csv`` and ``folder/ranking_<area>.csv`` when ``write``. ``warn`` gets one-line notes.
+
+    Returns
+    -------
+    (table, {area: table})
 
     Raises
     ------
     InputFileError
-        No such folder, no results, a file that is not a uhi-sim result, or results not computed alike
-        (:data:`COMPARABLE`, the grid): nothing is written then.
+        No such folder, no results, a file that is not a uhi-sim result, results not computed alike
+        (:data:`COMPARABLE`, the grid), or a bad area: nothing is written then.
     """
+    from uhi_sim.areas import Grid, area_mask
+
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(f"{folder}: no such results folder")
     files = result_files(folder)
     if not files:
         raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
+    masks = {}
+    if areas:
+        try:
+            with xr.open_dataset(files[0]) as ds:
+                grid = Grid.of_result(ds)
+        except (OSError, KeyError, ValueError, IndexError) as exc:
+            raise InputFileError(f"{files[0]}: not a uhi-sim result ({exc})") from None
+        masks = {name: area_mask(p, grid, f"area {name!r}", warn) for name, p in areas.items()}
     rows, signatures = [], []
     for p in files:
         sig: dict = {}
-        rows.append(metrics(p, sig))
+        rows.append(metrics(p, sig, masks))
         signatures.append((p, sig))
     check_comparable(folder, signatures)
-    df = rank_table(rows)
+    df, by_area = rank_table(rows), area_tables(rows)
     if write:
-        write_text_atomic(df.to_csv(index=False, float_format="%.6g"), folder / "ranking.csv")
-    return df
+        write_rankings(folder, df, by_area)
+    return df, by_area
 
 
 def format_table(df: pd.DataFrame) -> str:
@@ -154,3 +210,14 @@ def format_table(df: pd.DataFrame) -> str:
     if df["delta_sun_hours_h"].isna().all():
         shown = shown.drop(columns=["d sun hours [h]", "d direct [Wh m-2]", "d direct [%]"])
     return shown.to_string(index=False, float_format=lambda v: f"{v:,.2f}")
+
+
+def format_rankings(table: pd.DataFrame, areas: dict[str, pd.DataFrame],
+                    cells: dict[str, int] | None = None) -> str:
+    """The ranking over every valid cell, then one per area of interest under its name (and its
+    number of cells, ``cells``)."""
+    parts = [format_table(table)]
+    for a, df in areas.items():
+        n = f", {cells[a]:,} cells" if cells and a in cells else ""
+        parts.append(f"\narea {a!r}{n}:\n" + format_table(df))
+    return "\n".join(parts)
