@@ -188,7 +188,7 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
                 grid = Grid.of_result(ds)
         except (OSError, KeyError, ValueError, IndexError) as exc:
             raise InputFileError(f"{files[0]}: not a uhi-sim result ({exc})") from None
-        masks = {name: area_mask(p, grid, f"area {name!r}", warn) for name, p in areas.items()}
+        masks = {name: area_mask(p, grid, f"--area {name}", warn) for name, p in areas.items()}
     rows, signatures = [], []
     for p in files:
         sig: dict = {}
