@@ -152,6 +152,10 @@ def test_each_area_is_ranked_by_its_own_cells_and_the_results_stay_the_same(tmp_
                     assert table.loc[name, col] == pytest.approx(want, rel=1e-5), (area, name, col)  # %.6g
     yard = pd.read_csv(out / "ranking_yard.csv").set_index("name")
     assert yard.loc["c1", "mean_direct_irradiation_Wh_m2"] < yard.loc["c0", "mean_direct_irradiation_Wh_m2"]
+    assert list(yard["rank"]) == [1, 2]
+    # the tree's shadow never reaches the roof: the same means, one shared rank
+    roof = pd.read_csv(out / "ranking_roof.csv")
+    assert roof["mean_direct_irradiation_Wh_m2"].nunique() == 1 and list(roof["rank"]) == [1, 1]
     whole, yard_csv = (out / "ranking.csv").read_bytes(), (out / "ranking_yard.csv").read_bytes()
     files = {p.name: p.read_bytes() for p in out.glob("*.nc")}
 
@@ -207,3 +211,14 @@ def test_an_area_over_nodata_only_is_refused(tmp_path):
         raw["ranking"]["areas"] = {"x": 3}
         write_config(cfg, raw)
         load_config(cfg)
+
+
+def test_equal_means_share_a_rank_and_no_value_ranks_last():
+    from uhi_sim.ranking import rank_table
+
+    rows = [{"name": n, "mean_sun_hours_h": 1.0, "mean_direct_irradiation_Wh_m2": v}
+            for n, v in (("b", 5.0), ("a", 5.0), ("c", 3.0), ("d", float("nan")), ("baseline", 7.0))]
+    df = rank_table(rows)
+    assert list(df["name"]) == ["c", "a", "b", "baseline", "d"]
+    assert list(df["rank"]) == [1, 2, 2, 4, 5]
+    assert df["delta_direct_irradiation_Wh_m2"].tolist()[:4] == [-4.0, -2.0, -2.0, 0.0]

@@ -102,7 +102,7 @@ def test_run_writes_netcdf_on_the_dsm_grid_and_a_ranking(project: Path):
         assert src.transform.almost_equals(transform)
     rank = pd.read_csv(out / "ranking.csv")
     assert list(rank["name"])[-1] == "baseline"
-    assert list(rank["rank"]) == [1, 2, 3]
+    assert list(rank["rank"]) == [1, 1, 3]  # one-tree and same-tree are the same geometry: equal, one rank
     row = rank.set_index("name").loc["one-tree"]
     assert row["delta_direct_irradiation_Wh_m2"] < 0
     assert row["mean_direct_irradiation_Wh_m2"] == pytest.approx(np.nanmean(tree), rel=1e-5)

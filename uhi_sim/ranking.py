@@ -113,12 +113,14 @@ def _show(v) -> str:
 
 
 def rank_table(rows: list[dict]) -> pd.DataFrame:
-    """Rank configuration metrics (lowest mean direct irradiation first)."""
-    df = pd.DataFrame(rows)
+    """Rank configuration metrics (lowest mean direct irradiation first; equal means share a rank,
+    as 1, 2, 2, 4, listed by name; no value ranks last)."""
+    df = pd.DataFrame(rows).drop(columns=["areas"], errors="ignore")
     if df.empty:
         return pd.DataFrame(columns=COLUMNS)
     df = df.sort_values(["mean_direct_irradiation_Wh_m2", "name"], kind="stable").reset_index(drop=True)
-    df.insert(0, "rank", np.arange(1, len(df) + 1))
+    rank = df["mean_direct_irradiation_Wh_m2"].rank(method="min", na_option="bottom")
+    df.insert(0, "rank", rank.astype(np.int64).to_numpy())
     base = df[df["name"] == BASELINE]
     if len(base):
         b = base.iloc[0]
