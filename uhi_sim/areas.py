@@ -98,9 +98,8 @@ def _polygons_mask(path: Path, grid: Grid, key: str, warn) -> np.ndarray:
     for i, f in enumerate(feats):
         g = f.get("geometry")
         if not isinstance(g, dict) or g.get("type") not in AREA_TYPES:
-            kind = g.get("type") if isinstance(g, dict) else g
-            raise InputFileError(f"{path}: feature {i + 1} of the area {key} is a {kind!r}, not a Polygon or "
-                                 "MultiPolygon")
+            what = f"is a {g.get('type')!r}" if isinstance(g, dict) else "has no geometry"
+            raise InputFileError(f"{path}: feature {i + 1} of the area {key} {what}, not a Polygon or MultiPolygon")
         geoms.append(g)
     if not geoms:
         raise InputFileError(f"{path}: the area {key} has no polygon")
