@@ -59,12 +59,11 @@ def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarr
 
     row = {"name": str(name), **means()}
     if areas:
-        shape = next(v.shape for v in values.values() if v is not None) if any(
-            v is not None for v in values.values()) else None
+        shapes = {v.shape for v in values.values() if v is not None}
         for a, mask in areas.items():
-            if shape is not None and mask.shape != shape:
-                raise InputFileError(f"{path}: its grid ({shape[0]} x {shape[1]} cells) is not the area {a!r}'s "
-                                     f"({mask.shape[0]} x {mask.shape[1]})")
+            if shapes and mask.shape not in shapes:
+                raise InputFileError(f"{path}: its grid ({' x '.join(map(str, min(shapes)))} cells) is not the area "
+                                     f"{a!r}'s ({mask.shape[0]} x {mask.shape[1]})")
         row["areas"] = {a: means(mask) for a, mask in areas.items()}
     return row
 
