@@ -193,9 +193,11 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
     rows, signatures = [], []
     for p in files:
         sig: dict = {}
-        rows.append(metrics(p, sig, masks))
+        rows.append(metrics(p, sig))
         signatures.append((p, sig))
-    check_comparable(folder, signatures)
+    check_comparable(folder, signatures)  # the same grid, among other things, before the areas are read
+    if masks:
+        rows = [metrics(p, areas=masks) for p in files]
     df, by_area = rank_table(rows), area_tables(rows)
     if write:
         write_rankings(folder, df, by_area)
