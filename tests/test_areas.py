@@ -174,7 +174,7 @@ def test_each_area_is_ranked_by_its_own_cells_and_the_results_stay_the_same(tmp_
     # `uhi-sim rank DIR --area` gives the run's area ranking, byte for byte, and keeps ranking.csv
     r = cli("rank", str(out), "--area", f"yard={tmp_path / 'p' / 'yard.geojson'}")
     assert r.returncode == 0, r.stderr
-    assert "area 'yard':" in r.stdout
+    assert "area 'yard', 84 cells:" in r.stdout
     assert (out / "ranking_yard.csv").read_bytes() == yard_csv
     assert (out / "ranking.csv").read_bytes() == whole
 

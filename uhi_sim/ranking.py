@@ -199,6 +199,12 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
     if masks:
         rows = [metrics(p, areas=masks) for p in files]
     df, by_area = rank_table(rows), area_tables(rows)
+    if masks:  # each area's valid cells, shown with its table (DataFrame.attrs["cells"])
+        with xr.open_dataset(files[0]) as ds:
+            var = next((v for v in ("sun_hours", "direct_irradiation") if v in ds), None)
+            valid = np.isfinite(ds[var].values) if var is not None else np.ones(grid.shape, bool)
+        for a, mask in masks.items():
+            by_area[a].attrs["cells"] = int((mask & valid).sum())
     if write:
         write_rankings(folder, df, by_area)
     return df, by_area
@@ -217,10 +223,11 @@ def format_table(df: pd.DataFrame) -> str:
 
 def format_rankings(table: pd.DataFrame, areas: dict[str, pd.DataFrame],
                     cells: dict[str, int] | None = None) -> str:
-    """The ranking over every valid cell, then one per area of interest under its name (and its
-    number of cells, ``cells``)."""
+    """The ranking over every valid cell, then one per area of interest under its name and its number
+    of valid cells (``cells``, else the table's ``attrs["cells"]``)."""
     parts = [format_table(table)]
     for a, df in areas.items():
-        n = f", {cells[a]:,} cells" if cells and a in cells else ""
+        count = cells[a] if cells and a in cells else df.attrs.get("cells")
+        n = f", {count:,} cells" if count is not None else ""
         parts.append(f"\narea {a!r}{n}:\n" + format_table(df))
     return "\n".join(parts)
