@@ -311,7 +311,7 @@ class Render(_Model):
 class Output(_Model):
     dir: Path | None = None
     faces: bool = Field(default=False, description="also write per-face results (face dimension)")
-    maps: bool = Field(default=True, description="write PNG maps next to the NetCDF files")
+    maps: bool = Field(default=True, description="write PNG maps (maps.png) and the ranking as bars (ranking.png)")
     variables: list[VariableName] | None = Field(
         default=None, description="write only these variables (they also turn on the effects they need)")
 

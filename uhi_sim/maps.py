@@ -1,4 +1,5 @@
-"""PNG maps of a run: each configuration's direct irradiation and its change against the baseline."""
+"""PNG pictures of a run: each configuration's maps and their change against the baseline (``maps.png``),
+and the ranking's changes, over the whole grid and per area of interest (``ranking.png``)."""
 
 from __future__ import annotations
 
@@ -63,6 +64,46 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
     fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
     if base is not None:
         fig.colorbar(im2, ax=axes[2, :].tolist(), shrink=0.8)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_ranking(folder: Path, table, areas: dict | None = None, out: Path | None = None) -> Path | None:
+    """Write ``folder/ranking.png``: each configuration's change in mean direct irradiation against the
+    baseline [%], one panel for every valid cell and one per area of interest (``areas``: name -> the
+    area's ranking table), configurations in the order of the whole-grid ranking. Nothing (None)
+    without a baseline or without another configuration."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("every valid cell", table)] + [(f"area {a!r}", df) for a, df in (areas or {}).items()]
+    if table["delta_direct_irradiation_pct"].isna().all():
+        return None
+    out = out or Path(folder) / "ranking.png"
+    names = [n for n in table["name"] if n != BASELINE]  # in the order of the whole-grid ranking
+    if not names:
+        return None
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels) + 1.2, 0.32 * len(names) + 1.4),
+                             sharey=True, squeeze=False, constrained_layout=True)
+    for ax, (title, df) in zip(axes[0], panels):
+        d = df.set_index("name")["delta_direct_irradiation_pct"].reindex(names)
+        y = np.arange(len(names))
+        ax.barh(y, d.fillna(0).to_numpy(), color=["#2166ac" if v < 0 else "#b2182b" for v in d.fillna(0)])
+        for yi, v in zip(y, d):
+            if np.isfinite(v):
+                ax.annotate(f"{v:+.1f}", (v, yi), xytext=(-3 if v < 0 else 3, 0), textcoords="offset points",
+                            ha="right" if v < 0 else "left", va="center", fontsize=7)
+        ax.axvline(0, color="k", linewidth=0.6)
+        lo = min(0.0, float(np.nanmin(d.to_numpy()))) if d.notna().any() else 0.0
+        ax.set_xlim(1.25 * lo - 1.0, max(1.0, 0.25 * abs(lo)))
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("direct vs baseline [%]", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0, 0].set_yticks(np.arange(len(names)), names)
+    axes[0, 0].invert_yaxis()
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out

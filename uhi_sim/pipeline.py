@@ -671,7 +671,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     """
     from tqdm import tqdm
 
-    from uhi_sim.maps import plot_run
+    from uhi_sim.maps import plot_ranking, plot_run
     from uhi_sim.passes import execute
     from uhi_sim.plan import make_plan
     from uhi_sim.ranking import format_rankings, write_rankings
@@ -717,7 +717,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             echo(f"overwriting {len(rp.overwritten)} earlier result(s) in {out_dir} "
                  "(--resume keeps finished ones)")
         if todo:  # the ranking and maps describe a complete run: none until this one is complete
-            for path in [out_dir / "ranking.csv", out_dir / "maps.png", *out_dir.glob("ranking_*.csv")]:
+            for path in [out_dir / "ranking.csv", out_dir / "maps.png", out_dir / "ranking.png",
+                         *out_dir.glob("ranking_*.csv")]:
                 with contextlib.suppress(FileNotFoundError):
                     path.unlink()
         plan = make_plan(scene, todo)
@@ -770,6 +771,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         write_rankings(out_dir, table, by_area, prune=True)
         if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(resolve_effects(config).variables):
             plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
+            plot_ranking(out_dir, table, by_area)
         summary.phases = {"prepare": scene.prepare_s, **summary.phases, "ranking+maps": time.perf_counter() - t0}
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
     cells = {a: int((m & scene.dsm.valid).sum()) for a, m in scene.areas.items()}
