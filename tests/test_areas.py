@@ -110,6 +110,9 @@ def test_a_mask_raster_on_the_dsm_grid(grid, tmp_path):
      r"j\.geojson: cannot read the area ranking\.areas\.a \("),
     (lambda d: (d / "t.tif").write_text("not a raster") and d / "t.tif",
      r"t\.tif: cannot read the area ranking\.areas\.a as GeoJSON or a raster"),
+    (lambda d: (d / "streets.gpkg").write_bytes(b"SQLite format 3\x00") and d / "streets.gpkg",
+     r"streets\.gpkg: the area ranking\.areas\.a is a \.gpkg vector file; give it as GeoJSON \(ogr2ogr -f "
+     r"GeoJSON streets\.geojson streets\.gpkg"),
     (lambda d: _geojson(d / "far.geojson", crs=UTM, member=False).write_text(
         (d / "far.geojson").read_text().replace("6900", "6700")) and d / "far.geojson",
      r"far\.geojson: the area ranking\.areas\.a covers no cell centre of the DSM \(x 690000\.0\.\.690040\.0, "

@@ -21,6 +21,8 @@ from uhi_sim.scene.geojson import coordinates_crs, is_geojson, read_features
 
 #: GeoJSON geometry types an area may have
 AREA_TYPES = ("Polygon", "MultiPolygon")
+#: vector formats GDAL reads but uhi-sim does not (no OGR binding among its dependencies)
+VECTOR_SUFFIXES = (".shp", ".gpkg", ".kml", ".kmz", ".gml", ".fgb", ".sqlite", ".tab", ".mif", ".dxf")
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,10 @@ def area_mask(path: Path, grid: Grid, key: str, warn: Callable[[str], None] | No
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{key}: file not found: {path}")
+    if path.suffix.lower() in VECTOR_SUFFIXES:
+        raise InputFileError(f"{path}: the area {key} is a {path.suffix} vector file; give it as GeoJSON "
+                             f"(ogr2ogr -f GeoJSON {path.stem}.geojson {path.name}, or QGIS: Export > Save "
+                             "Features As > GeoJSON) or as a mask raster on the DSM's grid")
     mask = _polygons_mask(path, grid, key, warn) if is_geojson(path) else _raster_mask(path, grid, key)
     if not mask.any():
         raise InputFileError(f"{path}: the area {key} covers no cell centre of the DSM (x {grid.x0:.1f}.."
