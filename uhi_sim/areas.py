@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from uhi_sim.errors import InputFileError
-from uhi_sim.scene.geojson import coordinates_crs, is_geojson, read_features
+from uhi_sim.scene.geojson import coordinates_crs, is_geojson, parse_crs, read_features
 
 #: GeoJSON geometry types an area may have
 AREA_TYPES = ("Polygon", "MultiPolygon")
@@ -122,7 +122,7 @@ def _polygons_mask(path: Path, grid: Grid, key: str, warn) -> np.ndarray:
                 if grid.crs_wkt is None:
                     raise InputFileError(f"{path}: the area {key} is in {crs}, but the DSM has no CRS to move it "
                                          "into; give its coordinates in the DSM's grid")
-                src, dst = CRS.from_user_input(crs), CRS.from_wkt(grid.crs_wkt)
+                src, dst = parse_crs(crs), CRS.from_wkt(grid.crs_wkt)
                 if src != dst:
                     geoms = [transform_geom(src, dst, g) for g in geoms]
             return geometry_mask(geoms, out_shape=grid.shape, transform=grid.affine, invert=True)

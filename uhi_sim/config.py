@@ -208,13 +208,12 @@ class TreePositions(_Model):
     def _check_crs(cls, v: str | None) -> str | None:
         if v is None:
             return v
-        import rasterio
-        from rasterio.crs import CRS
         from rasterio.errors import CRSError
 
+        from uhi_sim.scene.geojson import parse_crs
+
         try:
-            with rasterio.Env():  # GDAL's errors as exceptions only, not also on stderr
-                CRS.from_user_input(v)
+            parse_crs(v)
         except (CRSError, ValueError):
             raise ValueError(f"unknown CRS {v!r} (use an authority code like 'EPSG:4326' or 'EPSG:25832')") from None
         return v

@@ -65,6 +65,21 @@ def crs_member(doc: dict) -> str | None:
     return name
 
 
+def not_lonlat(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """bool, the shape of ``x``: the positions that cannot be longitude/latitude [deg]."""
+    return (np.abs(np.asarray(x, np.float64)) > 180) | (np.abs(np.asarray(y, np.float64)) > 90)
+
+
+def parse_crs(text: str):
+    """The :class:`rasterio.crs.CRS` that ``text`` names ('EPSG:4326', an OGC URN, WKT), with GDAL's
+    errors raised only (``rasterio.errors.CRSError`` or ``ValueError``), not also printed on stderr."""
+    import rasterio
+    from rasterio.crs import CRS
+
+    with rasterio.Env():
+        return CRS.from_user_input(text)
+
+
 def coordinates_crs(named: str | None, x: np.ndarray, y: np.ndarray, path: Path,
                     warn: Callable[[str], None] | None = None, hint: str = "a 'crs' member") -> str | None:
     """The CRS of a GeoJSON's coordinates ``x``, ``y`` (any shape): the ``crs`` member's ``named``;
@@ -72,11 +87,10 @@ def coordinates_crs(named: str | None, x: np.ndarray, y: np.ndarray, path: Path,
     DSM's CRS) and a warning through ``warn`` that ends with ``hint``, how to say the CRS."""
     if named is not None:
         return named
-    x, y = np.abs(np.asarray(x, np.float64)), np.abs(np.asarray(y, np.float64))
-    if x.size and (x.max() > 180 or y.max() > 90):
+    if not_lonlat(x, y).any():
         if warn is not None:
             warn(f"{Path(path).name}: no 'crs' member and coordinates that are not longitude/latitude "
-                 f"(up to x={x.max():.1f}): read in the DSM's CRS (RFC 7946 GeoJSON is WGS84; "
+                 f"(up to x={np.abs(np.asarray(x, np.float64)).max():.1f}): read in the DSM's CRS (RFC 7946 GeoJSON is WGS84; "
                  f"say which CRS with {hint})")
         return None
     return LONLAT

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from uhi_sim.errors import InputFileError, UhiSimWarning
-from uhi_sim.scene.geojson import LONLAT, coordinates_crs, is_geojson, read_features
+from uhi_sim.scene.geojson import LONLAT, coordinates_crs, is_geojson, not_lonlat, parse_crs, read_features
 from uhi_sim.scene.mesh import TREE, TriangleMesh, empty_mesh
 
 log = logging.getLogger(__name__)
@@ -882,8 +882,7 @@ def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_w
     from rasterio.warp import transform
 
     try:
-        with rasterio.Env():  # GDAL's errors as exceptions only, not also on stderr
-            src = CRS.from_user_input(crs)
+        src = parse_crs(crs)
     except (CRSError, ValueError) as exc:
         raise InputFileError(f"{source}: unknown CRS {crs!r} of the tree positions ({exc})") from None
     if dsm_crs_wkt is None:
@@ -893,7 +892,7 @@ def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_w
     if src == dst or not len(cols["x"]):
         return cols
     if src.is_geographic:
-        bad = np.flatnonzero((np.abs(cols["x"]) > 180) | (np.abs(cols["y"]) > 90))
+        bad = np.flatnonzero(not_lonlat(cols["x"], cols["y"]))
         if len(bad):
             b = int(bad[0])
             raise InputFileError(f"{source}: {len(bad)} tree position(s) are not longitude/latitude in {crs} "
