@@ -774,8 +774,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             plot_ranking(out_dir, table, by_area)
         summary.phases = {"prepare": scene.prepare_s, **summary.phases, "ranking+maps": time.perf_counter() - t0}
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
-    cells = {a: int((m & scene.dsm.valid).sum()) for a, m in scene.areas.items()}
-    echo(format_rankings(table, by_area, cells))
+    echo(format_rankings(table, by_area))
     return summary
 
 

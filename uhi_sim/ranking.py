@@ -37,8 +37,20 @@ def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarr
     ``signature``: when given, filled with what must agree for results to be compared: the
     :data:`COMPARABLE` attributes (durations and times normalised) and the grid (``x``, ``y``).
     ``areas``: name -> (rows, cols) bool masks (:mod:`uhi_sim.areas`); the row then also holds
-    ``areas``: name -> the same means over the valid cells inside.
+    ``areas``: name -> the same means over the valid cells inside, and ``area_cells``: name -> the
+    number of those cells.
     """
+    name, values, sig, _ = _read(path)
+    if signature is not None:
+        signature.update(sig)
+    return _row(path, name, values, areas)
+
+
+def _read(path: Path):
+    """(configuration name, {column: (rows, cols) float64 or None}, signature, Grid or None without
+    ``x``, ``y``) of a result file."""
+    from uhi_sim.areas import Grid
+
     try:
         with xr.open_dataset(path) as ds:
             name = ds.attrs.get("configuration", path.stem)
@@ -47,24 +59,29 @@ def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarr
             values = {col: ds[var].values.astype(np.float64) if var in ds else None
                       for var, col in (("sun_hours", "mean_sun_hours_h"),
                                        ("direct_irradiation", "mean_direct_irradiation_Wh_m2"))}
-            if signature is not None:
-                signature.update(_signature(ds))
-    except (OSError, KeyError, ValueError) as exc:
+            grid = Grid.of_result(ds) if {"x", "y"} <= set(ds.coords) else None
+            return str(name), values, _signature(ds), grid
+    except (OSError, KeyError, ValueError, IndexError) as exc:
         raise InputFileError(f"{path}: not a uhi-sim result ({exc})") from None
 
+
+def _row(path: Path, name: str, values: dict, areas: dict[str, np.ndarray] | None) -> dict:
     def means(mask=None) -> dict:
         # a run without effect 'direct' has no beam variables: NaN, ranked last
         return {col: float("nan") if v is None else float(np.nanmean(v if mask is None else v[mask]))
                 for col, v in values.items()}
 
-    row = {"name": str(name), **means()}
+    row = {"name": name, **means()}
     if areas:
-        shapes = {v.shape for v in values.values() if v is not None}
+        present = [v for v in values.values() if v is not None]
         for a, mask in areas.items():
-            if shapes and mask.shape not in shapes:
-                raise InputFileError(f"{path}: its grid ({' x '.join(map(str, min(shapes)))} cells) is not the area "
-                                     f"{a!r}'s ({mask.shape[0]} x {mask.shape[1]})")
+            if present and mask.shape != present[0].shape:
+                raise InputFileError(f"{path}: its grid ({' x '.join(map(str, present[0].shape))} cells) is not the "
+                                     f"area {a!r}'s ({mask.shape[0]} x {mask.shape[1]})")
         row["areas"] = {a: means(mask) for a, mask in areas.items()}
+        valid = np.isfinite(present[0]) if present else None
+        row["area_cells"] = {a: int((mask & valid).sum()) if valid is not None else int(mask.sum())
+                             for a, mask in areas.items()}
     return row
 
 
@@ -114,7 +131,7 @@ def _show(v) -> str:
 def rank_table(rows: list[dict]) -> pd.DataFrame:
     """Rank configuration metrics (lowest mean direct irradiation first; equal means share a rank,
     as 1, 2, 2, 4, listed by name; no value ranks last)."""
-    df = pd.DataFrame(rows).drop(columns=["areas"], errors="ignore")
+    df = pd.DataFrame(rows).drop(columns=["areas", "area_cells"], errors="ignore")
     if df.empty:
         return pd.DataFrame(columns=COLUMNS)
     df = df.sort_values(["mean_direct_irradiation_Wh_m2", "name"], kind="stable").reset_index(drop=True)
@@ -135,9 +152,14 @@ def rank_table(rows: list[dict]) -> pd.DataFrame:
 
 
 def area_tables(rows: list[dict]) -> dict[str, pd.DataFrame]:
-    """name -> the ranking over each area of interest, from :func:`metrics` rows made with ``areas``."""
+    """name -> the ranking over each area of interest, from :func:`metrics` rows made with ``areas``;
+    each table's ``attrs["cells"]`` is the area's number of valid cells."""
     names = list(rows[0].get("areas", {})) if rows else []
-    return {a: rank_table([{"name": r["name"], **r["areas"][a]} for r in rows]) for a in names}
+    tables = {}
+    for a in names:
+        tables[a] = rank_table([{"name": r["name"], **r["areas"][a]} for r in rows])
+        tables[a].attrs["cells"] = rows[0]["area_cells"][a]
+    return tables
 
 
 def area_file(folder: Path, area: str) -> Path:
@@ -174,7 +196,7 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
         No such folder, no results, a file that is not a uhi-sim result, results not computed alike
         (:data:`COMPARABLE`, the grid), or a bad area: nothing is written then.
     """
-    from uhi_sim.areas import Grid, area_mask
+    from uhi_sim.areas import area_mask
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -182,29 +204,17 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
     files = result_files(folder)
     if not files:
         raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
-    masks = {}
-    if areas:
-        try:
-            with xr.open_dataset(files[0]) as ds:
-                grid = Grid.of_result(ds)
-        except (OSError, KeyError, ValueError, IndexError) as exc:
-            raise InputFileError(f"{files[0]}: not a uhi-sim result ({exc})") from None
-        masks = {name: area_mask(p, grid, f"--area {name}", warn) for name, p in areas.items()}
-    rows, signatures = [], []
-    for p in files:
-        sig: dict = {}
-        rows.append(metrics(p, sig))
-        signatures.append((p, sig))
-    check_comparable(folder, signatures)  # the same grid, among other things, before the areas are read
-    if masks:
-        rows = [metrics(p, areas=masks) for p in files]
+    rows, first, masks = [], None, {}
+    for p in files:  # one read per file, one file's arrays at a time
+        name, values, sig, grid = _read(p)
+        if first is None:
+            first = (p, sig)
+            if areas and grid is None:
+                raise InputFileError(f"{p}: not a uhi-sim result (no x, y grid to place the areas on)")
+            masks = {a: area_mask(f, grid, f"--area {a}", warn) for a, f in (areas or {}).items()}
+        check_comparable(folder, [first, (p, sig)])  # the same grid, among other things, before the areas
+        rows.append(_row(p, name, values, masks))
     df, by_area = rank_table(rows), area_tables(rows)
-    if masks:  # each area's valid cells, shown with its table (DataFrame.attrs["cells"])
-        with xr.open_dataset(files[0]) as ds:
-            var = next((v for v in ("sun_hours", "direct_irradiation") if v in ds), None)
-            valid = np.isfinite(ds[var].values) if var is not None else np.ones(grid.shape, bool)
-        for a, mask in masks.items():
-            by_area[a].attrs["cells"] = int((mask & valid).sum())
     if write:
         write_rankings(folder, df, by_area)
     return df, by_area
@@ -221,13 +231,12 @@ def format_table(df: pd.DataFrame) -> str:
     return shown.to_string(index=False, float_format=lambda v: f"{v:,.2f}")
 
 
-def format_rankings(table: pd.DataFrame, areas: dict[str, pd.DataFrame],
-                    cells: dict[str, int] | None = None) -> str:
+def format_rankings(table: pd.DataFrame, areas: dict[str, pd.DataFrame]) -> str:
     """The ranking over every valid cell, then one per area of interest under its name and its number
-    of valid cells (``cells``, else the table's ``attrs["cells"]``)."""
+    of valid cells (the table's ``attrs["cells"]``, :func:`area_tables`)."""
     parts = [format_table(table)]
     for a, df in areas.items():
-        count = cells[a] if cells and a in cells else df.attrs.get("cells")
+        count = df.attrs.get("cells")
         n = f", {count:,} cells" if count is not None else ""
         parts.append(f"\narea {a!r}{n}:\n" + format_table(df))
     return "\n".join(parts)
