@@ -140,7 +140,7 @@ def plan(config: Path, no_calibrate: bool) -> None:
 
 
 def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
-    from uhi_sim.config import SAFE_NAME
+    from uhi_sim.config import Configuration
     from uhi_sim.errors import ConfigError
 
     out = {}
@@ -148,8 +148,10 @@ def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
         name, sep, path = v.partition("=")
         if not sep or not name or not path:
             raise ConfigError(f"--area {v!r}: give NAME=FILE (a GeoJSON of polygons or a mask raster on the grid)")
-        if not SAFE_NAME.match(name):
-            raise ConfigError(f"--area {v!r}: the name {name!r} is not file-safe: use letters, digits, '_', '-', '.'")
+        try:
+            Configuration._safe(name)  # the rule of ranking.areas' names: the name is part of a file name
+        except ValueError as exc:
+            raise ConfigError(f"--area {v!r}: {exc}") from None
         out[name] = Path(path)
     return out
 
