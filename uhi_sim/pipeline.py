@@ -249,13 +249,16 @@ def prepare(config: RunConfig) -> Scene:
 
         view_dirs = sun_bins(sun, sun_dirs, beam_steps(sun, config), config.render.sun_bin).directions
     outside = [n for n in notes if "lie outside the DSM" in n]
-    excess = None
+    view = None
     if outside:  # trees far outside the DSM (a wrong CRS) make the view too large: if so, say that first
         with contextlib.suppress(OverflowError, ValueError):
-            if check_view_size(config, *scene_box(terrain, {}, origin), view_dirs, sky_dirs, raise_=False) is None:
-                excess = check_view_size(config, lo, hi, view_dirs, sky_dirs, raise_=False)
-    if excess is not None:
-        raise ConfigError(f"{config.source}: {outside[0]}; with them {excess}")
+            if not too_large(config, largest_view(config, *scene_box(terrain, {}, origin), view_dirs, sky_dirs)):
+                view = largest_view(config, lo, hi, view_dirs, sky_dirs)
+    if too_large(config, view):
+        w, h, deg, what = view
+        raise ConfigError(f"{config.source}: {outside[0]}; with them the {what} ({deg:.1f} deg) would be {w} x {h} "
+                          f"px at render.pixel_size {config.render.pixel_size} m, over render.max_pixels = "
+                          f"{config.render.max_pixels:.3g}")
     try:
         check_view_size(config, lo, hi, view_dirs, sky_dirs)
     except ConfigError as exc:
@@ -328,17 +331,15 @@ def weather_notes(weather, site: SiteInfo, sun: SunPath) -> list[str]:
     return notes
 
 
-def check_view_size(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray,
-                    extra_dirs: np.ndarray | None = None, raise_: bool = True) -> str | None:
-    """Refuse pixel sizes whose largest view would not fit (config key ``render.pixel_size``).
+def largest_view(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray,
+                 extra_dirs: np.ndarray | None = None) -> tuple[int, int, float, str] | None:
+    """The largest view a run renders: (width, height [px], elevation [deg], what it is), or None
+    when it renders none.
 
     ``lo``, ``hi`` (3,) [m]: the scene's box (local frame). ``sun_dirs`` (n, 3): the sun directions
     rendered (with ``render.sun_bin``, the bins'; the lowest sun step may never be rendered).
     ``extra_dirs`` (n, 3): other render directions (the sky's hemisphere directions).
-    With ``raise_=False`` nothing is raised: the return value is the size the largest view would
-    have ("the sun view at ... would be W x H px, over render.max_pixels = ..."), or None if it fits.
     """
-    from uhi_sim.errors import ConfigError
     from uhi_sim.render.projection import image_size
 
     dirs = sun_dirs
@@ -349,15 +350,27 @@ def check_view_size(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs:
         return None
     worst = dirs[np.argmin(dirs[:, 2])]
     w, h = image_size(lo, hi, worst, config.render.pixel_size)
-    if w * h <= config.render.max_pixels:
-        return None
-    if not raise_:
-        return (f"the {what} ({np.degrees(np.arcsin(worst[2])):.1f} deg) would be {w} x {h} px at "
-                f"render.pixel_size {config.render.pixel_size} m, over render.max_pixels = {config.render.max_pixels:.3g}")
-    raise ConfigError(
-        f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px {what} "
-        f"({np.degrees(np.arcsin(worst[2])):.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
-        "use a larger pixel_size" + (" or fewer sky.directions" if "sky" in what else ""))
+    return w, h, float(np.degrees(np.arcsin(worst[2]))), what
+
+
+def too_large(config: RunConfig, view: tuple[int, int, float, str] | None) -> bool:
+    """Whether a :func:`largest_view` exceeds ``render.max_pixels``."""
+    return view is not None and view[0] * view[1] > config.render.max_pixels
+
+
+def check_view_size(config: RunConfig, lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray,
+                    extra_dirs: np.ndarray | None = None) -> None:
+    """Refuse pixel sizes whose largest view (:func:`largest_view`) would not fit (config key
+    ``render.pixel_size``)."""
+    from uhi_sim.errors import ConfigError
+
+    view = largest_view(config, lo, hi, sun_dirs, extra_dirs)
+    if too_large(config, view):
+        w, h, deg, what = view
+        raise ConfigError(
+            f"render.pixel_size: {config.render.pixel_size} m makes a {w} x {h} px {what} "
+            f"({deg:.1f} deg), over render.max_pixels = {config.render.max_pixels:.3g}; "
+            "use a larger pixel_size" + (" or fewer sky.directions" if "sky" in what else ""))
 
 
 @contextlib.contextmanager
