@@ -64,15 +64,29 @@ config_arg = click.argument("config", type=click.Path(path_type=Path))
 @config_arg
 @click.option("--resume", is_flag=True, help="Keep finished configurations whose inputs are unchanged.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
+@click.option("--workers", type=int, default=None, metavar="N",
+              help="Render in N local worker processes, the configurations split between them (Dask).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Render on the workers of a running Dask scheduler (tcp://host:8786); the input files "
+                   "and output.dir must be at the same paths on every worker.")
+@click.option("--gl-devices", default=None, metavar="LIST",
+              help="EGL device indices for the --workers processes, in turn (e.g. 0,1,2,3: one per GPU).")
 @reports_errors
-def run(config: Path, resume: bool, no_progress: bool) -> None:
+def run(config: Path, resume: bool, no_progress: bool, workers: int | None, scheduler: str | None,
+        gl_devices: str | None) -> None:
     """Simulate every configuration of CONFIG (YAML) and write NetCDF results plus a ranking."""
     from uhi_sim.config import load_config
     from uhi_sim.pipeline import run as run_pipeline
 
+    pool = None
+    if workers is not None or scheduler is not None or gl_devices is not None:
+        from uhi_sim.workers import Workers, parse_devices
+
+        pool = Workers(n=workers, scheduler=scheduler, gl_devices=parse_devices(gl_devices))
     cfg = load_config(config)
     # every check first (prepare, GL, the folder's lock); then the warnings, each once; then the renders
-    summary = run_pipeline(cfg, resume=resume, progress=not no_progress, echo=click.echo, warn=_warn)
+    summary = run_pipeline(cfg, resume=resume, progress=not no_progress, echo=click.echo, warn=_warn,
+                           workers=pool)
     click.echo("")
     for line in summary.lines():
         click.echo(line)

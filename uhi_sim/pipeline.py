@@ -425,6 +425,7 @@ class RunSummary:
     buffers: dict = field(default_factory=dict)
     #: (render.sun_bin [deg], steps rendered, sun directions rendered, max deviation [deg]) when binned
     sun_bins: tuple | None = None
+    workers: int = 0  # worker processes that rendered (0: this process)
 
     def lines(self) -> list[str]:
         """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
@@ -438,6 +439,9 @@ class RunSummary:
             size, steps, bins, dev = self.sun_bins
             out.append(f"sun bins: {steps} sun steps rendered as {bins} directions (render.sun_bin {size:g} deg, "
                        f"each step at most {dev:.2f} deg from its own)")
+        if self.workers:
+            out.append(f"workers: {self.workers} processes rendered the configurations (their render phases "
+                       "below are summed over them)")
         if self.phases:
             out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
                        + f"; wall {self.wall_s:.1f}")
@@ -661,7 +665,7 @@ def _warn_default(message: str) -> None:
 
 
 def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: Scene | None = None,
-        echo=print, warn=None) -> RunSummary:
+        echo=print, warn=None, workers=None) -> RunSummary:
     """Run a whole configuration file: every configuration, every sun position; write results.
 
     Nothing is written before every check passed: :func:`prepare`, then a GL context is tried, then
@@ -681,16 +685,16 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         Receives the lines a user reads (resume decisions, the ranking).
     warn : callable, optional
         Receives each warning once, when it arises; default :class:`UhiSimWarning` via :mod:`warnings`.
+    workers : uhi_sim.workers.Workers, optional
+        Render in worker processes (a local Dask cluster, or the workers of a running Dask
+        scheduler), the configurations split between them; default: in this process.
     """
     from tqdm import tqdm
 
     from uhi_sim.maps import plot_ranking, plot_run
-    from uhi_sim.passes import execute
     from uhi_sim.plan import make_plan
     from uhi_sim.ranking import format_rankings, write_rankings
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import check_gl, describe, gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.context import check_gl
 
     t_start = time.perf_counter()
     warn = warn or _warn_default
@@ -705,9 +709,13 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         summary.warnings.append(message)
         warn(message)
 
-    if plan_resume(config, scene, resume).todo:
-        check_gl(config.render.max_tile, strategy=config.render.strategy)  # before anything is created: no GL, no folder
-    with run_lock(out_dir):
+    any_todo = bool(plan_resume(config, scene, resume).todo)
+    if any_todo and (workers is None or workers.local):
+        # before anything is created: no GL, no folder (a remote cluster's workers check their own)
+        check_gl(config.render.max_tile, strategy=config.render.strategy)
+    # the workers too: a cluster that cannot start, or a scheduler out of reach, leaves nothing behind
+    pool = workers.connect() if workers is not None and any_todo else contextlib.nullcontext()
+    with pool as client, run_lock(out_dir):
         if own_scene:  # shown once the run is sure to go ahead (a refused run prints its error alone)
             for w in scene.warnings:
                 warn(w)
@@ -737,48 +745,28 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         plan = make_plan(scene, todo)
         summary.computed += [r.name for r in plan.recipes.values() if r.new]
         summary.reused += [r.name for r in plan.recipes.values() if not r.new]
-        confs = {c.name: c for c in todo}
 
         if config.render.sun_bin and plan.n_sun_renders:
             summary.sun_bins = (config.render.sun_bin, len(plan.rendered), len(plan.bins), plan.bins.max_deviation)
 
-        def write(name: str, faces: dict) -> None:
-            ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins)
-            write_atomic(ds, out_dir / f"{name}.nc")
-
         if todo:
-            with gl_context() as ctx:
-                summary.renderer = describe(ctx)
-                renderer = SunViewRenderer.from_config(ctx, config.render, all_faces=config.output.faces)
-                t0 = time.perf_counter()
-                rcfg = config.render
-                capacity = (subdata_capacity(config, scene, list(plan.recipes))
-                            if rcfg.strategy in ("subdata", "persistent") else None)
-                store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
-                store.view_bounds = scene.view_bounds
-                renderer.times.upload += time.perf_counter() - t0
+            if client is None:
                 bar = tqdm(total=plan.n_renders, unit="render", disable=not progress, dynamic_ncols=True,
                            desc="uhi-sim", mininterval=0.1 if sys.stderr.isatty() else 5.0)
                 try:
-                    summary.passes = execute(plan, renderer, store, scene, write, bar, order=rcfg.order,
-                                             share_static=rcfg.share_static)
+                    done = compute(scene, todo, bar, plan)
                 finally:
                     bar.close()
-                    summary.buffers = {"strategy": rcfg.strategy, "order": rcfg.order,
-                                       "share_static": rcfg.share_static, "orphans": store.orphans,
-                                       "reallocations": store.reallocations, "reloads": store.reloads,
-                                       "bytes_uploaded": store.bytes_uploaded}
-                    store.release()
-                    renderer.release()
-                t = renderer.times
-                summary.renders = t.frames
-                summary.tiles = t.tiles
-                summary.phases = t.phases()
-                if not rcfg.share_static:
-                    summary.phases.pop("copy")  # only the shared static scene copies buffers
-                if store.reallocations:
-                    note(f"render.strategy {rcfg.strategy}: {store.reallocations} configuration(s) were larger than "
-                         "the reserved capacity and re-allocated the buffers (check render.capacity)")
+            else:
+                from uhi_sim.workers import compute_distributed
+
+                done = compute_distributed(scene, todo, client, workers, progress=progress, echo=echo, warn=note)
+            summary.renderer = done.renderer
+            summary.renders, summary.tiles, summary.passes = done.renders, done.tiles, done.passes
+            summary.phases, summary.buffers, summary.workers = done.phases, done.buffers, done.workers
+            if done.buffers["reallocations"]:
+                note(f"render.strategy {config.render.strategy}: {done.buffers['reallocations']} configuration(s) "
+                     "were larger than the reserved capacity and re-allocated the buffers (check render.capacity)")
         t0 = time.perf_counter()
         table, by_area = rank_folder_for(out_dir, config, scene.areas)
         write_rankings(out_dir, table, by_area, prune=True)
@@ -789,6 +777,71 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
     echo(format_rankings(table, by_area))
     return summary
+
+
+@dataclass
+class Computed:
+    """What rendering some configurations did: in this process (:func:`compute`) or summed over worker
+    processes (:func:`uhi_sim.workers.compute_distributed`)."""
+
+    renderer: str = ""
+    renders: int = 0
+    tiles: int = 0
+    passes: object = None  # uhi_sim.passes.PassCounts
+    #: [s] time per phase (summed over the workers' processes when there are several)
+    phases: dict[str, float] = field(default_factory=dict)
+    #: strategy, order, share_static, orphans, reallocations, reloads, bytes_uploaded
+    buffers: dict = field(default_factory=dict)
+    workers: int = 0  # worker processes that rendered (0: this process)
+    names: list[str] = field(default_factory=list)  # the configurations written
+
+
+def compute(scene: Scene, todo: list[Configuration], progress=None, plan=None) -> Computed:
+    """Render ``todo`` and write each configuration's NetCDF (atomically) as soon as it is done.
+
+    The caller holds the results folder's lock (:func:`run_lock`). One GL context, made and released
+    here; ``progress`` (a tqdm-like ``update`` / ``set_description``) counts renders; ``plan``: the
+    :func:`~uhi_sim.plan.make_plan` of ``todo``, made here when not given.
+    """
+    from uhi_sim.passes import execute
+    from uhi_sim.plan import make_plan
+    from uhi_sim.render.buffers import GeometryStore
+    from uhi_sim.render.context import describe, gl_context
+    from uhi_sim.render.sunview import SunViewRenderer
+
+    config = scene.config
+    plan = plan if plan is not None else make_plan(scene, todo)
+    confs = {c.name: c for c in todo}
+    out = Computed(names=[c.name for c in todo])
+
+    def write(name: str, faces: dict) -> None:
+        ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins)
+        write_atomic(ds, config.output_dir / f"{name}.nc")
+
+    rcfg = config.render
+    with gl_context() as ctx:
+        out.renderer = describe(ctx)
+        renderer = SunViewRenderer.from_config(ctx, rcfg, all_faces=config.output.faces)
+        t0 = time.perf_counter()
+        capacity = (subdata_capacity(config, scene, list(plan.recipes))
+                    if rcfg.strategy in ("subdata", "persistent") else None)
+        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
+        store.view_bounds = scene.view_bounds
+        renderer.times.upload += time.perf_counter() - t0
+        try:
+            out.passes = execute(plan, renderer, store, scene, write, progress, order=rcfg.order,
+                                 share_static=rcfg.share_static)
+        finally:
+            out.buffers = {"strategy": rcfg.strategy, "order": rcfg.order, "share_static": rcfg.share_static,
+                           "orphans": store.orphans, "reallocations": store.reallocations,
+                           "reloads": store.reloads, "bytes_uploaded": store.bytes_uploaded}
+            store.release()
+            renderer.release()
+        t = renderer.times
+        out.renders, out.tiles, out.phases = t.frames, t.tiles, t.phases()
+        if not rcfg.share_static:
+            out.phases.pop("copy")  # only the shared static scene copies buffers
+    return out
 
 
 def rank_folder_for(out_dir: Path, config: RunConfig, areas: dict[str, np.ndarray] | None = None):

@@ -1,0 +1,165 @@
+"""Distributed runs (``uhi-sim run --workers N``): shards, results equal to one process's to the byte,
+a failing worker that loses nothing, and one-line errors for bad options.
+
+Real worker processes (a Dask ``LocalCluster``), each with its own EGL context; nothing is mocked.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+import xarray as xr
+from click.testing import CliRunner
+
+from _builders import cli, one_error_line, small_project, snapshot, write_config
+from uhi_sim.cli import cli as cli_group
+from uhi_sim.config import load_config
+from uhi_sim.errors import ConfigError
+from uhi_sim.pipeline import prepare
+from uhi_sim.plan import make_plan
+from uhi_sim.workers import WorkerError, Workers, compute_shard, parse_devices, shards
+
+pytest.importorskip("distributed")
+
+#: 2 days at 1 h: 32 sun-up hours per configuration
+PERIOD = {"start": "2026-06-21T00:00:00Z", "end": "2026-06-23T00:00:00Z", "step": "1h"}
+
+
+def _project(folder: Path, **overrides) -> Path:
+    """``small_project``'s 5 configurations plus ``c1_again``, whose tree is ``c1``'s (the same geometry:
+    rendered once, for both)."""
+    cfg_path = small_project(folder, configurations=5, period=PERIOD, **overrides)
+    import yaml
+
+    cfg = yaml.safe_load(cfg_path.read_text())
+    cfg["configurations"].append({"name": "c1_again", "obj": ["t1.obj"]})
+    return write_config(cfg_path, cfg)
+
+
+def _outputs(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.suffix in (".nc", ".csv")}
+
+
+# ------------------------------------------------------------------------------------------------
+# shards
+
+
+def test_shards_keep_shared_renders_together_cover_every_configuration_and_balance(tmp_path):
+    cfg = load_config(_project(tmp_path))
+    plan = make_plan(prepare(cfg))
+    names = [c.name for c in cfg.configurations]
+    assert not plan.recipes["c1_again"].new  # computed from c1's renders
+
+    for n in (1, 2, 3, 4, 10):
+        parts = shards(plan, n)
+        assert 1 <= len(parts) <= min(n, 5)  # 5 groups: c0, {c1, c1_again}, c2, c3, c4
+        assert sorted(sum(parts, [])) == sorted(names)  # each configuration exactly once
+        assert all(part == [x for x in names if x in part] for part in parts)  # in config order
+        assert any({"c1", "c1_again"} <= set(part) for part in parts)
+    assert shards(plan, 1) == [names]
+    assert len(shards(plan, 10)) == 5  # never an empty shard
+    # balanced: the loads (renders x faces) differ by at most one group's (longest processing time first)
+    def load(part):
+        keys = {k for name in part for k in plan.recipes[name].keys}
+        return sum(plan.renders(plan.geometries[k]) * (plan.n_static + plan.geometries[k].trees.n_faces)
+                   for k in keys)
+
+    for n in (2, 3, 4):
+        loads = [load(p) for p in shards(plan, n)]
+        assert len(loads) == n  # 5 groups: every worker gets one
+        assert max(loads) - min(loads) <= max(load([name]) for name in names)
+
+
+# ------------------------------------------------------------------------------------------------
+# the same results as one process
+
+
+@pytest.mark.parametrize("render", [
+    {"pixel_size": 0.5},  # orphan, configuration-major (the defaults)
+    {"pixel_size": 0.5, "order": "time-major", "share_static": True},
+], ids=["configuration-major", "time-major-shared"])
+def test_workers_write_the_bytes_one_process_writes(tmp_path, render):
+    cfg = _project(tmp_path, render=render)
+    serial = cli("run", cfg, "--no-progress")
+    assert serial.returncode == 0, serial.stderr
+    expected = _outputs(tmp_path / "out")
+    assert {"c0.nc", "c1.nc", "c1_again.nc", "ranking.csv"} <= set(expected)
+    shutil.rmtree(tmp_path / "out")
+
+    r = cli("run", cfg, "--workers", "2", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert "distributing 6 configuration(s) over 2 local worker processes: [" in r.stdout
+    assert "workers: 2 processes rendered the configurations" in r.stdout
+    assert "Traceback" not in r.stderr and "distributed." not in r.stderr  # no worker log lines
+    assert _outputs(tmp_path / "out") == expected  # NetCDF and ranking, byte for byte
+
+
+def test_a_failing_worker_loses_nothing_and_resume_computes_only_its_shard(tmp_path):
+    cfg = _project(tmp_path)
+    out = tmp_path / "out"
+    r = cli("run", cfg, "--workers", "2", "--gl-devices", "0,99", "--no-progress")  # worker 1: no such device
+    assert r.returncode == 2
+    errors = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("uhi-sim: warning:")]
+    assert "Traceback" not in r.stderr and len(errors) == 1, r.stderr
+    line = errors[0]
+    assert line.startswith("uhi-sim: error: 1 of 2 shard(s) failed (") and "EGL device 99" in line
+    assert "`uhi-sim run CONFIG --resume` computes the rest" in line
+    shard_line = next(ln for ln in r.stdout.splitlines() if ln.startswith("distributing"))
+    parts = [p.split(", ") for p in shard_line.split(": ", 1)[1].strip("[]").split("]; [")]
+    failed = next(p for p in parts if f"({', '.join(p)}: no usable OpenGL" in line)
+    kept = next(p for p in parts if p is not failed)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == sorted(f"{n}.nc" for n in kept)
+    assert not (out / "ranking.csv").exists()  # a ranking describes a complete run
+    for n in kept:  # complete, readable results with their input hash
+        with xr.open_dataset(out / f"{n}.nc") as ds:
+            assert ds.attrs["input_hash"] and ds["sun_hours"].notnull().any()
+
+    r = cli("run", cfg, "--resume", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert f"computing {len(failed)} ({', '.join(n for n in [c.name for c in load_config(cfg).configurations] if n in failed)})" in r.stdout
+    resumed = _outputs(out)
+    shutil.rmtree(out)
+    assert cli("run", cfg, "--no-progress").returncode == 0
+    assert _outputs(out) == resumed  # as if nothing had failed
+
+
+def test_a_worker_that_reads_other_inputs_refuses_to_write(tmp_path):
+    from distributed import Client, LocalCluster
+
+    cfg = load_config(_project(tmp_path))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        fut = client.submit(compute_shard, cfg, ["c1"], {"c1": "0" * 64}, pure=False)
+        with pytest.raises(WorkerError, match=r"configuration\(s\) c1: a worker read other inputs than the run did"):
+            fut.result()
+    assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# bad options: one line, exit status 2, nothing written
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--workers", "0"], "--workers: 0 is not a number of processes (1 or more)"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers N and --scheduler ADDRESS: give one"),
+    (["--gl-devices", "0"], "--gl-devices: only with --workers N"),
+    (["--workers", "2", "--gl-devices", "0,x"], "--gl-devices: '0,x' is not a comma-separated list"),
+    (["--workers", "2", "--gl-devices", "0,-1"], "--gl-devices: [0, -1] holds a negative EGL device index"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler: cannot reach the Dask scheduler at tcp://127.0.0.1:1"),
+], ids=["zero", "both", "devices-alone", "devices-text", "devices-negative", "unreachable"])
+def test_bad_worker_options_are_one_line_and_write_nothing(tmp_path, args, message):
+    cfg = small_project(tmp_path, configurations=2)
+    before = snapshot(tmp_path)
+    r = CliRunner().invoke(cli_group, ["run", str(cfg), "--no-progress", *args])
+    assert r.exit_code == 2
+    assert message in one_error_line(r.stderr)
+    assert snapshot(tmp_path) == before
+
+
+def test_workers_dataclass_and_device_list():
+    assert parse_devices(None) == () and parse_devices("") == () and parse_devices("0,1,3") == (0, 1, 3)
+    assert Workers(n=2).local and not Workers(scheduler="tcp://h:8786").local
+    with pytest.raises(ConfigError):
+        Workers()

@@ -1,0 +1,352 @@
+"""Distributed runs: one run's configurations split between worker processes (Dask distributed).
+
+The paper names distributed runs as a next step; this is the configuration-level form of it. A run's
+configurations are independent once the sun path and the view box are fixed (both come from the
+whole config, whichever configurations a process renders), so each worker process renders a *shard*
+of them and every result is the one a single process would write.
+
+- **Shards** (:func:`shards`): configurations that share a render (identical tree geometry, or the
+  same opaque parts under ``effects: transmission``) stay in one shard, so nothing is rendered twice
+  except the DSM-only geometry, which any shard that needs it renders for itself. Shards are
+  balanced by their render work (renders x faces), largest first onto the least-loaded worker.
+- **Workers** read and check the inputs themselves (:func:`~uhi_sim.pipeline.prepare`: the same files,
+  so they must be on a file system every worker sees, at the same paths), refuse to go on if any
+  input hash differs from the one the coordinator computed, make their own GL context
+  (:mod:`uhi_sim.render.context`; ``gl_devices`` or ``UHI_SIM_GL_DEVICE`` picks the EGL device), and
+  write each configuration's NetCDF atomically into the run's folder as soon as it is done.
+- **The coordinator** (the ``uhi-sim run`` process) holds the folder's lock, shows one progress bar
+  over every worker's renders, waits for every shard (a failing shard does not stop the others:
+  their results are kept), and ranks and draws the maps only when every shard is done.
+
+``Workers(n=4)`` starts a local cluster of 4 single-threaded processes (``uhi-sim run --workers 4``);
+``Workers(scheduler="tcp://host:8786")`` uses a running Dask cluster (``--scheduler``), one shard
+per worker. Time-major runs with ``render.share_static`` share the DSM's render between the
+configurations of a shard, not between shards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import threading
+import time
+import warnings
+from dataclasses import dataclass
+
+from uhi_sim.errors import ConfigError, UhiSimError, UhiSimWarning
+
+#: the Dask event topic a worker's render counts travel on
+TOPIC = "uhi-sim-progress"
+
+# One GL shard at a time per process: a worker started with several threads runs its shards in turn.
+_GL_LOCK = threading.Lock()
+
+
+class WorkerError(UhiSimError, RuntimeError):
+    """A worker process failed or died; the configurations other workers finished are kept."""
+
+
+@dataclass(frozen=True)
+class Workers:
+    """Where a run renders, when not in its own process.
+
+    Attributes
+    ----------
+    n : int, optional
+        Local worker processes (a ``distributed.LocalCluster``, one thread each).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``); one shard per worker it has.
+    gl_devices : tuple of int
+        EGL device indices for the local workers, assigned in turn (worker ``i`` gets
+        ``gl_devices[i % len]``); empty: each worker's ``UHI_SIM_GL_DEVICE`` (default device 0).
+    """
+
+    n: int | None = None
+    scheduler: str | None = None
+    gl_devices: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.gl_devices and self.n is None:
+            raise ConfigError("--gl-devices: only with --workers N (a cluster's workers set UHI_SIM_GL_DEVICE "
+                              "themselves)")
+        if (self.n is None) == (self.scheduler is None):
+            raise ConfigError("--workers N and --scheduler ADDRESS: give one of them, not both")
+        if self.n is not None and self.n < 1:
+            raise ConfigError(f"--workers: {self.n} is not a number of processes (1 or more)")
+        if any(d < 0 for d in self.gl_devices):
+            raise ConfigError(f"--gl-devices: {list(self.gl_devices)} holds a negative EGL device index")
+
+    @property
+    def local(self) -> bool:
+        return self.scheduler is None
+
+    @contextlib.contextmanager
+    def connect(self):
+        """``with workers.connect() as client:`` a Dask client: of a local cluster of ``n``
+        single-threaded processes (closed on exit), or of ``scheduler``'s cluster.
+
+        Raises
+        ------
+        ConfigError
+            Dask distributed is not installed.
+        WorkerError
+            The scheduler cannot be reached.
+        """
+        try:
+            import dask
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError("--workers / --scheduler need Dask distributed: "
+                              "pip install 'uhi-sim[distributed]'") from None
+        if self.scheduler is not None:
+            try:
+                client = Client(self.scheduler, timeout="10s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                raise WorkerError(f"--scheduler: cannot reach the Dask scheduler at {self.scheduler} ({first})") from None
+            with client:
+                yield client
+            return
+        # a crashed worker is not retried: its shard fails at once, and `--resume` computes it again
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+            cluster = LocalCluster(n_workers=self.n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.CRITICAL, memory_limit=0)
+            with cluster, Client(cluster) as client:
+                yield client
+
+
+def parse_devices(text: str | None) -> tuple[int, ...]:
+    """``--gl-devices`` ("0,1,2") as a tuple of EGL device indices; None or "" gives ()."""
+    if not text:
+        return ()
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--gl-devices: {text!r} is not a comma-separated list of EGL device indices "
+                          "(0,1,...)") from None
+
+
+def shards(plan, n: int) -> list[list[str]]:
+    """Split a plan's configurations into at most ``n`` shards of about equal render work.
+
+    Parameters
+    ----------
+    plan : uhi_sim.plan.Plan
+    n : int
+        Workers.
+
+    Returns
+    -------
+    list of list of str
+        Configuration names, each shard in the plan's order; no empty shard. Configurations whose
+        recipes share a geometry other than the DSM-only one are in the same shard.
+    """
+    from uhi_sim.plan import TERRAIN
+
+    names = list(plan.recipes)
+    parent = {name: name for name in names}
+
+    def root(a: str) -> str:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    owner: dict[str, str] = {}
+    for name, r in plan.recipes.items():
+        for key in r.keys:
+            if key == TERRAIN:
+                continue
+            if key in owner:
+                parent[root(name)] = root(owner[key])
+            else:
+                owner[key] = name
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        groups.setdefault(root(name), []).append(name)
+
+    def work(key: str) -> float:
+        g = plan.geometries[key]
+        return plan.renders(g) * (plan.n_static + g.trees.n_faces)
+
+    def cost(group: list[str]) -> float:
+        return sum(work(k) for k in {k for name in group for k in plan.recipes[name].keys})
+
+    loads = [[0.0, []] for _ in range(max(1, min(n, len(groups))))]
+    for group in sorted(groups.values(), key=cost, reverse=True):  # longest processing time first
+        least = min(loads, key=lambda load: load[0])
+        least[0] += cost(group)
+        least[1].extend(group)
+    order = {name: i for i, name in enumerate(names)}
+    return [sorted(members, key=order.__getitem__) for _, members in loads if members]
+
+
+class _EventProgress:
+    """The progress a worker reports: render counts sent to the coordinator as Dask events, at most
+    four times a second (tqdm's ``update`` / ``set_description``)."""
+
+    def __init__(self, worker) -> None:
+        self._worker = worker
+        self._pending = 0
+        self._sent = time.monotonic()
+
+    def update(self, n: int = 1) -> None:
+        self._pending += n
+        if time.monotonic() - self._sent >= 0.25:
+            self.flush()
+
+    def set_description(self, desc: str) -> None:  # the coordinator's bar has its own
+        pass
+
+    def flush(self) -> None:
+        if self._pending:
+            self._worker.log_event(TOPIC, self._pending)
+            self._pending = 0
+        self._sent = time.monotonic()
+
+
+def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: tuple[int, ...] = ()):
+    """Worker task: prepare the scene, render ``names`` and write their NetCDF files.
+
+    Returns
+    -------
+    (uhi_sim.pipeline.Computed, list of str)
+        What rendering did, and the warnings that arose (shown by the coordinator; the warnings of
+        reading the inputs are not repeated: the coordinator showed them).
+    """
+    from distributed import get_worker
+
+    from uhi_sim.pipeline import compute, prepare
+
+    worker = get_worker()
+    if gl_devices and isinstance(worker.name, int):
+        os.environ["UHI_SIM_GL_DEVICE"] = str(gl_devices[worker.name % len(gl_devices)])
+    logging.getLogger("uhi_sim").setLevel(logging.ERROR)
+    with _GL_LOCK, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("ignore")  # libraries' deprecation notices are not for the people running it
+        warnings.simplefilter("always", UhiSimWarning)
+        scene = prepare(config)
+        changed = [n for n in names if scene.hashes[n] != hashes[n]]
+        if changed:
+            raise WorkerError(f"configuration(s) {', '.join(changed)}: a worker read other inputs than the run "
+                              "did (files changed during the run, or not the same files at the same paths on "
+                              "every worker)")
+        todo = [c for c in config.configurations if c.name in set(names)]
+        progress = _EventProgress(worker)
+        done = compute(scene, todo, progress)
+        progress.flush()
+        seen = set(scene.warnings)
+    notes = list(dict.fromkeys(str(w.message) for w in caught if str(w.message) not in seen))
+    return done, notes
+
+
+def merge(parts: list) -> object:
+    """One :class:`~uhi_sim.pipeline.Computed` for several workers' (counts and phase times summed)."""
+    from uhi_sim.passes import PassCounts
+    from uhi_sim.pipeline import Computed
+
+    out = Computed(workers=len(parts))
+    out.renderer = "; ".join(dict.fromkeys(p.renderer for p in parts))
+    out.passes = PassCounts()
+    for p in parts:
+        out.renders += p.renders
+        out.tiles += p.tiles
+        out.names += p.names
+        for k, v in p.phases.items():
+            out.phases[k] = out.phases.get(k, 0.0) + v
+        for k, v in vars(p.passes).items():
+            setattr(out.passes, k, getattr(out.passes, k) + v)
+        for k, v in p.buffers.items():
+            out.buffers[k] = out.buffers.get(k, 0) + v if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+    return out
+
+
+def compute_distributed(scene, todo: list, client, workers: Workers, progress: bool = True, echo=print, warn=None):
+    """Render ``todo`` on ``client``'s workers, one shard per worker; see the module docstring.
+
+    Parameters
+    ----------
+    scene : uhi_sim.pipeline.Scene
+        The coordinator's (its input hashes are the ones every worker must read).
+    todo : list of Configuration
+    client : distributed.Client
+        From :meth:`Workers.connect`.
+    workers : Workers
+    progress : bool
+        One bar over every worker's renders, on stderr.
+    echo, warn : callable
+        Receive the line naming the shards, and each warning a worker reports (once).
+
+    Returns
+    -------
+    uhi_sim.pipeline.Computed
+        Summed over the workers.
+
+    Raises
+    ------
+    WorkerError
+        A worker failed (its message) or died; raised once every other shard has finished.
+    """
+    import distributed
+    from tqdm import tqdm
+
+    from uhi_sim.plan import make_plan
+
+    config = scene.config
+    by_name = {c.name: c for c in todo}
+    plan = make_plan(scene, todo)
+    addresses = sorted(client.nthreads())
+    if not addresses:
+        raise WorkerError(f"--scheduler: the Dask cluster at {workers.scheduler} has no workers")
+    parts = shards(plan, len(addresses))
+    renders = [make_plan(scene, [by_name[n] for n in part]).n_renders for part in parts]
+    where = (f"{len(addresses)} local worker processes" if workers.local
+             else f"{len(addresses)} workers of {workers.scheduler}")
+    echo(f"distributing {len(todo)} configuration(s) over {where}: "
+         + "; ".join(f"[{', '.join(p)}]" for p in parts))
+    bar = tqdm(total=sum(renders), unit="render", disable=not progress, dynamic_ncols=True, desc="uhi-sim",
+               mininterval=0.1 if sys.stderr.isatty() else 5.0)
+    client.subscribe_topic(TOPIC, lambda event: bar.update(event[1]))
+    devices = tuple(workers.gl_devices) if workers.local else ()
+    futures = {}
+    for i, part in enumerate(parts):
+        pin = {"workers": [addresses[i]], "allow_other_workers": False} if workers.local else {}
+        fut = client.submit(compute_shard, config, part, {n: scene.hashes[n] for n in part}, devices,
+                            key=f"uhi-sim-shard-{i}-{os.getpid()}-{time.time_ns()}", pure=False, **pin)
+        futures[fut] = part
+    done, failed, shown = [], [], set()
+    try:
+        for fut in distributed.as_completed(list(futures)):
+            part = futures[fut]
+            try:
+                result, notes = fut.result()
+            except UhiSimError as exc:
+                failed.append(f"{', '.join(part)}: {exc}")
+                continue
+            except distributed.KilledWorker:
+                failed.append(f"{', '.join(part)}: the worker process died (crashed or was killed)")
+                continue
+            except Exception as exc:  # noqa: BLE001 - reported as one line; the other shards go on
+                failed.append(f"{', '.join(part)}: {type(exc).__name__}: {exc}")
+                continue
+            done.append(result)
+            for note in notes:
+                if note not in shown:
+                    shown.add(note)
+                    (warn or echo)(note)
+    finally:
+        with contextlib.suppress(Exception):
+            client.unsubscribe_topic(TOPIC)
+        if not failed:  # the last counts may still be on their way
+            bar.n = bar.total
+            bar.refresh()
+        bar.close()
+    if failed:
+        kept = [n for r in done for n in r.names]
+        raise WorkerError(f"{len(failed)} of {len(parts)} shard(s) failed ({'; '.join(failed)}); "
+                          f"{len(kept)} configuration(s) finished and kept"
+                          + (f" ({', '.join(kept)})" if kept else "")
+                          + ", `uhi-sim run CONFIG --resume` computes the rest")
+    return merge(done)
