@@ -141,3 +141,19 @@ def test_embree_shared_static_equals_the_whole_scene():
         _, no_trees = bare.frame(dsm_facing, d, normals[:n_static], chunk=4096, keep=True)
         assert (whole[:n_static] < no_trees - 0.2).sum() > 20  # the trees shade some DSM faces
         assert np.all(whole[:n_static] <= no_trees + 1e-12)
+
+
+def test_bench_workers_runs_every_variant_and_checks_their_files(tmp_path):
+    pytest.importorskip("distributed")
+    _bench("workers", "--workers", "2", "--cells", "80", "--trees", "20", "--configs", "2", "--days", "1",
+           "--reps", "1", "--out", str(tmp_path))
+    for name in ("workers.csv", "workers.json", "workers.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    rows = pd.read_csv(tmp_path / "workers.csv")
+    assert list(rows["variant"]) == ["one process", "--workers 2"]
+    assert rows["renders"].nunique() == 1 and rows["renders"].iloc[0] > 0  # the same renders, shared out
+    assert (rows.loc[rows["workers"] == 2, "worker prepare_s"] > 0).all()  # each worker read the inputs itself
+    res = json.loads((tmp_path / "workers.json").read_text())
+    assert res["identical_netcdf"] is True
+    assert [t["variant"] for t in res["table"]] == ["one process", "--workers 2"]
+    assert res["table"][0]["speedup"] == 1.0

@@ -6,6 +6,7 @@ Real worker processes (a Dask ``LocalCluster``), each with its own EGL context; 
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 from pathlib import Path
 
@@ -27,10 +28,10 @@ pytest.importorskip("distributed")
 PERIOD = {"start": "2026-06-21T00:00:00Z", "end": "2026-06-23T00:00:00Z", "step": "1h"}
 
 
-def _project(folder: Path, **overrides) -> Path:
+def _project(folder: Path, period: dict = PERIOD, **overrides) -> Path:
     """``small_project``'s 5 configurations plus ``c1_again``, whose tree is ``c1``'s (the same geometry:
     rendered once, for both)."""
-    cfg_path = small_project(folder, configurations=5, period=PERIOD, **overrides)
+    cfg_path = small_project(folder, configurations=5, period=period, **overrides)
     import yaml
 
     cfg = yaml.safe_load(cfg_path.read_text())
@@ -93,6 +94,8 @@ def test_workers_write_the_bytes_one_process_writes(tmp_path, render):
     assert "distributing 6 configuration(s) over 2 local worker processes: [" in r.stdout
     assert "workers: 2 processes rendered the configurations" in r.stdout
     assert "Traceback" not in r.stderr and "distributed." not in r.stderr  # no worker log lines
+    if "llvmpipe" in next(ln for ln in r.stdout.splitlines() if ln.startswith("renderer:")):
+        assert "uhi-sim: warning: --workers 2 on llvmpipe, a CPU renderer that already uses every core" in r.stderr
     assert _outputs(tmp_path / "out") == expected  # NetCDF and ranking, byte for byte
 
 
@@ -163,3 +166,60 @@ def test_workers_dataclass_and_device_list():
     assert Workers(n=2).local and not Workers(scheduler="tcp://h:8786").local
     with pytest.raises(ConfigError):
         Workers()
+
+
+def test_plan_shows_the_shards_a_run_would_make(tmp_path):
+    import re
+
+    cfg_path = _project(tmp_path)
+    r = CliRunner().invoke(cli_group, ["plan", str(cfg_path), "--no-calibrate", "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    line = next(ln for ln in r.output.splitlines() if ln.startswith("--workers 2: "))
+    plan = make_plan(prepare(load_config(cfg_path)))
+    expected = shards(plan, 2)
+    assert line.startswith("--workers 2: 2 shard(s): ")
+    assert re.findall(r"\[([^\]]*)\]", line) == [", ".join(part) for part in expected]
+    # only the bare DSM could be rendered by two shards, and only c0 needs it: no render is made twice
+    assert sum(int(n) for n in re.findall(r"\] (\d+) renders", line)) == plan.n_renders
+    assert not (tmp_path / "out").exists()
+
+
+def test_interrupting_the_coordinator_stops_its_workers_quietly(tmp_path):
+    """SIGINT to the ``uhi-sim run`` process alone (a batch system's ``kill -INT``): exit status 130, the
+    one interrupt line, no traceback from the coordinator or a worker, and no worker process left."""
+    import signal
+    import subprocess
+    import time
+
+    from _builders import cli_command, cli_env
+    from conftest import REPO
+
+    cfg = _project(tmp_path, period={"start": "2026-06-18T00:00:00Z", "end": "2026-06-26T00:00:00Z", "step": "1h"})
+    p = subprocess.Popen(cli_command("run", cfg, "--workers", "2", "--no-progress"), cwd=REPO, env=cli_env(),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    for line in p.stdout:  # the workers have their shards
+        if line.startswith("distributing"):
+            break
+    time.sleep(1.0)
+    children = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("uhi-sim: warning:")]
+    assert lines == ["uhi-sim: interrupted; finished configurations are kept, `uhi-sim run CONFIG --resume` "
+                     "computes the rest"], err
+    assert children
+
+    def alive() -> list[str]:  # not yet gone, and not a zombie awaiting its parent's end
+        out = []
+        for c in children:
+            with contextlib.suppress(OSError):
+                if Path(f"/proc/{c}/stat").read_text().split(") ", 1)[1][0] != "Z":
+                    out.append(c)
+        return out
+
+    deadline = time.monotonic() + 10  # multiprocessing's resource tracker leaves after its clients
+    while alive() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not alive()

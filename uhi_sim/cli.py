@@ -119,8 +119,10 @@ def validate(config: Path, no_gl: bool) -> None:
 @cli.command()
 @config_arg
 @click.option("--no-calibrate", is_flag=True, help="Skip the calibration renders (no GL; no time estimate).")
+@click.option("--workers", type=int, default=None, metavar="N",
+              help="Also show how `run --workers N` would split the configurations.")
 @reports_errors
-def plan(config: Path, no_calibrate: bool) -> None:
+def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
     """Print the passes CONFIG would run (effects, geometries, render counts, estimated time); render nothing
     but a few calibration views."""
     from uhi_sim.config import load_config
@@ -136,6 +138,14 @@ def plan(config: Path, no_calibrate: bool) -> None:
                f"DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells ({scene.terrain.n_faces} faces)")
     for line in p.lines(cfg.render.order, cfg.render.share_static):
         click.echo(line)
+    if workers is not None:
+        from uhi_sim.workers import Workers, shards
+
+        Workers(n=workers)  # the same checks as run's
+        by_name = {c.name: c for c in cfg.configurations}
+        parts = shards(p, workers)
+        click.echo(f"--workers {workers}: {len(parts)} shard(s): " + "; ".join(
+            f"[{', '.join(part)}] {make_plan(scene, [by_name[n] for n in part]).n_renders} renders" for part in parts))
     if no_calibrate:
         return
     cal = calibrate(scene, p)
@@ -229,6 +239,11 @@ def _register_benchmarks() -> None:
 _register_benchmarks()
 
 
+def _preset(preset: dict, **given) -> dict:
+    """A benchmark's preset sizes, with the options given on the command line (not None) instead."""
+    return {**preset, **{k: v for k, v in given.items() if v is not None}}
+
+
 @bench.command("buffers")
 @click.option("--quick", is_flag=True, help="Small sizes (about a minute on 2 cores); default: the paper's sizes.")
 @click.option("--dsm-cells", type=int, help="DTM side [cells of 10 m] (quick 100, full 200).")
@@ -244,11 +259,8 @@ def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, reps, only
     """Table 3 of the paper and beyond: orphan / subdata / reload / instanced x both loop orders."""
     from uhi_sim.bench.buffers import PRESETS, VARIANTS, run_bench, variant_name
 
-    opts = dict(PRESETS["quick" if quick else "full"])
-    for k, v in (("dsm_cells", dsm_cells), ("configs", configs), ("trees", trees), ("suns", suns),
-                 ("pixel_size", pixel_size), ("reps", reps)):
-        if v is not None:
-            opts[k] = v
+    opts = _preset(PRESETS["quick" if quick else "full"], dsm_cells=dsm_cells, configs=configs, trees=trees,
+                   suns=suns, pixel_size=pixel_size, reps=reps)
     variants = [v for v in VARIANTS if not only or variant_name(*v) in only]
     if not variants:
         raise click.BadParameter(f"no variant matches; choose from {', '.join(variant_name(*v) for v in VARIANTS)}",
@@ -268,6 +280,31 @@ def bench_frame(config, suns, reps, profile, out) -> None:
     from uhi_sim.bench.frame import run_frame_bench
 
     run_frame_bench(config, out, suns, reps, profile, echo=click.echo)
+
+
+@bench.command("workers")
+@click.option("--quick", is_flag=True, help="A 300 x 300 m city, one day (about a minute); default 1000 x 1000 m, 3 days.")
+@click.option("--workers", "workers", default="1,2", show_default=True, help="Worker counts to compare with one process.")
+@click.option("--order", type=click.Choice(["time-major", "configuration-major"]), default="time-major",
+              show_default=True, help="render.order (time-major shares the static scene, as the season does).")
+@click.option("--cells", type=int, help="City side [1 m cells].")
+@click.option("--trees", type=int, help="Trees per configuration.")
+@click.option("--configs", type=int, help="Configurations.")
+@click.option("--days", type=int, help="Days simulated, hourly.")
+@click.option("--reps", type=int, help="Repetitions (the order of the variants rotated each time).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/workers"), show_default=True)
+@reports_errors
+def bench_workers(quick, workers, order, cells, trees, configs, days, reps, out) -> None:
+    """One run in one process against the same run on N worker processes (uhi-sim run --workers N)."""
+    from uhi_sim.bench import workers as bench
+
+    opts = _preset(bench.QUICK if quick else bench.FULL, cells=cells, trees=trees, configs=configs, days=days,
+                   reps=reps)
+    try:
+        counts = [int(n) for n in workers.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{workers!r} is not a comma-separated list of worker counts", param_hint="--workers")
+    bench.run_bench(out, counts, order=order, echo=click.echo, **opts)
 
 
 @bench.command("throughput")

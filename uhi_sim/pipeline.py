@@ -710,15 +710,22 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         warn(message)
 
     any_todo = bool(plan_resume(config, scene, resume).todo)
+    software = False
     if any_todo and (workers is None or workers.local):
         # before anything is created: no GL, no folder (a remote cluster's workers check their own)
-        check_gl(config.render.max_tile, strategy=config.render.strategy)
+        software = "llvmpipe" in check_gl(config.render.max_tile, strategy=config.render.strategy)
     # the workers too: a cluster that cannot start, or a scheduler out of reach, leaves nothing behind
     pool = workers.connect() if workers is not None and any_todo else contextlib.nullcontext()
+    t_pool = time.perf_counter()
     with pool as client, run_lock(out_dir):
+        pool_s = time.perf_counter() - t_pool  # starting (or reaching) the workers
         if own_scene:  # shown once the run is sure to go ahead (a refused run prints its error alone)
             for w in scene.warnings:
                 warn(w)
+        if software and workers is not None and workers.n > 1:
+            note(f"--workers {workers.n} on llvmpipe, a CPU renderer that already uses every core: expect no "
+                 "speed-up (on 2 cores `uhi-sim bench workers` measured 2 workers slower than one process); "
+                 "worker processes pay off with a GPU each (--gl-devices), or on several machines (--scheduler)")
         stale = remove_temporaries(out_dir)
         if stale:
             echo(f"removed {len(stale)} unfinished temporary file(s) of an interrupted run")
@@ -773,7 +780,9 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(resolve_effects(config).variables):
             plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
             plot_ranking(out_dir, table, by_area)
-        summary.phases = {"prepare": scene.prepare_s, **summary.phases, "ranking+maps": time.perf_counter() - t0}
+        start = {"workers start": pool_s} if client is not None else {}
+        summary.phases = {"prepare": scene.prepare_s, **start, **summary.phases,
+                          "ranking+maps": time.perf_counter() - t0}
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
     echo(format_rankings(table, by_area))
     return summary

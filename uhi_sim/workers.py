@@ -34,8 +34,12 @@ import threading
 import time
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from uhi_sim.errors import ConfigError, UhiSimError, UhiSimWarning
+
+if TYPE_CHECKING:
+    from uhi_sim.pipeline import Computed
 
 #: the Dask event topic a worker's render counts travel on
 TOPIC = "uhi-sim-progress"
@@ -216,6 +220,7 @@ def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: 
         What rendering did, and the warnings that arose (shown by the coordinator; the warnings of
         reading the inputs are not repeated: the coordinator showed them).
     """
+    import dask
     from distributed import get_worker
 
     from uhi_sim.pipeline import compute, prepare
@@ -224,7 +229,9 @@ def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: 
     if gl_devices and isinstance(worker.name, int):
         os.environ["UHI_SIM_GL_DEVICE"] = str(gl_devices[worker.name % len(gl_devices)])
     logging.getLogger("uhi_sim").setLevel(logging.ERROR)
-    with _GL_LOCK, warnings.catch_warnings(record=True) as caught:
+    # xarray's NetCDF writes ask dask for its scheduler; inside a worker that would be a client of the
+    # cluster (a lock held through the scheduler per write, and a client left to close at shutdown)
+    with _GL_LOCK, dask.config.set(scheduler="synchronous"), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("ignore")  # libraries' deprecation notices are not for the people running it
         warnings.simplefilter("always", UhiSimWarning)
         scene = prepare(config)
@@ -237,12 +244,13 @@ def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: 
         progress = _EventProgress(worker)
         done = compute(scene, todo, progress)
         progress.flush()
+        done.phases = {"worker prepare": scene.prepare_s, **done.phases}
         seen = set(scene.warnings)
     notes = list(dict.fromkeys(str(w.message) for w in caught if str(w.message) not in seen))
     return done, notes
 
 
-def merge(parts: list) -> object:
+def merge(parts: list) -> "Computed":
     """One :class:`~uhi_sim.pipeline.Computed` for several workers' (counts and phase times summed)."""
     from uhi_sim.passes import PassCounts
     from uhi_sim.pipeline import Computed

@@ -701,25 +701,17 @@ def plot(res: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def run_season(out_dir: Path, cells: int, trees: int, configs: int, pixel_size: float, sun_bin: float,
-               echo=print) -> dict:
-    """The season itself, end to end through ``uhi-sim run``'s pipeline (not a projection).
-
-    Writes the bench's city (DSM GeoTIFF at 1 m, EPSG:27700) and ``configs`` tree plans of ``trees``
-    Quaternius trees each (CSV positions, different placements) under ``out_dir/season/``, a run
-    configuration for 92 days (1 June - 31 August) hourly with instancing, time-major with the shared
-    static scene and ``render.sun_bin``, runs it and reports the wall time and the time per phase.
-    """
+def write_city_project(work: Path, cells: int, trees: int, configs: int, period: dict, render: dict,
+                       name: str) -> Path:
+    """The bench's city as files a run reads: ``work/dsm.tif`` (1 m, EPSG:27700), ``configs`` tree
+    plans ``planNN.csv`` of ``trees`` Quaternius trees each (different placements), and
+    ``work/<name>.yaml`` over ``period`` with ``render``'s keys and instancing; returns the YAML's path."""
     import pandas as pd
     import rasterio
     import yaml
     from rasterio.crs import CRS
     from rasterio.transform import Affine
 
-    from uhi_sim.config import load_config
-    from uhi_sim.pipeline import run
-
-    work = out_dir / "season"
     work.mkdir(parents=True, exist_ok=True)
     dsm, open_mask = urban_dsm(cells)
     profile = dict(driver="GTiff", width=cells, height=cells, count=1, dtype="float32", crs=CRS.from_epsg(27700),
@@ -735,14 +727,30 @@ def run_season(out_dir: Path, cells: int, trees: int, configs: int, pixel_size: 
             work / f"plan{i:02d}.csv", index=False, float_format="%.4f")
         confs.append({"name": f"plan{i:02d}", "trees": {"positions": f"plan{i:02d}.csv", "model": str(QUATERNIUS),
                                                         "up": "y"}})
-    cfg = {"name": "season-bench", "dsm": "dsm.tif",
-           "period": {"start": "2026-06-01T00:00:00Z", "end": "2026-09-01T00:00:00Z", "step": "1h"},
-           "configurations": confs,
-           "render": {"pixel_size": pixel_size, "refine": 1, "max_tile": 8192, "strategy": "instanced",
-                      "order": "time-major", "share_static": True, "sun_bin": sun_bin},
-           "output": {"dir": "results"}}
-    path = work / "season.yaml"
+    cfg = {"name": name, "dsm": "dsm.tif", "period": period, "configurations": confs,
+           "render": {"strategy": "instanced", **render}, "output": {"dir": "results"}}
+    path = work / f"{name}.yaml"
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path
+
+
+def run_season(out_dir: Path, cells: int, trees: int, configs: int, pixel_size: float, sun_bin: float,
+               echo=print) -> dict:
+    """The season itself, end to end through ``uhi-sim run``'s pipeline (not a projection).
+
+    Writes the bench's city (DSM GeoTIFF at 1 m, EPSG:27700) and ``configs`` tree plans of ``trees``
+    Quaternius trees each (CSV positions, different placements) under ``out_dir/season/``, a run
+    configuration for 92 days (1 June - 31 August) hourly with instancing, time-major with the shared
+    static scene and ``render.sun_bin``, runs it and reports the wall time and the time per phase.
+    """
+    from uhi_sim.config import load_config
+    from uhi_sim.pipeline import run
+
+    path = write_city_project(
+        out_dir / "season", cells, trees, configs,
+        {"start": "2026-06-01T00:00:00Z", "end": "2026-09-01T00:00:00Z", "step": "1h"},
+        {"pixel_size": pixel_size, "refine": 1, "max_tile": 8192, "order": "time-major", "share_static": True,
+         "sun_bin": sun_bin}, "season")
     echo(f"season run: {path} ({configs} configurations x {trees} trees, 92 days hourly, pixel {pixel_size} m, "
          f"render.sun_bin {sun_bin:g} deg)")
     t0 = time.perf_counter()
