@@ -223,3 +223,19 @@ def test_interrupting_the_coordinator_stops_its_workers_quietly(tmp_path):
     while alive() and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not alive()
+
+
+def test_a_running_dask_cluster_renders_the_same_bytes(tmp_path):
+    """``--scheduler ADDRESS``: the workers of a cluster started elsewhere (here by this test), reached
+    from a separate ``uhi-sim run`` process; no shard is pinned to a worker."""
+    from distributed import LocalCluster
+
+    cfg = _project(tmp_path)
+    assert cli("run", cfg, "--no-progress").returncode == 0
+    expected = _outputs(tmp_path / "out")
+    shutil.rmtree(tmp_path / "out")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        r = cli("run", cfg, "--scheduler", cluster.scheduler_address, "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert f"over 2 workers of {cluster.scheduler_address}: [" in r.stdout
+    assert _outputs(tmp_path / "out") == expected
