@@ -181,6 +181,13 @@ def test_each_area_is_ranked_by_its_own_cells_and_the_results_stay_the_same(tmp_
     assert (out / "ranking_yard.csv").read_bytes() == yard_csv
     assert (out / "ranking.csv").read_bytes() == whole
 
+    # without --area, `rank` rewrites ranking.csv alone and says which area ranking it left as it was
+    r = cli("rank", str(out))
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.strip() == (f"uhi-sim: warning: {out / 'ranking_yard.csv'}: not updated (an earlier ranking of "
+                                "area 'yard'); rank with --area yard=FILE to update it, or delete it")
+    assert (out / "ranking_yard.csv").read_bytes() == yard_csv
+
 
 def test_area_errors_at_the_command_line(tmp_path):
     cfg = _areas_project(tmp_path / "p")

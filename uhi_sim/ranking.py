@@ -217,6 +217,11 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
     df, by_area = rank_table(rows), area_tables(rows)
     if write:
         write_rankings(folder, df, by_area)
+        for old in sorted(folder.glob("ranking_*.csv")):  # left as they were: they may rank other results
+            name = old.stem[len("ranking_"):]
+            if name not in by_area and warn is not None:
+                warn(f"{old}: not updated (an earlier ranking of area {name!r}); rank with --area {name}=FILE "
+                     "to update it, or delete it")
     return df, by_area
 
 
