@@ -237,9 +237,11 @@ def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: 
         scene = prepare(config)
         changed = [n for n in names if scene.hashes[n] != hashes[n]]
         if changed:
+            from uhi_sim import __version__
+
             raise WorkerError(f"configuration(s) {', '.join(changed)}: a worker read other inputs than the run "
-                              "did (files changed during the run, or not the same files at the same paths on "
-                              "every worker)")
+                              "did (files changed during the run, other files at the same paths, or another "
+                              f"uhi-sim version: the worker's is {__version__})")
         todo = [c for c in config.configurations if c.name in set(names)]
         progress = _EventProgress(worker)
         done = compute(scene, todo, progress)
