@@ -139,13 +139,12 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
     for line in p.lines(cfg.render.order, cfg.render.share_static):
         click.echo(line)
     if workers is not None:
-        from uhi_sim.workers import Workers, shards
+        from uhi_sim.workers import Workers, shard_renders
 
         Workers(n=workers)  # the same checks as run's
-        by_name = {c.name: c for c in cfg.configurations}
-        parts = shards(p, workers)
-        click.echo(f"--workers {workers}: {len(parts)} shard(s): " + "; ".join(
-            f"[{', '.join(part)}] {make_plan(scene, [by_name[n] for n in part]).n_renders} renders" for part in parts))
+        parts = shard_renders(scene, p, workers)
+        click.echo(f"--workers {workers}: {len(parts)} shard(s): "
+                   + "; ".join(f"[{', '.join(part)}] {n} renders" for part, n in parts))
     if no_calibrate:
         return
     cal = calibrate(scene, p)

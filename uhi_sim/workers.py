@@ -187,6 +187,15 @@ def shards(plan, n: int) -> list[list[str]]:
     return [sorted(members, key=order.__getitem__) for _, members in loads if members]
 
 
+def shard_renders(scene, plan, n: int) -> list[tuple[list[str], int]]:
+    """:func:`shards` of ``plan`` (of ``scene``) for ``n`` workers, each with the renders its own plan
+    makes."""
+    from uhi_sim.plan import make_plan
+
+    by_name = {c.name: c for c in scene.config.configurations}
+    return [(part, make_plan(scene, [by_name[name] for name in part]).n_renders) for part in shards(plan, n)]
+
+
 class _EventProgress:
     """The progress a worker reports: render counts sent to the coordinator as Dask events, at most
     four times a second (tqdm's ``update`` / ``set_description``)."""
@@ -305,13 +314,11 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
     from uhi_sim.plan import make_plan
 
     config = scene.config
-    by_name = {c.name: c for c in todo}
     plan = make_plan(scene, todo)
     addresses = sorted(client.nthreads())
     if not addresses:
         raise WorkerError(f"--scheduler: the Dask cluster at {workers.scheduler} has no workers")
-    parts = shards(plan, len(addresses))
-    renders = [make_plan(scene, [by_name[n] for n in part]).n_renders for part in parts]
+    parts, renders = zip(*shard_renders(scene, plan, len(addresses)))
     where = (f"{len(addresses)} local worker processes" if workers.local
              else f"{len(addresses)} workers of {workers.scheduler}")
     echo(f"distributing {len(todo)} configuration(s) over {where}: "
