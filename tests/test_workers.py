@@ -194,7 +194,7 @@ def test_interrupting_the_coordinator_stops_its_workers_quietly(tmp_path):
     from _builders import cli_command, cli_env
     from conftest import REPO
 
-    cfg = _project(tmp_path, period={"start": "2026-06-18T00:00:00Z", "end": "2026-06-26T00:00:00Z", "step": "1h"})
+    cfg = _project(tmp_path, period={"start": "2026-06-01T00:00:00Z", "end": "2026-07-01T00:00:00Z", "step": "1h"})
     p = subprocess.Popen(cli_command("run", cfg, "--workers", "2", "--no-progress"), cwd=REPO, env=cli_env(),
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
