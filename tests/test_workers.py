@@ -77,11 +77,11 @@ def test_shards_keep_shared_renders_together_cover_every_configuration_and_balan
 # the same results as one process
 
 
-@pytest.mark.parametrize("render", [
-    {"pixel_size": 0.5},  # orphan, configuration-major (the defaults)
-    {"pixel_size": 0.5, "order": "time-major", "share_static": True},
+@pytest.mark.parametrize("render, workers, started", [
+    ({"pixel_size": 0.5}, 2, 2),  # orphan, configuration-major (the defaults)
+    ({"pixel_size": 0.5, "order": "time-major", "share_static": True}, 8, 5),  # 5 shards: 5 processes started
 ], ids=["configuration-major", "time-major-shared"])
-def test_workers_write_the_bytes_one_process_writes(tmp_path, render):
+def test_workers_write_the_bytes_one_process_writes(tmp_path, render, workers, started):
     cfg = _project(tmp_path, render=render)
     serial = cli("run", cfg, "--no-progress")
     assert serial.returncode == 0, serial.stderr
@@ -89,13 +89,13 @@ def test_workers_write_the_bytes_one_process_writes(tmp_path, render):
     assert {"c0.nc", "c1.nc", "c1_again.nc", "ranking.csv"} <= set(expected)
     shutil.rmtree(tmp_path / "out")
 
-    r = cli("run", cfg, "--workers", "2", "--no-progress")
+    r = cli("run", cfg, "--workers", str(workers), "--no-progress")
     assert r.returncode == 0, r.stderr
-    assert "distributing 6 configuration(s) over 2 local worker processes: [" in r.stdout
-    assert "workers: 2 processes rendered the configurations" in r.stdout
+    assert f"distributing 6 configuration(s) over {started} local worker processes: [" in r.stdout
+    assert f"workers: {started} processes rendered the configurations" in r.stdout
     assert "Traceback" not in r.stderr and "distributed." not in r.stderr  # no worker log lines
     if "llvmpipe" in next(ln for ln in r.stdout.splitlines() if ln.startswith("renderer:")):
-        assert "uhi-sim: warning: --workers 2 on llvmpipe, a CPU renderer that already uses every core" in r.stderr
+        assert f"uhi-sim: warning: --workers {workers} on llvmpipe, a CPU renderer that already uses every core" in r.stderr
     assert _outputs(tmp_path / "out") == expected  # NetCDF and ranking, byte for byte
 
 
@@ -158,6 +158,18 @@ def test_bad_worker_options_are_one_line_and_write_nothing(tmp_path, args, messa
     r = CliRunner().invoke(cli_group, ["run", str(cfg), "--no-progress", *args])
     assert r.exit_code == 2
     assert message in one_error_line(r.stderr)
+    assert snapshot(tmp_path) == before
+
+
+def test_a_cluster_without_workers_is_one_line_and_writes_nothing(tmp_path):
+    from distributed import LocalCluster
+
+    cfg = small_project(tmp_path, configurations=2)
+    before = snapshot(tmp_path)
+    with LocalCluster(n_workers=0, processes=True, dashboard_address=None) as cluster:
+        r = cli("run", cfg, "--scheduler", cluster.scheduler_address, "--no-progress")
+    assert r.returncode == 2
+    assert f"--scheduler: the Dask cluster at {cluster.scheduler_address} has no workers" in one_error_line(r.stderr)
     assert snapshot(tmp_path) == before
 
 

@@ -709,13 +709,18 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         summary.warnings.append(message)
         warn(message)
 
-    any_todo = bool(plan_resume(config, scene, resume).todo)
+    first = plan_resume(config, scene, resume).todo
+    any_todo = bool(first)
     software = False
     if any_todo and (workers is None or workers.local):
         # before anything is created: no GL, no folder (a remote cluster's workers check their own)
         software = "llvmpipe" in check_gl(config.render.max_tile, strategy=config.render.strategy)
     # the workers too: a cluster that cannot start, or a scheduler out of reach, leaves nothing behind
-    pool = workers.connect() if workers is not None and any_todo else contextlib.nullcontext()
+    pool = contextlib.nullcontext()
+    if workers is not None and any_todo:
+        from uhi_sim.workers import shards
+
+        pool = workers.connect(needed=len(shards(make_plan(scene, first), workers.n)) if workers.local else None)
     t_pool = time.perf_counter()
     with pool as client, run_lock(out_dir):
         pool_s = time.perf_counter() - t_pool  # starting (or reaching) the workers

@@ -87,16 +87,21 @@ class Workers:
         return self.scheduler is None
 
     @contextlib.contextmanager
-    def connect(self):
+    def connect(self, needed: int | None = None):
         """``with workers.connect() as client:`` a Dask client: of a local cluster of ``n``
         single-threaded processes (closed on exit), or of ``scheduler``'s cluster.
+
+        Parameters
+        ----------
+        needed : int, optional
+            The shards there are: a local cluster starts no more processes than that.
 
         Raises
         ------
         ConfigError
             Dask distributed is not installed.
         WorkerError
-            The scheduler cannot be reached.
+            The scheduler cannot be reached, or its cluster has no worker within 10 s.
         """
         try:
             import dask
@@ -111,11 +116,17 @@ class Workers:
                 first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
                 raise WorkerError(f"--scheduler: cannot reach the Dask scheduler at {self.scheduler} ({first})") from None
             with client:
+                try:
+                    client.wait_for_workers(1, timeout=10)
+                except (TimeoutError, OSError):
+                    raise WorkerError(f"--scheduler: the Dask cluster at {self.scheduler} has no workers "
+                                      "(start some: dask worker ADDRESS --nthreads 1)") from None
                 yield client
             return
         # a crashed worker is not retried: its shard fails at once, and `--resume` computes it again
         with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-            cluster = LocalCluster(n_workers=self.n, threads_per_worker=1, processes=True,
+            n = self.n if needed is None else max(1, min(self.n, needed))
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.CRITICAL, memory_limit=0)
             with cluster, Client(cluster) as client:
                 yield client
@@ -316,8 +327,6 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
     config = scene.config
     plan = make_plan(scene, todo)
     addresses = sorted(client.nthreads())
-    if not addresses:
-        raise WorkerError(f"--scheduler: the Dask cluster at {workers.scheduler} has no workers")
     parts, renders = zip(*shard_renders(scene, plan, len(addresses)))
     where = (f"{len(addresses)} local worker processes" if workers.local
              else f"{len(addresses)} workers of {workers.scheduler}")
