@@ -41,7 +41,7 @@ from uhi_sim.errors import ConfigError, UhiSimError, UhiSimWarning
 if TYPE_CHECKING:
     from uhi_sim.pipeline import Computed
 
-#: the Dask event topic a worker's render counts travel on
+#: the prefix of the Dask event topic a run's render counts travel on (one topic per run)
 TOPIC = "uhi-sim-progress"
 
 # One GL shard at a time per process: a worker started with several threads runs its shards in turn.
@@ -211,8 +211,9 @@ class _EventProgress:
     """The progress a worker reports: render counts sent to the coordinator as Dask events, at most
     four times a second (tqdm's ``update`` / ``set_description``)."""
 
-    def __init__(self, worker) -> None:
+    def __init__(self, worker, topic: str) -> None:
         self._worker = worker
+        self._topic = topic
         self._pending = 0
         self._sent = time.monotonic()
 
@@ -226,13 +227,15 @@ class _EventProgress:
 
     def flush(self) -> None:
         if self._pending:
-            self._worker.log_event(TOPIC, self._pending)
+            self._worker.log_event(self._topic, self._pending)
             self._pending = 0
         self._sent = time.monotonic()
 
 
-def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: tuple[int, ...] = ()):
-    """Worker task: prepare the scene, render ``names`` and write their NetCDF files.
+def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: tuple[int, ...] = (),
+                  topic: str = TOPIC):
+    """Worker task: prepare the scene, render ``names`` and write their NetCDF files; render counts
+    go to the coordinator on the Dask event ``topic``.
 
     Returns
     -------
@@ -263,7 +266,7 @@ def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: 
                               "did (files changed during the run, other files at the same paths, or another "
                               f"uhi-sim version: the worker's is {__version__})")
         todo = [c for c in config.configurations if c.name in set(names)]
-        progress = _EventProgress(worker)
+        progress = _EventProgress(worker, topic)
         done = compute(scene, todo, progress)
         progress.flush()
         done.phases = {"worker prepare": scene.prepare_s, **done.phases}
@@ -334,13 +337,15 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
          + "; ".join(f"[{', '.join(p)}]" for p in parts))
     bar = tqdm(total=sum(renders), unit="render", disable=not progress, dynamic_ncols=True, desc="uhi-sim",
                mininterval=0.1 if sys.stderr.isatty() else 5.0)
-    client.subscribe_topic(TOPIC, lambda event: bar.update(event[1]))
+    run_id = f"{os.getpid()}-{time.time_ns()}"  # another run on the same cluster has its own
+    topic = f"{TOPIC}-{run_id}"
+    client.subscribe_topic(topic, lambda event: bar.update(event[1]))
     devices = tuple(workers.gl_devices) if workers.local else ()
     futures = {}
     for i, part in enumerate(parts):
         pin = {"workers": [addresses[i]], "allow_other_workers": False} if workers.local else {}
-        fut = client.submit(compute_shard, config, part, {n: scene.hashes[n] for n in part}, devices,
-                            key=f"uhi-sim-shard-{i}-{os.getpid()}-{time.time_ns()}", pure=False, **pin)
+        fut = client.submit(compute_shard, config, part, {n: scene.hashes[n] for n in part}, devices, topic,
+                            key=f"uhi-sim-shard-{i}-{run_id}", pure=False, **pin)
         futures[fut] = part
     done, failed, shown = [], [], set()
     try:
@@ -362,12 +367,12 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
                 if note not in shown:
                     shown.add(note)
                     (warn or echo)(note)
-    finally:
-        with contextlib.suppress(Exception):
-            client.unsubscribe_topic(TOPIC)
-        if not failed:  # the last counts may still be on their way
+        if not failed:  # every render is done; the last counts may still be on their way
             bar.n = bar.total
             bar.refresh()
+    finally:
+        with contextlib.suppress(Exception):
+            client.unsubscribe_topic(topic)
         bar.close()
     if failed:
         kept = [n for r in done for n in r.names]
