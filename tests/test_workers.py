@@ -214,20 +214,24 @@ def test_interrupting_the_coordinator_stops_its_workers_quietly(tmp_path):
         if line.startswith("distributing"):
             break
     time.sleep(1.0)
-    children = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
+    children = []  # the worker processes (and multiprocessing's resource tracker), from /proc: no procps needed
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            if int(stat.read_text().rsplit(") ", 1)[1].split()[1]) == p.pid:
+                children.append(stat.parent.name)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
     lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("uhi-sim: warning:")]
     assert lines == ["uhi-sim: interrupted; finished configurations are kept, `uhi-sim run CONFIG --resume` "
                      "computes the rest"], err
-    assert children
+    assert len(children) >= 2  # at least the two workers
 
     def alive() -> list[str]:  # not yet gone, and not a zombie awaiting its parent's end
         out = []
         for c in children:
             with contextlib.suppress(OSError):
-                if Path(f"/proc/{c}/stat").read_text().split(") ", 1)[1][0] != "Z":
+                if Path(f"/proc/{c}/stat").read_text().rsplit(") ", 1)[1][0] != "Z":
                     out.append(c)
         return out
 
