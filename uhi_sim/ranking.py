@@ -166,15 +166,21 @@ def area_file(folder: Path, area: str) -> Path:
     return Path(folder) / f"ranking_{area}.csv"
 
 
+def other_area_files(folder: Path, areas) -> list[tuple[str, Path]]:
+    """(area, path) of the ``ranking_<area>.csv`` files in ``folder`` whose area is not in ``areas``,
+    by name."""
+    found = ((old.stem[len("ranking_"):], old) for old in sorted(Path(folder).glob("ranking_*.csv")))
+    return [(name, old) for name, old in found if name not in areas]
+
+
 def write_rankings(folder: Path, table: pd.DataFrame, areas: dict[str, pd.DataFrame], prune: bool = False) -> None:
     """``ranking.csv`` and one ``ranking_<area>.csv`` per area, each written atomically. ``prune`` (a
     run): the area rankings of areas no longer asked for are removed, so that the folder describes
     the run just made."""
     folder = Path(folder)
     if prune:
-        for old in folder.glob("ranking_*.csv"):
-            if old.stem[len("ranking_"):] not in areas:
-                old.unlink(missing_ok=True)
+        for _, old in other_area_files(folder, areas):
+            old.unlink(missing_ok=True)
     write_text_atomic(table.to_csv(index=False, float_format="%.6g"), folder / "ranking.csv")
     for a, df in areas.items():
         write_text_atomic(df.to_csv(index=False, float_format="%.6g"), area_file(folder, a))
@@ -217,11 +223,10 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
     df, by_area = rank_table(rows), area_tables(rows)
     if write:
         write_rankings(folder, df, by_area)
-        for old in sorted(folder.glob("ranking_*.csv")):  # left as they were: they may rank other results
-            name = old.stem[len("ranking_"):]
-            if name not in by_area and warn is not None:
-                warn(f"{old}: not updated (an earlier ranking of area {name!r}); rank with --area {name}=FILE "
-                     "to update it, or delete it")
+        for name, old in other_area_files(folder, by_area) if warn is not None else []:
+            # left as they were: they may rank other results
+            warn(f"{old}: not updated (an earlier ranking of area {name!r}); rank with --area {name}=FILE "
+                 "to update it, or delete it")
     return df, by_area
 
 
