@@ -772,7 +772,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             else:
                 from uhi_sim.workers import compute_distributed
 
-                done = compute_distributed(scene, todo, client, workers, progress=progress, echo=echo, warn=note)
+                done = compute_distributed(scene, todo, client, workers, progress=progress, echo=echo, warn=note,
+                                           plan=plan)
             summary.renderer = done.renderer
             summary.renders, summary.tiles, summary.passes = done.renders, done.tiles, done.passes
             summary.phases, summary.buffers, summary.workers = done.phases, done.buffers, done.workers

@@ -296,7 +296,8 @@ def merge(parts: list) -> "Computed":
     return out
 
 
-def compute_distributed(scene, todo: list, client, workers: Workers, progress: bool = True, echo=print, warn=None):
+def compute_distributed(scene, todo: list, client, workers: Workers, progress: bool = True, echo=print, warn=None,
+                        plan=None):
     """Render ``todo`` on ``client``'s workers, one shard per worker; see the module docstring.
 
     Parameters
@@ -311,6 +312,8 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
         One bar over every worker's renders, on stderr.
     echo, warn : callable
         Receive the line naming the shards, and each warning a worker reports (once).
+    plan : uhi_sim.plan.Plan, optional
+        The :func:`~uhi_sim.plan.make_plan` of ``todo``, made here when not given.
 
     Returns
     -------
@@ -328,7 +331,7 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
     from uhi_sim.plan import make_plan
 
     config = scene.config
-    plan = make_plan(scene, todo)
+    plan = plan if plan is not None else make_plan(scene, todo)
     addresses = sorted(client.nthreads())
     parts, renders = zip(*shard_renders(scene, plan, len(addresses)))
     where = (f"{len(addresses)} local worker processes" if workers.local
