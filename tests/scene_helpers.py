@@ -87,7 +87,7 @@ def run_values(cfg) -> dict[str, dict[str, np.ndarray]]:
     """Run the pipeline quietly; ``{configuration: {variable: (rows, cols) array}}``."""
     import xarray as xr
 
-    from uhi_sim.pipeline import run
+    from uhi_sim.run import run
 
     run(cfg, progress=False, echo=lambda *a: None)
     out = {}

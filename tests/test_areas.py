@@ -20,7 +20,8 @@ from _builders import X0, Y0, cli, dsm_file, one_error_line, small_project, writ
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import load_config
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.scene.dsm import read_dsm
 
 UTM = "EPSG:32632"

@@ -9,7 +9,8 @@ import xarray as xr
 from scenes import X0, Y0, box_faces, config, write_obj, write_raster
 from uhi_sim.config import parse_config
 from uhi_sim.errors import InputFileError
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.plan import TERRAIN, make_plan
 from uhi_sim.scene.canopy import canopy_mesh, read_canopy_height
 from uhi_sim.scene.dsm import Dsm

@@ -20,7 +20,8 @@ from click.testing import CliRunner
 
 from _builders import (REPO, X0, Y0, box_obj_text, cli, cli_command, cli_env, one_error_line, small_project,
                        snapshot, write_config)
-from uhi_sim import output, pipeline
+from uhi_sim import output, prepare, provenance, runfolder
+from uhi_sim.effects import resolve
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config, parse_config
 
@@ -87,7 +88,7 @@ def test_sigkill_inside_the_write_leaves_the_old_file_intact(tmp_path):
     (tmp,) = [f for f in tmp_path.iterdir() if f != target]
     assert tmp.name.startswith(".c.nc.") and tmp.name.endswith(".tmp")
     # the next run (holding the lock) sweeps such leftovers away
-    assert pipeline.remove_temporaries(tmp_path) == [tmp.name]
+    assert runfolder.remove_temporaries(tmp_path) == [tmp.name]
     assert list(tmp_path.iterdir()) == [target]
 
 
@@ -183,7 +184,7 @@ def test_a_second_run_on_a_locked_folder_is_refused(heavy: Path):
     cfg["output"]["dir"] = "locked"
     cfg["period"] = dict(HEAVY_PERIOD, end="2026-07-05T00:00:00Z")  # long enough to outlive the second run
     write_config(heavy / "lock.yaml", cfg)
-    lock = heavy / "locked" / pipeline.LOCK_NAME
+    lock = heavy / "locked" / runfolder.LOCK_NAME
     first = _start(heavy / "lock.yaml")
     try:
         _wait_for(lambda: lock.is_file() and lock.read_text().strip() == str(first.pid), first, "the lock was taken")
@@ -192,7 +193,7 @@ def test_a_second_run_on_a_locked_folder_is_refused(heavy: Path):
         assert second.returncode == 2
         line = one_error_line(second.stderr)
         assert line == (f"uhi-sim: error: {heavy / 'locked'}: another uhi-sim run (pid {first.pid}) is writing to this "
-                        f"folder (lock {pipeline.LOCK_NAME}); wait for it to finish or choose another output.dir")
+                        f"folder (lock {runfolder.LOCK_NAME}); wait for it to finish or choose another output.dir")
         assert second.stdout == ""
         assert lock.read_text().strip() == str(first.pid)
     finally:
@@ -218,7 +219,8 @@ def test_input_hash_covers_version_settings_dsm_obj_and_materials(tmp_path, monk
                 d[sect][k] = value
             else:
                 d[sect] = value
-        return pipeline.input_hashes(parse_config(d, base_dir=tmp_path))[0]
+        cfg = parse_config(d, base_dir=tmp_path)
+        return provenance.input_hashes(cfg, resolve(cfg.effects, cfg.output.variables))[0]
 
     base = hashes()
     assert len(set(base.values())) == 3
@@ -228,7 +230,7 @@ def test_input_hash_covers_version_settings_dsm_obj_and_materials(tmp_path, monk
     # what does, does: settings, what the file holds, the software version
     assert all(hashes(render__pixel_size=0.4)[n] != base[n] for n in base)
     assert all(hashes(output__faces=True)[n] != base[n] for n in base)
-    monkeypatch.setattr(pipeline, "__version__", "99.0")
+    monkeypatch.setattr(provenance, "__version__", "99.0")
     assert all(hashes()[n] != base[n] for n in base)
     monkeypatch.undo()
     # the bytes of the DSM, of a configuration's OBJ and of its material library
@@ -269,9 +271,9 @@ def test_resume_recomputes_exactly_what_changed_and_never_mixes(tmp_path):
     assert r.stderr.count(msg) == 1
     now = snapshot(out)
     assert now["c0.nc"] == first["c0.nc"] and now["c1.nc"] == first["c1.nc"] and now["c2.nc"] != first["c2.nc"]
-    want = pipeline.prepare(load_config(cfg)).hashes
+    want = prepare.prepare(load_config(cfg)).hashes
     for name in ("c0", "c1", "c2"):
-        assert pipeline.existing_hash(out / f"{name}.nc") == want[name]
+        assert provenance.existing_hash(out / f"{name}.nc") == want[name]
     # a setting changed: every configuration is recomputed
     d = yaml.safe_load(cfg.read_text())
     d["render"]["pixel_size"] = 0.4
@@ -285,7 +287,7 @@ def test_resume_recomputes_exactly_what_changed_and_never_mixes(tmp_path):
     assert "resuming: keeping 2 finished configuration(s) (c0, c2), computing 1 (c1)" in r.stdout
     assert "configuration 'c1': c1.nc is damaged or has no input hash; recomputing it" in r.stderr
     with xr.open_dataset(out / "c1.nc") as ds:
-        assert ds.attrs["input_hash"] == pipeline.prepare(load_config(cfg)).hashes["c1"]
+        assert ds.attrs["input_hash"] == prepare.prepare(load_config(cfg)).hashes["c1"]
     # without --resume everything is recomputed, and the output says it overwrites
     r = _run(cfg)
     assert f"overwriting 3 earlier result(s) in {out} (--resume keeps finished ones)" in r.stdout

@@ -18,7 +18,8 @@ from _builders import small_project, write_config
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config, parse_config
 from uhi_sim.errors import UhiSimError
-from uhi_sim.pipeline import prepare
+from uhi_sim.plan import plan_views
+from uhi_sim.prepare import prepare
 from uhi_sim.scene.trees import _convex, read_obj, triangulate_polygon
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -92,7 +93,7 @@ def test_mutated_configs_never_raise_anything_but_uhi_sim_errors(base, data):
     try:
         config = load_config(p)
         assume(_steps(config) < 2000)
-        prepare(config)
+        plan_views(prepare(config))
     except UhiSimError:
         pass
 
@@ -112,7 +113,7 @@ def test_extreme_numbers_never_crash_prepare(base, pixel, wall, max_pixels, max_
                mesh={"wall_angle": wall}, site={"latitude": lat, "longitude": lon, "altitude": alt},
                sun={"positions": [{"azimuth": az, "elevation": el, "dni": dni}]})
     try:
-        prepare(parse_config(cfg, base_dir=folder))
+        plan_views(prepare(parse_config(cfg, base_dir=folder)))
     except UhiSimError:
         pass
 

@@ -13,7 +13,8 @@ import xarray as xr
 from uhi_sim.bench import gothenburg
 from uhi_sim.bench.canopy_gothenburg import DEFAULT_DATA, STATION
 from uhi_sim.config import parse_config
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.scene.canopy import read_canopy_height
 from uhi_sim.scene.dsm import read_dsm
 

@@ -37,7 +37,7 @@ def period(start, end, step="1h", tz="UTC"):
 def test_polar_day_78N_june(tmp_path):
     cfg = run_config(tmp_path, block_dsm(tmp_path), [{"name": "bare"}], site={"latitude": 78.0, "longitude": 15.0},
                      period=period("2026-06-21T00:00Z", "2026-06-22T00:00Z"))
-    from uhi_sim.pipeline import prepare
+    from uhi_sim.prepare import prepare
 
     assert prepare(cfg).sun.up.all()  # the sun never sets
     v = run_values(cfg)["bare"]
@@ -48,7 +48,7 @@ def test_polar_day_78N_june(tmp_path):
 
 
 def test_polar_night_78N_december(tmp_path):
-    from uhi_sim.pipeline import run
+    from uhi_sim.run import run
 
     cfg = run_config(tmp_path, block_dsm(tmp_path), [{"name": "bare"}, {"name": "again"}],
                      site={"latitude": 78.0, "longitude": 15.0},
@@ -71,8 +71,8 @@ def test_sunrise_and_sunset_inside_a_step(step, tol_h):
     """Each step stands for the sun at its midpoint: an open face's sun hours are the day length
     within one step (half a step at sunrise, half at sunset)."""
     site = SiteInfo(52.0, 0.0, 0.0)
-    p = solar_path(Period(start="2026-03-20T00:00Z", end="2026-03-21T00:00Z", step=step), site)
-    fine = solar_path(Period(start="2026-03-20T00:00Z", end="2026-03-21T00:00Z", step="1min"), site)
+    p = solar_path("2026-03-20T00:00Z", "2026-03-21T00:00Z", step, site)
+    fine = solar_path("2026-03-20T00:00Z", "2026-03-21T00:00Z", "1min", site)
     daylength = fine.up.sum() / 60.0  # [h]
     sun_hours = float(p.hours[p.up].sum())
     assert abs(sun_hours - daylength) <= tol_h
@@ -86,12 +86,12 @@ def test_daylight_saving_changes():
     """Naive local times in a DST zone: the spring day has 23 steps, the autumn day 25, and the
     instants are the UTC ones."""
     spring = Period(start="2026-03-28T00:00", end="2026-03-30T00:00", step="1h", timezone="Europe/London")
-    assert len(interval_midpoints(spring)) == 47
+    assert len(interval_midpoints(spring.start, spring.end, spring.step)) == 47
     assert spring.end == pd.Timestamp("2026-03-29T23:00Z")
     same = Period(start="2026-03-28T00:00Z", end="2026-03-29T23:00Z", step="1h")
-    assert interval_midpoints(spring).equals(interval_midpoints(same))
+    assert interval_midpoints(spring.start, spring.end, spring.step).equals(interval_midpoints(same.start, same.end, same.step))
     autumn = Period(start="2026-10-24T00:00", end="2026-10-26T00:00", step="1h", timezone="Europe/London")
-    assert len(interval_midpoints(autumn)) == 49
+    assert len(interval_midpoints(autumn.start, autumn.end, autumn.step)) == 49
 
 
 def test_ambiguous_local_time_is_a_config_error():
@@ -113,7 +113,7 @@ def test_leap_day_and_period_split(tmp_path):
                                    period=period(a, b)))["bare"]
              for i, (a, b) in enumerate((("2024-02-28T00:00Z", "2024-02-29T00:00Z"),
                                          ("2024-02-29T00:00Z", "2024-03-01T00:00Z")))]
-    assert len(interval_midpoints(Period(start="2024-02-28T00:00Z", end="2024-03-01T00:00Z", step="1h"))) == 48
+    assert len(interval_midpoints("2024-02-28T00:00Z", "2024-03-01T00:00Z", "1h")) == 48
     for var in ("sun_hours", "direct_irradiation"):
         np.testing.assert_allclose(whole[var], parts[0][var] + parts[1][var], rtol=3e-7)
     assert (parts[1]["sun_hours"] > 0).any()  # 29 February had sun
@@ -123,7 +123,7 @@ def test_single_step_period(tmp_path):
     site = {"latitude": 48.0, "longitude": 11.0}
     cfg = run_config(tmp_path, block_dsm(tmp_path), [{"name": "bare"}], site=site,
                      period=period("2026-06-21T11:00Z", "2026-06-21T12:00Z"))
-    from uhi_sim.pipeline import prepare
+    from uhi_sim.prepare import prepare
 
     sun = prepare(cfg).sun
     assert len(sun) == 1 and sun.up.all()

@@ -16,7 +16,8 @@ from uhi_sim.cli import cli
 from uhi_sim.config import parse_config
 from uhi_sim.effects import resolve
 from uhi_sim.errors import ConfigError
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.plan import TERRAIN, make_plan
 
 DAY = {"start": "2026-03-20T00:00:00Z", "end": "2026-03-21T00:00:00Z", "step": "1h"}  # equator: 12 h of sun
@@ -112,7 +113,8 @@ def test_resolve_effects(block):
     tmp, dsm, _, _ = block
 
     def fx(**extra):
-        return resolve(parse_config(config(tmp, dsm, [{"name": "a"}], **extra)))
+        cfg = parse_config(config(tmp, dsm, [{"name": "a"}], **extra))
+        return resolve(cfg.effects, cfg.output.variables)
 
     assert fx().ordered == ("direct",) and fx().variables == ("sun_hours", "direct_irradiation")
     assert fx(effects=["global"]).ordered == ("direct", "sky", "global")

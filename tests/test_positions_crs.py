@@ -17,7 +17,8 @@ from rasterio.warp import transform
 
 from uhi_sim.config import parse_config
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.scene.trees import LONLAT, read_positions
 
 REPO = pathlib.Path(__file__).resolve().parents[1]

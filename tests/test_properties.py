@@ -91,7 +91,8 @@ def test_removing_an_occluder_never_lowers_exposure(gl, scene, which):
 @given(split=st.integers(1, 23), seed=st.integers(0, 2**16))
 def test_a_period_split_in_two_sums_to_the_whole(tmp_path_factory, split, seed):
     """Per-face float64 sums of [t0, t2) equal those of [t0, t1) plus [t1, t2)."""
-    from uhi_sim.pipeline import compute_configuration, prepare
+    from uhi_sim.prepare import prepare
+    from uhi_sim.simulate import compute_configuration
     from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import gl_context
     from uhi_sim.render.sunview import SunViewRenderer

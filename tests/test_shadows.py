@@ -11,7 +11,7 @@ import pvlib
 import pytest
 
 from uhi_sim.config import Period
-from uhi_sim.pipeline import simulate
+from uhi_sim.simulate import simulate
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.trees import mesh_from_triangles
 from uhi_sim.sun import SiteInfo, design_path, solar_path
@@ -39,7 +39,7 @@ def _pvlib_sums(lat, lon, start, end, step):
 ])
 def test_flat_plane_matches_pvlib(ctx, lat, lon, start, end, max_el):
     period = Period(start=start, end=end, step="1h")
-    sun = solar_path(period, SiteInfo(lat, lon, 0.0))
+    sun = solar_path(period.start, period.end, period.step, SiteInfo(lat, lon, 0.0))
     dsm = Dsm.from_array(np.full((30, 30), 0.0), x0=600000.0, y0=5300000.0)
     res = simulate(dsm, sun, ctx=ctx)
     hours, direct, el_max = _pvlib_sums(lat, lon, start, end, "1h")
@@ -54,7 +54,9 @@ def test_flat_plane_matches_pvlib(ctx, lat, lon, start, end, max_el):
 
 
 def _design(*positions):
-    return design_path(DesignSun(positions=[SunPosition(**p) for p in positions]))
+    p = DesignSun(positions=[SunPosition(**p) for p in positions]).positions
+    return design_path([s.azimuth for s in p], [s.elevation for s in p], [s.dni for s in p], [s.dhi for s in p],
+                       [s.hours for s in p])
 
 
 @pytest.mark.parametrize("az, el", [(180.0, 30.0), (180.0, 50.0), (0.0, 20.0)])
@@ -164,7 +166,7 @@ def test_same_scene_far_from_the_origin(ctx):
 
 def test_polar_night_renders_nothing(ctx):
     period = Period(start="2026-12-20", end="2026-12-22", step="1h")
-    sun = solar_path(period, SiteInfo(78.2, 15.6, 0.0))
+    sun = solar_path(period.start, period.end, period.step, SiteInfo(78.2, 15.6, 0.0))
     assert not sun.up.any()
     res = simulate(Dsm.from_array(np.zeros((5, 5))), sun, ctx=ctx)
     assert res["renders"] == 0
@@ -174,7 +176,7 @@ def test_polar_night_renders_nothing(ctx):
 def test_sunpath_sampling_convention():
     """Intervals [t, t+step) are sampled at t + step/2; 'up' is pvlib's apparent elevation > 0."""
     period = Period(start="2026-03-20T00:00", end="2026-03-21T00:00", step="30min", timezone="Europe/Berlin")
-    sun = solar_path(period, SiteInfo(52.5, 13.4, 34.0))
+    sun = solar_path(period.start, period.end, period.step, SiteInfo(52.5, 13.4, 34.0))
     assert len(sun) == 48
     assert sun.times[0] == pd.Timestamp("2026-03-19T23:15", tz="UTC")  # 00:00 CET = 23:00 UTC, + 15 min
     pos = pvlib.solarposition.get_solarposition(sun.times, 52.5, 13.4, altitude=34.0)

@@ -11,7 +11,7 @@ import xarray as xr
 from scenes import X0, Y0, config, write_obj, write_raster
 from uhi_sim.config import parse_config
 from uhi_sim.effects.sky import SkySums, band_counts, hemisphere_directions
-from uhi_sim.pipeline import run
+from uhi_sim.run import run
 from uhi_sim.scene.mesh import TREE
 from uhi_sim.validation.sky_closed_forms import canyon_floor, canyon_floor_mean, pit_floor
 

@@ -17,7 +17,8 @@ import xarray as xr
 
 from uhi_sim.bench.buffers import VARIANTS as BENCH_VARIANTS
 from uhi_sim.config import parse_config
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 DEMO = REPO / "data" / "demo"

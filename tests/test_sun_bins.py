@@ -18,7 +18,9 @@ from _builders import X0, Y0, box_obj_text, dsm_file, small_project, write_confi
 from uhi_sim.cli import cli
 from uhi_sim.config import Period, load_config, parse_config
 from uhi_sim.errors import ConfigError
-from uhi_sim.pipeline import prepare, run, simulate
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
+from uhi_sim.simulate import simulate
 from uhi_sim.plan import make_plan
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.sun import SiteInfo, bin_sun_directions, sky_cell_diameter, sky_grid, solar_path, sun_vectors
@@ -82,7 +84,7 @@ def test_every_step_is_within_the_bin_size_of_its_representative(spread, cluster
 def test_bins_of_a_season_path():
     """June-August hourly at 52 N: chronological bins, every step within 1 deg, 3-4x fewer renders."""
     period = Period(start="2026-06-01T00:00:00Z", end="2026-09-01T00:00:00Z", step="1h")
-    path = solar_path(period, SiteInfo(52.0, 0.0, 20.0))
+    path = solar_path(period.start, period.end, period.step, SiteInfo(52.0, 0.0, 20.0))
     dirs = path.directions()[path.up]
     assert len(dirs) == 1425
     _check_bins(dirs, 1.0, path.hours[path.up])
@@ -212,7 +214,7 @@ def test_open_plane_binned_equals_unbinned(ctx):
     2 % and the sum by about 1e-7: the representative is the steps' mean, so the errors cancel to
     first order; 1e-9 tells the two apart.)"""
     period = Period(start="2026-06-01", end="2026-06-11", step="1h")
-    sun = solar_path(period, SiteInfo(48.1, 11.6, 0.0))
+    sun = solar_path(period.start, period.end, period.step, SiteInfo(48.1, 11.6, 0.0))
     dsm = Dsm.from_array(np.zeros((12, 12)), x0=600000.0, y0=5300000.0)
     ref = simulate(dsm, sun, ctx=ctx)
     res = simulate(dsm, sun, ctx=ctx, sun_bin=2.0)
@@ -315,7 +317,7 @@ def test_binned_frame_allocates_nothing_per_step():
 
     terrain = dsm_to_mesh(Dsm.from_array(np.zeros((160, 160))))
     n = terrain.n_faces
-    sun = solar_path(Period(start="2026-06-01", end="2026-07-01", step="1h"), SiteInfo(48.0, 11.0, 0.0))
+    sun = solar_path("2026-06-01T00:00Z", "2026-07-01T00:00Z", "1h", SiteInfo(48.0, 11.0, 0.0))
     plan = direct_plan(sun, 0.0, None, n, sun_bin=4.0)
     big = int(np.argmax(np.diff(plan.bins.starts)))
     assert np.diff(plan.bins.starts)[big] >= 10

@@ -11,8 +11,9 @@ import xarray as xr
 
 from scenes import X0, Y0, box_faces, config, write_obj, write_raster
 from uhi_sim.config import Transmissivity, parse_config
-from uhi_sim.effects.transmission import canopy_faces, leaf_on, settings_for, transmissivity_series
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.effects.transmission import canopy_faces, leaf_on, transmissivity_series
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.plan import make_plan
 from uhi_sim.scene.trees import read_obj
 
@@ -135,27 +136,27 @@ def test_materials_leaves_vs_trunk(tmp_path):
     obj = write_obj(tmp_path / "t.obj", [("grass", box_faces(0, 1, 0, 1, 1, 2)), ("dirt", box_faces(0, 1, 0, 1, 0, 1)),
                                          ("Leaves", box_faces(0, 1, 0, 1, 2, 3)), ("Tree", box_faces(0, 1, 0, 1, 3, 4))])
     mesh = read_obj(obj)
-    canopy = canopy_faces(mesh, s)
+    canopy = canopy_faces(mesh, s.trunk_materials)
     names = np.array(mesh.material_names)[mesh.material]
     assert set(names[canopy]) == {"grass", "Leaves"} and set(names[~canopy]) == {"dirt", "Tree"}
-    assert canopy_faces(mesh, s.model_copy(update={"trunk_materials": ()})).all()
+    assert canopy_faces(mesh, ()).all()
 
 
 def test_leaf_season_defaults_and_overrides(tmp_path):
     s = Transmissivity()
     assert (s.leaf_on, s.leaf_off, s.first_leaf_day, s.last_leaf_day) == (0.03, 0.5, 100, 300)
-    np.testing.assert_array_equal(leaf_on(np.array([1, 100, 101, 200, 299, 300, 366]), s),
+    np.testing.assert_array_equal(leaf_on(np.array([1, 100, 101, 200, 299, 300, 366]), s.first_leaf_day, s.last_leaf_day),
                                   [False, False, True, True, True, False, False])
-    south = s.model_copy(update={"first_leaf_day": 280, "last_leaf_day": 120})
-    np.testing.assert_array_equal(leaf_on(np.array([1, 119, 120, 200, 281]), south), [True, True, False, False, True])
-    assert leaf_on(np.array([1]), s.model_copy(update={"evergreen": True})).all()
+    np.testing.assert_array_equal(leaf_on(np.array([1, 119, 120, 200, 281]), 280, 120), [True, True, False, False, True])
+    assert leaf_on(np.array([1]), s.first_leaf_day, s.last_leaf_day, evergreen=True).all()
     times = pd.DatetimeIndex(["2026-01-15T12:00Z", "2026-07-01T12:00Z"])
-    np.testing.assert_allclose(transmissivity_series(s, times, 2), [0.5, 0.03])
+    np.testing.assert_allclose(transmissivity_series(times, 2, s.leaf_on, s.leaf_off, s.first_leaf_day, s.last_leaf_day),
+                               [0.5, 0.03])
     # a configuration overrides only the keys it gives
     dsm = write_raster(tmp_path / "dsm.tif", np.zeros((4, 4)))
     cfg = parse_config(config(tmp_path, dsm, [{"name": "a"}, {"name": "b", "transmissivity": {"leaf_on": 0.1}}],
                               transmissivity={"leaf_off": 0.4}))
-    a, b = (settings_for(cfg, c) for c in cfg.configurations)
+    a, b = (cfg.transmissivity_for(c) for c in cfg.configurations)
     assert (a.leaf_on, a.leaf_off) == (0.03, 0.4) and (b.leaf_on, b.leaf_off) == (0.1, 0.4)
 
 
@@ -166,12 +167,12 @@ def test_real_tree_models_split_into_canopy_and_trunk():
 
     repo = Path(__file__).resolve().parents[1]
     kenney = read_obj(repo / "data" / "trees" / "kenney" / "tree.obj")
-    canopy = canopy_faces(kenney, Transmissivity())
+    canopy = canopy_faces(kenney, Transmissivity().trunk_materials)
     names = np.array(kenney.material_names)[kenney.material]
     assert set(names[canopy]) == {"grass"} and set(names[~canopy]) == {"dirt"} and canopy.sum() > (~canopy).sum()
     quaternius = repo.parent / "shared" / "real-data" / "trees" / "quaternius-nature-essentials-vol3" / "Tree1_conv.obj"
     if quaternius.is_file():
         q = read_obj(quaternius)
         names = np.array(q.material_names)[q.material]
-        canopy = canopy_faces(q, Transmissivity())
+        canopy = canopy_faces(q, Transmissivity().trunk_materials)
         assert set(names[canopy]) == {"Leaves"} and set(names[~canopy]) == {"Tree"}

@@ -13,7 +13,7 @@ import yaml
 
 from digests import folder_digests
 from uhi_sim.config import parse_config
-from uhi_sim.pipeline import run
+from uhi_sim.run import run
 
 REPO = Path(__file__).resolve().parents[1]
 RECORD = json.loads((Path(__file__).parent / "data" / "run_digests.json").read_text())

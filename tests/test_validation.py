@@ -21,7 +21,7 @@ SITE = SiteInfo(55.0, 13.0, 10.0)
 
 
 def day(step: str):
-    p = solar_path(Period(start="2026-04-20T00:00Z", end="2026-04-21T00:00Z", step=step), SITE)
+    p = solar_path("2026-04-20T00:00Z", "2026-04-21T00:00Z", step, SITE)
     return p.directions()[p.up], p.dni[p.up], p.hours[p.up]
 
 

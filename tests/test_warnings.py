@@ -16,7 +16,9 @@ from click.testing import CliRunner
 from _builders import X0, Y0, box_obj_text, dsm_file, small_project, write_config
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.plan import plan_views
+from uhi_sim.run import run
 from uhi_sim.scene.trees import read_obj
 
 
@@ -183,7 +185,7 @@ def test_tile_note_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path, monkey
     note samples those (the unbinned steps include lower suns, whose views are larger)."""
     from uhi_sim import checks
     from uhi_sim.config import load_config
-    from uhi_sim.pipeline import prepare
+    from uhi_sim.prepare import prepare
     from uhi_sim.plan import make_plan
 
     def change(c):
@@ -206,7 +208,7 @@ def test_view_size_limit_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path):
     directions. A limit the lowest hourly step exceeds but every bin's view fits: refused unbinned,
     accepted binned; a limit below the lowest bin's view: refused binned too, naming the bin."""
     from uhi_sim.errors import ConfigError
-    from uhi_sim.pipeline import scene_box
+    from uhi_sim.plan import scene_box
     from uhi_sim.plan import make_plan
     from uhi_sim.render.projection import image_size
 
@@ -226,11 +228,12 @@ def test_view_size_limit_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path):
     assert bins < steps  # the lowest hour's view is larger than any bin's
     limit = float((bins + steps) // 2)
     with pytest.raises(ConfigError, match=r"px sun view at the lowest sun \("):
-        prepare(load_config(_edit(small_project(tmp_path / "b"), lambda c: change(c, max_pixels=limit))))
-    prepare(load_config(_edit(small_project(tmp_path / "c"), lambda c: change(c, max_pixels=limit, sun_bin=6.0))))
+        plan_views(prepare(load_config(_edit(small_project(tmp_path / "b"), lambda c: change(c, max_pixels=limit)))))
+    plan_views(prepare(load_config(_edit(small_project(tmp_path / "c"),
+                                         lambda c: change(c, max_pixels=limit, sun_bin=6.0)))))
     with pytest.raises(ConfigError, match=r"px sun view at the lowest sun bin \("):
-        prepare(load_config(_edit(small_project(tmp_path / "d"), lambda c: change(c, max_pixels=bins / 2,
-                                                                                  sun_bin=6.0))))
+        plan_views(prepare(load_config(_edit(small_project(tmp_path / "d"),
+                                             lambda c: change(c, max_pixels=bins / 2, sun_bin=6.0)))))
 
 
 def test_partial_last_step_and_polar_night_warn(tmp_path):

@@ -10,7 +10,8 @@ import xarray as xr
 from scenes import config, write_epw, write_raster
 from uhi_sim.config import parse_config
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.pipeline import prepare, run
+from uhi_sim.prepare import prepare
+from uhi_sim.run import run
 from uhi_sim.weather import read_weather, step_means
 
 

@@ -18,7 +18,7 @@ from _builders import cli, one_error_line, small_project, snapshot, write_config
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config
 from uhi_sim.errors import ConfigError
-from uhi_sim.pipeline import prepare
+from uhi_sim.prepare import prepare
 from uhi_sim.plan import make_plan
 from uhi_sim.workers import WorkerError, Workers, compute_shard, parse_devices, shards
 

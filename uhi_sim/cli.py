@@ -13,7 +13,15 @@ from pathlib import Path
 import click
 
 from uhi_sim import __version__
-from uhi_sim.errors import UhiSimError
+from uhi_sim.config import Configuration, load_config
+from uhi_sim.errors import ConfigError, UhiSimError
+from uhi_sim.estimate import calibrate
+from uhi_sim.plan import make_plan, plan_views
+from uhi_sim.prepare import prepare
+from uhi_sim.ranking import format_rankings, rank_folder
+from uhi_sim.render.context import check_gl
+from uhi_sim.run import run as run_all
+from uhi_sim.workers import Workers, parse_devices, shard_renders
 
 
 def _fail(message: str) -> None:
@@ -75,17 +83,12 @@ config_arg = click.argument("config", type=click.Path(path_type=Path))
 def run(config: Path, resume: bool, no_progress: bool, workers: int | None, scheduler: str | None,
         gl_devices: str | None) -> None:
     """Simulate every configuration of CONFIG (YAML) and write NetCDF results plus a ranking."""
-    from uhi_sim.config import load_config
-    from uhi_sim.pipeline import run as run_pipeline
-
     pool = None
     if workers is not None or scheduler is not None or gl_devices is not None:
-        from uhi_sim.workers import Workers, parse_devices
-
         pool = Workers(n=workers, scheduler=scheduler, gl_devices=parse_devices(gl_devices))
     cfg = load_config(config)
     # every check first (prepare, GL, the folder's lock); then the warnings, each once; then the renders
-    summary = run_pipeline(cfg, resume=resume, progress=not no_progress, echo=click.echo, warn=_warn,
+    summary = run_all(cfg, resume=resume, progress=not no_progress, echo=click.echo, warn=_warn,
                            workers=pool)
     click.echo("")
     for line in summary.lines():
@@ -99,21 +102,19 @@ def run(config: Path, resume: bool, no_progress: bool, workers: int | None, sche
 def validate(config: Path, no_gl: bool) -> None:
     """Every check of a run (CONFIG, every input file it names, the output folder, GL) without rendering
     or writing anything."""
-    from uhi_sim.config import load_config
-    from uhi_sim.pipeline import prepare
-    from uhi_sim.render.context import check_gl
-
     cfg = load_config(config)
     scene = prepare(cfg)
+    views = plan_views(scene)
+    notes = list(dict.fromkeys(scene.warnings + views.notes))
     renderer = "not checked" if no_gl else check_gl(cfg.render.max_tile, strategy=cfg.render.strategy)
-    for w in scene.warnings:
+    for w in notes:
         _warn(w)
     n_trees = sum(m.n_faces for m in scene.trees.values())
     click.echo(f"{config}: OK: DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells at {scene.dsm.cell_size:g} m "
                f"({scene.terrain.n_faces} faces), {len(cfg.configurations)} configurations ({n_trees} tree faces), "
                f"{len(scene.sun)} sun positions ({int(scene.sun.up.sum())} with the sun up); "
                + "".join(f"area {a!r}: {int((m & scene.dsm.valid).sum())} cells; " for a, m in scene.areas.items())
-               + f"GL: {renderer}; {len(scene.warnings)} warning(s)")
+               + f"GL: {renderer}; {len(notes)} warning(s)")
 
 
 @cli.command()
@@ -125,22 +126,17 @@ def validate(config: Path, no_gl: bool) -> None:
 def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
     """Print the passes CONFIG would run (effects, geometries, render counts, estimated time); render nothing
     but a few calibration views."""
-    from uhi_sim.config import load_config
-    from uhi_sim.pipeline import prepare
-    from uhi_sim.plan import calibrate, make_plan
-
     cfg = load_config(config)
     scene = prepare(cfg)
-    for w in scene.warnings:
-        click.echo(f"uhi-sim: warning: {w}", err=True)
-    p = make_plan(scene)
+    views = plan_views(scene)
+    for w in dict.fromkeys(scene.warnings + views.notes):
+        _warn(w)
+    p = make_plan(scene, views=views)
     click.echo(f"plan for run {cfg.name!r} ({config}): {len(cfg.configurations)} configurations, "
                f"DSM {scene.dsm.shape[0]} x {scene.dsm.shape[1]} cells ({scene.terrain.n_faces} faces)")
     for line in p.lines(cfg.render.order, cfg.render.share_static):
         click.echo(line)
     if workers is not None:
-        from uhi_sim.workers import Workers, shard_renders
-
         Workers(n=workers)  # the same checks as run's
         parts = shard_renders(scene, p, workers)
         click.echo(f"--workers {workers}: {len(parts)} shard(s): "
@@ -163,9 +159,6 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
 
 
 def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
-    from uhi_sim.config import Configuration
-    from uhi_sim.errors import ConfigError
-
     out = {}
     for v in values:
         name, sep, path = v.partition("=")
@@ -187,8 +180,6 @@ def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
 @reports_errors
 def rank(folder: Path, areas: tuple[str, ...]) -> None:
     """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
-    from uhi_sim.ranking import format_rankings, rank_folder
-
     table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn)
     click.echo(format_rankings(table, by_area))
 

@@ -415,6 +415,13 @@ class RunConfig(_Model):
     def output_dir(self) -> Path:
         return self.output.dir if self.output.dir is not None else self.base_dir / "outputs" / self.name
 
+    def transmissivity_for(self, conf: Configuration) -> Transmissivity:
+        """The run's ``transmissivity`` with configuration ``conf``'s own overrides applied."""
+        own = conf.transmissivity
+        if own is None:
+            return self.transmissivity
+        return self.transmissivity.model_copy(update={k: getattr(own, k) for k in own.model_fields_set})
+
 
 # ----------------------------------------------------------------------------------------------
 # loading

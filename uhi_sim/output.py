@@ -17,8 +17,13 @@ import numpy as np
 import xarray as xr
 
 from uhi_sim import __version__
+from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.errors import OutputError
+from uhi_sim.exposure import FaceAccumulator, cell_values
+from uhi_sim.prepare import Scene
 from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
+from uhi_sim.sun import SunBins
 
 #: variable name -> (units, long_name, CF standard_name or None)
 VARIABLES: dict[str, tuple[str, str, str | None]] = {
@@ -163,3 +168,82 @@ def write_text_atomic(text: str, path: Path) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+# ----------------------------------------------------------------------------------------------
+# a configuration's result
+
+
+def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumulator, trees: TriangleMesh,
+                   bins: SunBins | None = None) -> xr.Dataset:
+    """The NetCDF dataset of one configuration.
+
+    ``faces``: dict of variable name -> (n_faces,) float64 per-face values (or a FaceAccumulator: sun
+    hours and direct irradiation). ``bins``: the run's :class:`~uhi_sim.sun.SunBins` (recorded in the
+    attributes when ``render.sun_bin`` is on).
+    """
+    if isinstance(faces, FaceAccumulator):
+        faces = {"sun_hours": faces.sun_hours, "direct_irradiation": faces.direct}
+    shape = scene.dsm.shape
+    cells = {k: cell_values(scene.terrain, v, shape) for k, v in faces.items()}
+    ds = grid_dataset(scene.dsm, cells, result_attrs(scene, conf, bins))
+    if scene.config.output.faces:
+        allm = TriangleMesh.concatenate([scene.terrain, trees]) if trees.n_faces else scene.terrain
+        ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
+    return ds
+
+
+def result_attrs(scene: Scene, conf: Configuration, bins: SunBins | None = None) -> dict:
+    """The NetCDF global attributes; ``bins`` (:class:`~uhi_sim.sun.SunBins`): the run's sun bins."""
+    cfg = scene.config
+    a = {
+        "title": f"uhi-sim result: run {cfg.name!r}, configuration {conf.name!r}",
+        "run": cfg.name,
+        "configuration": conf.name,
+        "tree_files": ", ".join(str(p) for p in conf.obj) or "(none)",
+        "site_latitude_deg": scene.site.latitude,
+        "site_longitude_deg": scene.site.longitude,
+        "site_altitude_m": scene.site.altitude,
+        "grid_north_offset_deg": scene.site.grid_north_offset,
+        "pixel_size_m": cfg.render.pixel_size,
+        "refine": cfg.render.refine,
+        "refine_below_px": cfg.render.refine_below,
+        "sun_bin_deg": cfg.render.sun_bin,
+        "wall_angle_deg": cfg.mesh.wall_angle,
+        "sun_positions": len(scene.sun),
+        "sun_positions_up": int(scene.sun.up.sum()),
+        "sampling": "each interval [t, t+step) is represented by the sun at t + step/2 (pvlib apparent "
+                    "elevation > 0 = sun up); " + _irradiance_note(cfg),
+        "input_hash": scene.hashes[conf.name],
+        "software": f"uhi-sim {__version__}",
+    }
+    if bins is not None and bins.size > 0:
+        a.update(sun_bin_directions=len(bins), sun_bin_max_deviation_deg=bins.max_deviation)
+    fx = scene.effects
+    a["effects"] = ", ".join(fx.ordered)
+    if conf.cdsm is not None:
+        a["canopy_raster"] = str(conf.cdsm.path)
+        a["canopy_trunk_fraction"] = conf.cdsm.trunk_fraction
+    if "transmission" in fx:
+        t = cfg.transmissivity_for(conf)
+        a.update(transmissivity_leaf_on=t.leaf_on, transmissivity_leaf_off=t.leaf_off,
+                 leaf_on_days=f"after day {t.first_leaf_day}, before day {t.last_leaf_day}"
+                 + (" (evergreen: always)" if t.evergreen else ""),
+                 trunk_materials=", ".join(t.trunk_materials))
+    if "sky" in fx:
+        a.update(sky_directions=cfg.sky.directions, sky_model="isotropic (SVF x DHI), no ground reflection")
+    if cfg.period is not None:
+        a.update(period_start=cfg.period.start.isoformat(), period_end=cfg.period.end.isoformat(),
+                 period_step=cfg.period.step.isoformat(), time_reference="UTC")
+    else:
+        a.update(period="design-sun positions (config key 'sun.positions')")
+    return a
+
+
+def _irradiance_note(cfg: RunConfig) -> str:
+    if cfg.period is None:
+        return "DNI and DHI as given per design-sun position"
+    if cfg.irradiance.model == "weather":
+        return (f"DNI and DHI from the weather file {cfg.irradiance.file} (EPW, hour-ending records in local "
+                "standard time, time-weighted onto each step; the file's year ignored)")
+    return "DNI and DHI from pvlib Ineichen clear sky"

@@ -23,22 +23,28 @@ raise its lit fraction (exactly what the transmission difference needs).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
-from uhi_sim.config import Configuration
-from uhi_sim.effects import EffectSet, resolve
+from uhi_sim import checks
+from uhi_sim.config import Configuration, RunConfig
+from uhi_sim.effects import EffectSet
 from uhi_sim.effects import direct as direct_effect
 from uhi_sim.effects import global_irradiation as global_effect
 from uhi_sim.effects import sky as sky_effect
 from uhi_sim.effects import transmission as transmission_effect
 from uhi_sim.effects.direct import BEAM, BeamSteps, beam_steps
-from uhi_sim.scene.mesh import TriangleMesh, empty_mesh
-from uhi_sim.sun import SunBins, bin_sun_directions
+from uhi_sim.errors import ConfigError
+from uhi_sim.prepare import Scene
+from uhi_sim.render.projection import image_size
+from uhi_sim.scene.mesh import TriangleMesh
+from uhi_sim.scene.trees import vertex_bounds
+from uhi_sim.sun import SunBins, SunPath, bin_sun_directions
 
 #: key of the DSM-only geometry
 TERRAIN = "terrain"
@@ -164,6 +170,8 @@ class Plan:
     sun_directions: np.ndarray
     night_steps: int = 0
     bins: SunBins | None = None
+    #: the run's :func:`plan_views` this plan was made with (None: a plan made without a scene)
+    views: Views | None = None
 
     def __post_init__(self) -> None:
         #: (k,) int64: the rendered steps, in time order (``steps.indices``, computed once)
@@ -297,27 +305,157 @@ def _key(*parts) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
-    """The plan for ``configurations`` (default: all of the scene's config) of a prepared scene.
+@dataclass(frozen=True)
+class Views:
+    """The directions a run renders and the one view box they are fitted to, computed once per run
+    (:func:`plan_views`): every subset of its configurations (a resumed run, a worker's shard) is
+    planned with the same ones, so every configuration sees the same pixels.
 
-    Parameters
+    Attributes
     ----------
-    scene : uhi_sim.pipeline.Scene
-    configurations : list of Configuration, optional
-        The ones to compute (e.g. those a resumed run still lacks).
+    steps : BeamSteps
+        Sun steps to render and their weights (none when ``direct`` is off).
+    sun_directions : (n_steps, 3) float64
+        Toward the sun at every step, grid frame.
+    bins : SunBins
+        The rendered steps grouped into sun-direction bins (``render.sun_bin``; one per step when 0).
+    sky_directions, sky_moments : (n_dirs, 3) float64
+        The sky quadrature (:func:`uhi_sim.effects.sky.hemisphere_directions`); (0, 3) without ``sky``.
+    bounds : ((3,), (3,)) float64
+        [m] the view box: the DSM and every configuration's trees, local frame.
+    notes : list of str
+        Warnings about the views (tiling, faces smaller than a pixel), for the caller to show.
     """
-    config = scene.config
-    fx = resolve(config)
-    sun = scene.sun
+
+    steps: BeamSteps
+    sun_directions: np.ndarray
+    bins: SunBins
+    sky_directions: np.ndarray
+    sky_moments: np.ndarray
+    bounds: tuple[np.ndarray, np.ndarray]
+    notes: list[str] = field(default_factory=list)
+
+
+def plan_views(scene: Scene) -> Views:
+    """The rendered directions and the view box of a prepared run, with its view checks.
+
+    Raises
+    ------
+    ConfigError
+        A view larger than ``render.max_pixels`` (config key ``render.pixel_size``), naming trees
+        far outside the DSM first when they are what makes it so.
+    """
+    config, sun, fx = scene.config, scene.sun, scene.effects
+    rcfg = config.render
     n = len(sun)
     if "direct" in fx:
-        steps = beam_steps(sun, config)
+        weather = config.irradiance.model == "weather"
+        steps = beam_steps(sun, config.irradiance.sunshine_threshold if weather else None)
     else:
         steps = BeamSteps(np.zeros(n, bool), np.zeros(n), np.zeros(n))
     if "sky" in fx:
         sky_dirs, sky_moments = sky_effect.hemisphere_directions(config.sky.directions)
     else:
         sky_dirs, sky_moments = np.zeros((0, 3)), np.zeros((0, 3))
+    sun_dirs = sun.directions(scene.site.grid_north_offset)
+    bins = sun_bins(sun, sun_dirs, steps, rcfg.sun_bin)
+    lo, hi = scene_box(scene.terrain, scene.trees, scene.origin)
+    view_dirs = bins.directions
+    extra = sky_dirs if "sky" in fx else None
+    outside = [w for w in scene.warnings if "lie outside the DSM" in w]
+    binned = rcfg.sun_bin > 0
+    view = None
+    if outside:  # trees far outside the DSM (a wrong CRS) make the view too large: if so, say that first
+        with contextlib.suppress(OverflowError, ValueError):
+            lo0, hi0 = scene_box(scene.terrain, {}, scene.origin)
+            if not too_large(largest_view(lo0, hi0, view_dirs, extra, rcfg.pixel_size, binned), rcfg.max_pixels):
+                view = largest_view(lo, hi, view_dirs, extra, rcfg.pixel_size, binned)
+    if too_large(view, rcfg.max_pixels):
+        w, h, deg, what = view
+        raise ConfigError(f"{config.source}: {outside[0]}; with them the {what} ({deg:.1f} deg) would be {w} x {h} "
+                          f"px at render.pixel_size {rcfg.pixel_size} m, over render.max_pixels = "
+                          f"{rcfg.max_pixels:.3g}")
+    try:
+        check_view_size(lo, hi, view_dirs, extra, rcfg.pixel_size, rcfg.max_pixels, binned)
+    except ConfigError as exc:
+        raise ConfigError(f"{config.source}: {exc}" + (f" (note: {outside[0]})" if outside else "")) from None
+    except (OverflowError, ValueError):
+        raise ConfigError(f"{config.source}: render.pixel_size: {rcfg.pixel_size} m gives a sun view too "
+                          "large to compute; use a larger pixel_size") from None
+    # the trees' faces are counted (and can be too small for a value of their own) only with output.faces
+    notes = checks.small_face_notes(scene.terrain, scene.trees if config.output.faces else {}, scene.geometry_keys,
+                                    rcfg.pixel_size, rcfg.refine)
+    all_dirs = np.concatenate([view_dirs, sky_dirs]) if extra is not None else view_dirs
+    notes += checks.tile_notes(lo, hi, all_dirs, rcfg.pixel_size, rcfg.max_tile)
+    return Views(steps, sun_dirs, bins, sky_dirs, sky_moments, (lo, hi), notes)
+
+
+def scene_box(terrain: TriangleMesh, trees: dict[str, TriangleMesh], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (3,) float64 [m]: the box around the terrain and every configuration's trees, local frame."""
+    boxes = [vertex_bounds(m) for m in [terrain] + [m for m in trees.values() if m.n_faces]]
+    lo = np.min([b[0] for b in boxes], axis=0) - origin
+    hi = np.max([b[1] for b in boxes], axis=0) - origin
+    return lo, hi
+
+
+
+def largest_view(lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray, extra_dirs: np.ndarray | None,
+                 pixel_size: float, binned: bool = False) -> tuple[int, int, float, str] | None:
+    """The largest view a run renders: (width, height [px], elevation [deg], what it is), or None
+    when it renders none.
+
+    ``lo``, ``hi`` (3,) [m]: the scene's box (local frame). ``sun_dirs`` (n, 3): the sun directions
+    rendered (with ``render.sun_bin``, ``binned``, the bins'). ``extra_dirs`` (n, 3): other render
+    directions (the sky's hemisphere directions). ``pixel_size`` [m].
+    """
+    dirs = sun_dirs
+    what = "sun view at the lowest sun" + (" bin" if binned else "")
+    if extra_dirs is not None and len(extra_dirs) and (not len(dirs) or extra_dirs[:, 2].min() < dirs[:, 2].min()):
+        dirs, what = extra_dirs, "sky view at the lowest sky direction"
+    if not len(dirs):
+        return None
+    worst = dirs[np.argmin(dirs[:, 2])]
+    w, h = image_size(lo, hi, worst, pixel_size)
+    return w, h, float(np.degrees(np.arcsin(worst[2]))), what
+
+
+def too_large(view: tuple[int, int, float, str] | None, max_pixels: float) -> bool:
+    """Whether a :func:`largest_view` exceeds ``max_pixels`` (config key ``render.max_pixels``)."""
+    return view is not None and view[0] * view[1] > max_pixels
+
+
+def check_view_size(lo: np.ndarray, hi: np.ndarray, sun_dirs: np.ndarray, extra_dirs: np.ndarray | None,
+                    pixel_size: float, max_pixels: float, binned: bool = False) -> None:
+    """Refuse pixel sizes whose largest view (:func:`largest_view`) would not fit (config key
+    ``render.pixel_size``)."""
+    view = largest_view(lo, hi, sun_dirs, extra_dirs, pixel_size, binned)
+    if too_large(view, max_pixels):
+        w, h, deg, what = view
+        raise ConfigError(
+            f"render.pixel_size: {pixel_size} m makes a {w} x {h} px {what} "
+            f"({deg:.1f} deg), over render.max_pixels = {max_pixels:.3g}; "
+            "use a larger pixel_size" + (" or fewer sky.directions" if "sky" in what else ""))
+
+
+def make_plan(scene: Scene, configurations: list[Configuration] | None = None, views: Views | None = None) -> Plan:
+    """The plan for ``configurations`` (default: all of the scene's config) of a prepared scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    configurations : list of Configuration, optional
+        The ones to compute (e.g. those a resumed run still lacks).
+    views : Views, optional
+        The run's :func:`plan_views` (the same for every subset of its configurations); made here
+        when not given.
+    """
+    config = scene.config
+    views = views if views is not None else plan_views(scene)
+    fx = scene.effects
+    sun = scene.sun
+    n = len(sun)
+    steps = views.steps
+    sky_dirs, sky_moments = views.sky_directions, views.sky_moments
     dhi_wh = sun.dhi * sun.hours
     n_static = scene.terrain.n_faces
     geometries: dict[str, Geometry] = {}
@@ -343,9 +481,10 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
             whole.beam_weights[BEAM] = np.ones(n)
         whole.sky = whole.sky or "sky" in fx
         if "transmission" in fx and trees.n_faces:
-            s = transmission_effect.settings_for(config, c)
-            canopy = transmission_effect.canopy_faces(trees, s)
-            tau = transmission_effect.transmissivity_series(s, sun.times, n)
+            s = config.transmissivity_for(c)
+            canopy = transmission_effect.canopy_faces(trees, s.trunk_materials)
+            tau = transmission_effect.transmissivity_series(sun.times, n, s.leaf_on, s.leaf_off, s.first_leaf_day,
+                                                            s.last_leaf_day, s.evergreen)
             beam_through = "direct" in fx and bool((tau[steps.render] > 0).any())
             sky_through = "sky" in fx and bool((tau * dhi_wh > 0).any())
             if canopy.any() and (beam_through or sky_through):
@@ -368,16 +507,12 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
         recipes[c.name] = r
     if TERRAIN in geometries:  # the shared DSM-only geometry goes first
         geometries = {TERRAIN: geometries[TERRAIN], **{k: g for k, g in geometries.items() if k != TERRAIN}}
-    from uhi_sim.pipeline import scene_box
-
-    bounds = scene_box(scene.terrain, scene.trees, scene.origin)
-    dirs = sun.directions(scene.site.grid_north_offset)
-    return Plan(fx, steps, sky_dirs, sky_moments, geometries, recipes, bounds, n_static,
-                float(dhi_wh.sum()) if "sky" in fx else 0.0, dirs, int((~sun.up).sum()),
-                sun_bins(sun, dirs, steps, config.render.sun_bin))
+    return Plan(fx, steps, sky_dirs, sky_moments, geometries, recipes, views.bounds, n_static,
+                float(dhi_wh.sum()) if "sky" in fx else 0.0, views.sun_directions, int((~sun.up).sum()), views.bins,
+                views=views)
 
 
-def sun_bins(sun, directions: np.ndarray, steps: BeamSteps, size: float) -> SunBins:
+def sun_bins(sun: SunPath, directions: np.ndarray, steps: BeamSteps, size: float) -> SunBins:
     """The rendered steps of ``steps`` grouped into bins of ``size`` [deg] (``render.sun_bin``), each
     step's direction (``directions`` (n, 3) float64, grid frame) weighted by its duration [h]."""
     rendered = steps.indices
@@ -395,160 +530,23 @@ def direct_plan(sun, grid_north_offset: float, bounds, n_static: int, sun_bin: f
                 dirs, int(n - sun.up.sum()), sun_bins(sun, dirs, steps, sun_bin))
 
 
-# ----------------------------------------------------------------------------------------------
-# time estimate
+def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple[int, int]:
+    """(vertices, faces) of the largest configuration ``c_max``, for ``render.strategy`` subdata or persistent.
 
-
-@dataclass(frozen=True)
-class Calibration:
-    """Measured cost of the renders: ``seconds = fixed + per_pixel * pixels`` per render of the DSM
-    alone (accumulation included), corrected, where the plan draws trees, by a pilot: the run's own
-    loop over every geometry at a few sun views.
-
-    Attributes
-    ----------
-    fixed, per_pixel : float
-        [s], [s per pixel] the DSM-only fit.
-    upload : float
-        [s] estimated upload of the largest tree geometry (used without a pilot).
-    renderer : str
-    samples : int
-        Sun views timed for the DSM-only fit.
-    pilot_s : float or None
-        [s] the pilot (``render.order``, ``render.strategy``, ``render.share_static``: every geometry
-        drawn and summed, uploaded too where the run uploads per render) without the uploads the run
-        makes once; None without tree faces.
-    pilot_views : int
-        Sun views the pilot rendered (the fewest pixels, the median and the 90th percentile).
-    pilot_factor : float
-        ``pilot_s`` over the DSM-only fit's prediction for the pilot's renders.
-    pilot_upload_s : float
-        [s] the uploads the run makes once (configuration-major, or the shared static scene).
+    From the sidecar CSV ``render.capacity`` (columns name, vertices, faces) when given, else from a
+    metadata pass over the configurations (already read by :func:`prepare`).
     """
-
-    fixed: float
-    per_pixel: float
-    upload: float
-    renderer: str
-    samples: int
-    pilot_s: float | None = None
-    pilot_views: int = 0
-    pilot_factor: float = 1.0
-    pilot_upload_s: float = 0.0
-
-    def estimate(self, plan: Plan, pixel_size: float) -> float:
-        """[s] estimated render time of the whole plan, uploads included: the DSM-only fit over every
-        render, times the pilot's factor where there was a pilot."""
-        px = render_pixels(plan, pixel_size)
-        model = float(len(px) * self.fixed + self.per_pixel * px.sum())
-        if self.pilot_s is None:
-            return model + self.upload * plan.n_uploads
-        return self.pilot_factor * model + self.pilot_upload_s
-
-
-def view_pixels(bounds, directions: np.ndarray, pixel_size: float) -> np.ndarray:
-    """(n,) float64: pixels of the fitted view toward each direction (before tiling)."""
-    from uhi_sim.render.projection import image_size
-
-    lo, hi = bounds
-    return np.array([np.prod(image_size(lo, hi, d, pixel_size)) for d in directions], dtype=np.float64)
-
-
-def render_pixels(plan: Plan, pixel_size: float) -> np.ndarray:
-    """(n_renders,) float64: pixels of each planned render (the fitted sun view, before tiling)."""
-    return view_pixels(plan.bounds, plan.render_directions(), pixel_size)
-
-
-def _directions_plan(plan: Plan, directions: np.ndarray, geometries) -> Plan:
-    """A plan that renders ``directions`` (n, 3) for each of ``geometries``, through the sky pass
-    (which takes any direction), with ``plan``'s steps and view box."""
-    geoms = {g.key: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users), source=g.source)
-             for g in geometries}
-    return Plan(plan.effects, plan.steps, np.asarray(directions), np.zeros((len(directions), 3)), geoms, {},
-                plan.bounds, plan.n_static, 0.0, plan.sun_directions)
-
-
-def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
-    """Time a few real renders of the DSM alone (the planned directions with the fewest, median and
-    most pixels) and fit the cost per render; then, where the plan draws trees, run the run's own loop
-    over every geometry at a few sun views (:class:`Calibration`). One GL context, renderer and store
-    (the run's strategy) for both. None when the plan renders nothing."""
-    from uhi_sim.passes import run_geometry
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
-
-    dirs = plan.render_directions()
-    if not dirs:
-        return None
-    cfg = scene.config.render
-    px = render_pixels(plan, cfg.pixel_size)
-    order = np.argsort(px)
-    pick = sorted({int(order[0]), int(order[len(order) // 2]), int(order[-1])})[:samples]
-    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]), [Geometry(TERRAIN, TERRAIN, empty_mesh())])
-    # the pilot: the run's loop over every geometry, at the sun views with the fewest pixels, the median
-    # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
-    geoms = [g for g in plan.geometries.values() if plan.renders(g)]
-    sun_px = view_pixels(plan.bounds, plan.sun_views, cfg.pixel_size)
-    views: list[int] = []
-    if len(sun_px) and any(g.trees.n_faces for g in geoms):
-        by = np.argsort(sun_px)
-        views = sorted({int(by[0]), int(by[len(by) // 2]), int(by[int(0.9 * (len(by) - 1))])})
-    capacity = None
-    if views and cfg.strategy in ("subdata", "persistent"):
-        from uhi_sim.pipeline import subdata_capacity
-
-        capacity = subdata_capacity(scene.config, scene, [c.name for c in scene.config.configurations])
-    with gl_context() as ctx:
-        renderer = SunViewRenderer.from_config(ctx, cfg, all_faces=scene.config.output.faces)
-        t0 = time.perf_counter()
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.strategy, capacity)
-        store.view_bounds = scene.view_bounds
-        upload = time.perf_counter() - t0
-        try:
-            run_geometry(renderer, store, scene, probe, probe.geometries[TERRAIN])  # warm-up (shader compile)
-            timings: list[float] = []
-            run_geometry(renderer, store, scene, probe, probe.geometries[TERRAIN], timings=timings)
-            pilot = _pilot(renderer, store, scene, _directions_plan(plan, plan.sun_views[views], geoms)) \
-                if views else None
-        finally:
-            store.release()
-            renderer.release()
-        name = describe(ctx)
-    x, y = px[pick], np.array(timings)
-    if len(pick) > 1 and np.ptp(x) > 0:
-        b, a = np.polyfit(x, y, 1)
-        if b < 0:
-            a, b = float(y.mean()), 0.0
-    else:
-        a, b = float(y.mean()), 0.0
-    tree_faces = max((g.trees.n_faces for g in plan.geometries.values()), default=0)
-    per_upload = upload * tree_faces / max(scene.terrain.n_faces, 1)
-    a = max(float(a), 0.0)
-    if pilot is None:
-        return Calibration(a, float(b), per_upload, name, len(pick))
-    pilot_s, upload_s = pilot
-    model = len(geoms) * float(np.sum(a + b * sun_px[views]))
-    return Calibration(a, float(b), per_upload, name, len(pick), pilot_s, len(views),
-                       pilot_s / max(model, 1e-12), upload_s)
-
-
-def _pilot(renderer, store, scene, pilot: Plan) -> tuple[float, float]:
-    """Run the run's loop (``render.order``, ``render.share_static``) over ``pilot`` (counts summed
-    and dropped), after a warm-up draw of its first tree geometry. Returns ([s] its time without the
-    uploads the run makes once, [s] those uploads)."""
-    from uhi_sim.passes import execute
-    from uhi_sim.render.sunview import PhaseTimes
-
-    cfg = scene.config.render
-    first = next(g for g in pilot.geometries.values() if g.trees.n_faces)
-    warm = _directions_plan(pilot, pilot.sky_directions[:1], [first])
-    # warm-up: the tree shaders' first draw compiles them
-    execute(warm, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
-    renderer.times = PhaseTimes()
-    t0 = time.perf_counter()
-    execute(pilot, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
-    total = time.perf_counter() - t0
-    once = cfg.order == "configuration-major" or cfg.share_static
-    upload = renderer.times.upload if once else 0.0
-    return max(total - upload, 0.0), upload
+    path = config.render.capacity
+    if path is None:
+        sizes = [(scene.tree_sets[n].n_vertices, scene.tree_sets[n].n_faces) for n in names]
+        return (max(v for v, _ in sizes), max(f for _, f in sizes)) if sizes else (0, 0)
+    try:
+        table = pd.read_csv(path)
+        rows = {str(r["name"]): (int(r["vertices"]), int(r["faces"])) for _, r in table.iterrows()}
+    except (OSError, KeyError, ValueError, pd.errors.ParserError) as exc:
+        raise ConfigError(f"render.capacity: {path}: cannot read the sidecar CSV (columns name, vertices, "
+                          f"faces): {exc}") from None
+    missing = [n for n in names if n not in rows]
+    if missing:
+        raise ConfigError(f"render.capacity: {path} has no row for configuration(s) {', '.join(missing)}")
+    return max(rows[n][0] for n in names), max(rows[n][1] for n in names)

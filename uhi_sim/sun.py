@@ -15,9 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from uhi_sim.config import DesignSun, Period, RunConfig
+import pvlib
+from rasterio.crs import CRS
+from rasterio.warp import transform
+
 from uhi_sim.errors import ConfigError
 from uhi_sim.scene.dsm import Dsm
+from uhi_sim.weather import WeatherFile, step_means
 
 
 @dataclass(frozen=True)
@@ -41,41 +45,36 @@ class SiteInfo:
     grid_north_offset: float = 0.0
 
 
-def resolve_site(config: RunConfig, dsm: Dsm) -> SiteInfo:
-    """The site from the config, or else from the DSM's centre (needs a CRS)."""
-    site = config.site
+def resolve_site(dsm: Dsm, latitude: float | None = None, longitude: float | None = None,
+                 altitude: float | None = None) -> SiteInfo:
+    """The site: the given latitude and longitude [deg], or else the DSM's centre (needs a CRS);
+    ``altitude`` [m] default: the mean DSM height. The grid north offset comes from the DSM's CRS."""
     if dsm.crs_is_geographic:
         raise ConfigError(
             f"{dsm.path}: the DSM's CRS is geographic (degrees); uhi-sim needs a projected CRS in metres "
             "(reproject with gdalwarp -t_srs EPSG:<UTM zone>)"
         )
     offset = 0.0
-    if site is None:
+    if latitude is None or longitude is None:
         if dsm.crs_wkt is None:
             raise ConfigError(f"{dsm.path}: the DSM has no CRS; give 'site: {{latitude: ..., longitude: ...}}'")
         cx, cy = dsm.centre
         lon, lat = _to_lonlat(dsm.crs_wkt, [cx], [cy])
         lat_, lon_ = float(lat[0]), float(lon[0])
     else:
-        lat_, lon_ = site.latitude, site.longitude
+        lat_, lon_ = float(latitude), float(longitude)
     if dsm.crs_wkt is not None:
         offset = grid_north_offset(dsm.crs_wkt, lat_, lon_)
-    alt = site.altitude if site is not None and site.altitude is not None else float(np.nanmean(dsm.heights))
+    alt = altitude if altitude is not None else float(np.nanmean(dsm.heights))
     return SiteInfo(lat_, lon_, alt, offset)
 
 
 def _to_lonlat(crs_wkt: str, xs, ys):
-    from rasterio.crs import CRS
-    from rasterio.warp import transform
-
     return transform(CRS.from_wkt(crs_wkt), CRS.from_epsg(4326), list(xs), list(ys))
 
 
 def grid_north_offset(crs_wkt: str, latitude: float, longitude: float) -> float:
     """[deg] bearing of true north clockwise from grid north at a point (meridian convergence)."""
-    from rasterio.crs import CRS
-    from rasterio.warp import transform
-
     d = 1e-4
     lat2 = latitude + d if latitude + d <= 90 else latitude - d
     xs, ys = transform(CRS.from_epsg(4326), CRS.from_wkt(crs_wkt), [longitude, longitude], [latitude, lat2])
@@ -128,17 +127,51 @@ def sun_vectors(azimuth, elevation) -> np.ndarray:
     return np.stack([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)], axis=-1)
 
 
-def interval_midpoints(period: Period) -> pd.DatetimeIndex:
-    """(n,) UTC midpoints of the intervals [t, t+step) covering [start, end)."""
-    starts = pd.date_range(period.start, period.end, freq=period.step, inclusive="left")
-    return starts + period.step / 2
+def interval_midpoints(start, end, step) -> pd.DatetimeIndex:
+    """(n,) UTC midpoints of the intervals [t, t+step) covering [start, end).
+
+    Parameters
+    ----------
+    start, end : pandas.Timestamp or str
+        Time zone aware (UTC).
+    step : pandas.Timedelta or str
+    """
+    step = pd.Timedelta(step)
+    starts = pd.date_range(pd.Timestamp(start), pd.Timestamp(end), freq=step, inclusive="left")
+    return starts + step / 2
 
 
-def solar_path(period: Period, site: SiteInfo) -> SunPath:
-    """pvlib sun positions and Ineichen clear-sky irradiance at interval midpoints."""
-    import pvlib
+def solar_position(times: pd.DatetimeIndex, latitude: float, longitude: float, altitude: float = 0.0,
+                   pressure: float | None = None, temperature: float = 12.0) -> tuple[np.ndarray, np.ndarray]:
+    """Sun azimuth and apparent elevation (NREL SPA through pvlib, ``nrel_numpy``).
 
-    times = interval_midpoints(period)
+    Parameters
+    ----------
+    times : (n,) DatetimeIndex
+        Time zone aware.
+    latitude, longitude : float
+        [deg] WGS84, north and east positive.
+    altitude : float
+        [m] above sea level.
+    pressure : float, optional
+        [Pa] for the refraction; default: from ``altitude`` (pvlib ``alt2pres``).
+    temperature : float
+        [degC] for the refraction.
+
+    Returns
+    -------
+    azimuth, elevation : (n,) float64
+        [deg] clockwise from true north; [deg] apparent (refracted) elevation.
+    """
+    pos = pvlib.solarposition.get_solarposition(times, latitude, longitude, altitude=altitude, pressure=pressure,
+                                                temperature=temperature)
+    return pos["azimuth"].to_numpy(np.float64), pos["apparent_elevation"].to_numpy(np.float64)
+
+
+def solar_path(start, end, step, site: SiteInfo) -> SunPath:
+    """pvlib sun positions and Ineichen clear-sky irradiance at the midpoints of the steps of
+    [start, end) (:func:`interval_midpoints`; ``step`` a Timedelta or str)."""
+    times = interval_midpoints(start, end, step)
     if len(times) == 0:
         raise ConfigError("period: no time step fits between start and end")
     loc = pvlib.location.Location(site.latitude, site.longitude, altitude=site.altitude, tz="UTC")
@@ -149,38 +182,25 @@ def solar_path(period: Period, site: SiteInfo) -> SunPath:
     up = el > 0
     dni = np.where(up, cs["dni"].to_numpy(np.float64), 0.0)
     dhi = np.where(up, cs["dhi"].to_numpy(np.float64), 0.0)
-    hours = np.full(len(times), period.step / pd.Timedelta(hours=1))
+    hours = np.full(len(times), pd.Timedelta(step) / pd.Timedelta(hours=1))
     return SunPath(times, az, el, np.nan_to_num(dni), np.nan_to_num(dhi), hours, up)
 
 
-def design_path(sun: DesignSun) -> SunPath:
-    """Explicit design-sun positions (each weighted by its ``hours``)."""
-    p = sun.positions
-    el = np.array([s.elevation for s in p], dtype=np.float64)
-    return SunPath(None, np.array([s.azimuth for s in p], dtype=np.float64), el,
-                   np.array([s.dni for s in p], dtype=np.float64), np.array([s.dhi for s in p], dtype=np.float64),
-                   np.array([s.hours for s in p], dtype=np.float64), el > 0)
+def design_path(azimuth, elevation, dni, dhi, hours) -> SunPath:
+    """Explicit design-sun positions: (n,) azimuth [deg], elevation [deg], DNI and DHI [W m-2], and
+    the hours each stands for [h]."""
+    el = np.asarray(elevation, dtype=np.float64)
+    return SunPath(None, np.asarray(azimuth, dtype=np.float64), el, np.asarray(dni, dtype=np.float64),
+                   np.asarray(dhi, dtype=np.float64), np.asarray(hours, dtype=np.float64), el > 0)
 
 
-def sun_path(config: RunConfig, site: SiteInfo, weather=None) -> SunPath:
-    """The sun path a configuration asks for.
-
-    With ``irradiance.model: weather`` DNI and DHI come from the weather file (``weather``: an already
-    read :class:`uhi_sim.weather.WeatherFile`, else the file is read here): DNI only while the sun is
-    up at the step's midpoint, DHI at every step.
-    """
-    if config.period is not None:
-        path = solar_path(config.period, site)
-        if config.irradiance.model == "weather":
-            from uhi_sim.weather import read_weather, step_means
-
-            weather = weather or read_weather(config.irradiance.file)
-            assert path.times is not None
-            dni, dhi = step_means(weather, path.times - config.period.step / 2, config.period.step)
-            path = dataclasses.replace(path, dni=np.where(path.up, dni, 0.0), dhi=dhi)
-        return path
-    assert config.sun is not None
-    return design_path(config.sun)
+def with_weather(path: SunPath, weather: WeatherFile, step) -> SunPath:
+    """``path`` (from :func:`solar_path`, every step ``step`` long) with DNI and DHI from a weather
+    file, time-weighted onto each step: DNI only while the sun is up at the step's midpoint, DHI at
+    every step."""
+    step = pd.Timedelta(step)
+    dni, dhi = step_means(weather, path.times - step / 2, step)
+    return dataclasses.replace(path, dni=np.where(path.up, dni, 0.0), dhi=dhi)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ of them and every result is the one a single process would write.
   same opaque parts under ``effects: transmission``) stay in one shard, so nothing is rendered twice
   except the DSM-only geometry, which any shard that needs it renders for itself. Shards are
   balanced by their render work (renders x faces), largest first onto the least-loaded worker.
-- **Workers** read and check the inputs themselves (:func:`~uhi_sim.pipeline.prepare`: the same files,
+- **Workers** read and check the inputs themselves (:func:`~uhi_sim.prepare.prepare`: the same files,
   so they must be on a file system every worker sees, at the same paths), refuse to go on if any
   input hash differs from the one the coordinator computed, make their own GL context
   (:mod:`uhi_sim.render.context`; ``gl_devices`` or ``UHI_SIM_GL_DEVICE`` picks the EGL device), and
@@ -34,12 +34,16 @@ import threading
 import time
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
+from tqdm import tqdm
+
+from uhi_sim import __version__
+from uhi_sim.compute import Computed, compute
+from uhi_sim.config import RunConfig
 from uhi_sim.errors import ConfigError, UhiSimError, UhiSimWarning
-
-if TYPE_CHECKING:
-    from uhi_sim.pipeline import Computed
+from uhi_sim.passes import PassCounts
+from uhi_sim.plan import TERRAIN, Plan, make_plan, plan_views
+from uhi_sim.prepare import Scene, prepare
 
 #: the prefix of the Dask event topic a run's render counts travel on (one topic per run)
 TOPIC = "uhi-sim-progress"
@@ -103,7 +107,7 @@ class Workers:
         WorkerError
             The scheduler cannot be reached, or its cluster has no worker within 10 s.
         """
-        try:
+        try:  # the optional extra [distributed]: imported when a run asks for workers
             import dask
             from distributed import Client, LocalCluster
         except ImportError:
@@ -143,12 +147,12 @@ def parse_devices(text: str | None) -> tuple[int, ...]:
                           "(0,1,...)") from None
 
 
-def shards(plan, n: int) -> list[list[str]]:
+def shards(plan: Plan, n: int) -> list[list[str]]:
     """Split a plan's configurations into at most ``n`` shards of about equal render work.
 
     Parameters
     ----------
-    plan : uhi_sim.plan.Plan
+    plan : Plan
     n : int
         Workers.
 
@@ -158,8 +162,6 @@ def shards(plan, n: int) -> list[list[str]]:
         Configuration names, each shard in the plan's order; no empty shard. Configurations whose
         recipes share a geometry other than the DSM-only one are in the same shard.
     """
-    from uhi_sim.plan import TERRAIN
-
     names = list(plan.recipes)
     parent = {name: name for name in names}
 
@@ -198,13 +200,12 @@ def shards(plan, n: int) -> list[list[str]]:
     return [sorted(members, key=order.__getitem__) for _, members in loads if members]
 
 
-def shard_renders(scene, plan, n: int) -> list[tuple[list[str], int]]:
+def shard_renders(scene: Scene, plan: Plan, n: int) -> list[tuple[list[str], int]]:
     """:func:`shards` of ``plan`` (of ``scene``) for ``n`` workers, each with the renders its own plan
     makes."""
-    from uhi_sim.plan import make_plan
-
     by_name = {c.name: c for c in scene.config.configurations}
-    return [(part, make_plan(scene, [by_name[name] for name in part]).n_renders) for part in shards(plan, n)]
+    return [(part, make_plan(scene, [by_name[name] for name in part], plan.views).n_renders)
+            for part in shards(plan, n)]
 
 
 class _EventProgress:
@@ -232,21 +233,19 @@ class _EventProgress:
         self._sent = time.monotonic()
 
 
-def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: tuple[int, ...] = (),
-                  topic: str = TOPIC):
+def compute_shard(config: RunConfig, names: list[str], hashes: dict[str, str], gl_devices: tuple[int, ...] = (),
+                  topic: str = TOPIC) -> tuple[Computed, list[str]]:
     """Worker task: prepare the scene, render ``names`` and write their NetCDF files; render counts
     go to the coordinator on the Dask event ``topic``.
 
     Returns
     -------
-    (uhi_sim.pipeline.Computed, list of str)
+    (Computed, list of str)
         What rendering did, and the warnings that arose (shown by the coordinator; the warnings of
         reading the inputs are not repeated: the coordinator showed them).
     """
-    import dask
+    import dask  # the optional extra [distributed]: this runs inside a Dask worker
     from distributed import get_worker
-
-    from uhi_sim.pipeline import compute, prepare
 
     worker = get_worker()
     if gl_devices and isinstance(worker.name, int):
@@ -258,28 +257,24 @@ def compute_shard(config, names: list[str], hashes: dict[str, str], gl_devices: 
         warnings.simplefilter("ignore")  # libraries' deprecation notices are not for the people running it
         warnings.simplefilter("always", UhiSimWarning)
         scene = prepare(config)
+        views = plan_views(scene)
         changed = [n for n in names if scene.hashes[n] != hashes[n]]
         if changed:
-            from uhi_sim import __version__
-
             raise WorkerError(f"configuration(s) {', '.join(changed)}: a worker read other inputs than the run "
                               "did (files changed during the run, other files at the same paths, or another "
                               f"uhi-sim version: the worker's is {__version__})")
         todo = [c for c in config.configurations if c.name in set(names)]
         progress = _EventProgress(worker, topic)
-        done = compute(scene, todo, progress)
+        done = compute(scene, make_plan(scene, todo, views), progress)
         progress.flush()
         done.phases = {"worker prepare": scene.prepare_s, **done.phases}
-        seen = set(scene.warnings)
+        seen = set(scene.warnings + views.notes)
     notes = list(dict.fromkeys(str(w.message) for w in caught if str(w.message) not in seen))
     return done, notes
 
 
-def merge(parts: list) -> "Computed":
-    """One :class:`~uhi_sim.pipeline.Computed` for several workers' (counts and phase times summed)."""
-    from uhi_sim.passes import PassCounts
-    from uhi_sim.pipeline import Computed
-
+def merge(parts: list[Computed]) -> Computed:
+    """One :class:`~uhi_sim.compute.Computed` for several workers' (counts and phase times summed)."""
     out = Computed(workers=len(parts))
     out.renderer = "; ".join(dict.fromkeys(p.renderer for p in parts))
     out.passes = PassCounts()
@@ -296,15 +291,17 @@ def merge(parts: list) -> "Computed":
     return out
 
 
-def compute_distributed(scene, todo: list, client, workers: Workers, progress: bool = True, echo=print, warn=None,
-                        plan=None):
-    """Render ``todo`` on ``client``'s workers, one shard per worker; see the module docstring.
+def compute_distributed(scene: Scene, plan: Plan, client, workers: Workers, progress: bool = True, echo=print,
+                        warn=None) -> Computed:
+    """Render the configurations of ``plan`` on ``client``'s workers, one shard per worker; see the
+    module docstring.
 
     Parameters
     ----------
-    scene : uhi_sim.pipeline.Scene
+    scene : Scene
         The coordinator's (its input hashes are the ones every worker must read).
-    todo : list of Configuration
+    plan : Plan
+        The :func:`~uhi_sim.plan.make_plan` of the configurations to compute.
     client : distributed.Client
         From :meth:`Workers.connect`.
     workers : Workers
@@ -312,12 +309,10 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
         One bar over every worker's renders, on stderr.
     echo, warn : callable
         Receive the line naming the shards, and each warning a worker reports (once).
-    plan : uhi_sim.plan.Plan, optional
-        The :func:`~uhi_sim.plan.make_plan` of ``todo``, made here when not given.
 
     Returns
     -------
-    uhi_sim.pipeline.Computed
+    Computed
         Summed over the workers.
 
     Raises
@@ -325,13 +320,10 @@ def compute_distributed(scene, todo: list, client, workers: Workers, progress: b
     WorkerError
         A worker failed (its message) or died; raised once every other shard has finished.
     """
-    import distributed
-    from tqdm import tqdm
-
-    from uhi_sim.plan import make_plan
+    import distributed  # the optional extra [distributed]: the caller has a client of it
 
     config = scene.config
-    plan = plan if plan is not None else make_plan(scene, todo)
+    todo = list(plan.recipes)
     addresses = sorted(client.nthreads())
     parts, renders = zip(*shard_renders(scene, plan, len(addresses)))
     where = (f"{len(addresses)} local worker processes" if workers.local

@@ -94,13 +94,15 @@ class Row:
 
 def day_path(step: str) -> SunPath:
     day = pd.Timestamp(DAY, tz="UTC")
-    return solar_path(Period(start=day, end=day + pd.Timedelta("1D"), step=step), SITE)
+    p = Period(start=day, end=day + pd.Timedelta("1D"), step=step)
+    return solar_path(p.start, p.end, p.step, SITE)
 
 
 def season_path(step: str) -> SunPath:
     """The sun June-August at ``step``."""
     a, b = (pd.Timestamp(t, tz="UTC") for t in SEASON)
-    return solar_path(Period(start=a, end=b, step=step), SITE)
+    p = Period(start=a, end=b, step=step)
+    return solar_path(p.start, p.end, p.step, SITE)
 
 
 def season_positions(step: str) -> int:

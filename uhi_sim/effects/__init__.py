@@ -16,9 +16,8 @@ for in ``output.variables``; :func:`resolve` closes the set over what each effec
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-
-from uhi_sim.config import RunConfig
 
 #: every effect, in the order a plan lists them
 EFFECTS: tuple[str, ...] = ("direct", "transmission", "sky", "global")
@@ -67,15 +66,21 @@ class EffectSet:
         return tuple(e for e in EFFECTS if e in self.effects)
 
 
-def resolve(config: RunConfig) -> EffectSet:
-    """The effects and variables of a run configuration.
+def resolve(effects: Sequence[str], variables: Sequence[str] | None = None) -> EffectSet:
+    """The effects a run computes and the variables it writes.
+
+    Parameters
+    ----------
+    effects : sequence of str
+        The effects asked for (config key ``effects``), names from :data:`EFFECTS`.
+    variables : sequence of str, optional
+        Only these variables are written (config key ``output.variables``), and the effects they
+        need are computed; default: every variable of every effect computed.
 
     ``transmission`` changes the beam and the sky; asked for alone it implies ``direct``.
-    With ``output.variables`` only those variables are written; otherwise every variable of every
-    effect computed.
     """
-    asked = list(dict.fromkeys(config.effects))
-    wanted = config.output.variables
+    asked = list(dict.fromkeys(effects))
+    wanted = variables
     for v in wanted or ():
         for e in VARIABLE_NEEDS[v]:
             if e not in asked:

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uhi_sim.config import RunConfig
 from uhi_sim.exposure import FaceNormals
 from uhi_sim.sun import SunPath
 
@@ -52,11 +51,20 @@ class BeamSteps:
         return np.flatnonzero(self.render)
 
 
-def beam_steps(sun: SunPath, config: RunConfig) -> BeamSteps:
-    """The rendered steps and their weights for a run's sun path."""
-    weather = config.irradiance.model == "weather"
+def beam_steps(sun: SunPath, sunshine_threshold: float | None = None) -> BeamSteps:
+    """The rendered steps and their weights for a sun path.
+
+    Parameters
+    ----------
+    sun : SunPath
+    sunshine_threshold : float, optional
+        [W m-2] measured irradiance (a weather file's): only steps with some beam are rendered, and a
+        step counts as sunshine where its DNI reaches this (WMO: 120 W m-2). None (clear sky): every
+        step with the sun up is rendered and counts as sunshine.
+    """
+    weather = sunshine_threshold is not None
     render = sun.up & (sun.dni > 0) if weather else sun.up.copy()
-    sunshine = sun.hours * ((sun.dni >= config.irradiance.sunshine_threshold) if weather else 1.0)
+    sunshine = sun.hours * ((sun.dni >= sunshine_threshold) if weather else 1.0)
     return BeamSteps(render, np.where(render, sunshine, 0.0), np.where(render, sun.dni * sun.hours, 0.0))
 
 

@@ -21,49 +21,47 @@ a configuration without trunks is the DSM alone, shared by every configuration o
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import pandas as pd
 
-from uhi_sim.config import Configuration, RunConfig, Transmissivity
 from uhi_sim.scene.mesh import TREE, TriangleMesh
 
 NAME = "transmission"
 
 
-def settings_for(config: RunConfig, conf: Configuration) -> Transmissivity:
-    """The run's ``transmissivity`` with the configuration's own overrides applied."""
-    own = conf.transmissivity
-    if own is None:
-        return config.transmissivity
-    return config.transmissivity.model_copy(update={k: getattr(own, k) for k in own.model_fields_set})
-
-
-def leaf_on(day_of_year: np.ndarray, s: Transmissivity) -> np.ndarray:
+def leaf_on(day_of_year: np.ndarray, first_leaf_day: int, last_leaf_day: int, evergreen: bool = False) -> np.ndarray:
     """(n,) bool: trees in leaf on these days (SOLWEIG: first_leaf_day < day < last_leaf_day).
 
-    A first day after the last day (southern hemisphere) wraps around the year end.
+    ``day_of_year`` (n,) int [day of year]. A first day after the last day (southern hemisphere) wraps
+    around the year end; ``evergreen`` trees are always in leaf.
     """
     d = np.asarray(day_of_year)
-    if s.evergreen:
+    if evergreen:
         return np.ones(d.shape, dtype=bool)
-    if s.first_leaf_day > s.last_leaf_day:
-        return (d > s.first_leaf_day) | (d < s.last_leaf_day)
-    return (d > s.first_leaf_day) & (d < s.last_leaf_day)
+    if first_leaf_day > last_leaf_day:
+        return (d > first_leaf_day) | (d < last_leaf_day)
+    return (d > first_leaf_day) & (d < last_leaf_day)
 
 
-def transmissivity_series(s: Transmissivity, times: pd.DatetimeIndex | None, n: int) -> np.ndarray:
+def transmissivity_series(times: pd.DatetimeIndex | None, n: int, tau_leaf_on: float, tau_leaf_off: float,
+                          first_leaf_day: int, last_leaf_day: int, evergreen: bool = False) -> np.ndarray:
     """(n,) float64 [1]: canopy transmissivity per sun step.
 
     ``times`` are the steps' UTC midpoints; design-sun positions (``times`` None) count as in leaf.
+    ``tau_leaf_on``, ``tau_leaf_off`` [1]: transmissivity in and out of leaf; the leaf days as in
+    :func:`leaf_on`.
     """
     if times is None:
-        return np.full(n, s.leaf_on)
-    return np.where(leaf_on(times.day_of_year.to_numpy(), s), s.leaf_on, s.leaf_off).astype(np.float64)
+        return np.full(n, float(tau_leaf_on))
+    on = leaf_on(times.day_of_year.to_numpy(), first_leaf_day, last_leaf_day, evergreen)
+    return np.where(on, tau_leaf_on, tau_leaf_off).astype(np.float64)
 
 
-def canopy_faces(trees: TriangleMesh, s: Transmissivity) -> np.ndarray:
-    """(n_faces,) bool: tree faces that are canopy (not a trunk material)."""
-    trunk = {m.lower() for m in s.trunk_materials}
+def canopy_faces(trees: TriangleMesh, trunk_materials: Sequence[str]) -> np.ndarray:
+    """(n_faces,) bool: tree faces that are canopy (not one of ``trunk_materials``, case-insensitive)."""
+    trunk = {m.lower() for m in trunk_materials}
     is_trunk = np.array([n.lower() in trunk for n in trees.material_names] + [False], dtype=bool)
     return (trees.kind == TREE) & ~is_trunk[trees.material]  # material -1 picks the appended False
 

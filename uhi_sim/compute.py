@@ -1,0 +1,84 @@
+"""Stage 4, compute: render a plan's configurations in one GL context and write each one's NetCDF
+as soon as it is done. ``uhi-sim run`` calls it in its own process; :mod:`uhi_sim.workers` calls it
+in each worker process for its shard of the configurations.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from uhi_sim.output import result_dataset, write_atomic
+from uhi_sim.passes import PassCounts, execute
+from uhi_sim.plan import Plan, subdata_capacity
+from uhi_sim.prepare import Scene
+from uhi_sim.render.buffers import GeometryStore
+from uhi_sim.render.context import describe, gl_context
+from uhi_sim.render.sunview import SunViewRenderer
+
+
+@dataclass
+class Computed:
+    """What rendering some configurations did: in this process (:func:`compute`) or summed over worker
+    processes (:func:`uhi_sim.workers.compute_distributed`)."""
+
+    renderer: str = ""
+    renders: int = 0
+    tiles: int = 0
+    passes: PassCounts | None = None
+    #: [s] time per phase (summed over the workers' processes when there are several)
+    phases: dict[str, float] = field(default_factory=dict)
+    #: strategy, order, share_static, orphans, reallocations, reloads, bytes_uploaded
+    buffers: dict = field(default_factory=dict)
+    workers: int = 0  # worker processes that rendered (0: this process)
+    names: list[str] = field(default_factory=list)  # the configurations written
+
+
+def compute(scene: Scene, plan: Plan, progress=None) -> Computed:
+    """Render the configurations of ``plan`` and write each one's NetCDF (atomically) as soon as it
+    is done.
+
+    The caller holds the results folder's lock (:func:`uhi_sim.runfolder.run_lock`). One GL context,
+    made and released here.
+
+    Parameters
+    ----------
+    scene : Scene
+    plan : Plan
+        The :func:`~uhi_sim.plan.make_plan` of the configurations to compute.
+    progress : tqdm-like, optional
+        ``update(n)`` / ``set_description(text)``: counts renders.
+    """
+    config = scene.config
+    todo = [c for c in config.configurations if c.name in plan.recipes]
+    confs = {c.name: c for c in todo}
+    out = Computed(names=[c.name for c in todo])
+
+    def write(name: str, faces: dict) -> None:
+        ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins)
+        write_atomic(ds, config.output_dir / f"{name}.nc")
+
+    rcfg = config.render
+    with gl_context() as ctx:
+        out.renderer = describe(ctx)
+        renderer = SunViewRenderer.from_config(ctx, rcfg, all_faces=config.output.faces)
+        t0 = time.perf_counter()
+        capacity = (subdata_capacity(config, scene, list(plan.recipes))
+                    if rcfg.strategy in ("subdata", "persistent") else None)
+        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
+        store.view_bounds = plan.bounds
+        renderer.times.upload += time.perf_counter() - t0
+        try:
+            out.passes = execute(plan, renderer, store, scene, write, progress, order=rcfg.order,
+                                 share_static=rcfg.share_static)
+        finally:
+            out.buffers = {"strategy": rcfg.strategy, "order": rcfg.order, "share_static": rcfg.share_static,
+                           "orphans": store.orphans, "reallocations": store.reallocations,
+                           "reloads": store.reloads, "bytes_uploaded": store.bytes_uploaded}
+            store.release()
+            renderer.release()
+        t = renderer.times
+        out.renders, out.tiles, out.phases = t.frames, t.tiles, t.phases()
+        if not rcfg.share_static:
+            out.phases.pop("copy")  # only the shared static scene copies buffers
+    return out

@@ -1,0 +1,213 @@
+"""Stage 1, prepare: read and check every input of a run (config, DSM, trees, sun path) into a
+:class:`Scene`; no GL, no view, nothing written.
+
+A run never dies on a typo after an hour: everything that can be checked without rendering is
+checked here (the view sizes are checked by :mod:`uhi_sim.plan`, the next stage). Errors are
+:class:`~uhi_sim.errors.UhiSimError` subclasses with one line naming the key or file; warnings are
+collected in :attr:`Scene.warnings` for the caller to show.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from uhi_sim import checks
+from uhi_sim.areas import Grid, area_mask
+from uhi_sim.config import RunConfig
+from uhi_sim.effects import EffectSet
+from uhi_sim.effects import resolve as resolve_effects
+from uhi_sim.errors import InputFileError
+from uhi_sim.provenance import input_hashes
+from uhi_sim.scene.canopy import canopy_from_raster
+from uhi_sim.scene.dsm import Dsm, read_dsm
+from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
+from uhi_sim.scene.trees import (TreeFaces, TreeSet, load_configuration, place_instances, positions_in_dsm_crs,
+                                 read_positions, read_tree_model, vertex_bounds, vertices_inside)
+from uhi_sim.sun import SiteInfo, SunPath, design_path, resolve_site, solar_path, with_weather
+from uhi_sim.weather import WeatherFile, distance_km, read_weather
+
+#: the effects of a library call (:func:`uhi_sim.simulate.simulate`): sun hours and direct irradiation
+DIRECT_ONLY = resolve_effects(["direct"])
+
+
+@dataclass
+class Scene:
+    """Everything a run needs, checked, before any GL work.
+
+    Attributes
+    ----------
+    dsm : Dsm
+    terrain : TriangleMesh
+        The DSM's triangles (static data).
+    site : SiteInfo
+    sun : SunPath
+    trees : dict name -> TriangleMesh or TreeFaces
+        Each configuration's tree faces (dynamic data): the merged OBJ mesh, or, with instanced trees,
+        a :class:`~uhi_sim.scene.trees.TreeFaces` that builds their merged mesh only when asked for more
+        than normals, areas and vertex bounds.
+    origin : (3,) float64
+        [m] scene centre, subtracted before the float32 upload.
+    hashes : dict name -> str
+        sha256 of the inputs behind each configuration's result.
+    effects : EffectSet
+        The effects computed and the variables written (config keys ``effects``,
+        ``output.variables``), resolved once.
+    warnings : list of str
+        What a user should know (the run still goes ahead); whoever calls :func:`prepare` shows them.
+    prepare_s : float
+        [s] time spent reading and checking the inputs.
+    """
+
+    config: RunConfig | None  # None for a library call (simulate): no files, no run settings
+    dsm: Dsm
+    terrain: TriangleMesh
+    site: SiteInfo
+    sun: SunPath
+    trees: dict[str, TriangleMesh | TreeFaces]
+    origin: np.ndarray
+    hashes: dict[str, str]
+    geometry_keys: dict[str, str]
+    effects: EffectSet = DIRECT_ONLY
+    warnings: list[str] = field(default_factory=list)
+    prepare_s: float = 0.0
+    #: each configuration's trees as the GPU gets them (OBJ meshes + instanced trees)
+    tree_sets: dict[str, TreeSet] = field(default_factory=dict)
+    #: name -> (rows, cols) bool: the cells of each area of interest (config key ``ranking.areas``)
+    areas: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def prepare(config: RunConfig) -> Scene:
+    """Read and check every input (no GL, nothing written).
+
+    Order: every input file exists, the output folder can be written, the DSM, the site, the sun
+    path, the OBJ files, the view size; then the warnings that need the whole scene. Raises
+    :class:`~uhi_sim.errors.UhiSimError` subclasses with one line naming the key or file.
+    """
+    t_start = time.perf_counter()
+    notes: list[str] = []
+    effects = resolve_effects(config.effects, config.output.variables)
+    checks.check_input_files(config)
+    checks.check_output_dir(config)
+    dsm = read_dsm(config.dsm.path, config.dsm.band)
+    areas = area_masks(config, dsm, notes.append)
+    s = config.site
+    site = resolve_site(dsm, *((s.latitude, s.longitude, s.altitude) if s is not None else ()))
+    weather = read_weather(config.irradiance.file) if config.irradiance.model == "weather" else None
+    sun = sun_path(config, site, weather)
+    if weather is not None:
+        notes += weather_notes(weather, site)
+    notes += checks.period_notes(config, sun.up)
+    if dsm.crs_wkt is None:
+        notes.append(f"DSM: {dsm.path} has no CRS: its y axis is taken as true north and the results carry no "
+                     "CRS (assign one with gdal_edit.py -a_srs EPSG:...)")
+    n_nodata = int((~dsm.valid).sum())
+    if n_nodata:
+        notes.append(f"DSM: {n_nodata} nodata cells ({100 * n_nodata / dsm.valid.size:.1f}%) are holes: "
+                     "no geometry, no shadow, NaN in the results")
+    if abs(site.grid_north_offset) > 0.5:
+        notes.append(f"grid north differs from true north by {site.grid_north_offset:.2f} deg at the site; "
+                     "sun azimuths are turned into the grid's frame")
+    terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
+    cx, cy = dsm.centre
+    origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
+    trees: dict[str, TriangleMesh] = {}
+    tree_sets: dict[str, TreeSet] = {}
+    models: dict = {}
+    x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
+    y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
+    for i, c in enumerate(config.configurations):
+        mesh = load_configuration(list(c.obj), warn=notes.append)
+        if c.cdsm is not None:
+            canopy = canopy_from_raster(c.cdsm.path, dsm, c.cdsm.trunk_fraction, c.cdsm.band,
+                                        key=f"configurations[{i}].cdsm")
+            if not canopy.n_faces:
+                notes.append(f"configuration {c.name!r}: the canopy raster {c.cdsm.path.name} has no vegetation "
+                             "(no cell > 0 m)")
+            mesh = TriangleMesh.concatenate([mesh, canopy]) if mesh.n_faces else canopy
+        inst = None
+        if c.trees is not None:
+            key = (str(c.trees.model), c.trees.up)
+            if key not in models:
+                models[key] = read_tree_model(c.trees.model, c.trees.up)
+            cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
+            cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
+            inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
+        tree_sets[c.name] = TreeSet(mesh, inst, origin)
+        # instanced trees: their merged mesh is built only if something needs more than normals and areas
+        mesh = TreeFaces(tree_sets[c.name]) if inst is not None and inst.n else mesh
+        trees[c.name] = mesh
+        if mesh.n_faces:
+            n_in, n_all = vertices_inside(mesh, x_lo, x_hi, y_lo, y_hi)
+            if not n_in:
+                notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
+                             f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
+            elif n_in < n_all:
+                out_n = n_all - n_in
+                share = 100 * out_n / n_all
+                notes.append(f"configuration {c.name!r}: {out_n:,} of its {n_all:,} tree vertices "
+                             f"({share:.2g}%) lie outside the DSM")
+    hashes, keys = input_hashes(config, effects)
+    scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, effects,
+                  list(dict.fromkeys(notes)), tree_sets=tree_sets, areas=areas)
+    scene.prepare_s = time.perf_counter() - t_start
+    return scene
+
+
+def sun_path(config: RunConfig, site: SiteInfo, weather: WeatherFile | None = None) -> SunPath:
+    """The sun path a run configuration asks for (config keys ``period`` or ``sun.positions``, and
+    ``irradiance``): pvlib positions with clear-sky or weather-file irradiance, or design-sun
+    positions."""
+    p = config.period
+    if p is not None:
+        path = solar_path(p.start, p.end, p.step, site)
+        return with_weather(path, weather, p.step) if weather is not None else path
+    pos = config.sun.positions
+    return design_path([s.azimuth for s in pos], [s.elevation for s in pos], [s.dni for s in pos],
+                       [s.dhi for s in pos], [s.hours for s in pos])
+
+
+def area_masks(config: RunConfig, dsm: Dsm, warn) -> dict[str, np.ndarray]:
+    """name -> (rows, cols) bool: the DSM cells of each ``ranking.areas`` entry."""
+    out = {}
+    for name, path in config.ranking.areas.items():
+        key = f"ranking.areas.{name}"
+        mask = area_mask(path, Grid.of_dsm(dsm), key, warn)
+        if not (mask & dsm.valid).any():
+            raise InputFileError(f"{path}: the area {key} covers only nodata cells of the DSM")
+        out[name] = mask
+    return out
+
+
+def _ground(dsm: Dsm, source: Path):
+    """``ground(x, y)`` [m]: the DSM value of the cell under each point (trees without a z column)."""
+
+    def ground(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        col = np.floor((x - dsm.x0) / dsm.cell_size).astype(np.int64)
+        row = np.floor((dsm.y0 - y) / dsm.cell_size).astype(np.int64)
+        inside = (row >= 0) & (row < dsm.shape[0]) & (col >= 0) & (col < dsm.shape[1])
+        z = np.full(len(x), np.nan)
+        z[inside] = dsm.heights[row[inside], col[inside]]
+        bad = np.flatnonzero(~np.isfinite(z))
+        if len(bad):
+            raise InputFileError(f"{source}: {len(bad)} tree(s) without z lie outside the DSM or on nodata "
+                                 f"(first at x={x[bad[0]]:.2f}, y={y[bad[0]]:.2f}); check their CRS (key "
+                                 "trees.crs) or add a z column")
+        return z
+
+    return ground
+
+
+def weather_notes(weather: WeatherFile, site: SiteInfo) -> list[str]:
+    """What a user should know about a weather file: its distance from the site."""
+    notes = []
+    km = distance_km(site.latitude, site.longitude, weather.latitude, weather.longitude)
+    if km > 50:
+        notes.append(f"weather file {weather.path.name}: its station ({weather.latitude:.3f}, {weather.longitude:.3f}) "
+                     f"is {km:.0f} km from the site")
+    return notes
+
+

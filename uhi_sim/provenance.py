@@ -1,0 +1,151 @@
+"""Provenance: what a result was made from (the input hashes) and which results a resumed run keeps.
+
+A result file records the sha256 of everything that changes its values (:func:`input_hashes`, the
+``input_hash`` attribute). ``uhi-sim run --resume`` keeps exactly the results whose recorded hash equals
+the current one (:func:`plan_resume`), so results from different inputs are never mixed into one run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import xarray as xr
+
+from uhi_sim import __version__
+from uhi_sim.config import Configuration, RunConfig
+from uhi_sim.effects import EffectSet
+from uhi_sim.scene.trees import material_libraries
+
+
+def _file_digest(path: Path, h: "hashlib._Hash") -> None:
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+
+
+def input_hashes(config: RunConfig, fx: EffectSet) -> tuple[dict[str, str], dict[str, str]]:
+    """(result hash, geometry key) per configuration.
+
+    The result hash covers the software version, every setting that changes values (the effects and
+    variables, the settings of the effects computed; not the buffer strategy or loop order, which give
+    identical values), the DSM's and the weather file's bytes and the configuration's OBJ,
+    tree-position, tree-model and canopy-raster bytes; the geometry key covers only the configuration's
+    tree geometry (OBJ bytes, positions + model, canopy raster bytes and trunk fraction): configurations
+    with the same key are rendered once. ``fx``: the run's effects (:func:`uhi_sim.effects.resolve`).
+    """
+    common = hashlib.sha256()
+    common.update(__version__.encode())
+    settings = config.model_dump(mode="json", exclude={"configurations", "output", "ranking", "base_dir", "name",
+                                                       "effects"})
+    settings.get("dsm", {}).pop("path", None)
+    settings["output_faces"] = config.output.faces  # changes what the file holds
+    settings["effects"] = sorted(fx.effects)
+    settings["variables"] = list(fx.variables)
+    if "transmission" not in fx:
+        settings.pop("transmissivity")
+    if "sky" not in fx:
+        settings.pop("sky")
+    if settings["irradiance"].pop("file", None) is not None:
+        _file_digest(config.irradiance.file, common)
+    for key in ("strategy", "order", "share_static", "capacity"):  # how, not what: every choice gives the same values
+        settings.get("render", {}).pop(key, None)
+    if not config.render.sun_bin:  # off: the values (and so the hash) of a config without the key
+        settings.get("render", {}).pop("sun_bin", None)
+    common.update(json.dumps(settings, sort_keys=True, default=str).encode())
+    _file_digest(config.dsm.path, common)
+    out, keys = {}, {}
+    for c in config.configurations:
+        g = hashlib.sha256()
+        paths = list(c.obj) + ([c.trees.positions, c.trees.model] if c.trees is not None else [])
+        for p in paths:
+            fh = hashlib.sha256()
+            _file_digest(p, fh)
+            for lib in material_libraries(p):  # the materials the OBJ names are part of its content
+                fh.update(lib.name.encode())
+                _file_digest(lib, fh)
+            g.update(fh.digest())
+        if c.cdsm is not None:
+            fh = hashlib.sha256()
+            _file_digest(c.cdsm.path, fh)
+            g.update(b"cdsm" + fh.digest())
+            g.update(json.dumps([c.cdsm.band, c.cdsm.trunk_fraction]).encode())
+        if c.trees is not None:
+            g.update(f"trees up={c.trees.up}".encode())
+            if c.trees.crs is not None:
+                g.update(f"crs={c.trees.crs}".encode())
+        keys[c.name] = g.hexdigest()
+        h = common.copy()
+        h.update(g.digest())
+        if "transmission" in fx:
+            h.update(config.transmissivity_for(c).model_dump_json().encode())
+        out[c.name] = h.hexdigest()
+    return out, keys
+
+
+@dataclass
+class ResumePlan:
+    """Which configurations a run computes and which it keeps.
+
+    Attributes
+    ----------
+    todo : list of Configuration
+        To compute, in config order.
+    kept : list of str
+        Finished in an earlier run with the same input hash: left untouched.
+    changed : list of str
+        A result exists but was made from other inputs (or another uhi-sim version): recomputed.
+    unreadable : list of str
+        A result file exists but cannot be read (or has no hash): recomputed.
+    overwritten : list of str
+        Results that exist and are recomputed because ``resume`` is off.
+    """
+
+    todo: list[Configuration] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)
+    changed: list[str] = field(default_factory=list)
+    unreadable: list[str] = field(default_factory=list)
+    overwritten: list[str] = field(default_factory=list)
+
+
+def plan_resume(config: RunConfig, hashes: dict[str, str], resume: bool) -> ResumePlan:
+    """Compare each configuration's recorded input hash with the current one (reads, writes nothing).
+
+    With ``resume``, a result whose ``input_hash`` equals the current hash is kept; any other is
+    recomputed (results from different inputs are never mixed into one run). Without ``resume``
+    every configuration is computed. ``hashes``: name -> the current input hash (:func:`input_hashes`).
+    """
+    out = ResumePlan()
+    for c in config.configurations:
+        path = config.output_dir / f"{c.name}.nc"
+        if not resume:
+            if path.exists():
+                out.overwritten.append(c.name)
+            out.todo.append(c)
+            continue
+        old = existing_hash(path)
+        if old is not None and old == hashes[c.name]:
+            out.kept.append(c.name)
+            continue
+        if old is not None:
+            out.changed.append(c.name)
+        elif path.exists():
+            out.unreadable.append(c.name)
+        out.todo.append(c)
+    return out
+
+
+def existing_hash(path: Path) -> str | None:
+    """The input hash recorded in a finished result file, or None."""
+    if not path.is_file():
+        return None
+    try:
+        with xr.open_dataset(path) as ds:
+            value = ds.attrs.get("input_hash")
+    except Exception:  # noqa: BLE001 - a damaged file of any kind is simply not a finished result
+        return None
+    return str(value) if value else None
+
+

@@ -1,0 +1,219 @@
+"""Stage 5, run: a whole run as the composition of the stages, and what it did.
+
+``run(config)``: :func:`~uhi_sim.prepare.prepare` (read and check the inputs), :func:`~uhi_sim.plan.plan_views`
+and :func:`~uhi_sim.plan.make_plan` (the renders), a GL check, the results folder's lock
+(:mod:`uhi_sim.runfolder`), which results to keep (:mod:`uhi_sim.provenance`), then
+:func:`~uhi_sim.compute.compute` (or :mod:`uhi_sim.workers` over several processes), and the ranking
+and maps. Nothing is written before every check passed; each configuration's NetCDF is written as
+soon as it is done, so a crash loses only the configurations in progress.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from uhi_sim.compute import compute
+from uhi_sim.config import RunConfig
+from uhi_sim.errors import UhiSimWarning
+from uhi_sim.maps import plot_ranking, plot_run
+from uhi_sim.passes import PassCounts
+from uhi_sim.plan import make_plan, plan_views
+from uhi_sim.prepare import Scene, prepare
+from uhi_sim.provenance import plan_resume
+from uhi_sim.ranking import area_tables, format_rankings, metrics, rank_table, write_rankings
+from uhi_sim.render.context import check_gl
+from uhi_sim.runfolder import remove_run_products, remove_temporaries, run_lock
+from uhi_sim.workers import Workers, compute_distributed, shards
+
+
+@dataclass
+class RunSummary:
+    """What a run did: counts, time per phase [s], warnings."""
+
+    configurations: int = 0
+    computed: list[str] = field(default_factory=list)
+    reused: list[str] = field(default_factory=list)
+    resumed: list[str] = field(default_factory=list)
+    sun_positions: int = 0
+    sun_up: int = 0
+    renders: int = 0
+    tiles: int = 0
+    passes: PassCounts | None = None  # of the run
+    phases: dict[str, float] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+    renderer: str = ""
+    output_dir: Path | None = None
+    buffers: dict = field(default_factory=dict)
+    #: (render.sun_bin [deg], steps rendered, sun directions rendered, max deviation [deg]) when binned
+    sun_bins: tuple | None = None
+    workers: int = 0  # worker processes that rendered (0: this process)
+
+    def lines(self) -> list[str]:
+        """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
+        out = [f"configurations: {self.configurations} (computed {len(self.computed)}, "
+               f"identical geometry reused {len(self.reused)}, kept from an earlier run {len(self.resumed)})",
+               f"sun positions: {self.sun_positions} ({self.sun_up} with the sun up), renders: {self.renders} "
+               f"({self.tiles} tiles)"]
+        if self.passes is not None and self.passes.sky_renders:
+            out[-1] += f"; {self.passes.sun_renders} sun + {self.passes.sky_renders} sky"
+        if self.sun_bins is not None:
+            size, steps, bins, dev = self.sun_bins
+            out.append(f"sun bins: {steps} sun steps rendered as {bins} directions (render.sun_bin {size:g} deg, "
+                       f"each step at most {dev:.2f} deg from its own)")
+        if self.workers:
+            out.append(f"workers: {self.workers} processes rendered the configurations (their render phases "
+                       "below are summed over them)")
+        if self.phases:
+            out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
+                       + f"; wall {self.wall_s:.1f}")
+        if self.renderer:
+            out.append(f"renderer: {self.renderer}")
+        b = self.buffers
+        if b and (b["strategy"], b["order"], b["share_static"]) != ("orphan", "configuration-major", False):
+            out.append(f"buffers: strategy {b['strategy']}, order {b['order']}"
+                       + (" (static scene shared)" if b["share_static"] else "")
+                       + f"; {b['bytes_uploaded'] / 2**20:.1f} MiB uploaded, {b['orphans']} orphanings, "
+                       f"{b['reallocations']} re-allocations, {b['reloads']} full reloads")
+        out.append(f"warnings: {len(self.warnings)}" + (" (shown above as 'uhi-sim: warning:')" if self.warnings else ""))
+        if self.output_dir is not None:
+            out.append(f"results: {self.output_dir}")
+        return out
+
+
+def _warn_default(message: str) -> None:
+    warnings.warn(message, UhiSimWarning, stacklevel=3)
+
+
+def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: Scene | None = None,
+        echo=print, warn=None, workers: Workers | None = None) -> RunSummary:
+    """Run a whole configuration file: every configuration, every sun position; write results.
+
+    Nothing is written before every check passed: :func:`~uhi_sim.prepare.prepare` and
+    :func:`~uhi_sim.plan.plan_views`, then a GL context is tried, then the results folder is created
+    and locked (:func:`~uhi_sim.runfolder.run_lock`).
+
+    Parameters
+    ----------
+    config : RunConfig
+    resume : bool
+        Keep finished configurations whose recorded input hash matches; recompute the rest.
+    progress : bool
+        Show a progress bar (configurations x sun positions, with ETA) on stderr.
+    scene : Scene, optional
+        From :func:`~uhi_sim.prepare.prepare` (the caller has shown its warnings); default: prepared
+        here, its warnings passed to ``warn`` once GL works and the folder is locked.
+    echo : callable
+        Receives the lines a user reads (resume decisions, the ranking).
+    warn : callable, optional
+        Receives each warning once, when it arises; default :class:`UhiSimWarning` via :mod:`warnings`.
+    workers : Workers, optional
+        Render in worker processes (a local Dask cluster, or the workers of a running Dask
+        scheduler), the configurations split between them; default: in this process.
+    """
+    t_start = time.perf_counter()
+    warn = warn or _warn_default
+    own_scene = scene is None
+    scene = scene or prepare(config)
+    views = plan_views(scene)
+    shown = set(scene.warnings) if not own_scene else set()
+    pending = [w for w in dict.fromkeys(scene.warnings + views.notes) if w not in shown]
+    summary = RunSummary(configurations=len(config.configurations), sun_positions=len(scene.sun),
+                         sun_up=int(scene.sun.up.sum()), warnings=list(dict.fromkeys(scene.warnings + views.notes)))
+    out_dir = config.output_dir
+    summary.output_dir = out_dir
+
+    def note(message: str) -> None:
+        summary.warnings.append(message)
+        warn(message)
+
+    first = plan_resume(config, scene.hashes, resume).todo
+    any_todo = bool(first)
+    software = False
+    if any_todo and (workers is None or workers.local):
+        # before anything is created: no GL, no folder (a remote cluster's workers check their own)
+        software = "llvmpipe" in check_gl(config.render.max_tile, strategy=config.render.strategy)
+    # the workers too: a cluster that cannot start, or a scheduler out of reach, leaves nothing behind
+    pool = contextlib.nullcontext()
+    if workers is not None and any_todo:
+        needed = len(shards(make_plan(scene, first, views), workers.n)) if workers.local else None
+        pool = workers.connect(needed=needed)
+    t_pool = time.perf_counter()
+    with pool as client, run_lock(out_dir):
+        pool_s = time.perf_counter() - t_pool  # starting (or reaching) the workers
+        for w in pending:  # shown once the run is sure to go ahead (a refused run prints its error alone)
+            warn(w)
+        if software and workers is not None and workers.n > 1:
+            note(f"--workers {workers.n} on llvmpipe, a CPU renderer that already uses every core: expect no "
+                 "speed-up (on 2 cores `python -m benchmarks.workers` measured 2 workers slower than one process); "
+                 "worker processes pay off with a GPU each (--gl-devices), or on several machines (--scheduler)")
+        stale = remove_temporaries(out_dir)
+        if stale:
+            echo(f"removed {len(stale)} unfinished temporary file(s) of an interrupted run")
+        rp = plan_resume(config, scene.hashes, resume)  # again, under the lock
+        todo = rp.todo
+        summary.resumed = rp.kept
+        for name in rp.changed:
+            note(f"configuration {name!r}: {name}.nc was made from other inputs (config, DSM, OBJ or uhi-sim "
+                 "version changed); recomputing it")
+        for name in rp.unreadable:
+            note(f"configuration {name!r}: {name}.nc is damaged or has no input hash; recomputing it")
+        if resume:
+            echo(f"resuming: keeping {len(rp.kept)} finished configuration(s)"
+                 + (f" ({', '.join(rp.kept)})" if rp.kept else "") + f", computing {len(todo)}"
+                 + (f" ({', '.join(c.name for c in todo)})" if todo else ""))
+        elif rp.overwritten:
+            echo(f"overwriting {len(rp.overwritten)} earlier result(s) in {out_dir} "
+                 "(--resume keeps finished ones)")
+        if todo:  # the ranking and maps describe a complete run: none until this one is complete
+            remove_run_products(out_dir)
+        plan = make_plan(scene, todo, views)
+        summary.computed += [r.name for r in plan.recipes.values() if r.new]
+        summary.reused += [r.name for r in plan.recipes.values() if not r.new]
+
+        if config.render.sun_bin and plan.n_sun_renders:
+            summary.sun_bins = (config.render.sun_bin, len(plan.rendered), len(plan.bins), plan.bins.max_deviation)
+
+        if todo:
+            if client is None:
+                bar = tqdm(total=plan.n_renders, unit="render", disable=not progress, dynamic_ncols=True,
+                           desc="uhi-sim", mininterval=0.1 if sys.stderr.isatty() else 5.0)
+                try:
+                    done = compute(scene, plan, bar)
+                finally:
+                    bar.close()
+            else:
+                done = compute_distributed(scene, plan, client, workers, progress=progress, echo=echo, warn=note)
+            summary.renderer = done.renderer
+            summary.renders, summary.tiles, summary.passes = done.renders, done.tiles, done.passes
+            summary.phases, summary.buffers, summary.workers = done.phases, done.buffers, done.workers
+            if done.buffers["reallocations"]:
+                note(f"render.strategy {config.render.strategy}: {done.buffers['reallocations']} configuration(s) "
+                     "were larger than the reserved capacity and re-allocated the buffers (check render.capacity)")
+        t0 = time.perf_counter()
+        table, by_area = rank_folder_for(out_dir, config, scene.areas)
+        write_rankings(out_dir, table, by_area, prune=True)
+        if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(scene.effects.variables):
+            plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
+            plot_ranking(out_dir, table, by_area)
+        start = {"workers start": pool_s} if client is not None else {}
+        summary.phases = {"prepare": scene.prepare_s, **start, **summary.phases,
+                          "ranking+maps": time.perf_counter() - t0}
+    summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
+    echo(format_rankings(table, by_area))
+    return summary
+
+
+def rank_folder_for(out_dir: Path, config: RunConfig, areas: dict[str, np.ndarray] | None = None):
+    """Rank exactly this run's configurations (other .nc files in the folder are left out), over every
+    valid cell and over each area of interest: (table, {area: table})."""
+    rows = [metrics(out_dir / f"{c.name}.nc", areas=areas) for c in config.configurations]
+    return rank_table(rows), area_tables(rows)
