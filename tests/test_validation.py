@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("embreex")
 
-from uhi_sim.config import Period, Render  # noqa: E402
+from uhi_sim.config import Render  # noqa: E402
 from uhi_sim.sun import SiteInfo, solar_path  # noqa: E402
 from uhi_sim.validation.compare import compare, format_rows  # noqa: E402
 from uhi_sim.validation.scenes import synthetic_scene  # noqa: E402

@@ -15,6 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import rasterio
+from rasterio.crs import CRS
+from rasterio.errors import RasterioIOError
+from rasterio.features import geometry_mask
+from rasterio.transform import from_origin
+from rasterio.warp import transform_geom
 
 from uhi_sim.errors import InputFileError
 from uhi_sim.scene.geojson import coordinates_crs, is_geojson, parse_crs, read_features
@@ -59,8 +65,6 @@ class Grid:
 
     @property
     def affine(self):
-        from rasterio.transform import from_origin
-
         return from_origin(self.x0, self.y0, self.cell_size, self.cell_size)
 
 
@@ -91,11 +95,6 @@ def area_mask(path: Path, grid: Grid, key: str, warn: Callable[[str], None] | No
 
 
 def _polygons_mask(path: Path, grid: Grid, key: str, warn) -> np.ndarray:
-    import rasterio
-    from rasterio.crs import CRS
-    from rasterio.features import geometry_mask
-    from rasterio.warp import transform_geom
-
     try:
         feats, named = read_features(path)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -142,10 +141,6 @@ def _points(coords):
 
 
 def _raster_mask(path: Path, grid: Grid, key: str) -> np.ndarray:
-    import rasterio
-    from rasterio.crs import CRS
-    from rasterio.errors import RasterioIOError
-
     try:
         with rasterio.Env(), rasterio.open(path) as src:
             data = src.read(1, masked=True)

@@ -1,6 +1,6 @@
 """Checks and warnings over a whole run before anything is rendered or written (no GL).
 
-``pipeline.prepare`` calls these after reading the inputs. Errors are
+:func:`uhi_sim.prepare.prepare` and :func:`uhi_sim.plan.plan_views` call these. Errors are
 :class:`~uhi_sim.errors.UhiSimError` subclasses with one line naming the key or file; warnings are
 one-line strings (the run still goes ahead) that name what is affected and how to fix it.
 """
@@ -15,6 +15,7 @@ import numpy as np
 
 from uhi_sim.config import RunConfig, duration_text
 from uhi_sim.errors import ConfigError, InputFileError
+from uhi_sim.render.projection import image_size
 from uhi_sim.scene.mesh import TriangleMesh
 
 #: a group of faces is worth a warning when at least this share of it is smaller than one pixel ...
@@ -149,8 +150,6 @@ def tile_notes(lo: np.ndarray, hi: np.ndarray, dirs: np.ndarray, pixel_size: flo
     dirs : (n, 3) float64
         Unit vectors toward the sun, the sun up.
     """
-    from uhi_sim.render.projection import image_size
-
     if not len(dirs):
         return []
     order = np.argsort(dirs[:, 2])

@@ -25,8 +25,10 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from rasterio.errors import CRSError
 
 from uhi_sim.errors import ConfigError
+from uhi_sim.scene.geojson import parse_crs
 
 #: Configuration names become file names: letters, digits, '.', '_' and '-', not starting with '.'.
 SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}$")
@@ -208,9 +210,7 @@ class TreePositions(_Model):
     def _check_crs(cls, v: str | None) -> str | None:
         if v is None:
             return v
-        from rasterio.errors import CRSError
 
-        from uhi_sim.scene.geojson import parse_crs
 
         try:
             parse_crs(v)

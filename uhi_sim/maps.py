@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from matplotlib.figure import Figure
 
 from uhi_sim.ranking import BASELINE, result_files
 
@@ -19,11 +20,6 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
     (rows, cols) bool masks of the areas of interest, outlined (on cell boundaries) and named on the
     bottom row.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     folder = Path(folder)
     out = out or folder / "maps.png"
     files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
@@ -35,7 +31,8 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
     base = next((d for d in data if d[0] == BASELINE), None)
     rows = 3 if base is not None else 2
     n = len(data)
-    fig, axes = plt.subplots(rows, n, figsize=(3.6 * n + 0.8, 3.3 * rows), squeeze=False, constrained_layout=True)
+    fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)  # no pyplot: no GUI backend, no global state
+    axes = fig.subplots(rows, n, squeeze=False)
     sh_max = max(np.nanmax(d[1]) for d in data) or 1.0
     di_max = max(np.nanmax(d[2]) for d in data) or 1.0
     deltas = [d[2] - base[2] for d in data] if base is not None else []
@@ -65,7 +62,6 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
     if base is not None:
         fig.colorbar(im2, ax=axes[2, :].tolist(), shrink=0.8)
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out
 
 
@@ -74,11 +70,6 @@ def plot_ranking(folder: Path, table, areas: dict | None = None, out: Path | Non
     baseline [%], one panel for every valid cell and one per area of interest (``areas``: name -> the
     area's ranking table), configurations in the order of the whole-grid ranking. Nothing (None)
     without a baseline or without another configuration."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     panels = [("every valid cell", table)] + [(f"area {a!r}", df) for a, df in (areas or {}).items()]
     if table["delta_direct_irradiation_pct"].isna().all():
         return None
@@ -86,8 +77,8 @@ def plot_ranking(folder: Path, table, areas: dict | None = None, out: Path | Non
     names = [n for n in table["name"] if n != BASELINE]  # in the order of the whole-grid ranking
     if not names:
         return None
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels) + 1.2, 0.32 * len(names) + 1.4),
-                             sharey=True, squeeze=False, constrained_layout=True)
+    fig = Figure(figsize=(3.2 * len(panels) + 1.2, 0.32 * len(names) + 1.4), constrained_layout=True)
+    axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)
     for ax, (title, df) in zip(axes[0], panels):
         d = df.set_index("name")["delta_direct_irradiation_pct"].reindex(names)
         y = np.arange(len(names))
@@ -105,5 +96,4 @@ def plot_ranking(folder: Path, table, areas: dict | None = None, out: Path | Non
     axes[0, 0].set_yticks(np.arange(len(names)), names)
     axes[0, 0].invert_yaxis()
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out

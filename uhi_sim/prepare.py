@@ -25,8 +25,16 @@ from uhi_sim.provenance import input_hashes
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.trees import (TreeFaces, TreeSet, load_configuration, place_instances, positions_in_dsm_crs,
-                                 read_positions, read_tree_model, vertex_bounds, vertices_inside)
+from uhi_sim.scene.trees import (
+    TreeFaces,
+    TreeSet,
+    load_configuration,
+    place_instances,
+    positions_in_dsm_crs,
+    read_positions,
+    read_tree_model,
+    vertices_inside,
+)
 from uhi_sim.sun import SiteInfo, SunPath, design_path, resolve_site, solar_path, with_weather
 from uhi_sim.weather import WeatherFile, distance_km, read_weather
 

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from uhi_sim.areas import Grid, area_mask
 from uhi_sim.errors import InputFileError
 from uhi_sim.output import write_text_atomic
 
@@ -49,8 +50,6 @@ def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarr
 def _read(path: Path):
     """(configuration name, {column: (rows, cols) float64 or None}, signature, Grid or None without
     ``x``, ``y``) of a result file."""
-    from uhi_sim.areas import Grid
-
     try:
         with xr.open_dataset(path) as ds:
             name = ds.attrs.get("configuration", path.stem)
@@ -202,8 +201,6 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
         No such folder, no results, a file that is not a uhi-sim result, results not computed alike
         (:data:`COMPARABLE`, the grid), or a bad area: nothing is written then.
     """
-    from uhi_sim.areas import area_mask
-
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(f"{folder}: no such results folder")

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-
 import pvlib
 from rasterio.crs import CRS
 from rasterio.warp import transform

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from pvlib.iotools import read_epw
 
 from uhi_sim.errors import InputFileError
 
@@ -64,8 +65,6 @@ def read_weather(path: str | Path) -> WeatherFile:
     InputFileError
         Missing or unparsable file, or a file without DNI/DHI.
     """
-    from pvlib.iotools import read_epw
-
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: weather file not found (key 'irradiance.file')")

@@ -107,9 +107,9 @@ class Workers:
         WorkerError
             The scheduler cannot be reached, or its cluster has no worker within 10 s.
         """
-        try:  # the optional extra [distributed]: imported when a run asks for workers
-            import dask
-            from distributed import Client, LocalCluster
+        try:
+            import dask  # the optional extra [distributed]: imported when a run asks for workers
+            from distributed import Client, LocalCluster  # (the same extra)
         except ImportError:
             raise ConfigError("--workers / --scheduler need Dask distributed: "
                               "pip install 'uhi-sim[distributed]'") from None
@@ -245,7 +245,7 @@ def compute_shard(config: RunConfig, names: list[str], hashes: dict[str, str], g
         reading the inputs are not repeated: the coordinator showed them).
     """
     import dask  # the optional extra [distributed]: this runs inside a Dask worker
-    from distributed import get_worker
+    from distributed import get_worker  # (the same extra)
 
     worker = get_worker()
     if gl_devices and isinstance(worker.name, int):

@@ -156,8 +156,8 @@ def embree_sunlit_fraction(
         (3,). A face whose geometric normal ``n = (v1 - v0) x (v2 - v0)`` has ``n . s <= 0``
         (sun behind or in its plane) gets 0, and so does a degenerate (zero-area) face.
     """
-    from embreex import rtcore_scene as rtcs
-    from embreex.mesh_construction import TriangleMesh
+    from embreex import rtcore_scene as rtcs  # optional (extras test, bench): the reference ray caster
+    from embreex.mesh_construction import TriangleMesh  # (the same)
 
     tri = np.asarray(triangles, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 3):

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uhi_sim.demo import load_tree_model, place_tree
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
 from uhi_sim.scene.trees import mesh_from_triangles
@@ -74,8 +75,6 @@ def tree_mesh(x, y, z, height, rotation) -> TriangleMesh:
     TriangleMesh
         TREE faces, 560 per tree, materials ``grass`` (canopy) and ``dirt`` (trunk).
     """
-    from uhi_sim.demo import load_tree_model, place_tree
-
     x, y, z, height, rotation = (np.atleast_1d(np.asarray(a, np.float64)) for a in (x, y, z, height, rotation))
     if not len(x):
         return empty_mesh()
