@@ -29,7 +29,7 @@ ALL_EFFECTS = {"name": "demo-all-effects",
 def _config(config_name: str, out: Path, **changes):
     data = yaml.safe_load((REPO / "configs" / f"{config_name}.yaml").read_text())
     data.update(changes)
-    data["output"] = {**data.get("output", {}), "dir": str(out)}
+    data["output"] = {**data.get("output", {}), "dir": str(out), "maps": False}  # maps are not compared
     return parse_config(data, base_dir=REPO / "configs", source=f"configs/{config_name}.yaml")
 
 
