@@ -54,25 +54,30 @@ class _Model(BaseModel):
 class Site(_Model):
     """Where the sun is computed. Optional when the DSM has a CRS (then: the DSM's centre)."""
 
-    latitude: float = Field(ge=-90, le=90, description="[deg] north positive")
-    longitude: float = Field(ge=-180, le=180, description="[deg] east positive")
-    altitude: float | None = Field(default=None, ge=-500, le=9000, description="[m] default: mean DSM height")
+    latitude: float = Field(ge=-90, le=90, description="[deg] WGS84 latitude, north positive")
+    longitude: float = Field(ge=-180, le=180, description="[deg] WGS84 longitude, east positive")
+    altitude: float | None = Field(default=None, ge=-500, le=9000,
+                                   description="[m] for pvlib's air pressure and clear-sky model; default: the mean "
+                                   "DSM height")
 
 
 class DsmSource(_Model):
     """The digital surface model raster."""
 
-    path: Path
+    path: Path = Field(description="the DSM raster file (any GDAL format)")
     band: int | None = Field(default=None, ge=1, description="1-based band; required for multi-band rasters")
 
 
 class Period(_Model):
     """A simulated period, sampled at interval midpoints."""
 
-    start: pd.Timestamp
-    end: pd.Timestamp
-    step: pd.Timedelta
-    timezone: str = Field(default="UTC", description="IANA zone for naive start/end; default UTC")
+    start: pd.Timestamp = Field(description="first instant, inclusive (ISO 8601, e.g. 2026-06-01T00:00:00Z; "
+                                "without a UTC offset it is in period.timezone)")
+    end: pd.Timestamp = Field(description="end of the period, exclusive (ISO 8601)")
+    step: pd.Timedelta = Field(description="interval length with a unit (30min, 1h, ...), at least 1s; each "
+                               "interval is represented by the sun at its midpoint; at most 1,000,000 steps")
+    timezone: str = Field(default="UTC", description="IANA zone (Europe/London) of a start or end given without "
+                          "a UTC offset")
 
     @field_validator("start", "end", mode="before")
     @classmethod
@@ -153,7 +158,7 @@ class SunPosition(_Model):
 
 
 class DesignSun(_Model):
-    positions: list[SunPosition] = Field(min_length=1)
+    positions: list[SunPosition] = Field(min_length=1, description="the design-sun positions, each rendered once")
 
 
 #: the physical effects a run can simulate (see :mod:`uhi_sim.effects`)
@@ -174,7 +179,8 @@ class Transmissivity(_Model):
     leaf_on: float = Field(default=0.03, ge=0, le=1, description="[1] canopy transmissivity in leaf")
     leaf_off: float = Field(default=0.5, ge=0, le=1, description="[1] canopy transmissivity out of leaf")
     first_leaf_day: int = Field(default=100, ge=1, le=366,
-                                description="[day of year] leaves are on after this day")
+                                description="[day of year] leaves are on after this day and before "
+                                "last_leaf_day (SOLWEIG's rule; first > last wraps the year end)")
     last_leaf_day: int = Field(default=300, ge=1, le=366,
                                description="[day of year] leaves are on before this day")
     evergreen: bool = Field(default=False, description="always in leaf (conifers)")
@@ -186,18 +192,21 @@ class Transmissivity(_Model):
 class CanopyRaster(_Model):
     """A canopy height raster (SOLWEIG's CDSM) on the DSM's grid."""
 
-    path: Path
+    path: Path = Field(description="canopy height raster [m above ground] on the DSM's grid; nodata, negative "
+                       "values and -3.4e38 mean no canopy")
     band: int | None = Field(default=None, ge=1, description="1-based band; required for multi-band rasters")
     trunk_fraction: float = Field(default=0.25, ge=0, lt=1,
-                                  description="[1] trunk zone (open below the canopy) as a share of the height")
+                                  description="[1] trunk zone (open below the canopy) as a share of the height (SOLWEIG/UMEP default)")
 
 
 class TreePositions(_Model):
     """Trees given as positions plus one model (drawn with instancing by ``render.strategy: instanced``)."""
 
-    positions: Path = Field(description="CSV (columns x, y [m], optional z [m], height [m] or scale, "
-                            "rotation [deg] counter-clockwise about +z) or GeoJSON points")
-    model: Path = Field(description="one Wavefront OBJ tree model; scaled by height / model height")
+    positions: Path = Field(description="CSV (columns x, y [m] or lon, lat [deg]; optional z [m], default the DSM "
+                            "under the trunk; height [m] or scale; rotation [deg] counter-clockwise about +z) or "
+                            "GeoJSON points with the same properties (as QGIS exports them)")
+    model: Path = Field(description="one Wavefront OBJ tree model drawn at every position, scaled by height / model height; "
+                        "its pivot is the centre of its lowest vertices")
     up: Literal["y", "z"] = Field(default="y", description="the model's up axis")
     crs: str | None = Field(default=None, description="CRS of the positions' x, y (e.g. 'EPSG:4326', x = longitude); "
                             "default: the DSM's for CSV x, y, WGS84 for CSV lon, lat, a GeoJSON's 'crs' member "
@@ -222,13 +231,16 @@ class TreePositions(_Model):
 class Configuration(_Model):
     """One tree configuration (scenario)."""
 
-    name: str
-    obj: list[Path] = Field(default_factory=list, description="Wavefront OBJ files, DSM CRS, z up [m]")
+    name: str = Field(description="unique, file-safe (letters, digits, _ - .), becomes <name>.nc; a configuration "
+                      "named baseline is what the ranking's changes are measured against")
+    obj: list[Path] = Field(default_factory=list, description="Wavefront OBJ files in the DSM's CRS, z up [m], "
+                            "merged into one mesh")
     cdsm: CanopyRaster | None = Field(
-        default=None, description="vegetation height above ground [m] on the DSM grid (SOLWEIG CDSM)")
+        default=None, description="a canopy height raster (SOLWEIG's CDSM): a path, or the mapping below")
     transmissivity: Transmissivity | None = Field(
-        default=None, description="overrides of the run's 'transmissivity' keys for this configuration")
-    trees: TreePositions | None = Field(default=None, description="instanced trees: positions + one model")
+        default=None, description="this configuration's own canopy transmissivity")
+    trees: TreePositions | None = Field(default=None, description="trees as positions plus one model (combines "
+                                        "with obj)")
 
     @field_validator("cdsm", mode="before")
     @classmethod
@@ -256,9 +268,11 @@ class Mesh(_Model):
 
 
 class Render(_Model):
+    """How the sun views are rendered."""
+
     pixel_size: float = Field(default=0.5, ge=1e-4, le=1000, description="[m] ground size of a sun-view pixel")
     max_tile: int = Field(default=4096, ge=64, le=16384, description="[px] largest render target side; larger views are tiled")
-    max_pixels: float = Field(default=2.0e9, gt=0, description="[px] refuse sun views larger than this")
+    max_pixels: float = Field(default=2.0e9, gt=0, description="[px] refuse sun views larger than this (a pixel_size too small for the scene)")
     refine: int = Field(
         default=4, ge=1, le=16,
         description="faces whose values are written (the DSM's top faces; every face with output.faces) "
@@ -308,8 +322,11 @@ class Render(_Model):
 
 
 class Output(_Model):
-    dir: Path | None = None
-    faces: bool = Field(default=False, description="also write per-face results (face dimension)")
+    """Where the results go and what they hold."""
+
+    dir: Path | None = Field(default=None, description="results folder; default: <config folder>/outputs/<name>")
+    faces: bool = Field(default=False, description="also write per-face results (face dimension); every face is "
+                        "then counted and refined, the trees' too, which is slower")
     maps: bool = Field(default=True, description="write PNG maps (maps.png) and the ranking as bars (ranking.png)")
     variables: list[VariableName] | None = Field(
         default=None, description="write only these variables (they also turn on the effects they need)")
@@ -320,8 +337,9 @@ class Ranking(_Model):
 
     areas: dict[str, Path] = Field(
         default_factory=dict,
-        description="named areas of interest, each ranked on its own (ranking_<name>.csv): polygons (GeoJSON, "
-        "its 'crs' member or WGS84) or a mask raster on the DSM's grid (non-zero = inside)")
+        description="named areas of interest, each ranked on its own (ranking_<name>.csv) and outlined on the maps: "
+        "GeoJSON polygons (holes kept; in its 'crs' member's CRS, else WGS84) or a mask raster on the DSM's grid "
+        "(non-zero = inside); a cell is inside when its centre is; areas change no result file")
 
     @field_validator("areas")
     @classmethod
@@ -335,7 +353,8 @@ class Sky(_Model):
     """The isotropic sky (effect ``sky``)."""
 
     directions: int = Field(default=145, ge=4, le=4096,
-                            description="hemisphere directions rendered for the sky view factor (accuracy knob)")
+                            description="hemisphere directions rendered for the sky view factor (accuracy knob): "
+                            "equal-solid-angle cells in equal-elevation bands, like SOLWEIG's patches")
 
 
 class Irradiance(_Model):
@@ -343,7 +362,8 @@ class Irradiance(_Model):
 
     model: Literal["clearsky", "weather"] = Field(
         default="clearsky", description="'clearsky' (pvlib Ineichen) or 'weather' (an EPW/TMY file)")
-    file: Path | None = Field(default=None, description="EPW file for model 'weather'")
+    file: Path | None = Field(default=None, description="EPW file for model 'weather' (record hour h = mean over [h-1, h) local standard "
+                                       "time; the file's year is ignored, 29 February reuses 28 February)")
     sunshine_threshold: float = Field(
         default=120.0, ge=0, description="[W m-2] weather: a step counts as sunshine when DNI >= this (WMO)")
 
@@ -359,21 +379,27 @@ class Irradiance(_Model):
 class RunConfig(_Model):
     """The whole validated run configuration (frozen)."""
 
-    name: str
-    dsm: DsmSource
-    site: Site | None = None
-    period: Period | None = None
-    sun: DesignSun | None = None
-    configurations: list[Configuration] = Field(min_length=1)
-    mesh: Mesh = Mesh()
-    render: Render = Render()
-    output: Output = Output()
-    ranking: Ranking = Ranking()
+    name: str = Field(description="run name (file-safe: letters, digits, _ - .)")
+    dsm: DsmSource = Field(description="the digital surface model (terrain, buildings, existing vegetation): a "
+                           "path, or the mapping below; a projected CRS in metres, north-up, square cells; its grid "
+                           "is the output grid")
+    site: Site | None = Field(default=None, description="where the sun is computed; default: the DSM's centre "
+                              "(needed when the DSM has no CRS)")
+    period: Period | None = Field(default=None, description="the simulated period [start, end), a sun position "
+                                  "per step from pvlib; give period or sun")
+    sun: DesignSun | None = Field(default=None, description="design-sun positions instead of a period")
+    configurations: list[Configuration] = Field(min_length=1, description="the tree-planting scenarios compared")
+    mesh: Mesh = Field(default=Mesh(), description="how the DSM raster becomes triangles")
+    render: Render = Field(default=Render(), description="how the sun views are rendered")
+    output: Output = Field(default=Output(), description="where the results go and what they hold")
+    ranking: Ranking = Field(default=Ranking(), description="what the ranking compares, besides every valid cell")
     effects: list[EffectName] = Field(default_factory=lambda: ["direct"], min_length=1,
-                                      description="physical effects to simulate")
-    transmissivity: Transmissivity = Transmissivity()
-    sky: Sky = Sky()
-    irradiance: Irradiance = Irradiance()
+                                      description="physical effects to simulate (see docs/method.md)")
+    transmissivity: Transmissivity = Field(default=Transmissivity(),
+                                           description="canopy transmissivity (effect transmission); a "
+                                           "configuration may override it")
+    sky: Sky = Field(default=Sky(), description="the isotropic sky (effect sky)")
+    irradiance: Irradiance = Field(default=Irradiance(), description="where DNI and DHI come from")
     #: folder of the config file; relative paths were resolved against it
     base_dir: Path = Path(".")
     #: the config file's name, for messages (not a key, not hashed)
