@@ -173,7 +173,7 @@ def test_the_estimate_scales_the_dsm_fit_by_the_pilot(block, monkeypatch):
     """Without tree faces the estimate is the DSM-only fit; with them a pilot runs the run's own loop
     (its order and shared static scene) over every geometry, and the fit is scaled by what it took."""
     from uhi_sim import passes
-    from uhi_sim.plan import Calibration, calibrate, render_pixels
+    from uhi_sim.estimate import Calibration, calibrate, render_pixels
 
     tmp, dsm, tree, _ = block
     seen = []
