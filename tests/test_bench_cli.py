@@ -1,17 +1,18 @@
-"""The accuracy and Gothenburg benchmarks: their pieces and the CLI's clean skip."""
+"""The accuracy benchmark (``uhi-sim bench accuracy``) and the Gothenburg one (``python -m
+benchmarks.gothenburg``): their pieces and the clean skip without the data."""
 
 from __future__ import annotations
 
 import numpy as np
 from click.testing import CliRunner
 
-from uhi_sim.bench import accuracy, gothenburg
+from benchmarks import gothenburg
+from uhi_sim.bench import accuracy
 from uhi_sim.cli import cli
 
 
 def test_gothenburg_skips_cleanly_without_data(tmp_path):
-    res = CliRunner().invoke(cli, ["bench", "gothenburg", "--data", str(tmp_path / "absent"),
-                                   "--out", str(tmp_path / "out")])
+    res = CliRunner().invoke(gothenburg.command, ["--data", str(tmp_path / "absent"), "--out", str(tmp_path / "out")])
     assert res.exit_code == 0
     assert "skipped" in res.output and "absent" in res.output
     assert not (tmp_path / "out").exists()
@@ -55,3 +56,12 @@ def test_accuracy_sun_bins_come_from_the_season():
     angle = np.degrees(np.arccos(np.clip(np.sum(views * dirs, axis=1), -1, 1)))
     assert 0 < angle.max() <= 2.0
     assert {c["sun_bin"] for k, c in accuracy.configurations(accuracy.QUICK) if k == "sun_bin"} == {0.5, 1, 2, 4}
+
+
+def test_bench_keeps_only_the_user_command():
+    """`uhi-sim bench` offers accuracy; the development benchmarks are `python -m benchmarks.NAME`."""
+    res = CliRunner().invoke(cli, ["bench", "--help"])
+    assert res.exit_code == 0 and "accuracy" in res.output and "python -m benchmarks" in res.output
+    for name in ("throughput", "buffers", "frame", "workers", "gothenburg"):
+        res = CliRunner().invoke(cli, ["bench", name])
+        assert res.exit_code == 2 and "No such command" in res.output, name

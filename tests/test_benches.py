@@ -1,4 +1,4 @@
-"""The benchmark commands run end to end at toy sizes (real EGL context, real Embree): every variant
+"""The development benchmarks (``python -m benchmarks.NAME``) run end to end at toy sizes (real EGL context, real Embree): every variant
 is measured, the counters they report hold their known values, and the files they promise exist.
 
 They time nothing here (timings are the benchmarks' business, not the tests'); this keeps the
@@ -7,22 +7,33 @@ commands the README quotes from rotting between benchmark runs.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from uhi_sim.bench.buffers import VARIANTS, variant_name
-from uhi_sim.cli import cli as cli_group
+from benchmarks import buffers, frame, throughput, workers
+from benchmarks.buffers import VARIANTS, variant_name
+from uhi_sim.bench.results import read_result
 
 REPO = Path(__file__).resolve().parents[1]
+COMMANDS = {"buffers": buffers.command, "throughput": throughput.command, "frame": frame.command,
+            "workers": workers.command}
 
 
-def _bench(*args: str) -> None:
-    res = CliRunner().invoke(cli_group, ["bench", *args], catch_exceptions=False)
+def _bench(name: str, *args: str) -> None:
+    res = CliRunner().invoke(COMMANDS[name], list(args), catch_exceptions=False)
     assert res.exit_code == 0, res.output
+
+
+def _result(path: Path, name: str) -> dict:
+    """The numbers of a result file, after checking it says what ran, where and when."""
+    doc = read_result(path)
+    assert doc["benchmark"] == name and doc["command"].startswith(f"python -m benchmarks.{name}")
+    assert doc["commit"] and doc["date"].endswith("Z") and doc["machine"]["cores"] >= 1
+    assert doc["machine"]["gl_renderer"] and "numpy" in doc["machine"]["packages"]
+    return doc["results"]
 
 
 def test_bench_buffers_every_variant(tmp_path):
@@ -55,7 +66,7 @@ def test_bench_buffers_every_variant(tmp_path):
     assert asc.loc["subdata-stream/cfg", "reallocations"] == configs - 1
     same = rows[rows["scenario"] == "same"].set_index("variant")
     assert same.loc["subdata-stream/cfg", "reallocations"] == 0  # equal sizes: the first allocation fits all
-    table = json.loads((tmp_path / "buffers.json").read_text())
+    table = _result(tmp_path / "buffers.json", "buffers")
     assert table["renderer"]
 
 
@@ -63,7 +74,7 @@ def test_bench_throughput_reports_the_bar(tmp_path):
     pytest.importorskip("embreex")
     _bench("throughput", "--cells", "60", "--trees", "30", "--configs", "2", "--pixel-sizes", "1.0,0.5",
            "--out", str(tmp_path))
-    res = json.loads((tmp_path / "throughput.json").read_text())
+    res = _result(tmp_path / "throughput.json", "throughput")
     assert [r["pixel_size"] for r in res["gl"]] == [1.0, 0.5]
     for r in res["gl"]:
         assert 0.0 <= r["mae_max"] < 0.2 and r["fps"] > 0
@@ -91,7 +102,7 @@ def test_bench_throughput_reports_the_bar(tmp_path):
     assert renders == sorted(renders, reverse=True) and renders[-1] < renders[0]
     assert (tmp_path / "season.csv").stat().st_size > 0
     # the plot's bars are the side-by-side times, each loop's phases adding up to its time
-    from uhi_sim.bench.throughput import frame_bars
+    from benchmarks.throughput import frame_bars
 
     totals = [sum(phases.values()) for _, phases in frame_bars(res)]
     assert totals[0] == pytest.approx(res["gl_chosen"]["frame_s"])
@@ -103,7 +114,7 @@ def test_bench_throughput_reports_the_bar(tmp_path):
 
 def test_bench_frame_on_the_demo(tmp_path):
     _bench("frame", str(REPO / "configs" / "demo.yaml"), "--suns", "2", "--reps", "1", "--out", str(tmp_path / "frame"))
-    res = json.loads((tmp_path / "frame" / "frame.json").read_text())
+    res = _result(tmp_path / "frame" / "frame.json", "frame")
     assert 0.0 < res["non_draw_share"] < 1.0
     # the demo refines small top faces: merging the finer view's blocks never adds tiles
     assert 1 <= res["median_fine_tiles"] <= res["median_fine_tiles_unmerged"]
@@ -117,8 +128,8 @@ def test_embree_shared_static_equals_the_whole_scene():
     pytest.importorskip("embreex")
     import numpy as np
 
-    from uhi_sim.bench.throughput import EmbreeFrame, street_trees, sun_dir, urban_dsm
-    from uhi_sim.bench.throughput import QUATERNIUS
+    from benchmarks._common import QUATERNIUS
+    from benchmarks.throughput import EmbreeFrame, street_trees, sun_dir, urban_dsm
     from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
     from uhi_sim.scene.trees import TreeSet, read_tree_model
 
@@ -153,7 +164,7 @@ def test_bench_workers_runs_every_variant_and_checks_their_files(tmp_path):
     assert list(rows["variant"]) == ["one process", "--workers 2"]
     assert rows["renders"].nunique() == 1 and rows["renders"].iloc[0] > 0  # the same renders, shared out
     assert (rows.loc[rows["workers"] == 2, "worker prepare_s"] > 0).all()  # each worker read the inputs itself
-    res = json.loads((tmp_path / "workers.json").read_text())
+    res = _result(tmp_path / "workers.json", "workers")
     assert res["identical_netcdf"] is True
     assert [t["variant"] for t in res["table"]] == ["one process", "--workers 2"]
     assert res["table"][0]["speedup"] == 1.0

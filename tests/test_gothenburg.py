@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from uhi_sim.bench import gothenburg
-from uhi_sim.bench.canopy_gothenburg import DEFAULT_DATA, STATION
+from benchmarks import gothenburg
+from benchmarks.canopy_gothenburg import DEFAULT_DATA, STATION
 from uhi_sim.config import parse_config
 from uhi_sim.pipeline import prepare, run
 from uhi_sim.scene.canopy import read_canopy_height

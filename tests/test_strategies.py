@@ -15,7 +15,7 @@ import pytest
 import rasterio
 import xarray as xr
 
-from uhi_sim.bench.buffers import VARIANTS as BENCH_VARIANTS
+from benchmarks.buffers import VARIANTS as BENCH_VARIANTS
 from uhi_sim.config import parse_config
 from uhi_sim.pipeline import prepare, run
 

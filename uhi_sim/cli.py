@@ -195,7 +195,11 @@ def rank(folder: Path, areas: tuple[str, ...]) -> None:
 
 @cli.group()
 def bench() -> None:
-    """Benchmarks (print a table, write CSV/JSON/PNG under outputs/bench/)."""
+    """Benchmarks for users (print a table; write CSV, PNG and a JSON result file under outputs/bench/).
+
+    The development benchmarks (throughput, buffers, frame, workers, Gothenburg) are not installed:
+    run them from a checkout as `python -m benchmarks.NAME` (see benchmarks/README.md).
+    """
 
 
 @bench.command("accuracy")
@@ -206,132 +210,8 @@ def bench_accuracy(quick: bool, out: Path) -> None:
     """Error against an Embree reference vs wall time, sweeping pixel size, refinement, time step and sun bins."""
     from uhi_sim.bench import accuracy
 
-    accuracy.run_bench(accuracy.QUICK if quick else accuracy.FULL, out, echo=click.echo)
-
-
-@bench.command("gothenburg")
-@click.option("--data", type=click.Path(path_type=Path), default=None,
-              help="Folder with the Gothenburg files (default: ../shared/real-data/gothenburg-kronenhuset).")
-@click.option("--step", default="10min", show_default=True, help="Time step of the day's run.")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/gothenburg"), show_default=True)
-@reports_errors
-def bench_gothenburg(data: Path | None, step: str, out: Path) -> None:
-    """Real 1 m DSM of Gothenburg: station direct-sun timing vs measurements, shadows vs the ray march."""
-    from uhi_sim.bench import gothenburg
-
-    found = gothenburg.find_data(data)
-    if found is None:
-        where = data if data is not None else gothenburg.DATA
-        click.echo(f"uhi-sim bench gothenburg: skipped: the Gothenburg data is not in {where} "
-                   f"(needs {', '.join(gothenburg.FILES)}; it does not ship with uhi-sim, see its SOURCE.md)")
-        return
-    gothenburg.run_bench(found, out, step, echo=click.echo)
-
-
-def _register_benchmarks() -> None:
-    from uhi_sim.bench import canopy_gothenburg, sky_directions
-
-    bench.add_command(canopy_gothenburg.command)
-    bench.add_command(sky_directions.command)
-
-
-_register_benchmarks()
-
-
-def _preset(preset: dict, **given) -> dict:
-    """A benchmark's preset sizes, with the options given on the command line (not None) instead."""
-    return {**preset, **{k: v for k, v in given.items() if v is not None}}
-
-
-@bench.command("buffers")
-@click.option("--quick", is_flag=True, help="Small sizes (about a minute on 2 cores); default: the paper's sizes.")
-@click.option("--dsm-cells", type=int, help="DTM side [cells of 10 m] (quick 100, full 200).")
-@click.option("--configs", type=int, help="Configurations per scenario (quick 4, full 10).")
-@click.option("--trees", type=int, help="Trees per configuration, the largest in 'ascending' (quick 1000, full 10000).")
-@click.option("--suns", type=int, help="Sun positions per configuration (quick 2, full 2).")
-@click.option("--pixel-size", type=float, help="[m] sun-view pixel (quick 4, full 2).")
-@click.option("--reps", type=int, help="Repetitions, round robin; each variant's best counts (quick 2, full 1).")
-@click.option("--only", multiple=True, help="Run only these variants, e.g. 'orphan/cfg' (repeatable).")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/buffers"), show_default=True)
-@reports_errors
-def bench_buffers(quick, dsm_cells, configs, trees, suns, pixel_size, reps, only, out) -> None:
-    """Table 3 of the paper and beyond: orphan / subdata / reload / instanced x both loop orders."""
-    from uhi_sim.bench.buffers import PRESETS, VARIANTS, run_bench, variant_name
-
-    opts = _preset(PRESETS["quick" if quick else "full"], dsm_cells=dsm_cells, configs=configs, trees=trees,
-                   suns=suns, pixel_size=pixel_size, reps=reps)
-    variants = [v for v in VARIANTS if not only or variant_name(*v) in only]
-    if not variants:
-        raise click.BadParameter(f"no variant matches; choose from {', '.join(variant_name(*v) for v in VARIANTS)}",
-                                 param_hint="--only")
-    run_bench(out, variants=variants, echo=click.echo, **opts)
-
-
-@bench.command("frame")
-@click.argument("config", type=click.Path(path_type=Path), default=Path("configs/demo.yaml"))
-@click.option("--suns", type=int, default=6, show_default=True, help="Sun positions, spread over the period.")
-@click.option("--reps", type=int, default=3, show_default=True, help="Repetitions (medians are reported).")
-@click.option("--profile", is_flag=True, help="Also write a pyinstrument profile of the frame loop.")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/frame"), show_default=True)
-@reports_errors
-def bench_frame(config, suns, reps, profile, out) -> None:
-    """Where one sun view's time goes (draw, probe, count, readback, sums), with ablations."""
-    from uhi_sim.bench.frame import run_frame_bench
-
-    run_frame_bench(config, out, suns, reps, profile, echo=click.echo)
-
-
-@bench.command("workers")
-@click.option("--quick", is_flag=True, help="A 300 x 300 m city, one day (about a minute); default 1000 x 1000 m, 3 days.")
-@click.option("--workers", "workers", default="1,2", show_default=True, help="Worker counts to compare with one process.")
-@click.option("--order", type=click.Choice(["time-major", "configuration-major"]), default="time-major",
-              show_default=True, help="render.order (time-major shares the static scene, as the season does).")
-@click.option("--cells", type=int, help="City side [1 m cells].")
-@click.option("--trees", type=int, help="Trees per configuration.")
-@click.option("--configs", type=int, help="Configurations.")
-@click.option("--days", type=int, help="Days simulated, hourly.")
-@click.option("--reps", type=int, help="Repetitions (the order of the variants rotated each time).")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/workers"), show_default=True)
-@reports_errors
-def bench_workers(quick, workers, order, cells, trees, configs, days, reps, out) -> None:
-    """One run in one process against the same run on N worker processes (uhi-sim run --workers N)."""
-    from uhi_sim.bench import workers as bench
-
-    opts = _preset(bench.QUICK if quick else bench.FULL, cells=cells, trees=trees, configs=configs, days=days,
-                   reps=reps)
-    try:
-        counts = [int(n) for n in workers.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"{workers!r} is not a comma-separated list of worker counts", param_hint="--workers")
-    bench.run_bench(out, counts, order=order, echo=click.echo, **opts)
-
-
-@bench.command("throughput")
-@click.option("--quick", is_flag=True, help="A 200 x 200 m scene (about a minute); default 1000 x 1000 m, 10,000 trees.")
-@click.option("--cells", type=int, help="DSM side [1 m cells].")
-@click.option("--trees", type=int, help="Trees in the configuration (default 10,000 per km2).")
-@click.option("--configs", type=int, default=10, show_default=True, help="Configurations in the season projection.")
-@click.option("--pixel-sizes", default="0.5,0.35,0.3,0.25", show_default=True, help="[m] candidates, comma-separated.")
-@click.option("--max-tile", type=int, default=8192, show_default=True,
-              help="[px] largest render target side (each tile draws the whole scene again).")
-@click.option("--season-run", "season", is_flag=True,
-              help="Instead: run the season end to end through the pipeline (92 days hourly, --configs plans).")
-@click.option("--pixel-size", type=float, default=0.3, show_default=True, help="[m] --season-run's pixel size (the cheapest meeting the bar in the bench).")
-@click.option("--sun-bin", type=float, default=2.0, show_default=True, help="[deg] --season-run's render.sun_bin.")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/throughput"), show_default=True)
-@reports_errors
-def bench_throughput(quick, cells, trees, configs, pixel_sizes, max_tile, season, pixel_size, sun_bin, out) -> None:
-    """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected (or run)."""
-    from uhi_sim.bench.throughput import run_season, run_throughput
-
-    cells = cells or (200 if quick else 1000)
-    trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
-    if season:
-        run_season(out, cells, trees, configs, pixel_size, sun_bin, echo=click.echo)
-        return
-    sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
-    run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000,
-                   max_tile=max_tile, echo=click.echo)
+    accuracy.run_bench(accuracy.QUICK if quick else accuracy.FULL, out, echo=click.echo,
+                       command="uhi-sim bench accuracy" + (" --quick" if quick else ""))
 
 
 def main() -> None:

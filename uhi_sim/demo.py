@@ -1,13 +1,15 @@
 """Deterministic generator for the bundled demo data (``data/demo/``).
 
-Run ``python -m uhi_sim.demo [OUT_DIR]`` to regenerate everything. ``OUT_DIR`` defaults to the
-repository's ``data/`` folder, and the files go to ``OUT_DIR/demo/``:
+Run ``python -m uhi_sim.demo [OUT_DIR]`` to regenerate everything. ``OUT_DIR`` defaults to ``data``
+(relative to the working directory: the repository's ``data/`` folder when run from its root, as
+``make demo`` does), and the files go to ``OUT_DIR/demo/``:
 
 * ``dsm.tif``: a 200 x 200 m city block in central London (EPSG:27700) at 1 m, float32.
   It has gentle terrain, flat-roofed buildings along an east-west street canyon, a courtyard
   block, a 40 m tower and a park in the south-west.
 * ``park.obj`` / ``street.obj``: two tree plans (Wavefront OBJ in the DSM's CRS, z up, metres).
-  Every tree is a copy of the CC0 Kenney tree in ``data/trees/kenney/tree.obj``.
+  Every tree is a copy of the CC0 Kenney tree ``data/trees/kenney/tree.obj``, which ships with the
+  package as ``uhi_sim/data/kenney/tree.obj`` (read through :mod:`importlib.resources`).
 * ``park_trees.csv`` / ``street_trees.csv``: one row per tree (x, y, z, height, rotation), for
   instanced rendering.
 * ``tree.mtl``: the Kenney material library, which the OBJ files refer to.
@@ -24,9 +26,9 @@ from __future__ import annotations
 
 import math
 import pathlib
-import shutil
 import sys
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 
@@ -35,8 +37,10 @@ import numpy as np
 # --------------------------------------------------------------------------------------------
 
 SEED = 20260601
-REPO_DATA = pathlib.Path(__file__).resolve().parents[1] / "data"
-TREE_MODEL = REPO_DATA / "trees" / "kenney" / "tree.obj"
+#: the Kenney tree (CC0), package data: a copy of the repository's ``data/trees/kenney/``
+TREE_MODEL = resources.files("uhi_sim").joinpath("data", "kenney", "tree.obj")
+TREE_MATERIALS = resources.files("uhi_sim").joinpath("data", "kenney", "tree.mtl")
+DEFAULT_OUT_DIR = pathlib.Path("data")  #: relative to the working directory (the repository root)
 
 NROWS = 200
 NCOLS = 200
@@ -260,11 +264,13 @@ class TreeModel:
     base_obj: tuple[float, float, float]  # trunk base centre in the original Y-up coordinates
 
 
-def load_tree_model(path: pathlib.Path = TREE_MODEL) -> TreeModel:
+def load_tree_model(path: pathlib.Path | str | None = None) -> TreeModel:
+    """The Kenney tree (``path``: an OBJ file with materials ``dirt`` and ``grass``; default: the packaged one)."""
+    path = TREE_MODEL if path is None else pathlib.Path(path) if isinstance(path, str) else path
     verts: list[list[float]] = []
     faces: dict[str, list[list[int]]] = {}
     mat = None
-    with open(path, encoding="utf-8") as fh:
+    with path.open(encoding="utf-8") as fh:
         for line in fh:
             parts = line.split()
             if not parts:
@@ -555,7 +561,7 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
     """Write the demo data into ``out_dir/demo/`` and return the paths of the files written.
 
     ``out_dir`` plays the role of the repository's ``data/`` folder. The tree model is always
-    read from the repository (``data/trees/kenney/``), not from ``out_dir``.
+    the packaged one (:data:`TREE_MODEL`), not read from ``out_dir``.
     """
     out_dir = pathlib.Path(out_dir)
     demo = out_dir / "demo"
@@ -563,7 +569,7 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
 
     ground = ground_heights()
     dsm = dsm_heights(ground)
-    model = load_tree_model(TREE_MODEL)
+    model = load_tree_model()
     plans = tree_plans(ground)
 
     paths = {
@@ -580,9 +586,7 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
     for plan, trees in plans.items():
         write_obj(paths[f"{plan}_obj"], trees, model, plan)
         write_csv(paths[f"{plan}_csv"], trees)
-    src_mtl = TREE_MODEL.with_name("tree.mtl")
-    if src_mtl.resolve() != paths["mtl"].resolve():
-        shutil.copyfile(src_mtl, paths["mtl"])
+    paths["mtl"].write_bytes(TREE_MATERIALS.read_bytes())
     for name, (rect, description) in AREAS.items():
         write_area(paths[f"{name}_area"], rect, name, description)
     paths["readme"].write_text(_readme(ground, dsm, plans, model), encoding="utf-8", newline="\n")
@@ -592,9 +596,10 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     if len(args) > 1 or (args and args[0] in ("-h", "--help")):
-        print("usage: python -m uhi_sim.demo [OUT_DIR]   (default: the repository's data/ folder)")
+        print("usage: python -m uhi_sim.demo [OUT_DIR]   (default: data, the repository's data/ folder when run "
+              "from its root)")
         return 0 if args and args[0] in ("-h", "--help") else 2
-    out_dir = pathlib.Path(args[0]) if args else REPO_DATA
+    out_dir = pathlib.Path(args[0]) if args else DEFAULT_OUT_DIR
     paths = make_demo_data(out_dir)
     for p in paths.values():
         print(p)

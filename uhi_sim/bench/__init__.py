@@ -1,6 +1,7 @@
-"""Benchmarks: commands that print a table and write CSV/JSON (and PNG plots) under outputs/bench/.
+"""The ``uhi-sim bench`` user command (:mod:`uhi_sim.bench.accuracy`: what accuracy costs in time) and
+the result files every benchmark writes (:mod:`uhi_sim.bench.results`).
 
-Each benchmark lives in its own module and registers a subcommand of ``uhi-sim bench`` in
-:mod:`uhi_sim.cli`. Benchmarks measure ratios side by side in one process (the machine is noisy) and
-split time by phase (upload, render, readback, accumulate).
+The development benchmarks (throughput, buffers, frame, workers, the Gothenburg validation) live
+in the repository's top-level ``benchmarks/`` folder, which is not installed: run them from the
+repository root as ``python -m benchmarks.NAME``.
 """

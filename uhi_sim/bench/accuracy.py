@@ -1,4 +1,4 @@
-"""``uhi-sim bench accuracy``: what accuracy costs in time.
+"""``uhi-sim bench accuracy``: what accuracy costs in time (a user command).
 
 On a synthetic scene with hills, buildings and trees (:func:`~uhi_sim.validation.scenes.synthetic_scene`),
 over one clear day, each accuracy knob is swept on its own from the baseline (pixel 0.5 m, refine 4,
@@ -23,11 +23,13 @@ renders from June to August at the configuration's step (its sun-up positions, o
 its bins) times the time per position.
 That extrapolation is stated as such in the table. ``--quick`` runs a smaller scene, fewer values
 and 16 rays per face in the reference, in about a minute.
+
+Writes ``accuracy.csv``, ``accuracy.png`` and the result file ``accuracy.json``
+(:func:`~uhi_sim.bench.results.write_result`: machine, commit, date, the plan and the rows).
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from uhi_sim.bench.results import write_result
 from uhi_sim.config import Period, Render
 from uhi_sim.sun import SiteInfo, SunBins, SunPath, bin_sun_directions, solar_path
 
@@ -202,7 +205,9 @@ def configurations(plan: Plan) -> list[tuple[str, dict]]:
     return out
 
 
-def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
+def run_bench(plan: Plan, out_dir: Path, echo=print, command: str | None = None) -> pd.DataFrame:
+    """Score every configuration of ``plan`` against the reference; write the CSV, PNG and result file
+    (``command``: the command line recorded in it)."""
     from uhi_sim.render.context import describe, gl_context
     from uhi_sim.scene.mesh import TOP
     from uhi_sim.validation.compare import embree_lit, gl_lit
@@ -223,7 +228,8 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
     ref_sun, ref_direct = cell_sums(terrain, faces, ref_lit, ref_path, shape)
     rows: list[Row] = []
     with gl_context() as ctx:
-        echo(f"renderer: {describe(ctx)}")
+        renderer_name = describe(ctx)
+        echo(f"renderer: {renderer_name}")
         confs = configurations(plan)
         speed = time_per_position(ctx, scene, {(c["pixel_size"], c["refine"]) for _, c in confs}, plan.timing_rounds,
                                   echo)
@@ -260,9 +266,11 @@ def run_bench(plan: Plan, out_dir: Path, echo=print) -> pd.DataFrame:
                  + (f"; steps <= {max_dev:.2f} deg from their view" if c["sun_bin"] else ""))
     table = pd.DataFrame([asdict(r) for r in rows])
     table.to_csv(out_dir / "accuracy.csv", index=False, float_format="%.5g")
-    (out_dir / "accuracy.json").write_text(json.dumps({"plan": asdict(plan), "baseline": BASELINE, "site": asdict(SITE),
-                                                       "day": DAY, "season": SEASON,
-                                                       "rows": table.to_dict(orient="records")}, indent=1))
+    write_result(out_dir / "accuracy.json", "accuracy",
+                 {"plan": asdict(plan), "baseline": BASELINE, "recommended": RECOMMENDED, "site": asdict(SITE),
+                  "day": DAY, "season": SEASON},
+                 {"rows": table.to_dict(orient="records"), "reference_mean_sun_hours": float(np.nanmean(ref_sun))},
+                 gl_renderer=renderer_name, command=command)
     plot(table, out_dir / "accuracy.png", f"Embree, {plan.reference_step} step")
     echo("")
     echo(format_table(table, ref_sun))

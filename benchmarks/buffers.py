@@ -1,4 +1,4 @@
-"""``uhi-sim bench buffers``: the paper's Table 3 (orphaning vs sub-data), plus reload, instancing,
+"""``python -m benchmarks.buffers``: the paper's Table 3 (orphaning vs sub-data), plus reload, instancing,
 both loop orders and the shared static scene, side by side in one process.
 
 Scenarios (the paper's section 5.1-5.2): a rolling 10 m DTM like the UK Environment Agency subset,
@@ -16,26 +16,25 @@ Every variant (strategy x order) renders every configuration at every sun positi
 spread over a summer day) with the full frame of the pipeline (draw, probe, count, readback,
 per-face sums). Reported per frame: upload, draw, probe, count, copy, readback, accumulate [ms],
 FPS, process CPU time [s] (llvmpipe's rasteriser threads included), GL buffer memory [MiB].
-Results go to ``outputs/bench/buffers/`` (CSV, JSON, PNG).
+Results go to ``outputs/bench/buffers/``: ``buffers.csv``, ``buffers.png`` and the result file
+``buffers.json``.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
+import click
 import numpy as np
 
+from benchmarks._common import QUATERNIUS, out_option, preset, quick_option, record, reports_errors
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import dsm_to_mesh
 from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
 from uhi_sim.sun import SunPath
-
-REPO = Path(__file__).resolve().parents[2]
-QUATERNIUS = REPO / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
 
 #: (strategy, order, share_static) in the order they are run and reported
 VARIANTS = [
@@ -344,11 +343,13 @@ def run_bench(out_dir: Path, dsm_cells: int, configs: int, trees: int, suns: int
             renderer.release()
     table = pd.DataFrame(rows)
     table[COLUMNS].to_csv(out_dir / "buffers.csv", index=False, float_format="%.6g")
-    meta = {"renderer": renderer_name, "reps": reps, "dsm_cells": dsm_cells, "cell_size_m": dsm.cell_size,
-            "terrain_faces": scenarios[0].terrain.n_faces, "configs": configs, "trees": trees, "suns": suns,
-            "pixel_size_m": pixel_size, "tree_faces": model.mesh.n_faces, "instancing_memory": mem,
+    params = {"reps": reps, "dsm_cells": dsm_cells, "cell_size_m": dsm.cell_size,
+              "terrain_faces": scenarios[0].terrain.n_faces, "configs": configs, "trees": trees, "suns": suns,
+              "pixel_size_m": pixel_size, "tree_faces": model.mesh.n_faces,
+              "variants": [variant_name(*v) for v in variants or VARIANTS]}
+    meta = {"renderer": renderer_name, **params, "instancing_memory": mem,
             "paper_table3": {f"{k[0]} {k[1]}": v for k, v in PAPER_TABLE3.items()}, "rows": rows}
-    (out_dir / "buffers.json").write_text(json.dumps(meta, indent=1, default=float))
+    record(out_dir, "buffers", params, meta, gl_renderer=renderer_name)
     plot(rows, out_dir / "buffers.png")
     echo("")
     echo(format_rows(rows))
@@ -383,3 +384,29 @@ def paper_comparison(rows: list[dict]) -> str:
 PRESETS = {"quick": dict(dsm_cells=100, configs=4, trees=1000, suns=2, pixel_size=4.0, reps=2),
            "full": dict(dsm_cells=200, configs=10, trees=10000, suns=2, pixel_size=2.0, reps=1)}
 
+
+
+@click.command("buffers")
+@quick_option("small sizes (about a minute on 2 cores); default: the paper's sizes")
+@click.option("--dsm-cells", type=int, help="DTM side [cells of 10 m] (quick 100, full 200).")
+@click.option("--configs", type=int, help="Configurations per scenario (quick 4, full 10).")
+@click.option("--trees", type=int, help="Trees per configuration, the largest in 'ascending' (quick 1000, full 10000).")
+@click.option("--suns", type=int, help="Sun positions per configuration (quick 2, full 2).")
+@click.option("--pixel-size", type=float, help="[m] sun-view pixel (quick 4, full 2).")
+@click.option("--reps", type=int, help="Repetitions, round robin; each variant's best counts (quick 2, full 1).")
+@click.option("--only", multiple=True, help="Run only these variants, e.g. 'orphan/cfg' (repeatable).")
+@out_option("buffers")
+@reports_errors
+def command(quick, dsm_cells, configs, trees, suns, pixel_size, reps, only, out) -> None:
+    """Table 3 of the paper and beyond: orphan / subdata / reload / instanced x both loop orders."""
+    opts = preset(PRESETS["quick" if quick else "full"], dsm_cells=dsm_cells, configs=configs, trees=trees,
+                  suns=suns, pixel_size=pixel_size, reps=reps)
+    variants = [v for v in VARIANTS if not only or variant_name(*v) in only]
+    if not variants:
+        raise click.BadParameter(f"no variant matches; choose from {', '.join(variant_name(*v) for v in VARIANTS)}",
+                                 param_hint="--only")
+    run_bench(out, variants=variants, echo=click.echo, **opts)
+
+
+if __name__ == "__main__":
+    command()

@@ -1,4 +1,4 @@
-"""``uhi-sim bench sky-directions``: sky view factor error and cost against ``sky.directions``.
+"""``python -m benchmarks.sky_directions``: sky view factor error and cost against ``sky.directions``.
 
 Synthetic DSMs with closed-form answers (:mod:`uhi_sim.validation.sky_closed_forms`): street canyons
 (W = 10 m, H/W = 0.5, 1, 2; 100 m long, errors taken over its middle 20 m) and square pits
@@ -6,12 +6,11 @@ Synthetic DSMs with closed-form answers (:mod:`uhi_sim.validation.sky_closed_for
 canyon's floor cells against the closed form at their centres, the error of the floor mean (canyons)
 or of the four centre cells (pits), and the render time.
 
-Writes ``sky_directions.csv`` and ``sky_directions.json`` under ``--out``.
+Writes ``sky_directions.csv`` and the result file ``sky_directions.json`` under ``--out``.
 """
 
 from __future__ import annotations
 
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -19,7 +18,10 @@ from pathlib import Path
 import click
 import numpy as np
 
+from benchmarks._common import out_option, quick_option, record
+
 DIRECTIONS = (16, 64, 145, 400, 1000)
+QUICK = (16, 64, 145)
 
 
 def _cases() -> list[tuple[str, np.ndarray, dict]]:
@@ -49,13 +51,14 @@ def _errors(svf: np.ndarray, case: dict) -> tuple[float, float]:
 
 
 @click.command("sky-directions")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/sky-directions"),
-              show_default=True)
-@click.option("--directions", default=",".join(map(str, DIRECTIONS)), show_default=True,
-              help="comma-separated sky.directions values")
+@out_option("sky_directions")
+@quick_option("16, 64 and 145 directions")
+@click.option("--directions", default=None, help="comma-separated sky.directions values "
+              f"(quick 16,64,145; default {','.join(map(str, DIRECTIONS))})")
 @click.option("--pixel-size", type=float, default=0.5, show_default=True, help="[m] render.pixel_size")
-def command(out: Path, directions: str, pixel_size: float) -> None:
+def command(out: Path, quick: bool, directions: str | None, pixel_size: float) -> None:
     """Sky view factor error against closed forms, and time, per number of sky directions."""
+    directions = directions or ",".join(map(str, QUICK if quick else DIRECTIONS))
     import rasterio
     import xarray as xr
     from rasterio.transform import Affine
@@ -79,6 +82,7 @@ def command(out: Path, directions: str, pixel_size: float) -> None:
                                     "output": {"dir": str(Path(tmp) / "out"), "maps": False}}, source=name)
                 t0 = time.perf_counter()
                 summary = run(cfg, progress=False, echo=lambda *a: None)
+                renderer = summary.renderer
                 wall = time.perf_counter() - t0
                 with xr.open_dataset(Path(tmp) / "out" / "c.nc") as ds:
                     svf = ds["sky_view_factor"].values.astype(np.float64)
@@ -90,7 +94,8 @@ def command(out: Path, directions: str, pixel_size: float) -> None:
 
     df = pd.DataFrame(rows)
     df.to_csv(out / "sky_directions.csv", index=False, float_format="%.5g")
-    (out / "sky_directions.json").write_text(json.dumps(rows, indent=1))
+    record(out, "sky_directions", {"directions": counts, "pixel_size": pixel_size}, {"rows": rows},
+           gl_renderer=renderer)
     click.echo(f"sky view factor error vs sky.directions (pixel {pixel_size} m); max |error| over the canyon floor "
                "cells or the pit's centre cells, signed error of the floor mean / centre")
     table = df.pivot(index="case", columns="directions", values="max_abs_error")
@@ -100,3 +105,7 @@ def command(out: Path, directions: str, pixel_size: float) -> None:
     click.echo("render time per case [s]:\n"
                + df.groupby("directions")["render_s"].mean().to_frame().T.to_string(float_format=lambda v: f"{v:.2f}"))
     click.echo(f"wrote {out}/sky_directions.csv, sky_directions.json")
+
+
+if __name__ == "__main__":
+    command()

@@ -1,6 +1,6 @@
-"""``uhi-sim bench workers``: one run in one process against the same run on N worker processes.
+"""``python -m benchmarks.workers``: one run in one process against the same run on N worker processes.
 
-The scene is ``bench throughput``'s city (``--cells`` x ``--cells`` at 1 m, ``--configs`` plans of
+The scene is :mod:`benchmarks.throughput`'s city (``--cells`` x ``--cells`` at 1 m, ``--configs`` plans of
 ``--trees`` instanced Quaternius trees) over ``--days`` days hourly from 21 June, with the season's
 render settings (time-major, shared static scene, ``render.sun_bin``) unless ``--order`` says
 otherwise. Each variant runs the whole pipeline (``uhi_sim.pipeline.run``: prepare, renders, NetCDF,
@@ -8,16 +8,20 @@ ranking) into the same folder, in turn, ``--reps`` times with the order of the v
 each repetition (the machine's speed drifts); wall times are medians. The NetCDF files of every
 variant are checked equal to the byte.
 
-Writes ``workers.csv`` (one row per run), ``workers.json`` and ``workers.png`` under ``--out``.
+Writes ``workers.csv`` (one row per run), ``workers.png`` and the result file ``workers.json``
+under ``--out``.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import statistics
 import time
 from pathlib import Path
+
+import click
+
+from benchmarks._common import out_option, preset, quick_option, record, reports_errors
 
 #: phases summed in the table (time [s], over the worker processes when there are several)
 PHASES = ("prepare", "workers start", "worker prepare", "upload", "setup", "render", "probe", "count", "readback", "accumulate", "copy",
@@ -35,7 +39,7 @@ def run_bench(out_dir: Path, workers: list[int], order: str = "time-major", echo
     """Run the variants (one process, then ``--workers n`` for each n) and report; see the module."""
     import pandas as pd
 
-    from uhi_sim.bench.throughput import write_city_project
+    from benchmarks.throughput import write_city_project
     from uhi_sim.config import load_config
     from uhi_sim.pipeline import run
     from uhi_sim.workers import Workers
@@ -83,7 +87,7 @@ def run_bench(out_dir: Path, workers: list[int], order: str = "time-major", echo
     res = {"options": {**o, "order": order, "workers": workers}, "config": str(path), "runs": rows,
            "table": table, "identical_netcdf": identical, "renderer": summary.renderer}
     pd.DataFrame(rows).to_csv(out_dir / "workers.csv", index=False, float_format="%.4f")
-    (out_dir / "workers.json").write_text(json.dumps(res, indent=1, default=float))
+    record(out_dir, "workers", res["options"], res, gl_renderer=summary.renderer)
     plot(table, out_dir / "workers.png")
     echo("")
     shown = [p for p in PHASES if any(t[p + "_s"] >= 0.05 for t in table)]
@@ -125,3 +129,29 @@ def plot(table: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+@click.command("workers")
+@quick_option("a 300 x 300 m city, one day (about a minute); default 1000 x 1000 m, 3 days")
+@click.option("--workers", "workers", default="1,2", show_default=True, help="Worker counts to compare with one process.")
+@click.option("--order", type=click.Choice(["time-major", "configuration-major"]), default="time-major",
+              show_default=True, help="render.order (time-major shares the static scene, as the season does).")
+@click.option("--cells", type=int, help="City side [1 m cells].")
+@click.option("--trees", type=int, help="Trees per configuration.")
+@click.option("--configs", type=int, help="Configurations.")
+@click.option("--days", type=int, help="Days simulated, hourly.")
+@click.option("--reps", type=int, help="Repetitions (the order of the variants rotated each time).")
+@out_option("workers")
+@reports_errors
+def command(quick, workers, order, cells, trees, configs, days, reps, out) -> None:
+    """One run in one process against the same run on N worker processes (uhi-sim run --workers N)."""
+    opts = preset(QUICK if quick else FULL, cells=cells, trees=trees, configs=configs, days=days, reps=reps)
+    try:
+        counts = [int(n) for n in workers.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"{workers!r} is not a comma-separated list of worker counts", param_hint="--workers")
+    run_bench(out, counts, order=order, echo=click.echo, **opts)
+
+
+if __name__ == "__main__":
+    command()

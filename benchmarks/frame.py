@@ -1,4 +1,4 @@
-"""``uhi-sim bench frame``: where one sun view's time goes, with ablations, side by side in one process.
+"""``python -m benchmarks.frame``: where one sun view's time goes, with ablations, side by side in one process.
 
 On a run configuration (default ``configs/demo.yaml``: 80k DSM faces, 30 trees, 0.5 m pixels), for a
 spread of its sun positions, each repetition times, interleaved:
@@ -20,17 +20,19 @@ spread of its sun positions, each repetition times, interleaved:
   tiles per frame with (``fine-tiles``) and without the merge.
 
 With ``--profile`` a pyinstrument profile of the frame loop goes to ``profile.html``. Writes
-``outputs/bench/frame/frame.{csv,json}``.
+``frame.csv`` and the result file ``frame.json`` under ``--out`` (``outputs/bench/frame``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
+import click
 import numpy as np
+
+from benchmarks._common import out_option, quick_option, record, reports_errors
 
 EARLY_Z_FRAG = """#version 430
 layout(early_fragment_tests) in;
@@ -207,7 +209,9 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
                "phases_s": ph, "sums_s": sums_s,
                "non_draw_share": float(non_draw),
                "non_draw_share_probe_counted": float(non_draw + ph["probe"] / whole)}
-    (out_dir / "frame.json").write_text(json.dumps(summary, indent=1))
+    record(out_dir, "frame", {"config": str(config_path), "suns": suns, "reps": reps,
+                              "pixel_size_m": cfg.render.pixel_size, "faces": summary["faces"]},
+           summary, gl_renderer=renderer_name)
     m = summary["median_of_best_ms"]
     echo(f"{summary['faces']} faces, {cfg.render.pixel_size} m pixels, median {med['pixels']:.0f} px per view, "
          f"{len(dirs)} sun positions x {reps} repetitions, best repetition per sun, median over suns [ms] "
@@ -223,3 +227,23 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
          f"({100 * summary['non_draw_share_probe_counted']:.0f}% counting the probe pass too)")
     echo(f"wrote {out_dir / 'frame.csv'}, frame.json" + (f", {prof_path.name}" if prof_path else ""))
     return summary
+
+
+@click.command("frame")
+@click.argument("config", type=click.Path(path_type=Path), default=Path("configs/demo.yaml"),
+                show_default=True)
+@quick_option("2 sun positions, 1 repetition")
+@click.option("--suns", type=int, help="Sun positions, spread over the period (quick 2, default 6).")
+@click.option("--reps", type=int, help="Repetitions (quick 1, default 3; the best per sun position counts).")
+@click.option("--profile", is_flag=True, help="Also write a pyinstrument profile of the frame loop.")
+@out_option("frame")
+@reports_errors
+def command(config, quick, suns, reps, profile, out) -> None:
+    """Where one sun view's time goes (draw, probe, count, readback, sums), with ablations."""
+    suns = suns or (2 if quick else 6)
+    reps = reps or (1 if quick else 3)
+    run_frame_bench(config, out, suns, reps, profile, echo=click.echo)
+
+
+if __name__ == "__main__":
+    command()

@@ -1,4 +1,4 @@
-"""``uhi-sim bench canopy-gothenburg``: the Kronenhuset courtyards (Gothenburg) with and without their trees.
+"""``python -m benchmarks.canopy_gothenburg``: the Kronenhuset courtyards (Gothenburg) with and without their trees.
 
 Uses SOLWEIG's own validation data (``../shared/real-data/gothenburg-kronenhuset/``, GPL, not shipped;
 the command skips when it is absent): the 1 m DSM, the canopy raster CDSM (vegetation height above
@@ -12,20 +12,21 @@ a clear-sky midsummer day. The table gives the shade the trees add over the grou
 DSM is within 0.5 m of the DEM) and at the courtyard station (row 51, col 117), and the station's
 hourly modelled irradiance beside the measured Kdown.
 
-Writes ``summary.csv``, ``summary.json``, ``station_hourly.csv``, ``shade.png`` and the runs' NetCDF
-files under ``--out``.
+Writes ``summary.csv``, ``station_hourly.csv``, ``shade.png``, the runs' NetCDF files and the result
+file ``canopy_gothenburg.json`` under ``--out``.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 import click
 import numpy as np
 
-DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "real-data" / "gothenburg-kronenhuset"
+from benchmarks._common import GOTHENBURG as DEFAULT_DATA
+from benchmarks._common import out_option, quick_option, record
+
 STATION = (51, 117)  # row, col of the courtyard station (poi.geojson)
 TZ = 1.0  # the met file and the measurements are in UTC+1
 FILES = ("DSM_KRbig.tif", "CDSM_KRbig.tif", "DEM_KRbig.tif", "MetFile_Prepared.txt", "measurements_kr.csv")
@@ -102,7 +103,7 @@ def _station_hourly(cfg, data: Path, svf_bare: float, svf_trees: float) -> list[
     from uhi_sim.pipeline import prepare
     from uhi_sim.plan import TERRAIN, Geometry, make_plan
     from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import gl_context
+    from uhi_sim.render.context import describe, gl_context
     from uhi_sim.render.sunview import SunViewRenderer
     from uhi_sim.scene.mesh import TOP, empty_mesh
 
@@ -114,6 +115,7 @@ def _station_hourly(cfg, data: Path, svf_bare: float, svf_trees: float) -> list[
              Geometry("trees", "trees", scene.trees["trees"], sun=True, beam_weights=hot)]
     res = {}
     with gl_context() as ctx:
+        renderer_name = describe(ctx)
         renderer = SunViewRenderer.from_config(ctx, cfg.render)
         store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
         try:
@@ -147,18 +149,20 @@ def _station_hourly(cfg, data: Path, svf_bare: float, svf_trees: float) -> list[
                      "global_trees_W_m2": direct + diffuse,
                      "measured_kdown_hour_start_W_m2": float(measured.get(hour, np.nan)),
                      "measured_kdown_hour_end_W_m2": float(measured.get(hour + 1, np.nan))})
-    return rows
+    return rows, renderer_name
 
 
 @click.command("canopy-gothenburg")
 @click.option("--data", type=click.Path(path_type=Path), default=DEFAULT_DATA, show_default=True,
               help="The gothenburg-kronenhuset folder of ../shared/real-data.")
-@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/canopy-gothenburg"),
-              show_default=True)
-@click.option("--pixel-size", type=float, default=0.5, show_default=True, help="[m] render.pixel_size")
-@click.option("--directions", type=int, default=145, show_default=True, help="sky.directions")
-def command(data: Path, out: Path, pixel_size: float, directions: int) -> None:
+@out_option("canopy_gothenburg")
+@quick_option("1 m pixels, 32 sky directions")
+@click.option("--pixel-size", type=float, default=None, help="[m] render.pixel_size (quick 1, default 0.5).")
+@click.option("--directions", type=int, default=None, help="sky.directions (quick 32, default 145).")
+def command(data: Path, out: Path, quick: bool, pixel_size: float | None, directions: int | None) -> None:
     """Gothenburg courtyards with and without their CDSM trees: the shade the trees add."""
+    pixel_size = pixel_size or (1.0 if quick else 0.5)
+    directions = directions or (32 if quick else 145)
     import pandas as pd
     import rasterio
 
@@ -191,12 +195,14 @@ def command(data: Path, out: Path, pixel_size: float, directions: int) -> None:
         svf_b, svf_t = rows[0]["station_sky_view_factor_bare"], rows[0]["station_sky_view_factor_trees"]
         station_cfg = parse_config(_config(data, out, "station", *list(days.values())[0][:2], epw, pixel_size,
                                            directions))
-        hourly = _station_hourly(station_cfg, data, svf_b, svf_t)
+        hourly, renderer_name = _station_hourly(station_cfg, data, svf_b, svf_t)
     except UhiSimError as exc:
         raise click.ClickException(str(exc)) from None
     table = pd.DataFrame(rows)
     table.to_csv(out / "summary.csv", index=False, float_format="%.6g")
-    (out / "summary.json").write_text(json.dumps(rows, indent=1))
+    record(out, "canopy_gothenburg", {"pixel_size": pixel_size, "directions": directions, "days": list(days),
+                                      "station": STATION, "trunk_fraction": 0.25},
+           {"days": rows, "station_hourly": hourly}, gl_renderer=renderer_name)
     pd.DataFrame(hourly).to_csv(out / "station_hourly.csv", index=False, float_format="%.4g")
     _plot(deltas, out / "shade.png")
 
@@ -228,7 +234,7 @@ def command(data: Path, out: Path, pixel_size: float, directions: int) -> None:
                    f"{h['dhi_W_m2']:>6.0f}{h['direct_bare_W_m2']:>10.1f}{h['direct_trees_W_m2']:>10.1f}"
                    f"{h['global_trees_W_m2']:>8.1f}"
                    f"{h['measured_kdown_hour_start_W_m2']:>11.1f}{h['measured_kdown_hour_end_W_m2']:>11.1f}")
-    click.echo(f"\nwrote {out}/summary.csv, summary.json, station_hourly.csv, shade.png")
+    click.echo(f"\nwrote {out}/summary.csv, station_hourly.csv, shade.png, canopy_gothenburg.json")
 
 
 def _plot(deltas: dict, path: Path) -> None:
@@ -245,3 +251,7 @@ def _plot(deltas: dict, path: Path) -> None:
         fig.colorbar(im, ax=ax, shrink=0.8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+if __name__ == "__main__":
+    command()

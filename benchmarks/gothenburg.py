@@ -1,4 +1,4 @@
-"""``uhi-sim bench gothenburg``: the real 1 m DSM of central Gothenburg against field measurements.
+"""``python -m benchmarks.gothenburg``: the real 1 m DSM of central Gothenburg against field measurements.
 
 The data (``../shared/real-data/gothenburg-kronenhuset/``, GPL-3.0, not shipped with uhi-sim) is a
 1 m DSM (EPSG:3007) around the Kronenhuset courtyard, a UMEP met file for 2005-10-07 and the
@@ -19,21 +19,22 @@ Thorsson 2008). Two checks:
   with ``sample="nearest"``; the default mesh (continuous slopes, walls at steps) is reported next to
   it against the ray march's ``sample="centre"`` (heights at cell centres).
 
-Writes ``station.csv`` (hourly table), ``station_steps.csv`` (every step), ``raymarch.csv`` and
-``station.png`` under ``outputs/bench/gothenburg/``.
+Writes ``station.csv`` (hourly table), ``station_steps.csv`` (every step), ``raymarch.csv``,
+``station.png`` and the result file ``gothenburg.json`` under ``outputs/bench/gothenburg/``.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import click
 import numpy as np
 import pandas as pd
 
-REPO = Path(__file__).resolve().parents[2]
-DATA = REPO.parent / "shared" / "real-data" / "gothenburg-kronenhuset"
+from benchmarks._common import GOTHENBURG as DATA
+from benchmarks._common import out_option, quick_option, record, reports_errors
+
 FILES = ("DSM_KRbig.tif", "MetFile_Prepared.txt", "measurements_kr.csv", "poi.geojson")
 STATION = (51, 117)  #: (row, col) of the station cell (poi.geojson)
 DAY = "2005-10-07"
@@ -220,9 +221,10 @@ def plot(table: pd.DataFrame, path: Path) -> None:
 def run_bench(data: Path, out_dir: Path, step: str = "10min", echo=print) -> dict:
     """Both checks; writes the CSV/PNG files and returns a summary dict."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    from uhi_sim.render.context import gl_context
+    from uhi_sim.render.context import describe, gl_context
 
     with gl_context() as ctx:
+        renderer_name = describe(ctx)
         steps = station_steps(data, step, ctx=ctx)
         rows = [r for wa in (PRISM_WALL_ANGLE, 75.0) for r in raymarch_agreement(data, wa, ctx=ctx)]
     table = hourly(steps, read_met(data / "MetFile_Prepared.txt"), read_measurements(data / "measurements_kr.csv"),
@@ -251,5 +253,26 @@ def run_bench(data: Path, out_dir: Path, step: str = "10min", echo=print) -> dic
     echo(f"wrote {out_dir}/station.csv, station_steps.csv, raymarch.csv, station.png")
     summary = {"direct_window": window, "hourly": table.to_dict(orient="records"),
                "raymarch": [r.__dict__ for r in rows]}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
-    return summary
+    return record(out_dir, "gothenburg", {"day": DAY, "step": step, "station": STATION,
+                                          "design_suns": DESIGN_SUNS}, summary, gl_renderer=renderer_name)["results"]
+
+
+@click.command("gothenburg")
+@click.option("--data", type=click.Path(path_type=Path), default=None,
+              help="Folder with the Gothenburg files (default: ../shared/real-data/gothenburg-kronenhuset).")
+@quick_option("a 30 min step")
+@click.option("--step", default=None, help="Time step of the day's run (quick 30min, default 10min).")
+@out_option("gothenburg")
+@reports_errors
+def command(data: Path | None, quick: bool, step: str | None, out: Path) -> None:
+    """Real 1 m DSM of Gothenburg: station direct-sun timing vs measurements, shadows vs the ray march."""
+    found = find_data(data)
+    if found is None:
+        click.echo(f"benchmarks.gothenburg: skipped: the Gothenburg data is not in {data if data is not None else DATA} "
+                   f"(needs {', '.join(FILES)}; it does not ship with uhi-sim, see its SOURCE.md)")
+        return
+    run_bench(found, out, step or ("30min" if quick else "10min"), echo=click.echo)
+
+
+if __name__ == "__main__":
+    command()

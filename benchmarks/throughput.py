@@ -1,4 +1,4 @@
-"""``uhi-sim bench throughput``: GL sun views against per-face Embree ray casting on a city-sized scene.
+"""``python -m benchmarks.throughput``: GL sun views against per-face Embree ray casting on a city-sized scene.
 
 The scene: an ``--cells`` x ``--cells`` urban DSM at 1 m (gentle terrain, flat-roofed blocks with
 vertical walls; 1000 x 1000 gives about 2 million faces) and one configuration of ``--trees`` copies
@@ -14,24 +14,26 @@ of the 390-face Quaternius tree on open ground (10,000 at 1000 x 1000), drawn in
 4. A season: 92 days (June-August) hourly at 51.5 N, ``--configs`` configurations, projected from
    the measured costs for configuration-major and time-major + shared static scene.
 
-Writes ``outputs/bench/throughput/throughput.{csv,json}``.
+Writes ``throughput.csv``, ``season.csv``, ``throughput.png`` and the result file ``throughput.json``
+under ``--out`` (``outputs/bench/throughput``); ``--season-run`` instead runs the season end to end
+and writes ``season_run.json``.
 """
 
 from __future__ import annotations
 
 import copy
-import json
 import time
 from pathlib import Path
 from types import SimpleNamespace
 
+import click
 import numpy as np
 
+from benchmarks._common import QUATERNIUS, out_option, quick_option, record, reports_errors
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
 from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
 
-QUATERNIUS = Path(__file__).resolve().parents[2] / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
 BAR = 0.02
 
 
@@ -570,7 +572,9 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
     res["fps_ratio_shared_over_embree"] = frame / season_frame
     res["fps_ratio_shared_over_embree_shared"] = es_frame / season_frame
     res["fps_ratio_gl_over_embree_16"] = res["embree"]["frame_s_16_rays"] / chosen["frame_s"]
-    (out_dir / "throughput.json").write_text(json.dumps(res, indent=1, default=float))
+    record(out_dir, "throughput", {"cells": cells, "trees": trees, "configs": configs, "pixel_sizes": pixel_sizes,
+                                   "sample": sample, "max_tile": max_tile, "reps": reps, "bar": BAR},
+           res, gl_renderer=res["renderer"])
     lines = [
         f"pixel size meeting MAE <= {BAR}: {chosen['pixel_size']} m (MAE {chosen['mae_max']:.4f})",
         f"Embree: {res['embree']['fps']:.3f} FPS at {k} rays/face, the fewest meeting the bar "
@@ -761,6 +765,39 @@ def run_season(out_dir: Path, cells: int, trees: int, configs: int, pixel_size: 
     res = {"wall_s": wall, "wall_min": wall / 60, "renders": summary.renders, "phases": summary.phases,
            "sun_bins": summary.sun_bins, "configs": configs, "trees": trees, "pixel_size": pixel_size,
            "sun_bin": sun_bin, "renderer": summary.renderer}
-    (out_dir / "season_run.json").write_text(json.dumps(res, indent=1, default=float))
+    record(out_dir, "season_run", {"cells": cells, "trees": trees, "configs": configs, "pixel_size": pixel_size,
+                                   "sun_bin": sun_bin, "days": 92, "step": "1h"},
+           res, gl_renderer=summary.renderer, module="benchmarks.throughput")
     echo(f"season, end to end: {wall / 60:.1f} min wall for {configs} configurations (bar: 30 min)")
     return res
+
+
+@click.command("throughput")
+@quick_option("a 200 x 200 m scene, 4,000 sampled faces (about a minute)")
+@click.option("--cells", type=int, help="DSM side [1 m cells] (quick 200, full 1000).")
+@click.option("--trees", type=int, help="Trees in the configuration (default 10,000 per km2).")
+@click.option("--configs", type=int, default=10, show_default=True, help="Configurations in the season projection.")
+@click.option("--pixel-sizes", default="0.5,0.35,0.3,0.25", show_default=True, help="[m] candidates, comma-separated.")
+@click.option("--max-tile", type=int, default=8192, show_default=True,
+              help="[px] largest render target side (each tile draws the whole scene again).")
+@click.option("--season-run", "season", is_flag=True,
+              help="Instead: run the season end to end through the pipeline (92 days hourly, --configs plans).")
+@click.option("--pixel-size", type=float, default=0.3, show_default=True,
+              help="[m] --season-run's pixel size (the cheapest meeting the bar in the bench).")
+@click.option("--sun-bin", type=float, default=2.0, show_default=True, help="[deg] --season-run's render.sun_bin.")
+@out_option("throughput")
+@reports_errors
+def command(quick, cells, trees, configs, pixel_sizes, max_tile, season, pixel_size, sun_bin, out) -> None:
+    """GL sun views vs per-face Embree ray casting at the accuracy bar; a season projected (or run)."""
+    cells = cells or (200 if quick else 1000)
+    trees = trees if trees is not None else int(round(10000 * (cells / 1000) ** 2))
+    if season:
+        run_season(out, cells, trees, configs, pixel_size, sun_bin, echo=click.echo)
+        return
+    sizes = [float(v) for v in pixel_sizes.split(",") if v.strip()]
+    run_throughput(out, cells, trees, configs, sizes, sample=4000 if quick else 20000, max_tile=max_tile,
+                   echo=click.echo)
+
+
+if __name__ == "__main__":
+    command()
