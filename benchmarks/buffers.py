@@ -288,7 +288,7 @@ def plot(rows: list[dict], path: Path) -> None:
     for ax in axes:
         ax.set_xticks(x, names, rotation=60, ha="right", fontsize=8)
         ax.legend(fontsize=7, loc="upper left", framealpha=0.8)
-    fig.suptitle("uhi-sim bench buffers: strategies x orders (llvmpipe)" if rows else "")
+    fig.suptitle("benchmarks.buffers: strategies x orders (llvmpipe)" if rows else "")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -230,8 +230,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
 
 
 @click.command("frame")
-@click.argument("config", type=click.Path(path_type=Path), default=Path("configs/demo.yaml"),
-                show_default=True)
+@click.argument("config", type=click.Path(path_type=Path), default=Path("configs/demo.yaml"))
 @quick_option("2 sun positions, 1 repetition")
 @click.option("--suns", type=int, help="Sun positions, spread over the period (quick 2, default 6).")
 @click.option("--reps", type=int, help="Repetitions (quick 1, default 3; the best per sun position counts).")
@@ -239,7 +238,10 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
 @out_option("frame")
 @reports_errors
 def command(config, quick, suns, reps, profile, out) -> None:
-    """Where one sun view's time goes (draw, probe, count, readback, sums), with ablations."""
+    """Where one sun view's time goes (draw, probe, count, readback, sums), with ablations.
+
+    CONFIG: a run configuration (default: configs/demo.yaml).
+    """
     suns = suns or (2 if quick else 6)
     reps = reps or (1 if quick else 3)
     run_frame_bench(config, out, suns, reps, profile, echo=click.echo)

@@ -698,7 +698,7 @@ def plot(res: dict, path: Path) -> None:
     ax1.set_xlabel("time per configuration and sun position [s] (dotted: 3x Embree's frames per second)")
     ax1.set_title("at the bar, side by side, by phase")
     ax1.legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"uhi-sim bench throughput: {res['faces']:,} faces ({res['trees']:,} trees); {res.get('renderer', '')}",
+    fig.suptitle(f"benchmarks.throughput: {res['faces']:,} faces ({res['trees']:,} trees); {res.get('renderer', '')}",
                  fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

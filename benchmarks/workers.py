@@ -53,7 +53,7 @@ def run_bench(out_dir: Path, workers: list[int], order: str = "time-major", echo
     path = write_city_project(out_dir / "city", o["cells"], o["trees"], o["configs"],
                               {"start": start, "end": end, "step": "1h"}, render, "workers")
     config = load_config(path)
-    echo(f"bench workers: {path} ({o['configs']} configurations x {o['trees']} trees, {o['cells']} x {o['cells']} m, "
+    echo(f"benchmarks.workers: {path} ({o['configs']} configurations x {o['trees']} trees, {o['cells']} x {o['cells']} m, "
          f"{o['days']} days hourly, pixel {o['pixel_size']} m, sun_bin {o['sun_bin']:g} deg, {order}"
          + (", static scene shared" if render["share_static"] else "") + f"; {o['reps']} repetitions)")
     variants = [0, *workers]  # 0: in this process

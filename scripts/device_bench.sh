@@ -2,7 +2,7 @@
 # The GPU check of issue #4, as one command on the lent NVIDIA machine (see README, "On a GPU"):
 #   run(command="bash scripts/device_bench.sh", carry=[".whl"], timeout_s=560)
 # after scripts/device_wheels.sh here. Writes the benchmarks' CSV/JSON and a log under $OUT.
-# Without .whl/ the environment's own packages are used; QUICK=1 runs `bench throughput --quick`.
+# Without .whl/ the environment's own packages are used; QUICK=1 runs `benchmarks.throughput --quick`.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT=${OUT:-outputs/device}
@@ -30,6 +30,6 @@ grep -q llvmpipe "$OUT/device.txt" && echo "WARNING: llvmpipe, not the GPU: the 
 step() { echo "== $*"; local t0=$SECONDS; "$@" 2>&1; echo "== rc $? after $((SECONDS - t0)) s"; }
 {
     step python3 -m pytest -q -p no:cacheprovider tests/test_frame.py tests/test_shadows.py tests/test_persistent.py
-    step python3 -m uhi_sim bench throughput ${QUICK:+--quick} --out "$OUT/throughput"
-    step python3 -m uhi_sim bench buffers --quick --out "$OUT/buffers"
+    step python3 -m benchmarks.throughput ${QUICK:+--quick} --out "$OUT/throughput"
+    step python3 -m benchmarks.buffers --quick --out "$OUT/buffers"
 } 2>&1 | tee "$OUT/log.txt"

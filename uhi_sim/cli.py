@@ -198,7 +198,7 @@ def bench() -> None:
     """Benchmarks for users (print a table; write CSV, PNG and a JSON result file under outputs/bench/).
 
     The development benchmarks (throughput, buffers, frame, workers, Gothenburg) are not installed:
-    run them from a checkout as `python -m benchmarks.NAME` (see benchmarks/README.md).
+    run them from a checkout as `python -m benchmarks.NAME` (see docs/performance.md).
     """
 
 
