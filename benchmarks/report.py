@@ -236,9 +236,10 @@ def canopy_gothenburg(doc: dict) -> str:
     parts = [f"Kronenhuset with and without its CDSM trees (trunk zone {100 * p['trunk_fraction']:.0f} %), "
              f"{p['pixel_size']:g} m pixels, {p['directions']} sky directions; means over the ground cells."]
     for d in doc["results"]["days"]:
-        rows = [[f"{k} [{u}]", f"{d[f'ground_{k}_bare']:.3f}", f"{d[f'ground_{k}_trees']:.3f}",
-                 f"{d[f'ground_{k}_trees'] - d[f'ground_{k}_bare']:+.3f}"] for k, u in keys]
-        parts.append(f"{d['day']} ({d['renders']} renders; {d['cells_losing_10pct_beam']} of {d['ground_cells']:,} "
+        fmt = {"h": ".3f", "1": ".3f"}
+        rows = [[f"{k} [{u}]", *(f"{d[f'ground_{k}_{c}']:,{fmt.get(u, '.0f')}}" for c in ("bare", "trees")),
+                 f"{d[f'ground_{k}_trees'] - d[f'ground_{k}_bare']:+,{fmt.get(u, '.0f')}}"] for k, u in keys]
+        parts.append(f"{d['day']} ({d['renders']} renders; {d['cells_losing_10pct_beam']:,} of {d['ground_cells']:,} "
                      "ground cells lose more than 10 % of their beam to the trees):\n\n"
                      + _table(["ground mean", "bare", "trees", "change"], rows))
     return "\n\n".join(parts)
