@@ -49,8 +49,12 @@ def test_a_hand_edited_table_is_caught(tmp_path):
         (docs / path.name).write_text(generated, encoding="utf-8")
     assert all(a == b for a, b in report.documents(docs).values())
     perf = docs / "performance.md"
-    perf.write_text(perf.read_text(encoding="utf-8").replace(" | ", " |  ", 1), encoding="utf-8")
+    text = perf.read_text(encoding="utf-8")
+    perf.write_text(text.replace("<!-- END results:frame -->", "| a number typed by hand |\n<!-- END results:frame -->"),
+                    encoding="utf-8")
     assert not all(a == b for a, b in report.documents(docs).values())
+    perf.write_text(text.replace("# Performance", "# Performance, and prose around the tables"), encoding="utf-8")
+    assert all(a == b for a, b in report.documents(docs).values())  # the prose is the docs' own
 
 
 def test_result_file_round_trip_and_collect(tmp_path):
