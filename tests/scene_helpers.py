@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from uhi_sim.scene.mesh import TriangleMesh
-from uhi_sim.scene.trees import mesh_from_triangles
+from uhi_sim.scene.obj import mesh_from_triangles
 
 
 def quad(p0, p1, p2, p3) -> np.ndarray:

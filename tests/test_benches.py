@@ -120,7 +120,8 @@ def test_embree_shared_static_equals_the_whole_scene():
     from uhi_sim.bench.throughput import EmbreeFrame, street_trees, sun_dir, urban_dsm
     from uhi_sim.bench.throughput import QUATERNIUS
     from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
-    from uhi_sim.scene.trees import TreeSet, read_tree_model
+    from uhi_sim.scene.instances import read_tree_model
+    from uhi_sim.scene.treeset import TreeSet
 
     dsm, open_mask = urban_dsm(80)
     terrain = dsm_to_mesh(dsm)

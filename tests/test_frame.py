@@ -16,7 +16,8 @@ from uhi_sim.render.context import gl_context
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+from uhi_sim.scene.instances import TreeInstances, read_tree_model
+from uhi_sim.scene.treeset import TreeSet
 
 MODEL = "data/trees/kenney/tree.obj"
 SUN = np.array([0.45, -0.55, 0.70]) / np.linalg.norm([0.45, -0.55, 0.70])
@@ -417,7 +418,6 @@ def test_block_rects_equal_a_loop_over_the_blocks(seed, block, span):
 def test_store_bounds_of_instanced_trees_without_their_merged_mesh(ctx):
     """Without a fixed view box the store fits views to the current configuration's box: computed once
     per configuration, chunk by chunk, equal to the merged mesh's, which is never built for it."""
-    from uhi_sim.scene.trees import TreeSet
 
     terrain, origin, trees = block_scene(60)
     renderer = SunViewRenderer(ctx, 1.0)

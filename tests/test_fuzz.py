@@ -19,7 +19,8 @@ from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config, parse_config
 from uhi_sim.errors import UhiSimError
 from uhi_sim.pipeline import prepare
-from uhi_sim.scene.trees import _convex, read_obj, triangulate_polygon
+from uhi_sim.scene.obj import read_obj
+from uhi_sim.scene.triangulate import is_convex, triangulate_polygon
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -179,7 +180,7 @@ def valid_obj(draw):
             lines.append("f " + " ".join(tokens))
             pts = [verts[i] for i in ids]
             p = np.array(pts, dtype=np.float64)
-            ears = None if len(pts) == 3 or _convex(p) else triangulate_polygon(p)
+            ears = None if len(pts) == 3 or is_convex(p) else triangulate_polygon(p)
             if ears is not None:  # non-convex: triangulated (tested on its own in test_mesh.py)
                 expected += [tuple(pts[i] for i in t) for t in ears]
             else:

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 
 from uhi_sim.render.buffers import VERTEX_DTYPE, laid_out_vertices, provoking_layout
 from uhi_sim.scene.mesh import TREE, TriangleMesh
+from uhi_sim.scene.treeset import TreeSet
 
 CUBE_V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
 #: outward (counter-clockwise seen from outside)
@@ -40,7 +41,7 @@ def test_closed_outward_welds_split_vertices():
 def test_bundled_tree_models_are_closed():
     from pathlib import Path
 
-    from uhi_sim.scene.trees import read_tree_model
+    from uhi_sim.scene.instances import read_tree_model
 
     root = Path(__file__).resolve().parents[1] / "data" / "trees"
     for path in sorted(root.glob("*/*.obj")):
@@ -100,7 +101,7 @@ def test_culled_trees_render_the_same_sun_as_two_sided_ones(ctx):
             buffers.closed_draw = (lambda *a: False) if not cull else real
             r = SunViewRenderer(ctx, 0.1)
             store = GeometryStore(ctx, r.programs, terrain, origin)
-            store.load_configuration(trees)
+            store.load_configuration(TreeSet(trees))
             assert store.dynamic_draws[0].cull == cull
             c = r.render(store, sun)
             out[cull] = np.where(c.total[1:] > 0, c.visible[1:] / np.maximum(c.total[1:], 1), 0.0)

@@ -87,7 +87,7 @@ def test_a_low_step_on_level_ground_is_a_wall_but_a_slope_foot_is_not():
 
 
 # ---------------------------------------------------------------------------------------------
-# OBJ polygons: triangulation (uhi_sim.scene.trees.triangulate_polygon)
+# OBJ polygons: triangulation (uhi_sim.scene.triangulate.triangulate_polygon)
 
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
@@ -148,9 +148,9 @@ def _best_worst_shape_by_brute_force(p):
 
 
 def _newell_of(p):
-    from uhi_sim.scene.trees import _newell
+    from uhi_sim.scene.triangulate import newell_normal
 
-    n = _newell(p)
+    n = newell_normal(p)
     return n / np.linalg.norm(n)
 
 
@@ -162,14 +162,14 @@ def _check_tiling(p, tris):
     av = _area_vectors(local[tris])
     # every triangle turns the polygon's way, and together they cover exactly its area
     assert (av @ unit >= -1e-9).all()
-    area = 0.5 * np.linalg.norm(__import__("uhi_sim.scene.trees", fromlist=["_newell"])._newell(local))
+    area = 0.5 * np.linalg.norm(__import__("uhi_sim.scene.triangulate", fromlist=["newell_normal"]).newell_normal(local))
     assert np.abs(av @ unit).sum() == pytest.approx(area, rel=1e-9)
 
 
 @settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(p=star_polygons())
 def test_triangulation_tiles_a_simple_polygon_and_keeps_its_winding(p):
-    from uhi_sim.scene.trees import triangulate_polygon
+    from uhi_sim.scene.triangulate import triangulate_polygon
 
     best = triangulate_polygon(p)
     ears = triangulate_polygon(p, optimal_up_to=0)  # ear clipping, as for polygons of many corners
@@ -182,7 +182,7 @@ def test_triangulation_tiles_a_simple_polygon_and_keeps_its_winding(p):
 @settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(p=star_polygons(max_corners=8))
 def test_the_best_shaped_triangulation_is_the_best_of_all(p):
-    from uhi_sim.scene.trees import triangulate_polygon
+    from uhi_sim.scene.triangulate import triangulate_polygon
 
     tris = triangulate_polygon(p)
     assert _shapes(p[tris]).min() == pytest.approx(_best_worst_shape_by_brute_force(p), abs=1e-9)
@@ -191,7 +191,7 @@ def test_the_best_shaped_triangulation_is_the_best_of_all(p):
 def test_the_bundled_quaternius_tree_gets_no_sliver_it_can_avoid():
     """Its 7 non-convex polygons: the fan covered up to 2.1x their area with triangles turned over;
     ear clipping (first ear) left slivers of shape 0.007 where 0.099 is possible."""
-    from uhi_sim.scene.trees import scan_obj
+    from uhi_sim.scene.obj import scan_obj
 
     tree = Path(__file__).resolve().parents[1] / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
     polys = scan_obj(tree).concave
@@ -204,7 +204,7 @@ def test_the_bundled_quaternius_tree_gets_no_sliver_it_can_avoid():
 
 
 def test_a_polygon_whose_edges_cross_is_not_triangulated():
-    from uhi_sim.scene.trees import triangulate_polygon
+    from uhi_sim.scene.triangulate import triangulate_polygon
 
     bow = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0], [2, 1.5, 0], [1, -1, 0]], float)
     assert triangulate_polygon(bow) is None

@@ -16,7 +16,8 @@ from uhi_sim.render.persistent import PersistentRing
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+from uhi_sim.scene.instances import TreeInstances, read_tree_model
+from uhi_sim.scene.treeset import TreeSet
 
 MODEL = "data/trees/kenney/tree.obj"
 SUN = np.array([0.45, -0.55, 0.70]) / np.linalg.norm([0.45, -0.55, 0.70])
@@ -128,7 +129,7 @@ def test_released_ring_deletes_its_gl_buffer(ctx):
 
 def test_a_one_face_configuration_in_either_region_gives_the_orphaned_counts(ctx):
     """Regions of one face (12 B of indices) sit exactly where the draws look for them."""
-    from uhi_sim.scene.trees import mesh_from_triangles
+    from uhi_sim.scene.obj import mesh_from_triangles
 
     terrain, origin, _ = _scene()
     renderer = SunViewRenderer(ctx, 0.5)

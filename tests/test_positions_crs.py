@@ -18,7 +18,8 @@ from rasterio.warp import transform
 from uhi_sim.config import parse_config
 from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.pipeline import prepare, run
-from uhi_sim.scene.trees import LONLAT, read_positions
+from uhi_sim.scene.geojson import LONLAT
+from uhi_sim.scene.instances import read_positions
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 DEMO = REPO / "data" / "demo"
@@ -94,13 +95,13 @@ def test_every_form_places_the_trees_where_the_csv_does_and_gives_its_results(fi
              "projected": {"positions": str(files / "projected.geojson")}}
     cfg = parse_config(_config(files, forms, tmp_path / "out"), base_dir=files)
     scene = prepare(cfg)
-    want = scene.tree_sets["csv"].instances.xyz
+    want = scene.trees["csv"].instances.xyz
     park = _park()
     np.testing.assert_array_equal(want[:, :2], park[["x", "y"]].to_numpy())
     for name in forms:
-        got = scene.tree_sets[name].instances.xyz
+        got = scene.trees[name].instances.xyz
         np.testing.assert_allclose(got, want, rtol=0, atol=2e-3, err_msg=name)  # [m]: OSGB36 <-> WGS84 and back, to 0.9 mm
-        np.testing.assert_array_equal(scene.tree_sets[name].instances.rotation, park.rotation, err_msg=name)
+        np.testing.assert_array_equal(scene.trees[name].instances.rotation, park.rotation, err_msg=name)
     assert sum("projected.geojson: no 'crs' member" in n for n in scene.warnings) == 1
     run(cfg, progress=False, echo=lambda *a: None)
     with xr.open_dataset(tmp_path / "out" / "csv.nc") as ds:

@@ -11,7 +11,8 @@ from uhi_sim.render.projection import GRID_ANGLE, ViewBasis, fit_view
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
-from uhi_sim.scene.trees import mesh_from_triangles
+from uhi_sim.scene.obj import mesh_from_triangles
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import sun_vectors
 
 
@@ -20,7 +21,7 @@ def _render(ctx, dsm, trees=None, sun=(0.0, 90.0), pixel=0.5, grid_angle=0.0):
     r = SunViewRenderer(ctx, pixel, grid_angle=grid_angle)
     origin = np.array([*dsm.centre, float(np.nanmean(dsm.heights))])
     store = GeometryStore(ctx, r.programs, mesh, origin)
-    store.load_configuration(trees if trees is not None else empty_mesh())
+    store.load_configuration(TreeSet(trees if trees is not None else empty_mesh()))
     s = sun_vectors(*sun)
     counts = r.render(store, s)
     imap = r.last_index_map(counts.view.tiles[-1])
@@ -120,7 +121,7 @@ def test_tiled_view_counts_match_untiled(ctx):
     for tile in (4096, 64):
         r = SunViewRenderer(ctx, 0.5, max_tile=tile)
         st = GeometryStore(ctx, r.programs, mesh, origin)
-        st.load_configuration(empty_mesh())
+        st.load_configuration(TreeSet(empty_mesh()))
         c = r.render(st, s)
         res.append((c.visible.copy(), c.total.copy(), len(c.view.tiles)))
         st.release()

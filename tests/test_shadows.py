@@ -13,7 +13,7 @@ import pytest
 from uhi_sim.config import Period
 from uhi_sim.pipeline import simulate
 from uhi_sim.scene.dsm import Dsm
-from uhi_sim.scene.trees import mesh_from_triangles
+from uhi_sim.scene.obj import mesh_from_triangles
 from uhi_sim.sun import SiteInfo, design_path, solar_path
 from uhi_sim.config import DesignSun, SunPosition
 

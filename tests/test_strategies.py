@@ -116,11 +116,11 @@ def test_face_ids_unique_per_instance(inputs):
     """Shading by instanced trees lands on the DSM exactly where their merged copies shade it."""
     cfg = parse_config(_config(inputs, "instanced", "configuration-major", False), base_dir=inputs)
     scene = prepare(cfg)
-    inst = scene.tree_sets["park_instanced"].instances
+    inst = scene.trees["park_instanced"].instances
     assert inst.n == 30 and inst.faces_per_instance == 560
     assert scene.trees["park_instanced"].n_faces == 30 * 560
     # z from the DSM under the trunk for the extra trees (no z column)
-    extra = scene.tree_sets["mixed"].instances
+    extra = scene.trees["mixed"].instances
     assert np.all(extra.xyz[:, 2] > 15) and np.all(extra.xyz[:, 2] < 25)
 
 
@@ -164,7 +164,7 @@ def test_tree_positions_errors_name_the_file(inputs, tmp_path):
 def test_geojson_positions(tmp_path):
     import json
 
-    from uhi_sim.scene.trees import read_positions
+    from uhi_sim.scene.instances import read_positions
 
     doc = {"type": "FeatureCollection", "features": [
         {"type": "Feature", "geometry": {"type": "Point", "coordinates": [1.0, 2.0, 3.0]},
@@ -218,27 +218,27 @@ def test_orders_agree_with_sky_and_transmission(inputs):
 
 
 def test_tree_faces_equal_the_merged_mesh_without_building_it(inputs, monkeypatch, tmp_path):
-    """Instanced configurations' TreeFaces give the merged mesh's normals, areas and vertex box to the
+    """Instanced configurations' TreeSets give the merged mesh's normals, areas and vertex box to the
     bit, chunk by chunk; a run without transmission or per-face output never builds the merged mesh,
     and gives the NetCDF of a run that had it built."""
-    from uhi_sim.scene.trees import TreeFaces, TreeSet, vertex_bounds
+    from uhi_sim.scene.treeset import TreeSet
 
-    monkeypatch.setattr(TreeFaces, "CHUNK", 2)  # several chunks for 5 trees
+    monkeypatch.setattr(TreeSet, "CHUNK", 2)  # several chunks for 5 trees
     data = _config(inputs, "instanced", "time-major", True)
     data["output"].update(faces=False, dir=str(tmp_path / "lazy"))
     cfg = parse_config(data, base_dir=inputs)
     scene = prepare(cfg)
     for name in ("park_instanced", "mixed"):
         lazy = scene.trees[name]
-        assert isinstance(lazy, TreeFaces) and not lazy.built
-        ts = lazy.tree_set
-        full = TreeSet(ts.merged, ts.instances, ts.origin).mesh  # the merged form, built apart
+        assert isinstance(lazy, TreeSet) and not lazy.built
+        full = TreeSet(lazy.merged, lazy.instances, lazy.origin).mesh  # the merged form, built apart
         np.testing.assert_array_equal(lazy.normals, full.normals)
         np.testing.assert_array_equal(lazy.area, full.area)
-        for a, b in zip(vertex_bounds(lazy), vertex_bounds(full)):
+        for a, b in zip(lazy.vertex_bounds(), full.vertex_bounds()):
             np.testing.assert_array_equal(a, b)
         assert lazy.vertices_inside(-1e9, 1e9, -1e9, 1e9) == (len(full.vertices), len(full.vertices))
-    assert isinstance(scene.trees["park_obj"], type(scene.tree_sets["park_obj"].merged))  # OBJ alone: the mesh
+    obj_only = scene.trees["park_obj"]
+    assert obj_only.built and obj_only.mesh is obj_only.merged  # OBJ alone: the mesh
     run(cfg, progress=False, scene=scene, echo=lambda *a: None)
     assert not any(scene.trees[n].built for n in ("park_instanced", "mixed"))
     lazy_nc = {n: xr.load_dataset(tmp_path / "lazy" / f"{n}.nc") for n in ("park_instanced", "mixed")}
@@ -247,7 +247,7 @@ def test_tree_faces_equal_the_merged_mesh_without_building_it(inputs, monkeypatc
     cfg = parse_config(data, base_dir=inputs)
     scene = prepare(cfg)
     for n in ("park_instanced", "mixed"):
-        assert scene.trees[n].vertices is not None and scene.trees[n].built
+        assert scene.trees[n].mesh.vertices is not None and scene.trees[n].built
     run(cfg, progress=False, scene=scene, echo=lambda *a: None)
     for n, ds in lazy_nc.items():
         ref = xr.load_dataset(tmp_path / "built" / f"{n}.nc")

@@ -312,6 +312,7 @@ def test_binned_frame_allocates_nothing_per_step():
     from uhi_sim.passes import _Sums
     from uhi_sim.plan import Geometry, direct_plan
     from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
+    from uhi_sim.scene.treeset import TreeSet
 
     terrain = dsm_to_mesh(Dsm.from_array(np.zeros((160, 160))))
     n = terrain.n_faces
@@ -320,7 +321,7 @@ def test_binned_frame_allocates_nothing_per_step():
     big = int(np.argmax(np.diff(plan.bins.starts)))
     assert np.diff(plan.bins.starts)[big] >= 10
     sums = _Sums(SimpleNamespace(terrain=terrain), plan,
-                 Geometry("g", "g", empty_mesh(), sun=True, beam_weights={BEAM: np.ones(len(sun))}))
+                 Geometry("g", "g", TreeSet(empty_mesh()), sun=True, beam_weights={BEAM: np.ones(len(sun))}))
     counts = SimpleNamespace(visible=np.full(n + 1, 3, np.uint32), total=np.full(n + 1, 4, np.uint32),
                              probe=np.zeros(n + 1, np.uint8))
     sums.add("sun", big, counts, plan.sun_views[big])  # warm-up

@@ -14,7 +14,7 @@ from uhi_sim.config import Transmissivity, parse_config
 from uhi_sim.effects.transmission import canopy_faces, leaf_on, settings_for, transmissivity_series
 from uhi_sim.pipeline import prepare, run
 from uhi_sim.plan import make_plan
-from uhi_sim.scene.trees import read_obj
+from uhi_sim.scene.obj import read_obj
 
 EL = 60.0
 OPEN = 1000.0 * math.sin(math.radians(EL))  # [Wh m-2] one hour of 1000 W m-2 beam on the plane

@@ -17,7 +17,7 @@ from _builders import X0, Y0, box_obj_text, dsm_file, small_project, write_confi
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config
 from uhi_sim.pipeline import prepare, run
-from uhi_sim.scene.trees import read_obj
+from uhi_sim.scene.obj import read_obj
 
 
 def validate(cfg: Path):

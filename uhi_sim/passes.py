@@ -244,7 +244,7 @@ def execute(plan, renderer, store, scene, on_ready: Callable[[str, dict], None],
     pending = list(plan.recipes.values())
     for g in plan.geometries.values():
         t0 = time.perf_counter()
-        store.load_configuration(g.load)
+        store.load_configuration(g.trees)
         renderer.times.upload += time.perf_counter() - t0
         if g.trees.n_faces:
             counts.uploads += 1
@@ -292,7 +292,7 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
             t0 = time.perf_counter()
             for g in geometries:
                 tb = TreeBuffers(store.ctx, store.programs, instanced=store.strategy == "instanced")
-                store.bytes_uploaded += tb.load(g.load, store.origin, 1 + store.n_static)
+                store.bytes_uploaded += tb.load(g.trees, store.origin, 1 + store.n_static)
                 resident[g.key] = tb
                 counts.uploads += int(g.trees.n_faces > 0)
             t.upload += time.perf_counter() - t0
@@ -310,7 +310,7 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
                 else:
                     for i, g in enumerate(users):
                         t0 = time.perf_counter()
-                        store.load_configuration(g.load)
+                        store.load_configuration(g.trees)
                         t.upload += time.perf_counter() - t0
                         counts.uploads += int(g.trees.n_faces > 0)
                         add(i, renderer.render(view, direction))

@@ -38,9 +38,9 @@ from uhi_sim.output import add_faces, grid_dataset, write_atomic
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.trees import (TreeFaces, TreeSet, load_configuration, material_libraries, place_instances,
-                                 positions_in_dsm_crs, read_positions, read_tree_model, vertex_bounds,
-                                 vertices_inside)
+from uhi_sim.scene.instances import place_instances, positions_in_dsm_crs, read_positions, read_tree_model
+from uhi_sim.scene.obj import load_configuration, material_libraries
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SiteInfo, SunPath, resolve_site, sun_path
 
 log = logging.getLogger(__name__)
@@ -59,10 +59,10 @@ class Scene:
         The DSM's triangles (static data).
     site : SiteInfo
     sun : SunPath
-    trees : dict name -> TriangleMesh or TreeFaces
-        Each configuration's tree faces (dynamic data): the merged OBJ mesh, or, with instanced trees,
-        a :class:`~uhi_sim.scene.trees.TreeFaces` that builds their merged mesh only when asked for more
-        than normals, areas and vertex bounds.
+    trees : dict name -> TreeSet
+        Each configuration's trees (dynamic data) as the GPU gets them: OBJ meshes, instanced trees or
+        both; the merged mesh of instanced trees is built only when asked for
+        (:attr:`~uhi_sim.scene.treeset.TreeSet.mesh`).
     origin : (3,) float64
         [m] scene centre, subtracted before the float32 upload.
     hashes : dict name -> str
@@ -78,14 +78,12 @@ class Scene:
     terrain: TriangleMesh
     site: SiteInfo
     sun: SunPath
-    trees: dict[str, TriangleMesh | TreeFaces]
+    trees: dict[str, TreeSet]
     origin: np.ndarray
     hashes: dict[str, str]
     geometry_keys: dict[str, str]
     warnings: list[str] = field(default_factory=list)
     prepare_s: float = 0.0
-    #: each configuration's trees as the GPU gets them (OBJ meshes + instanced trees)
-    tree_sets: dict[str, TreeSet] = field(default_factory=dict)
     #: ((3,), (3,)) float64 [m]: box of the DSM and every configuration, local frame; all sun views are
     #: fitted to it, so every configuration (and order, and strategy) sees the same pixels
     view_bounds: tuple | None = None
@@ -198,8 +196,7 @@ def prepare(config: RunConfig) -> Scene:
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
-    trees: dict[str, TriangleMesh] = {}
-    tree_sets: dict[str, TreeSet] = {}
+    trees: dict[str, TreeSet] = {}
     models: dict = {}
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
@@ -220,12 +217,10 @@ def prepare(config: RunConfig) -> Scene:
             cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
             cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
             inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
-        tree_sets[c.name] = TreeSet(mesh, inst, origin)
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
-        mesh = TreeFaces(tree_sets[c.name]) if inst is not None and inst.n else mesh
-        trees[c.name] = mesh
-        if mesh.n_faces:
-            n_in, n_all = vertices_inside(mesh, x_lo, x_hi, y_lo, y_hi)
+        trees[c.name] = ts = TreeSet(mesh, inst, origin)
+        if ts.n_faces:
+            n_in, n_all = ts.vertices_inside(x_lo, x_hi, y_lo, y_hi)
             if not n_in:
                 notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
                              f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
@@ -273,7 +268,7 @@ def prepare(config: RunConfig) -> Scene:
         view_dirs = np.concatenate([view_dirs, sky_dirs])
     notes += checks.tile_notes(lo, hi, view_dirs, config.render.pixel_size, config.render.max_tile)
     scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, list(dict.fromkeys(notes)),
-                  tree_sets=tree_sets, view_bounds=(lo, hi), areas=areas)
+                  view_bounds=(lo, hi), areas=areas)
     scene.prepare_s = time.perf_counter() - t_start
     return scene
 
@@ -311,9 +306,9 @@ def _ground(dsm: Dsm, source: Path):
     return ground
 
 
-def scene_box(terrain: TriangleMesh, trees: dict[str, TriangleMesh], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def scene_box(terrain: TriangleMesh, trees: dict[str, TreeSet], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (3,) float64 [m]: the box around the terrain and every configuration's trees, local frame."""
-    boxes = [vertex_bounds(m) for m in [terrain] + [m for m in trees.values() if m.n_faces]]
+    boxes = [m.vertex_bounds() for m in [terrain, *(t for t in trees.values() if t.n_faces)]]
     lo = np.min([b[0] for b in boxes], axis=0) - origin
     hi = np.max([b[1] for b in boxes], axis=0) - origin
     return lo, hi
@@ -599,7 +594,7 @@ def existing_hash(path: Path) -> str | None:
     return str(value) if value else None
 
 
-def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None, sun_bin: float = 0.0):
+def compute_configuration(renderer, store, scene: Scene, trees: TreeSet, progress=None, sun_bin: float = 0.0):
     """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``;
     ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
 
@@ -626,7 +621,7 @@ def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple
     """
     path = config.render.capacity
     if path is None:
-        sizes = [(scene.tree_sets[n].n_vertices, scene.tree_sets[n].n_faces) for n in names]
+        sizes = [(scene.trees[n].n_vertices, scene.trees[n].n_faces) for n in names]
         return (max(v for v, _ in sizes), max(f for _, f in sizes)) if sizes else (0, 0)
     import pandas as pd
 
@@ -642,7 +637,7 @@ def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple
     return max(rows[n][0] for n in names), max(rows[n][1] for n in names)
 
 
-def result_dataset(scene: Scene, conf: Configuration, faces, trees: TriangleMesh, bins=None) -> xr.Dataset:
+def result_dataset(scene: Scene, conf: Configuration, faces, trees: TreeSet, bins=None) -> xr.Dataset:
     """The NetCDF dataset of one configuration.
 
     ``faces``: dict of variable name -> (n_faces,) float64 per-face values (or a FaceAccumulator: sun
@@ -655,7 +650,7 @@ def result_dataset(scene: Scene, conf: Configuration, faces, trees: TriangleMesh
     cells = {k: cell_values(scene.terrain, v, shape) for k, v in faces.items()}
     ds = grid_dataset(scene.dsm, cells, _attrs(scene, conf, bins))
     if scene.config.output.faces:
-        allm = TriangleMesh.concatenate([scene.terrain, trees]) if trees.n_faces else scene.terrain
+        allm = TriangleMesh.concatenate([scene.terrain, trees.mesh]) if trees.n_faces else scene.terrain
         ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
     return ds
 
@@ -903,7 +898,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
     from uhi_sim.render.sunview import SunViewRenderer
     from uhi_sim.scene.mesh import empty_mesh
 
-    trees = trees if trees is not None else empty_mesh()
+    trees = TreeSet(trees if trees is not None else empty_mesh())
     terrain = dsm_to_mesh(dsm, wall_angle)
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])

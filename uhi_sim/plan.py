@@ -37,7 +37,8 @@ from uhi_sim.effects import global_irradiation as global_effect
 from uhi_sim.effects import sky as sky_effect
 from uhi_sim.effects import transmission as transmission_effect
 from uhi_sim.effects.direct import BEAM, BeamSteps, beam_steps
-from uhi_sim.scene.mesh import TriangleMesh, empty_mesh
+from uhi_sim.scene.mesh import empty_mesh
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SunBins, bin_sun_directions
 
 #: key of the DSM-only geometry
@@ -54,8 +55,9 @@ class Geometry:
         Content key (:data:`TERRAIN` for the DSM alone).
     label : str
         For people: ``terrain``, a configuration name, ``<name> (opaque parts)``.
-    trees : TriangleMesh
-        The tree faces drawn on top of the DSM (the dynamic buffers); empty for :data:`TERRAIN`.
+    trees : TreeSet
+        The tree faces drawn on top of the DSM (what the store loads into its dynamic buffers, see
+        ``render.strategy``); empty for :data:`TERRAIN`.
     sun : bool
         Render the plan's sun steps.
     beam_weights : dict of str -> (n_steps,) float64
@@ -65,24 +67,15 @@ class Geometry:
         Render the plan's hemisphere directions.
     users : list of str
         Configurations whose results need it.
-    source : TreeSet, optional
-        What the store loads for it (a configuration's OBJ meshes + instanced trees, see
-        ``render.strategy``); None: ``trees``.
     """
 
     key: str
     label: str
-    trees: TriangleMesh
+    trees: TreeSet
     sun: bool = False
     beam_weights: dict[str, np.ndarray] = field(default_factory=dict)
     sky: bool = False
     users: list[str] = field(default_factory=list)
-    source: object = None
-
-    @property
-    def load(self):
-        """What :meth:`~uhi_sim.render.buffers.GeometryStore.load_configuration` gets."""
-        return self.source if self.source is not None else self.trees
 
 
 @dataclass
@@ -322,7 +315,7 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
     n_static = scene.terrain.n_faces
     geometries: dict[str, Geometry] = {}
 
-    def geometry(key: str, label: str, trees: TriangleMesh) -> tuple[Geometry, bool]:
+    def geometry(key: str, label: str, trees: TreeSet) -> tuple[Geometry, bool]:
         if key in geometries:
             return geometries[key], False
         g = Geometry(key, label if key != TERRAIN else TERRAIN, trees)
@@ -334,8 +327,6 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
         trees = scene.trees[c.name]
         key = TERRAIN if trees.n_faces == 0 else "g:" + scene.geometry_keys[c.name]
         whole, new = geometry(key, c.name, trees)
-        if new and key != TERRAIN:
-            whole.source = getattr(scene, "tree_sets", {}).get(c.name)
         whole.users.append(c.name)
         r = Recipe(c.name, key, new=new)
         if "direct" in fx:
@@ -344,14 +335,14 @@ def make_plan(scene, configurations: list[Configuration] | None = None) -> Plan:
         whole.sky = whole.sky or "sky" in fx
         if "transmission" in fx and trees.n_faces:
             s = transmission_effect.settings_for(config, c)
-            canopy = transmission_effect.canopy_faces(trees, s)
+            canopy = transmission_effect.canopy_faces(trees.mesh, s)
             tau = transmission_effect.transmissivity_series(s, sun.times, n)
             beam_through = "direct" in fx and bool((tau[steps.render] > 0).any())
             sky_through = "sky" in fx and bool((tau * dhi_wh > 0).any())
             if canopy.any() and (beam_through or sky_through):
-                part, index = transmission_effect.opaque_part(trees, canopy)
+                part, index = transmission_effect.opaque_part(trees.mesh, canopy)
                 okey = TERRAIN if part.n_faces == 0 else "o:" + _key(key, sorted(m.lower() for m in s.trunk_materials))
-                opaque, onew = geometry(okey, f"{c.name} (opaque parts)", part)
+                opaque, onew = geometry(okey, f"{c.name} (opaque parts)", TreeSet(part))
                 opaque.users.append(c.name)
                 r.new = r.new or onew
                 r.opaque = okey
@@ -462,7 +453,7 @@ def render_pixels(plan: Plan, pixel_size: float) -> np.ndarray:
 def _directions_plan(plan: Plan, directions: np.ndarray, geometries) -> Plan:
     """A plan that renders ``directions`` (n, 3) for each of ``geometries``, through the sky pass
     (which takes any direction), with ``plan``'s steps and view box."""
-    geoms = {g.key: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users), source=g.source)
+    geoms = {g.key: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users))
              for g in geometries}
     return Plan(plan.effects, plan.steps, np.asarray(directions), np.zeros((len(directions), 3)), geoms, {},
                 plan.bounds, plan.n_static, 0.0, plan.sun_directions)
@@ -485,7 +476,7 @@ def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
     px = render_pixels(plan, cfg.pixel_size)
     order = np.argsort(px)
     pick = sorted({int(order[0]), int(order[len(order) // 2]), int(order[-1])})[:samples]
-    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]), [Geometry(TERRAIN, TERRAIN, empty_mesh())])
+    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]), [Geometry(TERRAIN, TERRAIN, TreeSet(empty_mesh()))])
     # the pilot: the run's loop over every geometry, at the sun views with the fewest pixels, the median
     # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
     geoms = [g for g in plan.geometries.values() if plan.renders(g)]

@@ -31,7 +31,8 @@ import numpy as np
 
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import dsm_to_mesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+from uhi_sim.scene.instances import TreeInstances, read_tree_model
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SunPath
 
 REPO = Path(__file__).resolve().parents[2]
@@ -149,18 +150,6 @@ def sums_digest(results) -> str:
     return h.hexdigest()[:12]
 
 
-class _Normals(SimpleNamespace):
-    """What the per-face sums (:mod:`uhi_sim.passes`) read of a tree mesh (its normals), without building it."""
-
-
-def tree_normals(ts: TreeSet):
-    cache = ts.__dict__.setdefault("_bench_normals", None)
-    if cache is None:
-        n = ts.instances.normals()
-        cache = ts.__dict__["_bench_normals"] = _Normals(normals=n, n_faces=len(n))
-    return cache
-
-
 def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str, share: bool) -> dict:
     """Render every configuration at every sun position; time per phase, FPS, CPU, memory."""
     from uhi_sim.effects.direct import BEAM
@@ -182,14 +171,16 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
 
         for s in sc.sets:
             tree_arrays(s, sc.origin, 1 + sc.terrain.n_faces, with_instances=strategy != "instanced")
+    for s in sc.sets:  # the per-face sums' normals (kept on each TreeSet), before the measurement starts
+        _ = s.normals
     w0, c0 = time.perf_counter(), time.process_time()
     store = GeometryStore(ctx, renderer.programs, sc.terrain, sc.origin, strategy, capacity)
     store.view_bounds = sc.bounds
     peak = store.buffer_bytes
     # the runs' own passes: a plan of effect direct over the sun positions, one geometry per configuration
     plan = direct_plan(suns, 0.0, sc.bounds, sc.terrain.n_faces)
-    geometries = [Geometry(f"c{i}", f"configuration {i}", tree_normals(ts), sun=True,
-                           beam_weights={BEAM: np.ones(len(suns))}, source=ts) for i, ts in enumerate(sc.sets)]
+    geometries = [Geometry(f"c{i}", f"configuration {i}", ts, sun=True,
+                           beam_weights={BEAM: np.ones(len(suns))}) for i, ts in enumerate(sc.sets)]
     passes = PassCounts()
     results: dict = {}
     t = renderer.times
@@ -197,7 +188,7 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
         if order == "configuration-major":
             for g in geometries:
                 ta = time.perf_counter()
-                store.load_configuration(g.load)
+                store.load_configuration(g.trees)
                 t.upload += time.perf_counter() - ta
                 peak = max(peak, store.buffer_bytes)
                 results[g.key] = run_geometry(renderer, store, scene, plan, g, counts=passes)

@@ -25,6 +25,8 @@ from pathlib import Path
 import click
 import numpy as np
 
+from uhi_sim.scene.treeset import TreeSet
+
 DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "real-data" / "gothenburg-kronenhuset"
 STATION = (51, 117)  # row, col of the courtyard station (poi.geojson)
 TZ = 1.0  # the met file and the measurements are in UTC+1
@@ -110,7 +112,7 @@ def _station_hourly(cfg, data: Path, svf_bare: float, svf_trees: float) -> list[
     plan = make_plan(scene)
     n = len(scene.sun)
     hot = {f"s{i}": (np.arange(n) == i).astype(np.float64) for i in plan.steps.indices}  # one sum per step
-    geoms = [Geometry(TERRAIN, "bare", empty_mesh(), sun=True, beam_weights=hot),
+    geoms = [Geometry(TERRAIN, "bare", TreeSet(empty_mesh()), sun=True, beam_weights=hot),
              Geometry("trees", "trees", scene.trees["trees"], sun=True, beam_weights=hot)]
     res = {}
     with gl_context() as ctx:

@@ -65,7 +65,7 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     with gl_context() as ctx:
         renderer = SunViewRenderer.from_config(ctx, cfg.render)  # as in a run: refinement included
         store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.render.strategy)
-        store.load_configuration(scene.tree_sets[name])
+        store.load_configuration(trees)
         store.view_bounds = scene.view_bounds
         early = ctx.program(vertex_shader=shader_source("sunview.vert"), fragment_shader=EARLY_Z_FRAG)
         early_vaos = []

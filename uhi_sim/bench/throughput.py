@@ -29,7 +29,8 @@ import numpy as np
 
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+from uhi_sim.scene.instances import TreeInstances, read_tree_model
+from uhi_sim.scene.treeset import TreeSet
 
 QUATERNIUS = Path(__file__).resolve().parents[2] / "data" / "trees" / "quaternius" / "Tree1_conv.obj"
 BAR = 0.02

@@ -15,7 +15,7 @@ configuration (dynamic data) reaches the GPU by one of five strategies (config k
 ``reload``
     Every buffer, static ones too, released and rebuilt for each configuration: the naive baseline.
 ``instanced``
-    Trees given as positions + one model (:class:`~uhi_sim.scene.trees.TreeInstances`) are drawn
+    Trees given as positions + one model (:class:`~uhi_sim.scene.instances.TreeInstances`) are drawn
     with instancing: the model once on the GPU, one small per-tree record (translation, scale,
     rotation) orphaned per configuration. OBJ files of a configuration still go through orphaned
     buffers. Face ids stay unique per instance: ``id = base + instance * faces_per_instance +
@@ -40,7 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from uhi_sim.scene.mesh import TREE, TriangleMesh
-from uhi_sim.scene.trees import TreeFaces, TreeInstances, TreeSet, as_tree_set, vertex_bounds
+from uhi_sim.scene.instances import TreeInstances
+from uhi_sim.scene.treeset import TreeSet
 
 STRATEGIES = ("orphan", "subdata", "reload", "instanced", "persistent")
 
@@ -258,14 +259,12 @@ class FaceTable:
         return cls(dups, build)
 
     @classmethod
-    def of_trees(cls, trees: TreeSet | TriangleMesh, origin: np.ndarray, offset: int = 0) -> "FaceTable":
+    def of_trees(cls, trees: TreeSet, origin: np.ndarray, offset: int = 0) -> "FaceTable":
         """A configuration's table: its merged OBJ faces, then its instances (see :meth:`of_instances`)."""
-        if isinstance(trees, TriangleMesh):
-            return cls.of(trees, origin, offset)
-        trees = as_tree_set(trees)
-        parts = [cls.of(trees.merged, origin, offset)] if trees.merged.n_faces else []
         inst = trees.instances
-        if inst is not None and inst.n:
+        instanced = inst is not None and inst.n > 0
+        parts = [cls.of(trees.merged, origin, offset)] if trees.merged.n_faces or not instanced else []
+        if instanced:
             parts.append(cls.of_instances(inst, origin, offset + trees.merged.n_faces))
         return cls.join(parts)
 
@@ -330,14 +329,13 @@ def instance_arrays(inst: TreeInstances, origin: np.ndarray, id_base: int) -> di
             "probes": probe_records(cent, nrm, edges, slots)}
 
 
-def tree_arrays(trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int,
+def tree_arrays(trees: TreeSet, origin: np.ndarray, id_base: int,
                 with_instances: bool = True) -> dict[str, np.ndarray]:
     """Merged upload arrays for a configuration (OBJ part, then its instances when ``with_instances``).
 
     Kept on the :class:`TreeSet` (like the paper's NumPy arrays, built once per configuration), so a
     configuration loaded again (time-major order) pays only for the buffer writes.
     """
-    trees = as_tree_set(trees)
     key = (tuple(np.asarray(origin, np.float64)), int(id_base), bool(with_instances))
     cache = trees.__dict__.setdefault("_upload_cache", {})
     if key not in cache:
@@ -553,10 +551,9 @@ class TreeBuffers:
             d.release()
         self.draws = []
 
-    def load(self, trees: TreeSet | TriangleMesh, origin: np.ndarray, id_base: int) -> int:
+    def load(self, trees: TreeSet, origin: np.ndarray, id_base: int) -> int:
         """Stream a configuration in (orphan then write, or write into the next mapped region); returns
         the bytes written."""
-        trees = as_tree_set(trees)
         self._clear_draws()
         inst = trees.instances if self.instanced and trees.instances is not None and trees.instances.n else None
         arrays = tree_arrays(trees, origin, id_base, with_instances=inst is None)
@@ -718,9 +715,8 @@ class GeometryStore:
                                            cull=closed_draw(trees, True))
 
     # -- the configuration ---------------------------------------------------------------------
-    def load_configuration(self, trees: TreeSet | TriangleMesh) -> None:
+    def load_configuration(self, trees: TreeSet) -> None:
         """Bring one configuration's trees to the GPU, the way the strategy says."""
-        trees = as_tree_set(trees)
         self.n_dynamic = trees.n_faces
         self._dyn_trees = trees if trees.n_faces else None
         self._dyn_bounds = None
@@ -752,7 +748,7 @@ class GeometryStore:
             self._face_tables["static"] = FaceTable.of(self.terrain, self.origin)
         return self._face_tables["static"]
 
-    def faces_with(self, trees: TreeSet | TriangleMesh | None) -> FaceTable:
+    def faces_with(self, trees: TreeSet | None) -> FaceTable:
         """Geometry of the DSM's faces followed by ``trees``' faces (ids after the DSM's)."""
         if trees is None or not trees.n_faces:
             return self.static_faces
@@ -804,7 +800,7 @@ class GeometryStore:
         dyn = None
         if self._dyn_trees is not None:
             if self._dyn_bounds is None:  # once per configuration, chunk by chunk (no merged mesh built)
-                lo, hi = vertex_bounds(TreeFaces(self._dyn_trees))
+                lo, hi = self._dyn_trees.vertex_bounds()
                 self._dyn_bounds = (lo - self.origin, hi - self.origin)
             dyn = self._dyn_bounds
         boxes = [b for b in (self._static_bounds, dyn) if b is not None]

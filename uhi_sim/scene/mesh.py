@@ -77,6 +77,10 @@ class TriangleMesh:
     def n_faces(self) -> int:
         return int(len(self.faces))
 
+    def vertex_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) (3,) float64 [m]: the box of the vertices."""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
     @property
     def triangles(self) -> np.ndarray:
         """(n_faces, 3, 3) float64: corner positions [m].

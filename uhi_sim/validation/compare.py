@@ -25,6 +25,7 @@ import numpy as np
 from uhi_sim.config import Render
 from uhi_sim.exposure import lit_fraction
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.validation.reference import embree_sunlit_fraction
 
 __all__ = ["LitComparison", "gl_lit", "embree_lit", "compare", "SIZE_BINS"]
@@ -78,7 +79,7 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
         renderer = SunViewRenderer.from_config(c, render, all_faces=all_faces)
         store = GeometryStore(c, renderer.programs, terrain, origin)
         try:
-            store.load_configuration(trees)
+            store.load_configuration(TreeSet(trees))
             t0 = time.perf_counter()
             for i, d in enumerate(sun_dirs):
                 counts = renderer.render(store, d)

@@ -17,7 +17,7 @@ import numpy as np
 
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
-from uhi_sim.scene.trees import mesh_from_triangles
+from uhi_sim.scene.obj import mesh_from_triangles
 
 __all__ = ["ValidationScene", "synthetic_scene", "tree_mesh", "scene_origin"]
 
