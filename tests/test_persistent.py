@@ -15,8 +15,8 @@ from uhi_sim.render.buffers import GeometryStore
 from uhi_sim.render.persistent import PersistentRing
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
-from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
 from uhi_sim.scene.instances import TreeInstances, read_tree_model
+from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
 from uhi_sim.scene.treeset import TreeSet
 
 MODEL = "data/trees/kenney/tree.obj"

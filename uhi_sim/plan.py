@@ -476,7 +476,8 @@ def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
     px = render_pixels(plan, cfg.pixel_size)
     order = np.argsort(px)
     pick = sorted({int(order[0]), int(order[len(order) // 2]), int(order[-1])})[:samples]
-    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]), [Geometry(TERRAIN, TERRAIN, TreeSet(empty_mesh()))])
+    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]),
+                             [Geometry(TERRAIN, TERRAIN, TreeSet(empty_mesh()))])
     # the pilot: the run's loop over every geometry, at the sun views with the fewest pixels, the median
     # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
     geoms = [g for g in plan.geometries.values() if plan.renders(g)]

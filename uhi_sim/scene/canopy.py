@@ -19,6 +19,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import rasterio
+from rasterio.crs import CRS
+from rasterio.errors import RasterioError
 
 from uhi_sim.errors import InputFileError
 from uhi_sim.scene.dsm import Dsm
@@ -37,10 +40,6 @@ def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key:
     InputFileError
         Missing or unreadable file, or a raster not on the DSM's grid (shape, cell, origin, CRS).
     """
-    import rasterio
-    from rasterio.crs import CRS
-    from rasterio.errors import RasterioError
-
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: canopy raster not found (key '{key}')")

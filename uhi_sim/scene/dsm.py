@@ -6,10 +6,13 @@ File reading stays here; the rest of the package works on :class:`Dsm`.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import rasterio
+from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
 from uhi_sim.errors import InputFileError
 
@@ -107,11 +110,6 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
         georeferencing, rotated or non-square grid, a CRS not in metres, heights outside
         :data:`HEIGHT_RANGE` (an undeclared nodata value) or a raster with no valid cell.
     """
-    import warnings
-
-    import rasterio
-    from rasterio.errors import NotGeoreferencedWarning, RasterioError
-
     path = Path(path)
     if not path.is_file():
         what = "is a folder, not a raster file" if path.is_dir() else "DSM file not found"

@@ -13,6 +13,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import rasterio
+from rasterio.crs import CRS
 
 #: longitude/latitude on WGS84, longitude first (RFC 7946 GeoJSON; CSV columns lon, lat)
 LONLAT = "OGC:CRS84"
@@ -73,9 +75,6 @@ def not_lonlat(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def parse_crs(text: str):
     """The :class:`rasterio.crs.CRS` that ``text`` names ('EPSG:4326', an OGC URN, WKT), with GDAL's
     errors raised only (``rasterio.errors.CRSError`` or ``ValueError``), not also printed on stderr."""
-    import rasterio
-    from rasterio.crs import CRS
-
     with rasterio.Env():
         return CRS.from_user_input(text)
 

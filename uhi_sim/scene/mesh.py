@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from uhi_sim.scene.dsm import Dsm
 
@@ -177,8 +179,6 @@ class TriangleMesh:
         rk, rc = np.unique(rkey, return_counts=True)
         if len(keys) != len(rk) or not (np.array_equal(keys, rk) and np.array_equal(counts, rc)):
             return False
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
 
         graph = coo_matrix((np.ones(len(a), dtype=np.int8), (a, b)), shape=(nv, nv))
         _, label = connected_components(graph, directed=False)
