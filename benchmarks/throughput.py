@@ -32,7 +32,8 @@ import numpy as np
 from benchmarks._common import QUATERNIUS, out_option, quick_option, record, reports_errors
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
-from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
+from uhi_sim.scene.instances import TreeInstances, read_tree_model
+from uhi_sim.scene.treeset import TreeSet
 
 BAR = 0.02
 

@@ -172,18 +172,18 @@ def test_plan_command_says_how_a_time_major_loop_runs(block):
 def test_the_estimate_scales_the_dsm_fit_by_the_pilot(block, monkeypatch):
     """Without tree faces the estimate is the DSM-only fit; with them a pilot runs the run's own loop
     (its order and shared static scene) over every geometry, and the fit is scaled by what it took."""
-    from uhi_sim import passes
+    from uhi_sim import estimate
     from uhi_sim.estimate import Calibration, calibrate, render_pixels
 
     tmp, dsm, tree, _ = block
     seen = []
-    real = passes.execute
+    real = estimate.execute
 
     def spy(plan, *a, **k):
         seen.append((len(plan.geometries), len(plan.sky_directions), k.get("order"), k.get("share_static")))
         return real(plan, *a, **k)
 
-    monkeypatch.setattr(passes, "execute", spy)
+    monkeypatch.setattr(estimate, "execute", spy)  # the loop the pilot runs
     data = config(tmp, dsm, [{"name": "baseline"}, {"name": "trees", "obj": [str(tree)]}], period=DAY,
                   render={"order": "time-major", "share_static": True})
     scene = prepare(parse_config(data))

@@ -15,7 +15,7 @@ from uhi_sim.effects.transmission import canopy_faces, leaf_on, transmissivity_s
 from uhi_sim.prepare import prepare
 from uhi_sim.run import run
 from uhi_sim.plan import make_plan
-from uhi_sim.scene.trees import read_obj
+from uhi_sim.scene.obj import read_obj
 
 EL = 60.0
 OPEN = 1000.0 * math.sin(math.radians(EL))  # [Wh m-2] one hour of 1000 W m-2 beam on the plane

@@ -16,10 +16,10 @@ from click.testing import CliRunner
 from _builders import X0, Y0, box_obj_text, dsm_file, small_project, write_config
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config
-from uhi_sim.prepare import prepare
 from uhi_sim.plan import plan_views
+from uhi_sim.prepare import prepare
 from uhi_sim.run import run
-from uhi_sim.scene.trees import read_obj
+from uhi_sim.scene.obj import read_obj
 
 
 def validate(cfg: Path):

@@ -16,6 +16,7 @@ from uhi_sim.render.context import describe, gl_context
 from uhi_sim.render.projection import image_size
 from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
 from uhi_sim.scene.mesh import empty_mesh
+from uhi_sim.scene.treeset import TreeSet
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ def render_pixels(plan: Plan, pixel_size: float) -> np.ndarray:
 def _directions_plan(plan: Plan, directions: np.ndarray, geometries) -> Plan:
     """A plan that renders ``directions`` (n, 3) for each of ``geometries``, through the sky pass
     (which takes any direction), with ``plan``'s steps and view box."""
-    geoms = {g.key: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users), source=g.source)
+    geoms = {g.key: Geometry(g.key, g.label, g.trees, sky=True, users=list(g.users))
              for g in geometries}
     return Plan(plan.effects, plan.steps, np.asarray(directions), np.zeros((len(directions), 3)), geoms, {},
                 plan.bounds, plan.n_static, 0.0, plan.sun_directions)
@@ -97,7 +98,8 @@ def calibrate(scene: Scene, plan: Plan, samples: int = 3) -> Calibration | None:
     px = render_pixels(plan, cfg.pixel_size)
     order = np.argsort(px)
     pick = sorted({int(order[0]), int(order[len(order) // 2]), int(order[-1])})[:samples]
-    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]), [Geometry(TERRAIN, TERRAIN, empty_mesh())])
+    probe = _directions_plan(plan, np.array([dirs[i] for i in pick]),
+                             [Geometry(TERRAIN, TERRAIN, TreeSet(empty_mesh()))])
     # the pilot: the run's loop over every geometry, at the sun views with the fewest pixels, the median
     # and the 90th percentile (the largest, a grazing sun's, costs far more and extrapolates)
     geoms = [g for g in plan.geometries.values() if plan.renders(g)]

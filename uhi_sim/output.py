@@ -23,6 +23,7 @@ from uhi_sim.exposure import FaceAccumulator, cell_values
 from uhi_sim.prepare import Scene
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SunBins
 
 #: variable name -> (units, long_name, CF standard_name or None)
@@ -174,7 +175,7 @@ def write_text_atomic(text: str, path: Path) -> Path:
 # a configuration's result
 
 
-def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumulator, trees: TriangleMesh,
+def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumulator, trees: TreeSet,
                    bins: SunBins | None = None) -> xr.Dataset:
     """The NetCDF dataset of one configuration.
 
@@ -188,7 +189,7 @@ def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumula
     cells = {k: cell_values(scene.terrain, v, shape) for k, v in faces.items()}
     ds = grid_dataset(scene.dsm, cells, result_attrs(scene, conf, bins))
     if scene.config.output.faces:
-        allm = TriangleMesh.concatenate([scene.terrain, trees]) if trees.n_faces else scene.terrain
+        allm = TriangleMesh.concatenate([scene.terrain, trees.mesh]) if trees.n_faces else scene.terrain
         ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
     return ds
 

@@ -43,7 +43,7 @@ from uhi_sim.errors import ConfigError
 from uhi_sim.prepare import Scene
 from uhi_sim.render.projection import image_size
 from uhi_sim.scene.mesh import TriangleMesh
-from uhi_sim.scene.trees import vertex_bounds
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SunBins, SunPath, bin_sun_directions
 
 #: key of the DSM-only geometry
@@ -60,8 +60,9 @@ class Geometry:
         Content key (:data:`TERRAIN` for the DSM alone).
     label : str
         For people: ``terrain``, a configuration name, ``<name> (opaque parts)``.
-    trees : TriangleMesh
-        The tree faces drawn on top of the DSM (the dynamic buffers); empty for :data:`TERRAIN`.
+    trees : TreeSet
+        The tree faces drawn on top of the DSM (what the store loads into its dynamic buffers, see
+        ``render.strategy``); empty for :data:`TERRAIN`.
     sun : bool
         Render the plan's sun steps.
     beam_weights : dict of str -> (n_steps,) float64
@@ -71,24 +72,15 @@ class Geometry:
         Render the plan's hemisphere directions.
     users : list of str
         Configurations whose results need it.
-    source : TreeSet, optional
-        What the store loads for it (a configuration's OBJ meshes + instanced trees, see
-        ``render.strategy``); None: ``trees``.
     """
 
     key: str
     label: str
-    trees: TriangleMesh
+    trees: TreeSet
     sun: bool = False
     beam_weights: dict[str, np.ndarray] = field(default_factory=dict)
     sky: bool = False
     users: list[str] = field(default_factory=list)
-    source: object = None
-
-    @property
-    def load(self):
-        """What :meth:`~uhi_sim.render.buffers.GeometryStore.load_configuration` gets."""
-        return self.source if self.source is not None else self.trees
 
 
 @dataclass
@@ -390,9 +382,9 @@ def plan_views(scene: Scene) -> Views:
     return Views(steps, sun_dirs, bins, sky_dirs, sky_moments, (lo, hi), notes)
 
 
-def scene_box(terrain: TriangleMesh, trees: dict[str, TriangleMesh], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def scene_box(terrain: TriangleMesh, trees: dict[str, TreeSet], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) (3,) float64 [m]: the box around the terrain and every configuration's trees, local frame."""
-    boxes = [vertex_bounds(m) for m in [terrain] + [m for m in trees.values() if m.n_faces]]
+    boxes = [m.vertex_bounds() for m in [terrain, *(t for t in trees.values() if t.n_faces)]]
     lo = np.min([b[0] for b in boxes], axis=0) - origin
     hi = np.max([b[1] for b in boxes], axis=0) - origin
     return lo, hi
@@ -460,7 +452,7 @@ def make_plan(scene: Scene, configurations: list[Configuration] | None = None, v
     n_static = scene.terrain.n_faces
     geometries: dict[str, Geometry] = {}
 
-    def geometry(key: str, label: str, trees: TriangleMesh) -> tuple[Geometry, bool]:
+    def geometry(key: str, label: str, trees: TreeSet) -> tuple[Geometry, bool]:
         if key in geometries:
             return geometries[key], False
         g = Geometry(key, label if key != TERRAIN else TERRAIN, trees)
@@ -472,8 +464,6 @@ def make_plan(scene: Scene, configurations: list[Configuration] | None = None, v
         trees = scene.trees[c.name]
         key = TERRAIN if trees.n_faces == 0 else "g:" + scene.geometry_keys[c.name]
         whole, new = geometry(key, c.name, trees)
-        if new and key != TERRAIN:
-            whole.source = getattr(scene, "tree_sets", {}).get(c.name)
         whole.users.append(c.name)
         r = Recipe(c.name, key, new=new)
         if "direct" in fx:
@@ -482,15 +472,15 @@ def make_plan(scene: Scene, configurations: list[Configuration] | None = None, v
         whole.sky = whole.sky or "sky" in fx
         if "transmission" in fx and trees.n_faces:
             s = config.transmissivity_for(c)
-            canopy = transmission_effect.canopy_faces(trees, s.trunk_materials)
+            canopy = transmission_effect.canopy_faces(trees.mesh, s.trunk_materials)
             tau = transmission_effect.transmissivity_series(sun.times, n, s.leaf_on, s.leaf_off, s.first_leaf_day,
                                                             s.last_leaf_day, s.evergreen)
             beam_through = "direct" in fx and bool((tau[steps.render] > 0).any())
             sky_through = "sky" in fx and bool((tau * dhi_wh > 0).any())
             if canopy.any() and (beam_through or sky_through):
-                part, index = transmission_effect.opaque_part(trees, canopy)
+                part, index = transmission_effect.opaque_part(trees.mesh, canopy)
                 okey = TERRAIN if part.n_faces == 0 else "o:" + _key(key, sorted(m.lower() for m in s.trunk_materials))
-                opaque, onew = geometry(okey, f"{c.name} (opaque parts)", part)
+                opaque, onew = geometry(okey, f"{c.name} (opaque parts)", TreeSet(part))
                 opaque.users.append(c.name)
                 r.new = r.new or onew
                 r.opaque = okey
@@ -538,7 +528,7 @@ def subdata_capacity(config: RunConfig, scene: Scene, names: list[str]) -> tuple
     """
     path = config.render.capacity
     if path is None:
-        sizes = [(scene.tree_sets[n].n_vertices, scene.tree_sets[n].n_faces) for n in names]
+        sizes = [(scene.trees[n].n_vertices, scene.trees[n].n_faces) for n in names]
         return (max(v for v, _ in sizes), max(f for _, f in sizes)) if sizes else (0, 0)
     try:
         table = pd.read_csv(path)

@@ -25,16 +25,9 @@ from uhi_sim.provenance import input_hashes
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.trees import (
-    TreeFaces,
-    TreeSet,
-    load_configuration,
-    place_instances,
-    positions_in_dsm_crs,
-    read_positions,
-    read_tree_model,
-    vertices_inside,
-)
+from uhi_sim.scene.instances import place_instances, positions_in_dsm_crs, read_positions, read_tree_model
+from uhi_sim.scene.obj import load_configuration
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SiteInfo, SunPath, design_path, resolve_site, solar_path, with_weather
 from uhi_sim.weather import WeatherFile, distance_km, read_weather
 
@@ -53,10 +46,10 @@ class Scene:
         The DSM's triangles (static data).
     site : SiteInfo
     sun : SunPath
-    trees : dict name -> TriangleMesh or TreeFaces
-        Each configuration's tree faces (dynamic data): the merged OBJ mesh, or, with instanced trees,
-        a :class:`~uhi_sim.scene.trees.TreeFaces` that builds their merged mesh only when asked for more
-        than normals, areas and vertex bounds.
+    trees : dict name -> TreeSet
+        Each configuration's trees (dynamic data) as the GPU gets them: OBJ meshes, instanced trees or
+        both; the merged mesh of instanced trees is built only when asked for
+        (:attr:`~uhi_sim.scene.treeset.TreeSet.mesh`).
     origin : (3,) float64
         [m] scene centre, subtracted before the float32 upload.
     hashes : dict name -> str
@@ -75,15 +68,13 @@ class Scene:
     terrain: TriangleMesh
     site: SiteInfo
     sun: SunPath
-    trees: dict[str, TriangleMesh | TreeFaces]
+    trees: dict[str, TreeSet]
     origin: np.ndarray
     hashes: dict[str, str]
     geometry_keys: dict[str, str]
     effects: EffectSet = DIRECT_ONLY
     warnings: list[str] = field(default_factory=list)
     prepare_s: float = 0.0
-    #: each configuration's trees as the GPU gets them (OBJ meshes + instanced trees)
-    tree_sets: dict[str, TreeSet] = field(default_factory=dict)
     #: name -> (rows, cols) bool: the cells of each area of interest (config key ``ranking.areas``)
     areas: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -122,8 +113,7 @@ def prepare(config: RunConfig) -> Scene:
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
-    trees: dict[str, TriangleMesh] = {}
-    tree_sets: dict[str, TreeSet] = {}
+    trees: dict[str, TreeSet] = {}
     models: dict = {}
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
@@ -144,12 +134,10 @@ def prepare(config: RunConfig) -> Scene:
             cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
             cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
             inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
-        tree_sets[c.name] = TreeSet(mesh, inst, origin)
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
-        mesh = TreeFaces(tree_sets[c.name]) if inst is not None and inst.n else mesh
-        trees[c.name] = mesh
-        if mesh.n_faces:
-            n_in, n_all = vertices_inside(mesh, x_lo, x_hi, y_lo, y_hi)
+        trees[c.name] = ts = TreeSet(mesh, inst, origin)
+        if ts.n_faces:
+            n_in, n_all = ts.vertices_inside(x_lo, x_hi, y_lo, y_hi)
             if not n_in:
                 notes.append(f"configuration {c.name!r}: all its trees lie outside the DSM "
                              f"(x {x_lo:.1f}..{x_hi:.1f}, y {y_lo:.1f}..{y_hi:.1f}); check their CRS")
@@ -160,7 +148,7 @@ def prepare(config: RunConfig) -> Scene:
                              f"({share:.2g}%) lie outside the DSM")
     hashes, keys = input_hashes(config, effects)
     scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, effects,
-                  list(dict.fromkeys(notes)), tree_sets=tree_sets, areas=areas)
+                  list(dict.fromkeys(notes)), areas=areas)
     scene.prepare_s = time.perf_counter() - t_start
     return scene
 

@@ -17,7 +17,7 @@ import xarray as xr
 from uhi_sim import __version__
 from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import EffectSet
-from uhi_sim.scene.trees import material_libraries
+from uhi_sim.scene.obj import material_libraries
 
 
 def _file_digest(path: Path, h: "hashlib._Hash") -> None:

@@ -20,6 +20,7 @@ from uhi_sim.render.context import gl_context
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
+from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SiteInfo, SunPath
 
 
@@ -53,7 +54,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
         ``face_sun_hours``, ``face_direct_irradiation``: (n_faces,) float64 (DSM faces, then trees);
         ``mesh``: the DSM's TriangleMesh; ``renders``: sun views rendered (int).
     """
-    trees = trees if trees is not None else empty_mesh()
+    trees = TreeSet(trees if trees is not None else empty_mesh())
     terrain = dsm_to_mesh(dsm, wall_angle)
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
@@ -74,7 +75,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
             "renders": renderer.times.frames}
 
 
-def compute_configuration(renderer: SunViewRenderer, store: GeometryStore, scene: Scene, trees: TriangleMesh,
+def compute_configuration(renderer: SunViewRenderer, store: GeometryStore, scene: Scene, trees: TreeSet,
                           progress=None, sun_bin: float = 0.0) -> FaceAccumulator:
     """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``;
     ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
