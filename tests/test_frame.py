@@ -333,7 +333,7 @@ def test_merged_refine_blocks_never_overlap_and_cover_every_block(seed, pass_px,
     """_merge_blocks: rectangles inside max_tile, pairwise disjoint, covering every block's rectangle;
     with free draws (pass_px 0) only merges that add no pixel; with costly draws one rectangle per
     max_tile block."""
-    from uhi_sim.render.sunview import _merge_blocks
+    from uhi_sim.render.tiling import merge_blocks as _merge_blocks
 
     rng = np.random.default_rng(seed)
     block, n = 32, 12
@@ -364,7 +364,7 @@ def test_a_block_group_kept_apart_is_never_covered_by_a_larger_merge():
     """Blocks 0-1 x 0-1 stay apart (two pixels at opposite corners: merging would add 4094 pixels for
     one draw of 3000); the three 64 px groups beside them would merge into a box over them, so they
     must stay apart too."""
-    from uhi_sim.render.sunview import _merge_blocks
+    from uhi_sim.render.tiling import merge_blocks as _merge_blocks
 
     block = 32
     rects = {(0, 0): [0, 0, 1, 1], (1, 1): [63, 63, 64, 64]}
@@ -388,7 +388,7 @@ def test_block_rects_equal_a_loop_over_the_blocks(seed, block, span):
 
     ``span`` 3: boxes up to three blocks wide, some over several blocks; 0.1: small boxes, often all
     inside one block each (the path that splits nothing)."""
-    from uhi_sim.render.sunview import _block_rects
+    from uhi_sim.render.tiling import block_rects as _block_rects
 
     rng = np.random.default_rng(seed)
     n, size = int(rng.integers(1, 200)), 400

@@ -43,34 +43,23 @@ are the ones a renderer counting every face gives them.
 
 from __future__ import annotations
 
-import re
 import time
 import weakref
 from dataclasses import dataclass, field
-from importlib import resources
 
 import numpy as np
 
 from uhi_sim.render.buffers import Draw, FaceTable, GeometryStore
+from uhi_sim.render.programs import COUNT_RUN, make_programs, release_programs
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
+from uhi_sim.render.targets import Counters, Target, copy_whole, cpu_counters, grown
+from uhi_sim.render.tiling import REFINE_BLOCK, REFINE_PASS_PX_PER_FACE, block_rects, extent, merge_blocks
 from uhi_sim.scene.mesh import TREE
 
 
 #: probe points per face (the pattern in probe.comp); a face with no fragment gets total = PROBE_POINTS
 #: and visible = the points that passed
 PROBE_POINTS = 7
-
-#: [px of the finer view] the finer view is rendered as the bounding rectangle of the refined faces
-#: in each block of this size (smaller blocks: fewer pixels, more draws); neighbouring blocks are then
-#: merged, 2 x 2 at a time up to ``max_tile``, where the pixels a merge adds cost less than the draws
-#: it saves (:func:`_merge_blocks`)
-REFINE_BLOCK = 1024
-
-#: [px per face] what one more draw of the scene costs, in pixels of the finer view per face drawn:
-#: each tile draws every face again (vertex work, clipping, the probe selection over all faces).
-#: Measured on llvmpipe (demo, Gothenburg): a draw costs about as much as 4-9 pixels per face; the
-#: low end is taken, so merging stays on the side of fewer pixels.
-REFINE_PASS_PX_PER_FACE = 4.0
 
 #: [-] tangent of the angle to the image plane beyond which a face counts as edge-on to the sun
 #: (n.s below 0.001): its fragments are sent to the far plane (shaders/sunview.frag)
@@ -89,28 +78,6 @@ _HEADERS_RESET = np.tile(np.array([0, 0, 1, 1], dtype=np.uint32), PROBE_HEADERS)
 BACK_FACE_BIAS = 2.0**-20
 
 
-
-
-def shader_source(name: str) -> str:
-    """Text of ``uhi_sim/render/shaders/<name>``."""
-    return resources.files("uhi_sim.render").joinpath("shaders", name).read_text(encoding="utf-8")
-
-
-#: index-map pixels per invocation of count.comp, along a row (its ``#define RUN``)
-COUNT_RUN = int(re.search(r"^#define RUN (\d+)$", shader_source("count.comp"), re.M).group(1))
-
-
-def make_programs(ctx) -> dict:
-    """The sun-view, probe and counting programs (one shader file per stage)."""
-    return {
-        "sunview": ctx.program(vertex_shader=shader_source("sunview.vert"),
-                               fragment_shader=shader_source("sunview.frag")),
-        "sunview_instanced": ctx.program(vertex_shader=shader_source("sunview_instanced.vert"),
-                                         fragment_shader=shader_source("sunview_instanced.frag")),
-        "count": ctx.compute_shader(shader_source("count.comp")),
-        "probe_select": ctx.compute_shader(shader_source("probe_select.comp")),
-        "probe": ctx.compute_shader(shader_source("probe.comp")),
-    }
 
 
 @dataclass
@@ -181,203 +148,6 @@ def _edge_on(view: SunView) -> float:
     return EDGE_ON_SLOPE * metres / (view.s_near - view.s_far)
 
 
-def _extent(edges: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) (m,) float32: the span of a triangle's corners along ``axis``, relative to corner v0."""
-    a = axis.astype(np.float32)
-    e1 = edges[:, 0, 0] * a[0] + edges[:, 0, 1] * a[1] + edges[:, 0, 2] * a[2]
-    e2 = edges[:, 1, 0] * a[0] + edges[:, 1, 1] * a[1] + edges[:, 1, 2] * a[2]
-    zero = np.float32(0.0)
-    return np.minimum(np.minimum(e1, e2), zero), np.maximum(np.maximum(e1, e2), zero)
-
-
-def _grown(ctx, buf, nbytes: int):
-    """``buf`` if it holds ``nbytes``, else a new buffer of at least that size (the old one released)."""
-    if buf is not None and buf.size >= nbytes:
-        return buf
-    if buf is not None:
-        buf.release()
-    return ctx.buffer(reserve=max(int(nbytes), 4096))
-
-
-def _block_rects(x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray, block: int, nbx: int) -> dict:
-    """Each block's bounding rectangle of the boxes that touch it, clipped to the block.
-
-    Parameters
-    ----------
-    x0, y0, x1, y1 : (m,) int64
-        [px] boxes ``[x0, x1) x [y0, y1)`` (empty ones are ignored).
-    block : int
-        [px] block side; block ``(bx, by)`` covers ``[bx, bx + 1) x [by, by + 1)`` times ``block``.
-    nbx : int
-        Blocks per row.
-
-    Returns
-    -------
-    dict of (bx, by) -> [x0, y0, x1, y1]
-        Only blocks some box touches; a box over several blocks counts in each (clipped).
-    """
-    ok = (x1 > x0) & (y1 > y0)
-    x0, y0, x1, y1 = x0[ok], y0[ok], x1[ok], y1[ok]
-    if not len(x0):
-        return {}
-    bx0, by0 = x0 // block, y0 // block
-    nx, ny = (x1 - 1) // block - bx0 + 1, (y1 - 1) // block - by0 + 1
-    n = nx * ny  # blocks per box: one for almost every box
-    if n.max() == 1:  # every box inside one block: nothing to split or clip
-        bx, by = bx0, by0
-    else:
-        box = np.repeat(np.arange(len(x0)), n)
-        k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)  # the block's number within its box's grid
-        bx, by = bx0[box] + k % nx[box], by0[box] + k // nx[box]
-        x0, y0 = np.maximum(x0[box], bx * block), np.maximum(y0[box], by * block)
-        x1, y1 = np.minimum(x1[box], (bx + 1) * block), np.minimum(y1[box], (by + 1) * block)
-    key = by * nbx + bx
-    nb = int(key.max()) + 1  # blocks up to the last one touched, dense: no sort
-    big, small = np.iinfo(np.int64).max, np.iinfo(np.int64).min
-    lo_x, lo_y, hi_x, hi_y = np.full(nb, big), np.full(nb, big), np.full(nb, small), np.full(nb, small)
-    np.minimum.at(lo_x, key, x0)
-    np.minimum.at(lo_y, key, y0)
-    np.maximum.at(hi_x, key, x1)
-    np.maximum.at(hi_y, key, y1)
-    keys = np.flatnonzero(lo_x != big)  # the blocks some box touches
-    kby, kbx = np.divmod(keys, nbx)
-    return {(int(a), int(b)): [int(c), int(d), int(e), int(f)]
-            for a, b, c, d, e, f in zip(kbx, kby, lo_x[keys], lo_y[keys], hi_x[keys], hi_y[keys])}
-
-
-def _merge_blocks(rects: dict, block: int, max_tile: int, pass_px: float) -> list:
-    """Merge the refined view's block rectangles bottom-up, 2 x 2 blocks at a time, where it pays.
-
-    Parameters
-    ----------
-    rects : dict of (bx, by) -> [x0, y0, x1, y1]
-        [px] each block's rectangle (its refined faces' bounding box clipped to the block).
-    block : int
-        [px] the blocks' side.
-    max_tile : int
-        [px] no merged rectangle grows beyond this side.
-    pass_px : float
-        [px] what one more draw of the scene costs, in pixels.
-
-    Returns
-    -------
-    list of [x0, y0, x1, y1]
-        Sorted by (y0, x0). Up to four blocks become one rectangle, their bounding box, when the pixels it
-        adds cost less than the draws it saves. A group that stays apart is final, and so is every
-        rectangle of the larger blocks it lies in, so rectangles never overlap and together cover
-        every block's pixels: each refined face is still drawn wherever it lies, and the counts
-        change only by the rounding of another tile matrix.
-    """
-
-    def px(r):
-        return (r[2] - r[0]) * (r[3] - r[1])
-
-    done, live, blocked = [], dict(rects), set()
-    while 2 * block <= max_tile and len(live) > 1:
-        groups: dict = {}
-        for (bx, by), r in live.items():
-            groups.setdefault((bx // 2, by // 2), []).append(r)
-        blocked = {(bx // 2, by // 2) for bx, by in blocked}
-        nxt = {}
-        for key, rs in groups.items():
-            if key in blocked:
-                done += rs
-            elif len(rs) == 1:
-                nxt[key] = rs[0]
-            else:
-                box = [min(r[0] for r in rs), min(r[1] for r in rs), max(r[2] for r in rs), max(r[3] for r in rs)]
-                if px(box) - sum(px(r) for r in rs) < (len(rs) - 1) * pass_px:
-                    nxt[key] = box
-                else:
-                    done += rs
-                    blocked.add(key)
-        live, block = nxt, 2 * block
-    return sorted(done + list(live.values()), key=lambda r: (r[1], r[0]))
-
-
-def _copy_whole(ctx, dst: "_Target", src: "_Target") -> None:
-    """Copy ``src``'s index and depth buffers into ``dst`` (the same size), whole and unscissored.
-
-    A blit of a whole framebuffer into one of its size and format is a plain copy. Blitting with the
-    stash still bound and scissored to a smaller tile, llvmpipe drew the copy with a shader instead,
-    taking the 24-bit depths through float and back: a fifth of them came back one step off, which
-    flipped probes that tie with the DSM (tests/test_frame.py).
-    """
-    dst.fbo.use()
-    dst.fbo.scissor = None
-    ctx.copy_framebuffer(dst.fbo, src.fbo)
-
-
-def _cpu_counters(n: int) -> list[np.ndarray]:
-    """Three (n,) uint32 arrays: CPU copies of a :class:`Counters`' totals, hits and visible counts."""
-    return [np.empty(n, dtype=np.uint32) for _ in range(3)]
-
-
-class Counters:
-    """Per-face-id counters on the GPU (totals, hits, visible) and their preallocated CPU copies."""
-
-    def __init__(self, ctx):
-        self.ctx = ctx
-        self.cap = 0
-        self.bufs = None
-        self.arrays = None
-
-    def ensure(self, n_ids: int) -> None:
-        if n_ids <= self.cap:
-            return
-        cap = max(n_ids, int(self.cap * 1.25))
-        self.release()
-        self.bufs = [self.ctx.buffer(reserve=cap * 4) for _ in range(3)]  # totals, hits, visible
-        self.arrays = None  # the CPU copies, allocated on the first read into them
-        self.cap = cap
-
-    def clear(self, n_ids: int) -> None:
-        self.ensure(n_ids)
-        for b in self.bufs:
-            b.clear(size=n_ids * 4)
-
-    def bind(self) -> None:
-        for i, b in enumerate(self.bufs):
-            b.bind_to_storage_buffer(i)
-
-    def read(self, n_ids: int, arrays: list | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(visible, total, hits) (n_ids,) uint32 views, read into ``arrays`` (three uint32 arrays of at
-        least ``n_ids``) or into this object's own preallocated copies."""
-        if arrays is None:
-            if self.arrays is None:
-                self.arrays = _cpu_counters(self.cap)
-            arrays = self.arrays
-        out = []
-        for b, a in zip(self.bufs, arrays):
-            v = a[:n_ids]
-            b.read_into(v, size=n_ids * 4)
-            out.append(v)
-        total, hits, visible = out
-        return visible, total, hits
-
-    def release(self) -> None:
-        for b in self.bufs or []:
-            b.release()
-        self.bufs = None
-        self.cap = 0
-
-
-class _Target:
-    """A framebuffer: R32UI index texture (readable by the counting shader) + 24-bit depth."""
-
-    def __init__(self, ctx, size: tuple[int, int]):
-        self.color = ctx.texture(size, 1, dtype="u4")
-        self.depth = ctx.depth_texture(size)  # read by the probes (probe.comp) as plain values
-        self.depth.compare_func = ""
-        self.fbo = ctx.framebuffer(color_attachments=[self.color], depth_attachment=self.depth)
-        self.size = size
-
-    def release(self) -> None:
-        self.fbo.release()  # the framebuffer first, then what was attached to it
-        self.color.release()
-        self.depth.release()
-
-
 class SunViewRenderer:
     """Owns the render targets and the counter buffers; renders a :class:`GeometryStore`.
 
@@ -431,8 +201,8 @@ class SunViewRenderer:
         self.probe_below = int(probe_below)
         self.count_trees = bool(count_trees)
         self.programs = make_programs(ctx)
-        self._target: _Target | None = None
-        self._stash: _Target | None = None
+        self._target: Target | None = None
+        self._stash: Target | None = None
         self.counters = Counters(ctx)
         self._static_counters = Counters(ctx)
         self._fine_counters = Counters(ctx)
@@ -465,21 +235,21 @@ class SunViewRenderer:
         cur = self._target.size if self._target is not None else (0, 0)
         size = (max(width, cur[0]), max(height, cur[1]))
         if size != cur:
-            new = _Target(self.ctx, size)
+            new = Target(self.ctx, size)
             new.fbo.use()  # bind the new target before the old one goes (GL keeps no binding to a deleted name)
             for t in (self._target, self._stash):
                 if t is not None:
                     t.release()
             self._target, self._stash = new, None
         if stash and self._stash is None:
-            self._stash = _Target(self.ctx, self._target.size)
+            self._stash = Target(self.ctx, self._target.size)
 
     def view_for(self, store: GeometryStore, sun_local: np.ndarray) -> SunView:
         lo, hi = store.bounds
         return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
 
     # -- passes ------------------------------------------------------------------------------
-    def _begin_tile(self, target: _Target, tile) -> None:
+    def _begin_tile(self, target: Target, tile) -> None:
         fbo = target.fbo
         fbo.use()
         fbo.viewport = (0, 0, tile.width, tile.height)
@@ -529,7 +299,7 @@ class SunViewRenderer:
             d.vao.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first, instances=max(d.instances, 1))
         ctx.disable(moderngl.CULL_FACE)
 
-    def _probe(self, target: _Target, draws: list[Draw], mat: bytes, tile, selected: Draw | None = None) -> None:
+    def _probe(self, target: Target, draws: list[Draw], mat: bytes, tile, selected: Draw | None = None) -> None:
         """Probe the sun-facing faces still below ``probe_below`` fragments against the depth buffer.
 
         Per draw, ``probe_select.comp`` lists those faces (one invocation per face, most return after
@@ -548,7 +318,7 @@ class SunViewRenderer:
         target.depth.use(location=0)
         prog["u_view_proj"].write(mat)
         prog["u_viewport"].value = (tile.width, tile.height)
-        self._selected = _grown(ctx, self._selected, 4 * max((d.n_ids for d in draws if d is not selected), default=1))
+        self._selected = grown(ctx, self._selected, 4 * max((d.n_ids for d in draws if d is not selected), default=1))
         self._headers.bind_to_storage_buffer(6)
         for d in draws:
             if d is selected:
@@ -599,7 +369,7 @@ class SunViewRenderer:
         """
         ctx = self.ctx
         self._headers.write(_HEADERS_RESET[:16], offset=16 * STATIC_HEADER)
-        self._static_selected = _grown(ctx, self._static_selected, 4 * max(d.n_ids, 1))
+        self._static_selected = grown(ctx, self._static_selected, 4 * max(d.n_ids, 1))
         self._static_selected.bind_to_storage_buffer(5)
         self._headers.bind_to_storage_buffer(6)
         ctx.memory_barrier()  # the DSM's fragment counts are read
@@ -616,7 +386,7 @@ class SunViewRenderer:
             bits = np.zeros(-(-n_ids // 32) * 32, dtype=bool)
             bits[ids] = True
             words = np.packbits(bits, bitorder="little").view(np.uint32)
-            self._wanted = _grown(self.ctx, self._wanted, words.nbytes)
+            self._wanted = grown(self.ctx, self._wanted, words.nbytes)
             self._wanted.write(words)
         self._wanted.bind_to_storage_buffer(7)  # on or off: binding 7 always holds a buffer
         for name in ("sunview", "sunview_instanced", "count", "probe_select"):
@@ -629,7 +399,7 @@ class SunViewRenderer:
             self._headers.write(_HEADERS_RESET[:16 * STATIC_HEADER])
             self._header = 0
 
-    def _count(self, target: _Target, tile) -> None:
+    def _count(self, target: Target, tile) -> None:
         ctx = self.ctx
         ctx.memory_barrier()  # the index map is read as an image
         target.color.bind_to_image(0, read=True, write=False)
@@ -637,7 +407,7 @@ class SunViewRenderer:
         prog["u_size"].value = (tile.width, tile.height)
         prog.run(-(-tile.width // (16 * COUNT_RUN)), -(-tile.height // 16))
 
-    def _frame_passes(self, target: _Target, draws: list[Draw], tile, mat: bytes, probes: bool,
+    def _frame_passes(self, target: Target, draws: list[Draw], tile, mat: bytes, probes: bool,
                       clear: bool = True) -> None:
         """Draw, probe and count one tile into ``target`` with the bound counters (times per phase)."""
         t = self.times
@@ -815,7 +585,7 @@ class SunViewRenderer:
                 self.times.probe += time.perf_counter() - tb
             for c, counters in zip(configurations, self._shared):
                 tb = time.perf_counter()
-                _copy_whole(ctx, self._target, self._stash)
+                copy_whole(ctx, self._target, self._stash)
                 ctx.memory_barrier()
                 ctx.copy_buffer(counters.bufs[0], self._static_counters.bufs[0], size=n_static_ids * 4)
                 counters.bind()
@@ -832,7 +602,7 @@ class SunViewRenderer:
         ctx.memory_barrier()
         n_max = self.n_counted(store.n_static, n_static_ids + max((c.n_faces for c in configurations), default=0))
         if on_frame is not None and (self._shared_cpu is None or len(self._shared_cpu[0]) < n_max):
-            self._shared_cpu = _cpu_counters(n_max)
+            self._shared_cpu = cpu_counters(n_max)
         out = []
         for i, (c, counters) in enumerate(zip(configurations, self._shared)):
             ta = time.perf_counter()
@@ -865,7 +635,7 @@ class SunViewRenderer:
         ``refine_below`` pixels of the normal view. The finer view (pixels ``refine`` times
         smaller) is rendered only over the bounding rectangles of those faces, one per
         ``REFINE_BLOCK``-sized block of it, blocks merged where that is cheaper
-        (:func:`_merge_blocks`); a face that crosses a block edge is counted in both rectangles,
+        (:func:`~uhi_sim.render.tiling.merge_blocks`); a face that crosses a block edge is counted in both rectangles,
         which together hold all of it. ``n_drawn``: the face ids each pass draws (1 + every draw's
         faces, counted or not), which sets what a merge that saves a pass is worth.
         """
@@ -885,8 +655,8 @@ class SunViewRenderer:
             return idx, []
         au, aw = view.image_axes
         e = faces.edges[idx]
-        lo_u, hi_u = _extent(e, au)  # corners relative to v0 along the image axes [m]
-        lo_w, hi_w = _extent(e, aw)
+        lo_u, hi_u = extent(e, au)  # corners relative to v0 along the image axes [m]
+        lo_w, hi_w = extent(e, aw)
         fine = refine_view(view, self.refine)
         c = faces.centroids[idx]
         e = e.sum(axis=1, dtype=np.float64) / 3.0
@@ -899,8 +669,8 @@ class SunViewRenderer:
         x1, y1 = np.minimum(x1, fine.width), np.minimum(y1, fine.height)
         t = min(self.max_tile, REFINE_BLOCK)
         nbx = -(-fine.width // t)
-        rects = _block_rects(x0, y0, x1, y1, t, nbx)
-        merged = _merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * n_drawn)
+        rects = block_rects(x0, y0, x1, y1, t, nbx)
+        merged = merge_blocks(rects, t, self.max_tile, REFINE_PASS_PX_PER_FACE * n_drawn)
         tiles = [fine.tile(rx0, ry0, rx1 - rx0, ry1 - ry0) for rx0, ry0, rx1, ry1 in merged]
         return idx + 1, tiles
 
@@ -926,8 +696,7 @@ class SunViewRenderer:
             if b is not None:
                 b.release()
         self._selected = self._static_selected = self._headers = self._wanted = None
-        for p in self.programs.values():
-            p.release()
+        release_programs(self.programs)
         for c in [self.counters, self._static_counters, self._fine_counters] + self._shared:
             c.release()
         ours = [t.fbo for t in (self._target, self._stash) if t is not None]
