@@ -1,7 +1,9 @@
 """Run a plan's passes: upload each geometry once, render its sun steps and sky directions, and hand
 each configuration's per-face variables over as soon as every geometry it needs is done.
 
-The pipeline calls :func:`execute` with the plan; the plan (:mod:`uhi_sim.plan`) decided everything.
+The pipeline calls :func:`execute` with the plan and an open :class:`~uhi_sim.render.engine.SunViewEngine`;
+the plan (:mod:`uhi_sim.plan`) decided everything, the view box included (``plan.bounds``: every
+render is fitted to it).
 A sun render stands for every step of its bin (``render.sun_bin``; one step per bin by default): its
 lit fractions are added once per step, with the step's own incidence cosine and weights.
 """
@@ -17,6 +19,7 @@ import numpy as np
 from uhi_sim.effects.direct import BEAM, BeamSums
 from uhi_sim.effects.sky import SkySums
 from uhi_sim.exposure import FaceNormals, lit_fraction
+from uhi_sim.render.engine import SunViewEngine
 
 
 @dataclass
@@ -48,17 +51,6 @@ class PassCounts:
     @property
     def renders(self) -> int:
         return self.sun_renders + self.sky_renders
-
-
-class _FixedView:
-    """The store seen through the plan's view box: every geometry is rendered with the same pixels."""
-
-    def __init__(self, store, bounds):
-        self._store = store
-        self.bounds = bounds
-
-    def __getattr__(self, name):
-        return getattr(self._store, name)
 
 
 def work_arrays(n: int) -> dict[str, np.ndarray]:
@@ -180,24 +172,26 @@ def _count(counts: PassCounts, kind: str, n: int) -> None:
         counts.sky_renders += n
 
 
-def run_geometry(renderer, store, scene, plan, geometry, progress=None, counts: PassCounts | None = None,
+def run_geometry(gl: SunViewEngine, scene, plan, geometry, progress=None, counts: PassCounts | None = None,
                  timings: list | None = None) -> GeometryResult:
-    """Render one geometry, already in ``store``, for every sun step and sky direction it needs.
+    """Render one geometry, already loaded into ``gl``, for every sun step and sky direction it needs,
+    each view fitted to the plan's box (``plan.bounds``).
 
     ``timings`` (optional) collects the wall time [s] of each render including its accumulation.
     """
-    view = _FixedView(store, plan.bounds)
+    box = plan.bounds
     counts = counts if counts is not None else PassCounts()
-    sums = _Sums(scene, plan, geometry, trees_counted=renderer.count_trees)
+    sums = _Sums(scene, plan, geometry, trees_counted=gl.count_trees)
+    times = gl.times
     for kind, directions, _ in _passes(plan, [geometry]):
         for k, direction in enumerate(directions):
             t0 = time.perf_counter()
-            c = renderer.render(view, direction)
+            c = gl.render(direction, box)
             t1 = time.perf_counter()
             sums.add(kind, k, c, direction)
             t2 = time.perf_counter()
-            renderer.times.accumulate += t2 - t1
-            if store.n_dynamic:
+            times.accumulate += t2 - t1
+            if gl.n_dynamic:
                 counts.tree_renders += 1
             if timings is not None:
                 timings.append(t2 - t0)
@@ -217,9 +211,9 @@ def _hand_over(plan, results: dict, pending: list, on_ready) -> None:
             del results[k]
 
 
-def execute(plan, renderer, store, scene, on_ready: Callable[[str, dict], None], progress=None,
+def execute(plan, gl: SunViewEngine, scene, on_ready: Callable[[str, dict], None], progress=None,
             order: str = "configuration-major", share_static: bool = False) -> PassCounts:
-    """Run every pass of ``plan``.
+    """Run every pass of ``plan`` through ``gl``, each view fitted to the plan's box (``plan.bounds``).
 
     Parameters
     ----------
@@ -231,72 +225,61 @@ def execute(plan, renderer, store, scene, on_ready: Callable[[str, dict], None],
         Algorithm 2), or every geometry per direction (Algorithm 1; results handed over at the end).
     share_static : bool
         ``render.share_static`` (time-major): every geometry stays resident in its own buffers and the
-        DSM is drawn once per direction (:meth:`~uhi_sim.render.sunview.SunViewRenderer.render_shared`).
+        DSM is drawn once per direction (:meth:`~uhi_sim.render.engine.SunViewEngine.render_shared`).
 
     Returns
     -------
     PassCounts
     """
     if order == "time-major":
-        return _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_static)
+        return _execute_time_major(plan, gl, scene, on_ready, progress, share_static)
     counts = PassCounts()
     results: dict[str, GeometryResult] = {}
     pending = list(plan.recipes.values())
     for g in plan.geometries.values():
-        t0 = time.perf_counter()
-        store.load_configuration(g.load)
-        renderer.times.upload += time.perf_counter() - t0
+        gl.load(g.load)
         if g.trees.n_faces:
             counts.uploads += 1
         if progress is not None:
             progress.set_description(g.label)
-        results[g.key] = run_geometry(renderer, store, scene, plan, g, progress, counts)
+        results[g.key] = run_geometry(gl, scene, plan, g, progress, counts)
         _hand_over(plan, results, pending, on_ready)
     return counts
 
 
-def _execute_time_major(plan, renderer, store, scene, on_ready, progress, share_static: bool) -> PassCounts:
+def _execute_time_major(plan, gl: SunViewEngine, scene, on_ready, progress, share_static: bool) -> PassCounts:
     """Every geometry per direction (the paper's Algorithm 1); see :func:`execute`."""
     counts = PassCounts()
-    results = run_time_major(plan, renderer, store, scene, list(plan.geometries.values()), progress, share_static,
-                             counts)
+    results = run_time_major(plan, gl, scene, list(plan.geometries.values()), progress, share_static, counts)
     _hand_over(plan, results, list(plan.recipes.values()), on_ready)
     return counts
 
 
-def run_time_major(plan, renderer, store, scene, geometries: list, progress=None, share_static: bool = False,
+def run_time_major(plan, gl: SunViewEngine, scene, geometries: list, progress=None, share_static: bool = False,
                    counts: PassCounts | None = None) -> dict[str, GeometryResult]:
     """Render ``geometries`` (:class:`~uhi_sim.plan.Geometry`) per direction: all of them at each
     of the plan's sun steps and sky directions, before the next direction (the paper's Algorithm 1).
 
-    Without ``share_static`` each geometry is loaded into ``store`` before each of its renders (the
+    Without ``share_static`` each geometry is loaded into ``gl`` before each of its renders (the
     paper's experiment). With it, every geometry stays resident in its own buffers and the DSM is
-    drawn once per direction (:meth:`~uhi_sim.render.sunview.SunViewRenderer.render_shared`);
+    drawn once per direction (:meth:`~uhi_sim.render.engine.SunViewEngine.render_shared`);
     ``counts.resident_bytes`` gets their GL buffer bytes.
 
     Returns
     -------
     dict of geometry key -> GeometryResult
     """
-    from uhi_sim.render.buffers import TreeBuffers
-
     counts = counts if counts is not None else PassCounts()
     # shared by every geometry: one frame is summed at a time
     work = work_arrays(scene.terrain.n_faces + max((g.trees.n_faces for g in geometries), default=0))
-    sums = {g.key: _Sums(scene, plan, g, work, renderer.count_trees) for g in geometries}
-    view = _FixedView(store, plan.bounds)
-    t = renderer.times
-    resident: dict[str, TreeBuffers] = {}
-    try:
+    sums = {g.key: _Sums(scene, plan, g, work, gl.count_trees) for g in geometries}
+    box = plan.bounds
+    t = gl.times
+    with gl.resident([g.load for g in geometries] if share_static else []) as buffers:
+        resident = {g.key: tb for g, tb in zip(geometries, buffers)}
         if share_static:
-            t0 = time.perf_counter()
-            for g in geometries:
-                tb = TreeBuffers(store.ctx, store.programs, instanced=store.strategy == "instanced")
-                store.bytes_uploaded += tb.load(g.load, store.origin, 1 + store.n_static)
-                resident[g.key] = tb
-                counts.uploads += int(g.trees.n_faces > 0)
-            t.upload += time.perf_counter() - t0
-            counts.resident_bytes = sum(tb.nbytes for tb in resident.values())
+            counts.uploads += sum(int(g.trees.n_faces > 0) for g in geometries)
+            counts.resident_bytes = sum(tb.nbytes for tb in buffers)
         for kind, directions, users in _passes(plan, geometries):
             for k, direction in enumerate(directions):
                 def add(i, c, kind=kind, k=k, direction=direction):
@@ -306,19 +289,14 @@ def run_time_major(plan, renderer, store, scene, geometries: list, progress=None
                     t.accumulate += time.perf_counter() - t0
 
                 if share_static:
-                    renderer.render_shared(view, [resident[g.key] for g in users], direction, on_frame=add)
+                    gl.render_shared([resident[g.key] for g in users], direction, box, on_frame=add)
                 else:
                     for i, g in enumerate(users):
-                        t0 = time.perf_counter()
-                        store.load_configuration(g.load)
-                        t.upload += time.perf_counter() - t0
+                        gl.load(g.load)
                         counts.uploads += int(g.trees.n_faces > 0)
-                        add(i, renderer.render(view, direction))
+                        add(i, gl.render(direction, box))
                 counts.tree_renders += sum(1 for g in users if g.trees.n_faces)
                 if progress is not None:
                     progress.update(len(users))
             _count(counts, kind, len(directions) * len(users))
-    finally:
-        for tb in resident.values():
-            tb.release()
     return {key: s.result() for key, s in sums.items()}

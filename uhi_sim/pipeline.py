@@ -599,9 +599,10 @@ def existing_hash(path: Path) -> str | None:
     return str(value) if value else None
 
 
-def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, progress=None, sun_bin: float = 0.0):
-    """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``;
-    ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
+def compute_configuration(gl, scene: Scene, trees: TriangleMesh, progress=None, sun_bin: float = 0.0):
+    """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now loaded in
+    ``gl`` (a :class:`~uhi_sim.render.engine.SunViewEngine`), every view fitted to the box of the DSM
+    and ``trees``; ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
 
     Returns
     -------
@@ -612,9 +613,10 @@ def compute_configuration(renderer, store, scene: Scene, trees: TriangleMesh, pr
     from uhi_sim.passes import run_geometry
     from uhi_sim.plan import Geometry, direct_plan
 
-    plan = direct_plan(scene.sun, scene.site.grid_north_offset, store.bounds, scene.terrain.n_faces, sun_bin)
+    plan = direct_plan(scene.sun, scene.site.grid_north_offset, gl.geometry_box(trees), scene.terrain.n_faces,
+                       sun_bin)
     g = Geometry("current", "current", trees, sun=True, beam_weights={BEAM: np.ones(len(scene.sun))})
-    res = run_geometry(renderer, store, scene, plan, g, progress)
+    res = run_geometry(gl, scene, plan, g, progress)
     return FaceAccumulator(res.beam.sun_hours, res.beam.direct[BEAM])
 
 
@@ -820,9 +822,8 @@ def compute(scene: Scene, todo: list[Configuration], progress=None, plan=None) -
     """
     from uhi_sim.passes import execute
     from uhi_sim.plan import make_plan
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
+    from uhi_sim.render.store import strategy_class
 
     config = scene.config
     plan = plan if plan is not None else make_plan(scene, todo)
@@ -834,25 +835,19 @@ def compute(scene: Scene, todo: list[Configuration], progress=None, plan=None) -
         write_atomic(ds, config.output_dir / f"{name}.nc")
 
     rcfg = config.render
-    with gl_context() as ctx:
-        out.renderer = describe(ctx)
-        renderer = SunViewRenderer.from_config(ctx, rcfg, all_faces=config.output.faces)
-        t0 = time.perf_counter()
-        capacity = (subdata_capacity(config, scene, list(plan.recipes))
-                    if rcfg.strategy in ("subdata", "persistent") else None)
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
-        store.view_bounds = scene.view_bounds
-        renderer.times.upload += time.perf_counter() - t0
+    capacity = (subdata_capacity(config, scene, list(plan.recipes))
+                if strategy_class(rcfg.strategy).needs_capacity else None)
+    settings = RenderSettings.from_render(rcfg, all_faces=config.output.faces)
+    with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity) as gl:
+        out.renderer = gl.describe()
         try:
-            out.passes = execute(plan, renderer, store, scene, write, progress, order=rcfg.order,
-                                 share_static=rcfg.share_static)
+            out.passes = execute(plan, gl, scene, write, progress, order=rcfg.order, share_static=rcfg.share_static)
         finally:
+            st = gl.stats
             out.buffers = {"strategy": rcfg.strategy, "order": rcfg.order, "share_static": rcfg.share_static,
-                           "orphans": store.orphans, "reallocations": store.reallocations,
-                           "reloads": store.reloads, "bytes_uploaded": store.bytes_uploaded}
-            store.release()
-            renderer.release()
-        t = renderer.times
+                           "orphans": st.orphans, "reallocations": st.reallocations,
+                           "reloads": st.reloads, "bytes_uploaded": st.bytes_uploaded}
+        t = gl.times
         out.renders, out.tiles, out.phases = t.frames, t.tiles, t.phases()
         if not rcfg.share_static:
             out.phases.pop("copy")  # only the shared static scene copies buffers
@@ -898,9 +893,7 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
         ``face_sun_hours``, ``face_direct_irradiation``: (n_faces,) float64 (DSM faces, then trees);
         ``mesh``: the DSM's TriangleMesh; ``renders``: sun views rendered (int).
     """
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
     from uhi_sim.scene.mesh import empty_mesh
 
     trees = trees if trees is not None else empty_mesh()
@@ -909,16 +902,12 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     site = SiteInfo(0.0, 0.0, 0.0, grid_north_offset)
     scene = Scene(None, dsm, terrain, site, sun, {"_": trees}, origin, {}, {})
-    with contextlib.ExitStack() as stack:
-        if ctx is None:
-            ctx = stack.enter_context(gl_context())
-        renderer = SunViewRenderer(ctx, pixel_size, max_tile, refine=refine, refine_below=refine_below)
-        stack.callback(renderer.release)
-        store = GeometryStore(ctx, renderer.programs, terrain, origin)
-        stack.callback(store.release)
-        store.load_configuration(trees)
-        acc = compute_configuration(renderer, store, scene, trees, sun_bin=sun_bin)
+    settings = RenderSettings(pixel_size, max_tile, refine=refine, refine_below=refine_below)
+    with SunViewEngine(terrain, origin, settings, ctx=ctx) as gl:
+        gl.load(trees)
+        acc = compute_configuration(gl, scene, trees, sun_bin=sun_bin)
+        renders = gl.times.frames
     return {"sun_hours": cell_values(terrain, acc.sun_hours, dsm.shape),
             "direct_irradiation": cell_values(terrain, acc.direct, dsm.shape),
             "face_sun_hours": acc.sun_hours, "face_direct_irradiation": acc.direct, "mesh": terrain,
-            "renders": renderer.times.frames}
+            "renders": renders}

@@ -81,7 +81,7 @@ class Geometry:
 
     @property
     def load(self):
-        """What :meth:`~uhi_sim.render.buffers.GeometryStore.load_configuration` gets."""
+        """What :meth:`~uhi_sim.render.engine.SunViewEngine.load` gets."""
         return self.source if self.source is not None else self.trees
 
 
@@ -471,12 +471,12 @@ def _directions_plan(plan: Plan, directions: np.ndarray, geometries) -> Plan:
 def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
     """Time a few real renders of the DSM alone (the planned directions with the fewest, median and
     most pixels) and fit the cost per render; then, where the plan draws trees, run the run's own loop
-    over every geometry at a few sun views (:class:`Calibration`). One GL context, renderer and store
-    (the run's strategy) for both. None when the plan renders nothing."""
+    over every geometry at a few sun views (:class:`Calibration`). One
+    :class:`~uhi_sim.render.engine.SunViewEngine` (the run's strategy) for both. None when the plan
+    renders nothing."""
     from uhi_sim.passes import run_geometry
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
+    from uhi_sim.render.store import strategy_class
 
     dirs = plan.render_directions()
     if not dirs:
@@ -495,26 +495,18 @@ def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
         by = np.argsort(sun_px)
         views = sorted({int(by[0]), int(by[len(by) // 2]), int(by[int(0.9 * (len(by) - 1))])})
     capacity = None
-    if views and cfg.strategy in ("subdata", "persistent"):
+    if views and strategy_class(cfg.strategy).needs_capacity:
         from uhi_sim.pipeline import subdata_capacity
 
         capacity = subdata_capacity(scene.config, scene, [c.name for c in scene.config.configurations])
-    with gl_context() as ctx:
-        renderer = SunViewRenderer.from_config(ctx, cfg, all_faces=scene.config.output.faces)
-        t0 = time.perf_counter()
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.strategy, capacity)
-        store.view_bounds = scene.view_bounds
-        upload = time.perf_counter() - t0
-        try:
-            run_geometry(renderer, store, scene, probe, probe.geometries[TERRAIN])  # warm-up (shader compile)
-            timings: list[float] = []
-            run_geometry(renderer, store, scene, probe, probe.geometries[TERRAIN], timings=timings)
-            pilot = _pilot(renderer, store, scene, _directions_plan(plan, plan.sun_views[views], geoms)) \
-                if views else None
-        finally:
-            store.release()
-            renderer.release()
-        name = describe(ctx)
+    settings = RenderSettings.from_render(cfg, all_faces=scene.config.output.faces)
+    with SunViewEngine(scene.terrain, scene.origin, settings, cfg.strategy, capacity) as gl:
+        upload = gl.static_upload_s
+        run_geometry(gl, scene, probe, probe.geometries[TERRAIN])  # warm-up (shader compile)
+        timings: list[float] = []
+        run_geometry(gl, scene, probe, probe.geometries[TERRAIN], timings=timings)
+        pilot = _pilot(gl, scene, _directions_plan(plan, plan.sun_views[views], geoms)) if views else None
+        name = gl.describe()
     x, y = px[pick], np.array(timings)
     if len(pick) > 1 and np.ptp(x) > 0:
         b, a = np.polyfit(x, y, 1)
@@ -533,22 +525,22 @@ def calibrate(scene, plan: Plan, samples: int = 3) -> Calibration | None:
                        pilot_s / max(model, 1e-12), upload_s)
 
 
-def _pilot(renderer, store, scene, pilot: Plan) -> tuple[float, float]:
-    """Run the run's loop (``render.order``, ``render.share_static``) over ``pilot`` (counts summed
-    and dropped), after a warm-up draw of its first tree geometry. Returns ([s] its time without the
-    uploads the run makes once, [s] those uploads)."""
+def _pilot(gl, scene, pilot: Plan) -> tuple[float, float]:
+    """Run the run's loop (``render.order``, ``render.share_static``) over ``pilot`` through ``gl`` (a
+    :class:`~uhi_sim.render.engine.SunViewEngine`; counts summed and dropped), after a warm-up draw of
+    its first tree geometry. Returns ([s] its time without the uploads the run makes once, [s] those
+    uploads)."""
     from uhi_sim.passes import execute
-    from uhi_sim.render.sunview import PhaseTimes
 
     cfg = scene.config.render
     first = next(g for g in pilot.geometries.values() if g.trees.n_faces)
     warm = _directions_plan(pilot, pilot.sky_directions[:1], [first])
     # warm-up: the tree shaders' first draw compiles them
-    execute(warm, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
-    renderer.times = PhaseTimes()
+    execute(warm, gl, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
+    gl.reset_times()
     t0 = time.perf_counter()
-    execute(pilot, renderer, store, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
+    execute(pilot, gl, scene, lambda *_: None, order=cfg.order, share_static=cfg.share_static)
     total = time.perf_counter() - t0
     once = cfg.order == "configuration-major" or cfg.share_static
-    upload = renderer.times.upload if once else 0.0
+    upload = gl.times.upload if once else 0.0
     return max(total - upload, 0.0), upload

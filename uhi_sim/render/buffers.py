@@ -1,33 +1,8 @@
-"""GPU geometry: the static DSM buffers and the tree-configuration buffers, five ways.
+"""GPU geometry: upload arrays, draws, face tables and the buffer sets the strategies are built from.
 
-The paper's split (its section 3.4): the DSM (static data) goes into buffers written once; each tree
-configuration (dynamic data) reaches the GPU by one of five strategies (config key
-``render.strategy``):
-
-``orphan`` (default, the paper's section 4.1)
-    Static buffers for the DSM; a second set of buffers for the trees, orphaned (``Buffer.orphan``,
-    i.e. ``glBufferData(NULL)``) and rewritten for every configuration, sized to it.
-``subdata`` (section 4.2)
-    One buffer per component (vertices, indices, probe points) sized for the DSM plus the largest
-    configuration ``c_max``; the DSM is written once at offset 0, each configuration with
-    ``glBufferSubData`` at the static offset, its indices rebased by the DSM's vertex count. A
-    configuration larger than the capacity forces a re-allocation (counted in ``reallocations``).
-``reload``
-    Every buffer, static ones too, released and rebuilt for each configuration: the naive baseline.
-``instanced``
-    Trees given as positions + one model (:class:`~uhi_sim.scene.trees.TreeInstances`) are drawn
-    with instancing: the model once on the GPU, one small per-tree record (translation, scale,
-    rotation) orphaned per configuration. OBJ files of a configuration still go through orphaned
-    buffers. Face ids stay unique per instance: ``id = base + instance * faces_per_instance +
-    the face's index in the model``.
-``persistent`` (the paper's outlook: persistent mapped buffers, pinned memory)
-    Static buffers for the DSM; the trees go into immutable buffers mapped once, persistent and
-    coherent (:class:`~uhi_sim.render.persistent.PersistentRing`), two regions each sized for
-    ``c_max``: each configuration is written straight into the mapping, regions alternating, a
-    fence guarding the region the GPU may still read. No orphaned allocation, no implicit wait.
-
-Every strategy gives the same draws of the same float32 triangles in the same order, so the index
-maps, and the results, are bit-identical (``tests/test_strategies.py``).
+The static DSM goes into buffers written once (:class:`_Buffers`); a configuration's trees into
+orphaned buffers, persistently mapped rings or instanced models (:class:`TreeBuffers`). Which of
+them a run uses is its buffer strategy (:mod:`uhi_sim.render.store`, config key ``render.strategy``).
 
 Vertex positions are recentred on the scene (``origin``) in float64 before the float32 upload: at a
 northing of 5.8e6 m float32 resolves only 0.5 m, around the scene's centre it resolves micrometres.
@@ -41,8 +16,6 @@ import numpy as np
 
 from uhi_sim.scene.mesh import TREE, TriangleMesh
 from uhi_sim.scene.trees import TreeFaces, TreeInstances, TreeSet, as_tree_set, vertex_bounds
-
-STRATEGIES = ("orphan", "subdata", "reload", "instanced", "persistent")
 
 #: one probe record per face: centroid [m] (recentred), unit normal, edges ``v1 - v0`` and ``v2 - v0``
 #: [m] (the probe points spread over the face, see probe.comp), slot (face id + 1; or the model's face
@@ -597,221 +570,28 @@ class TreeBuffers:
         self._models = {}
 
 
-class GeometryStore:
-    """The DSM plus the current configuration on the GPU, by one of the four strategies.
+def geometry_box(terrain: TriangleMesh, origin: np.ndarray, trees: TreeSet | TriangleMesh | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The box of the DSM and ``trees`` in the local frame, for a view fitted to this geometry alone.
 
     Parameters
     ----------
-    ctx : moderngl.Context
-    programs : dict
-        From :func:`uhi_sim.render.sunview.make_programs`.
     terrain : TriangleMesh
-        The DSM mesh (static data).
     origin : (3,) float64
         [m] the scene centre subtracted before upload.
-    strategy : {"orphan", "subdata", "reload", "instanced", "persistent"}
-    capacity : (int, int), optional
-        ``subdata``, ``persistent``: (vertices, faces) reserved for the largest configuration ``c_max``
-        (from a metadata pass or a sidecar CSV). A larger configuration re-allocates (``reallocations``).
+    trees : TreeSet or TriangleMesh, optional
 
-    Attributes
-    ----------
-    bytes_uploaded : int
-        Bytes written to GL buffers so far.
-    orphans, reallocations, reloads : int
-        Dynamic buffer orphanings; sub-data buffers grown past their capacity; full reloads.
-    view_bounds : ((3,), (3,)) float64 or None
-        [m] fixed box (local frame) the sun views are fitted to; None: the current geometry's box.
+    Returns
+    -------
+    lo, hi : (3,) float64
+        [m] (min, max) corners, local frame; the trees' box is found chunk by chunk (no merged mesh).
     """
-
-    def __init__(self, ctx, programs: dict, terrain: TriangleMesh, origin: np.ndarray, strategy: str = "orphan",
-                 capacity: tuple[int, int] | None = None):
-        if strategy not in STRATEGIES:
-            raise ValueError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
-        self.ctx, self.programs, self.strategy = ctx, programs, strategy
-        self.origin = np.asarray(origin, dtype=np.float64)
-        self.terrain = terrain
-        self.n_static = terrain.n_faces
-        self.n_dynamic = 0
-        self.bytes_uploaded = 0
-        self.orphans = self.reallocations = self.reloads = 0
-        self.view_bounds = None
-        self._static_arrays = mesh_arrays(terrain, self.origin, 1)
-        self._static_bounds = (terrain.vertices.min(axis=0) - self.origin,
-                               terrain.vertices.max(axis=0) - self.origin) if terrain.n_faces else None
-        self._dyn_trees: TreeSet | None = None
-        self._dyn_bounds: tuple | None = None  # the current configuration's box (local frame), once asked for
-        self._face_tables: dict[str, FaceTable] = {}
-        self._static: _Buffers | None = None
-        self._static_draw: Draw | None = None
-        self._trees: TreeBuffers | None = None
-        self._sub_draw: Draw | None = None
-        self._capacity = (0, 0)
-        if strategy == "subdata":
-            cv, cf = capacity if capacity is not None else (0, 0)
-            self._alloc_subdata(int(cv), int(cf))
-        else:
-            self._upload_static()
-            self._trees = TreeBuffers(ctx, programs, instanced=strategy == "instanced",
-                                      persistent=strategy == "persistent", capacity=capacity)
-
-    # -- static data -------------------------------------------------------------------------
-    def _upload_static(self) -> None:
-        self._static = _Buffers(self.ctx, self.programs, self._static_arrays)
-        self.bytes_uploaded += self._static.nbytes
-        self._static_draw = self._static.draw(self.n_static, 1, cull=True, static=True) if self.n_static else None
-
-    def _release_static(self) -> None:
-        self._release_static_draws()
-        if self._static is not None:
-            self._static.release()
-            self._static = None
-
-    # -- sub-data: one buffer per component for DSM + c_max ------------------------------------
-    def _alloc_subdata(self, cap_vertices: int, cap_faces: int) -> None:
-        """(Re-)allocate the shared buffers for the DSM plus (cap_vertices, cap_faces) and write the DSM."""
-        a = self._static_arrays
-        nv, nf = len(a["vertices"]), self.n_static
-        # a configuration of V vertices and F faces lays out to at most V + F vertices (provoking_layout)
-        sizes = ((nv + cap_vertices + cap_faces) * VERTEX_DTYPE.itemsize, (nf + cap_faces) * 12,
-                 (nf + cap_faces) * PROBE_DTYPE.itemsize)
-        old = self._static
-        self._release_static_draws()
-        self._static = _Buffers(self.ctx, self.programs, reserve=sizes, dynamic=True)
-        for buf, key in zip(self._static.bufs, ("vertices", "indices", "probes")):
-            data = np.ascontiguousarray(a[key])
-            if data.nbytes:
-                buf.write(data, offset=0)
-                self.bytes_uploaded += data.nbytes
-        if old is not None:
-            old.release()
-        self._capacity = (cap_vertices, cap_faces)
-        self._static_draw = self._static.draw(self.n_static, 1, cull=True, static=True) if self.n_static else None
-
-    def _release_static_draws(self) -> None:
-        if self._sub_draw is not None:
-            self._sub_draw.release()
-            self._sub_draw = None
-        if self._static_draw is not None:
-            self._static_draw.release()
-            self._static_draw = None
-
-    def _load_subdata(self, trees: TreeSet) -> None:
-        arrays = tree_arrays(trees, self.origin, 1 + self.n_static)
-        nv, nf = trees.n_vertices, len(arrays["probes"])  # the mesh's vertices: what capacities count
-        if self._sub_draw is not None:
-            self._sub_draw.release()
-            self._sub_draw = None
-        if nv > self._capacity[0] or nf > self._capacity[1]:
-            if self._capacity != (0, 0):
-                self.reallocations += 1
-            self._alloc_subdata(max(nv, self._capacity[0]), max(nf, self._capacity[1]))
-        if nf == 0:
-            return
-        a = self._static_arrays
-        offsets = (a["vertices"].nbytes, a["indices"].nbytes, a["probes"].nbytes)
-        rebased = arrays["indices"] + np.uint32(len(a["vertices"]))  # indices after the DSM's vertices
-        for buf, off, data in zip(self._static.bufs, offsets, (arrays["vertices"], rebased, arrays["probes"])):
-            buf.write(np.ascontiguousarray(data), offset=off)
-            self.bytes_uploaded += data.nbytes
-        self._sub_draw = self._static.draw(nf, 1 + self.n_static, first_face=self.n_static,
-                                           cull=closed_draw(trees, True))
-
-    # -- the configuration ---------------------------------------------------------------------
-    def load_configuration(self, trees: TreeSet | TriangleMesh) -> None:
-        """Bring one configuration's trees to the GPU, the way the strategy says."""
-        trees = as_tree_set(trees)
-        self.n_dynamic = trees.n_faces
-        self._dyn_trees = trees if trees.n_faces else None
-        self._dyn_bounds = None
-        self._face_tables.pop("all", None)
-        if self.strategy == "subdata":
-            self._load_subdata(trees)
-            return
-        if self.strategy == "reload":
-            self._trees.release()
-            self._release_static()
-            self._upload_static()
-            self._trees = TreeBuffers(self.ctx, self.programs, instanced=False)
-            self.reloads += 1
-        before = self._trees.orphans, self._trees.reallocations
-        self.bytes_uploaded += self._trees.load(trees, self.origin, 1 + self.n_static)
-        self.orphans += self._trees.orphans - before[0]
-        self.reallocations += self._trees.reallocations - before[1]
-
-    # -- what the renderer reads ---------------------------------------------------------------
-    @property
-    def n_ids(self) -> int:
-        """Size of the id space: background 0, then static faces, then dynamic faces."""
-        return 1 + self.n_static + self.n_dynamic
-
-    @property
-    def static_faces(self) -> FaceTable:
-        """Geometry of the DSM's faces (ids 1 ..), built on first use."""
-        if "static" not in self._face_tables:
-            self._face_tables["static"] = FaceTable.of(self.terrain, self.origin)
-        return self._face_tables["static"]
-
-    def faces_with(self, trees: TreeSet | TriangleMesh | None) -> FaceTable:
-        """Geometry of the DSM's faces followed by ``trees``' faces (ids after the DSM's)."""
-        if trees is None or not trees.n_faces:
-            return self.static_faces
-        return FaceTable.join([self.static_faces, FaceTable.of_trees(trees, self.origin, self.n_static)])
-
-    @property
-    def faces(self) -> FaceTable:
-        """Geometry of every face drawn, static then dynamic (built on first use, kept per configuration)."""
-        if "all" not in self._face_tables:
-            self._face_tables["all"] = self.faces_with(self._dyn_trees)
-        return self._face_tables["all"]
-
-    @property
-    def static_draws(self) -> list[Draw]:
-        return [self._static_draw] if self._static_draw is not None else []
-
-    @property
-    def dynamic_draws(self) -> list[Draw]:
-        if self.strategy == "subdata":
-            return [self._sub_draw] if self._sub_draw is not None else []
-        return list(self._trees.draws)
-
-    @property
-    def draws(self) -> list[Draw]:
-        return self.static_draws + self.dynamic_draws
-
-    @property
-    def static_bytes(self) -> int:
-        """Bytes of GL buffers holding the DSM (for sub-data: the DSM's share of the shared buffers)."""
-        a = self._static_arrays
-        return sum(a[k].nbytes for k in ("vertices", "indices", "probes"))
-
-    @property
-    def buffer_bytes(self) -> int:
-        """Bytes of every GL buffer the store holds now."""
-        total = self._static.nbytes if self._static is not None else 0
-        return total + (self._trees.nbytes if self._trees is not None else 0)
-
-    @property
-    def dynamic_bytes(self) -> int:
-        """Bytes of GL buffer memory the trees take (sub-data: the reserved c_max region)."""
-        return self.buffer_bytes - self.static_bytes
-
-    @property
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(min, max) (3,) float64 [m] of the box views are fitted to (local frame)."""
-        if self.view_bounds is not None:
-            return self.view_bounds
-        dyn = None
-        if self._dyn_trees is not None:
-            if self._dyn_bounds is None:  # once per configuration, chunk by chunk (no merged mesh built)
-                lo, hi = vertex_bounds(TreeFaces(self._dyn_trees))
-                self._dyn_bounds = (lo - self.origin, hi - self.origin)
-            dyn = self._dyn_bounds
-        boxes = [b for b in (self._static_bounds, dyn) if b is not None]
-        return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
-
-    def release(self) -> None:
-        self._release_static()
-        if self._trees is not None:
-            self._trees.release()
-            self._trees = None
+    origin = np.asarray(origin, dtype=np.float64)
+    boxes = []
+    if terrain.n_faces:
+        boxes.append((terrain.vertices.min(axis=0) - origin, terrain.vertices.max(axis=0) - origin))
+    trees = as_tree_set(trees) if trees is not None else None
+    if trees is not None and trees.n_faces:
+        lo, hi = vertex_bounds(TreeFaces(trees))
+        boxes.append((lo - origin, hi - origin))
+    return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)

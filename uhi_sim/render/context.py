@@ -21,6 +21,7 @@ import os
 from collections.abc import Iterator
 
 from uhi_sim.errors import GLUnavailableError
+from uhi_sim.render.store import strategy_class
 
 #: GL 4.3 core is needed for shader storage buffers and atomics in fragment shaders.
 REQUIRED_GL = 430
@@ -81,7 +82,8 @@ def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL, strategy: 
     max_tile : int, optional
         [px] ``render.max_tile``; refused when larger than the driver's largest render target.
     strategy : str, optional
-        ``render.strategy``; ``persistent`` also needs GL 4.5's buffer storage entry points.
+        ``render.strategy``: its class's ``check`` runs (``persistent`` needs GL 4.5's buffer storage
+        entry points).
 
     Returns
     -------
@@ -104,10 +106,8 @@ def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL, strategy: 
         if max_tile is not None and 0 < limit < max_tile:
             raise ConfigError(f"render.max_tile: {max_tile} px is more than this GL's largest render target "
                               f"({limit} px, {describe(ctx)}); use render.max_tile <= {limit}")
-        if strategy == "persistent":
-            from uhi_sim.render.persistent import gl_functions
-
-            gl_functions()
+        if strategy is not None:
+            strategy_class(strategy).check()  # persistent: GL 4.5's buffer storage entry points
         return describe(ctx)
 
 

@@ -49,10 +49,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uhi_sim.render.buffers import Draw, FaceTable, GeometryStore
+from uhi_sim.render.buffers import Draw, FaceTable
 from uhi_sim.render.programs import COUNT_RUN, make_programs, release_programs
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
 from uhi_sim.render.targets import Counters, Target, copy_whole, cpu_counters, grown
+from uhi_sim.render.store import GeometryStore
 from uhi_sim.render.tiling import REFINE_BLOCK, REFINE_PASS_PX_PER_FACE, block_rects, extent, merge_blocks
 from uhi_sim.scene.mesh import TREE
 
@@ -112,6 +113,11 @@ class PhaseTimes:
     count over the index map, ``copy`` (shared static scene) the copy of the DSM's depth and index
     buffers, ``readback`` the counters' trip to the CPU and the count rules applied to them (the
     finer view's counts, probes, duplicates); ``setup`` the view, matrices, clears and the refine plan.
+
+    ``profiled`` (the renderer's ``profile``): the device is waited for after each pass, so
+    ``render``, ``probe``, ``count`` and ``copy`` are the passes' own times. Without it (production:
+    CPU and GPU never wait for each other mid-frame) they are the CPU's time to issue the passes,
+    and the device's work is measured where the CPU waits for it anyway: in ``readback``.
     """
 
     upload: float = 0.0
@@ -129,6 +135,7 @@ class PhaseTimes:
     fine_tiles: int = 0
     fine_pixels: int = 0
     extra: dict = field(default_factory=dict)
+    profiled: bool = False
 
     PHASES = ("upload", "setup", "render", "probe", "count", "copy", "readback", "accumulate")
 
@@ -140,6 +147,13 @@ class PhaseTimes:
 
     def phases(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in self.PHASES}
+
+    @property
+    def measured(self) -> str:
+        """What the pass times are, in words (for a summary)."""
+        if self.profiled:
+            return "render, probe, count, copy: each pass waited for (profiled)"
+        return "render, probe, count, copy: time to issue the passes; the device's work is in readback"
 
 
 def _edge_on(view: SunView) -> float:
@@ -176,6 +190,9 @@ class SunViewRenderer:
         always, but their fragments are not counted, they leave background in the index map and
         are not probed, and a frame's counts cover the DSM's ids only (``1 + n_static`` long). The
         DSM's counts are the same either way.
+    profile : bool
+        Wait for the device after every pass, so that :attr:`times` holds each pass's own time
+        (benchmarks, calibration). Off (production): no wait but the counters' readback.
 
     Notes
     -----
@@ -190,8 +207,9 @@ class SunViewRenderer:
 
     def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE, *,
                  refine: int = 1, refine_below: float = 1.0, probe_below: int = 1,
-                 refine_kinds: tuple[int, ...] | None = None, count_trees: bool = True):
+                 refine_kinds: tuple[int, ...] | None = None, count_trees: bool = True, profile: bool = False):
         self.ctx = ctx
+        self.profile = bool(profile)
         self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
         self.max_tile = int(max_tile)
@@ -215,20 +233,7 @@ class SunViewRenderer:
         self._header = 0  # the next unused header
         self._wanted = ctx.buffer(reserve=4096)  # bit mask of the faces counted in the finer view (_set_wanted)
         self._kinds_of: tuple | None = None  # (weak reference to a face table, its refine_kinds mask)
-        self.times = PhaseTimes()
-
-    @classmethod
-    def from_config(cls, ctx, render, all_faces: bool = True) -> "SunViewRenderer":
-        """A renderer with a run's ``render`` settings (:class:`uhi_sim.config.Render`).
-
-        ``all_faces`` False refines only the DSM's top faces (the ones cell values come from: a run
-        without ``output.faces``); trees, walls and skirts then only occlude, at the normal pixel size,
-        and the trees' faces are not counted at all (``count_trees``).
-        """
-        from uhi_sim.scene.mesh import TOP
-
-        return cls(ctx, render.pixel_size, render.max_tile, refine=render.refine, refine_below=render.refine_below,
-                   refine_kinds=None if all_faces else (TOP,), count_trees=all_faces)
+        self.times = PhaseTimes(profiled=self.profile)
 
     # -- resources -------------------------------------------------------------------------
     def _ensure_target(self, width: int, height: int, stash: bool = False) -> None:
@@ -244,11 +249,17 @@ class SunViewRenderer:
         if stash and self._stash is None:
             self._stash = Target(self.ctx, self._target.size)
 
-    def view_for(self, store: GeometryStore, sun_local: np.ndarray) -> SunView:
-        lo, hi = store.bounds
+    def view_for(self, box: tuple[np.ndarray, np.ndarray], sun_local: np.ndarray) -> SunView:
+        """The sun view along ``sun_local`` (3,) fitted to ``box`` ((3,), (3,)) float64 [m] (local frame)."""
+        lo, hi = box
         return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
 
     # -- passes ------------------------------------------------------------------------------
+    def _sync(self) -> None:
+        """Wait for the device, only when profiling (a pass's time then is its own)."""
+        if self.profile:
+            self.ctx.finish()
+
     def _begin_tile(self, target: Target, tile) -> None:
         fbo = target.fbo
         fbo.use()
@@ -365,7 +376,7 @@ class SunViewRenderer:
         A DSM face's fragment count does not depend on the trees, so neither does the selection
         (:meth:`render_shared`): it is made once per tile, under the reserved header
         ``STATIC_HEADER``, from the DSM's fragment counts (bound), and each configuration's
-        :meth:`_probe` dispatches from it. Called with the device idle (after the DSM's draw).
+        :meth:`_probe` dispatches from it. Issued after the DSM's draw (GL orders the header write after it).
         """
         ctx = self.ctx
         self._headers.write(_HEADERS_RESET[:16], offset=16 * STATIC_HEADER)
@@ -409,20 +420,21 @@ class SunViewRenderer:
 
     def _frame_passes(self, target: Target, draws: list[Draw], tile, mat: bytes, probes: bool,
                       clear: bool = True) -> None:
-        """Draw, probe and count one tile into ``target`` with the bound counters (times per phase)."""
+        """Draw, probe and count one tile into ``target`` with the bound counters (times per phase, see
+        :class:`PhaseTimes`)."""
         t = self.times
         ta = time.perf_counter()
         if clear:
             target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self._draw(draws, mat)
-        self.ctx.finish()
+        self._sync()
         tb = time.perf_counter()
         if probes:
             self._probe(target, draws, mat, tile)
-            self.ctx.finish()
+            self._sync()
         tc = time.perf_counter()
         self._count(target, tile)
-        self.ctx.finish()
+        self._sync()
         td = time.perf_counter()
         t.render += tb - ta
         t.probe += tc - tb
@@ -489,11 +501,11 @@ class SunViewRenderer:
         return counts
 
     # -- the frame ---------------------------------------------------------------------------
-    def _start_frame(self, store: GeometryStore, sun_local: np.ndarray, stash: bool) -> tuple[SunView, tuple]:
+    def _start_frame(self, box: tuple, sun_local: np.ndarray, stash: bool) -> tuple[SunView, tuple]:
         import moderngl
 
         self._reset_headers()
-        view = self.view_for(store, sun_local)
+        view = self.view_for(box, sun_local)
         self._ensure_target(max(t.width for t in view.tiles), max(t.height for t in view.tiles), stash=stash)
         self.ctx.enable(moderngl.DEPTH_TEST)
         sun = tuple(float(v) for v in sun_local)
@@ -502,7 +514,8 @@ class SunViewRenderer:
         self.times.pixels += sum(t.pixels for t in view.tiles)
         return view, sun
 
-    def render(self, store: GeometryStore, sun_local: np.ndarray, probes: bool = True) -> FrameCounts:
+    def render(self, store: GeometryStore, sun_local: np.ndarray, box: tuple[np.ndarray, np.ndarray],
+               probes: bool = True) -> FrameCounts:
         """Render one sun view of everything in ``store``.
 
         Parameters
@@ -511,12 +524,14 @@ class SunViewRenderer:
             Static and current dynamic geometry.
         sun_local : (3,) float64
             Unit vector toward the sun (grid frame).
+        box : ((3,), (3,)) float64
+            [m] (min, max) of the box the view is fitted to, local frame (the camera).
         probes : bool
             Run the probe pass for faces that cover no pixel centre.
         """
         t0 = time.perf_counter()
         n_ids = self.n_counted(store.n_static, store.n_ids)
-        view, _ = self._start_frame(store, sun_local, stash=False)
+        view, _ = self._start_frame(box, sun_local, stash=False)
         draws = store.draws
         self.times.setup += time.perf_counter() - t0
         visible, total, hits = self._draw_tiles(self.counters, draws, view.tiles, n_ids, probes)
@@ -526,7 +541,7 @@ class SunViewRenderer:
         return counts
 
     def render_shared(self, store: GeometryStore, configurations: list, sun_local: np.ndarray,
-                      probes: bool = True, faces: list[FaceTable] | None = None,
+                      box: tuple[np.ndarray, np.ndarray], probes: bool = True, faces: list[FaceTable] | None = None,
                       on_frame=None) -> list[FrameCounts] | None:
         """One sun view per configuration, the DSM drawn once for all of them.
 
@@ -543,6 +558,8 @@ class SunViewRenderer:
         configurations : list of TreeBuffers
             Resident trees of every configuration (ids after the DSM's).
         sun_local : (3,) float64
+        box : ((3,), (3,)) float64
+            [m] the box the view is fitted to (local frame).
         faces : list of FaceTable, optional
             Each configuration's face table (:meth:`GeometryStore.faces_with`); needed for the
             refinement and duplicate rules; default: built once per configuration from its
@@ -560,7 +577,7 @@ class SunViewRenderer:
         t0 = time.perf_counter()
         ctx = self.ctx
         n_static_ids = 1 + store.n_static
-        view, sun = self._start_frame(store, sun_local, stash=True)
+        view, sun = self._start_frame(box, sun_local, stash=True)
         while len(self._shared) < len(configurations):
             self._shared.append(Counters(ctx))
         self._static_counters.clear(n_static_ids)
@@ -575,13 +592,13 @@ class SunViewRenderer:
             self._begin_tile(self._stash, tile)
             self._stash.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             self._draw(static_draws, mat)
-            ctx.finish()
+            self._sync()
             self.times.render += time.perf_counter() - ta
             shared = static_draws[0] if probes and len(static_draws) == 1 else None
             if shared is not None:  # the DSM's faces that need probes: the same for every configuration
                 tb = time.perf_counter()
                 self._select_static(shared)
-                ctx.finish()
+                self._sync()
                 self.times.probe += time.perf_counter() - tb
             for c, counters in zip(configurations, self._shared):
                 tb = time.perf_counter()
@@ -590,13 +607,13 @@ class SunViewRenderer:
                 ctx.copy_buffer(counters.bufs[0], self._static_counters.bufs[0], size=n_static_ids * 4)
                 counters.bind()
                 self._begin_tile(self._target, tile)
-                ctx.finish()
+                self._sync()
                 self.times.copy += time.perf_counter() - tb
                 self._frame_passes(self._target, c.draws, tile, mat, False, clear=False)
                 if probes:  # the DSM's faces and the trees', against this configuration's depth
                     tc = time.perf_counter()
                     self._probe(self._target, static_draws + c.draws, mat, tile, selected=shared)
-                    ctx.finish()
+                    self._sync()
                     self.times.probe += time.perf_counter() - tc
         self._target.fbo.scissor = None
         ctx.memory_barrier()

@@ -1,7 +1,8 @@
 """The GL sun-view path against the Embree reference, face by face and sun position by sun position.
 
-:func:`gl_lit` renders sun positions through the production path (:class:`SunViewRenderer` +
-:func:`~uhi_sim.exposure.lit_fraction`); :func:`embree_lit` ray-casts the same triangles with
+:func:`gl_lit` renders sun positions through the production path
+(:class:`~uhi_sim.render.engine.SunViewEngine` + :func:`~uhi_sim.exposure.lit_fraction`);
+:func:`embree_lit` ray-casts the same triangles with
 :func:`~uhi_sim.validation.reference.embree_sunlit_fraction`; :class:`LitComparison` holds both and
 reports the agreement, overall, by face kind and by projected face size in pixels.
 
@@ -16,7 +17,6 @@ Metrics (over the (face, sun position) pairs where the face faces the sun, n.s >
 
 from __future__ import annotations
 
-import contextlib
 import time
 from dataclasses import dataclass, field
 
@@ -24,6 +24,7 @@ import numpy as np
 
 from uhi_sim.config import Render
 from uhi_sim.exposure import lit_fraction
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
 from uhi_sim.validation.reference import embree_sunlit_fraction
 
@@ -51,7 +52,7 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     faces : (m,) int, optional
         Return only these faces (default: all).
     ctx : moderngl.Context, optional
-        An existing context (default: a new one for this call).
+        An existing context to borrow (default: a new one for this call).
     all_faces : bool
         Refine and count every kind of face (the validation), or refine only top faces and count only
         the DSM's (a run without ``output.faces``; ``faces`` then must be DSM faces).
@@ -62,10 +63,6 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     times : dict
         The renderer's phase times (``PhaseTimes.as_dict``) plus ``wall_s`` for the frames.
     """
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
-
     sun_dirs = np.atleast_2d(np.asarray(sun_dirs, dtype=np.float64))
     # without all_faces the trees only occlude: the renderer counts the DSM's faces alone
     normals = np.concatenate([terrain.normals, trees.normals]) if trees.n_faces and all_faces else terrain.normals
@@ -74,21 +71,17 @@ def gl_lit(terrain: TriangleMesh, trees: TriangleMesh, origin: np.ndarray, sun_d
     if sel.size and sel.max() >= len(normals):
         raise ValueError("faces: tree faces are counted only with all_faces=True")
     out = np.zeros((len(sun_dirs), len(sel)))
-    with gl_context() if ctx is None else contextlib.nullcontext(ctx) as c:
-        renderer = SunViewRenderer.from_config(c, render, all_faces=all_faces)
-        store = GeometryStore(c, renderer.programs, terrain, origin)
-        try:
-            store.load_configuration(trees)
-            t0 = time.perf_counter()
-            for i, d in enumerate(sun_dirs):
-                counts = renderer.render(store, d)
-                lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], normals @ d, out=lit)
-                out[i] = lit[sel]
-            wall = time.perf_counter() - t0
-        finally:
-            store.release()
-            renderer.release()
-    return out, {**renderer.times.as_dict(), "wall_s": wall}
+    with SunViewEngine(terrain, origin, RenderSettings.from_render(render, all_faces), ctx=ctx) as gl:
+        gl.load(trees)
+        box = gl.geometry_box(trees)
+        t0 = time.perf_counter()
+        for i, d in enumerate(sun_dirs):
+            counts = gl.render(d, box)
+            lit_fraction(counts.visible[1:], counts.total[1:], counts.probe[1:], normals @ d, out=lit)
+            out[i] = lit[sel]
+        wall = time.perf_counter() - t0
+        times = gl.times.as_dict()
+    return out, {**times, "wall_s": wall}
 
 
 def embree_lit(mesh: TriangleMesh, sun_dirs: np.ndarray, samples: int = 64,
