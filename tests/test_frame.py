@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uhi_sim.passes import FrameSums
-from uhi_sim.render.buffers import GeometryStore
 from uhi_sim.render.context import gl_context
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
@@ -43,19 +43,23 @@ def ctx():
         assert c.error == "GL_NO_ERROR"
 
 
-def _store(ctx, renderer, terrain, origin, trees, strategy="instanced"):
-    store = GeometryStore(ctx, renderer.programs, terrain, origin, strategy)
-    store.load_configuration(trees)
-    return store
+def _engine(ctx, terrain, origin, pixel_size=0.5, strategy="instanced", capacity=None, **settings):
+    """An engine on the test's context (borrowed, not released)."""
+    return SunViewEngine(terrain, origin, RenderSettings(pixel_size, **settings), strategy, capacity, ctx=ctx)
+
+
+def _padded(box, lo=(0.0, 0.0, 0.0), hi=(0.0, 0.0, 20.0)):
+    """``box`` grown by ``lo`` below and ``hi`` above [m]."""
+    return box[0] - np.asarray(lo), box[1] + np.asarray(hi)
 
 
 def test_gpu_visible_counts_equal_bincount_of_the_index_map(ctx):
     terrain, origin, trees = block_scene(60)
-    renderer = SunViewRenderer(ctx, 0.5)
-    store = _store(ctx, renderer, terrain, origin, trees)
-    try:
+    with _engine(ctx, terrain, origin) as gl:
+        renderer, store = gl.renderer, gl.store
+        gl.load(trees)
         # no probes, duplicates left out: the probe and duplicate rules change ``visible`` after the count
-        counts = renderer.render(store, SUN, probes=False)
+        counts = gl.render(SUN, gl.geometry_box(trees), probes=False)
         assert not counts.view.tiled
         tile = counts.view.tiles[0]
         w, h = renderer._target.size
@@ -66,25 +70,17 @@ def test_gpu_visible_counts_equal_bincount_of_the_index_map(ctx):
         keep[store.faces.duplicates[0] + 1] = False
         np.testing.assert_array_equal(counts.visible[keep], expect[keep])
         assert counts.visible[1 + terrain.n_faces:].sum() > 0  # the trees are in the map
-    finally:
-        store.release()
-        renderer.release()
 
 
 def test_tiled_view_counts_equal_one_tile():
     terrain, origin, trees = block_scene(60)
     out = []
     for max_tile in (4096, 64):
-        with gl_context() as ctx:  # one renderer per context, as in a run
-            renderer = SunViewRenderer(ctx, 0.5, max_tile=max_tile)
-            store = _store(ctx, renderer, terrain, origin, trees)
-            try:
-                c = renderer.render(store, SUN)
-                out.append((c.view.tiled, c.visible.copy(), c.total.copy(), c.probe.copy()))
-                assert ctx.error == "GL_NO_ERROR"
-            finally:
-                store.release()
-                renderer.release()
+        with SunViewEngine(terrain, origin, RenderSettings(0.5, max_tile), "instanced") as gl:  # own context, as in a run
+            gl.load(trees)
+            c = gl.render(SUN, gl.geometry_box(trees))
+            out.append((c.view.tiled, c.visible.copy(), c.total.copy(), c.probe.copy()))
+            assert gl.ctx.error == "GL_NO_ERROR"
     assert not out[0][0] and out[1][0]
     # tiles cut the same pixel grid; only pixel centres within float32 rounding of an edge may change face
     for a, b in zip(out[0][1:], out[1][1:]):
@@ -97,44 +93,37 @@ def test_unshaded_ground_is_exactly_lit(ctx):
     dsm = Dsm(np.full((40, 40), 5.0), 0.0, 40.0, 1.0)
     terrain = dsm_to_mesh(dsm)
     origin = np.array([20.0, 20.0, 5.0])
-    renderer = SunViewRenderer(ctx, 0.5)
-    store = _store(ctx, renderer, terrain, origin, TreeSet(empty_mesh()), "orphan")
-    try:
+    with _engine(ctx, terrain, origin, strategy="orphan") as gl:
+        gl.load(TreeSet(empty_mesh()))
         sums = FrameSums(SimpleNamespace(terrain=terrain), empty_mesh())
-        sums.add(renderer.render(store, SUN), SUN, 1000.0, 1.0)
+        sums.add(gl.render(SUN, gl.geometry_box()), SUN, 1000.0, 1.0)
         top = terrain.kind == TOP
         np.testing.assert_array_equal(sums.beam.sun_hours[top], 1.0)
-    finally:
-        store.release()
-        renderer.release()
 
 
 def test_no_per_frame_allocation(ctx):
     """After the first frame, a frame (render + per-face sums) allocates nothing that scales with the scene."""
     terrain, origin, trees = block_scene(160)
-    renderer = SunViewRenderer(ctx, 0.5)
-    store = _store(ctx, renderer, terrain, origin, trees)
-    try:
+    with _engine(ctx, terrain, origin) as gl:
+        gl.load(trees)
+        box = gl.geometry_box(trees)
         sums = FrameSums(SimpleNamespace(terrain=terrain), trees.mesh)
         n = len(sums.normals)
         assert n > 50000
-        sums.add(renderer.render(store, SUN), SUN, 900.0, 1.0)  # warm-up: targets, counters, shaders
+        sums.add(gl.render(SUN, box), SUN, 900.0, 1.0)  # warm-up: targets, counters, shaders
         tracemalloc.start()
         try:
             base = tracemalloc.get_traced_memory()[0]
             for k in range(3):
                 s = SUN + np.array([0.02 * k, 0.0, 0.0])
                 s /= np.linalg.norm(s)
-                sums.add(renderer.render(store, s), s, 900.0, 1.0)
+                sums.add(gl.render(s, box), s, 900.0, 1.0)
             peak = tracemalloc.get_traced_memory()[1] - base
         finally:
             tracemalloc.stop()
         # bytes: below one float64 array of the faces (8 n); what remains are numpy's fixed-size ufunc
         # cast buffers (8192 elements), whatever the scene's size
         assert peak < 8 * n
-    finally:
-        store.release()
-        renderer.release()
 
 
 @pytest.mark.parametrize("headers", [None, 3])
@@ -145,7 +134,6 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx, monkeypatc
     the per-dispatch probe headers run out (and are reset) every few dispatches, in the middle of
     the tiles, and the shared list's own header must survive that."""
     from uhi_sim.render import sunview
-    from uhi_sim.render.buffers import TreeBuffers
 
     if headers is not None:
         monkeypatch.setattr(sunview, "STATIC_HEADER", headers)
@@ -154,20 +142,12 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx, monkeypatc
     inst = trees.instances
     other = TreeSet(empty_mesh(), TreeInstances(inst.model, inst.xyz[:2] + [5.0, -8.0, 0.0], inst.scale[:2],
                                                 inst.rotation[:2]), origin)
-    renderer = SunViewRenderer(ctx, 0.5, max_tile=64)
-    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-    box = store.bounds
-    store.view_bounds = (box[0], box[1] + np.array([0.0, 0.0, 20.0]))
-    resident = []
-    try:
-        for ts in (trees, other):
-            tb = TreeBuffers(ctx, renderer.programs, instanced=True)
-            tb.load(ts, origin, 1 + terrain.n_faces)
-            resident.append(tb)
-        shared = [(c.visible.copy(), c.total.copy(), c.probe.copy()) for c in renderer.render_shared(store, resident, SUN)]
-        assert renderer.view_for(store, SUN).tiled
+    with _engine(ctx, terrain, origin, max_tile=64) as gl, gl.resident([trees, other]) as resident:
+        box = _padded(gl.geometry_box())
+        shared = [(c.visible.copy(), c.total.copy(), c.probe.copy()) for c in gl.render_shared(resident, SUN, box)]
+        assert gl.renderer.view_for(box, SUN).tiled
         streamed = {}  # one configuration at a time through shared CPU arrays: the same counts
-        assert renderer.render_shared(store, resident, SUN, on_frame=lambda i, c: streamed.__setitem__(
+        assert gl.render_shared(resident, SUN, box, on_frame=lambda i, c: streamed.__setitem__(
             i, (c.visible.copy(), c.total.copy(), c.probe.copy()))) is None
         for i, got in enumerate(shared):
             for a, b in zip(got, streamed[i]):
@@ -177,17 +157,12 @@ def test_shared_static_equals_one_render_per_configuration_tiled(ctx, monkeypatc
             lit, probed = got[0][:n_dsm], got[2][:n_dsm]
             assert probed.sum() > 20 and (lit < got[1][:n_dsm]).sum() > 100
         for ts, got in zip((trees, other), shared):
-            store.load_configuration(ts)
-            c = renderer.render(store, SUN)
+            gl.load(ts)
+            c = gl.render(SUN, box)
             for a, b in zip(got, (c.visible, c.total, c.probe)):
                 np.testing.assert_array_equal(a, b)
         # without refinement a frame needs only the duplicate rows of a configuration's face table
         assert all(tb.faces is not None and not tb.faces.built for tb in resident)
-    finally:
-        for tb in resident:
-            tb.release()
-        store.release()
-        renderer.release()
 
 
 def test_shared_static_depth_is_bit_identical_after_a_larger_view(ctx):
@@ -195,21 +170,15 @@ def test_shared_static_depth_is_bit_identical_after_a_larger_view(ctx):
     targets are larger than the next tile) a high sun's shared frame leaves the same depth buffer,
     bit for bit, as ``render`` does. A scissored depth blit rounds 24-bit depths through float on
     llvmpipe (a fifth of them one step off), which flipped probes that tie with the DSM."""
-    from uhi_sim.render.buffers import TreeBuffers
-
     terrain, origin, trees = block_scene(60)
-    renderer = SunViewRenderer(ctx, 0.25)
-    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-    box = store.bounds
-    store.view_bounds = (box[0], box[1] + np.array([0.0, 0.0, 20.0]))
     low = np.array([0.0, -np.cos(np.radians(12.0)), np.sin(np.radians(12.0))])
-    tb = TreeBuffers(ctx, renderer.programs, instanced=True)
-    try:
-        tb.load(trees, origin, 1 + terrain.n_faces)
-        big, small = (renderer.view_for(store, s).tiles[0] for s in (low, SUN))
+    with _engine(ctx, terrain, origin, 0.25) as gl, gl.resident([trees]) as resident:
+        renderer = gl.renderer
+        box = _padded(gl.geometry_box())
+        big, small = (renderer.view_for(box, s).tiles[0] for s in (low, SUN))
         assert small.width * small.height < big.width * big.height
-        renderer.render_shared(store, [tb], low)  # sizes the targets for the larger view
-        renderer.render_shared(store, [tb], SUN)
+        gl.render_shared(resident, low, box)  # sizes the targets for the larger view
+        gl.render_shared(resident, SUN, box)
 
         def depth():  # the tile's region of the renderer's target (what the probes read)
             w, h = renderer._target.size
@@ -217,15 +186,11 @@ def test_shared_static_depth_is_bit_identical_after_a_larger_view(ctx):
             return d[:small.height, :small.width].copy()
 
         shared = depth()
-        store.load_configuration(trees)
-        renderer.render(store, SUN)
+        gl.load(trees)
+        gl.render(SUN, box)
         own = depth()
         assert (shared < 1.0).sum() > 10000  # the scene covers the view
         np.testing.assert_array_equal(shared, own)
-    finally:
-        tb.release()
-        store.release()
-        renderer.release()
 
 
 def test_lazy_face_table_equals_its_parts_joined(ctx):
@@ -233,10 +198,8 @@ def test_lazy_face_table_equals_its_parts_joined(ctx):
     from uhi_sim.render.buffers import FaceTable
 
     terrain, origin, trees = block_scene(30)
-    renderer = SunViewRenderer(ctx, 0.5)
-    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-    try:
-        table = store.faces_with(trees)
+    with _engine(ctx, terrain, origin) as gl:
+        table = gl.store.faces_with(trees)
         assert not table.built and table.duplicates.shape[0] == 2
         static, own = FaceTable.of(terrain, origin), FaceTable.of_trees(trees, origin, terrain.n_faces)
         for k in ("centroids", "normals", "area", "edges", "kind"):
@@ -244,9 +207,6 @@ def test_lazy_face_table_equals_its_parts_joined(ctx):
         assert table.built
         np.testing.assert_array_equal(table.duplicates, np.concatenate([static.duplicates, own.duplicates], axis=1))
         assert (table.duplicates[0] >= terrain.n_faces).any()  # the model's repeated faces, in every instance
-    finally:
-        store.release()
-        renderer.release()
 
 
 @settings(max_examples=30, deadline=None)
@@ -273,11 +233,11 @@ def test_refining_top_faces_never_joins_the_trees_table(ctx):
     table: the joined table is never built, and the faces chosen are the TOP faces that refining every
     kind chooses."""
     terrain, origin, trees = block_scene(60)
-    renderer = SunViewRenderer(ctx, 1.0, refine=4, refine_kinds=(TOP,))
     every = SunViewRenderer(ctx, 1.0, refine=4)
-    store = _store(ctx, renderer, terrain, origin, trees)
-    try:
-        counts = renderer.render(store, SUN)
+    with _engine(ctx, terrain, origin, 1.0, refine=4, refine_kinds=(TOP,)) as gl:
+        renderer, store = gl.renderer, gl.store
+        gl.load(trees)
+        counts = gl.render(SUN, gl.geometry_box(trees))
         assert counts.refined is not None and counts.refined.size > 0
         assert not store.faces.built and store.static_faces.built
         top_only, _ = renderer._refine_plan(store.faces, counts.view, SUN, store.n_ids)
@@ -286,10 +246,7 @@ def test_refining_top_faces_never_joins_the_trees_table(ctx):
         kind = np.concatenate([terrain.kind, np.full(trees.n_faces, 255)])
         np.testing.assert_array_equal(top_only, all_kinds[kind[all_kinds - 1] == TOP])
         assert all_kinds.size > top_only.size  # walls and tree faces are small too
-    finally:
-        store.release()
-        renderer.release()
-        every.release()
+    every.release()
 
 
 def test_finer_view_counts_only_refined_faces_and_gives_their_unmasked_counts(ctx, monkeypatch):
@@ -297,10 +254,11 @@ def test_finer_view_counts_only_refined_faces_and_gives_their_unmasked_counts(ct
     sunview*.frag and count.comp); the refined faces' counts, and so the whole frame, are those of a
     finer view that counts every face, and the faces left out really are not counted there."""
     terrain, origin, trees = block_scene(60)
-    renderer = SunViewRenderer(ctx, 1.0, refine=4)
-    store = _store(ctx, renderer, terrain, origin, trees)
-    try:
-        masked = renderer.render(store, SUN)
+    with _engine(ctx, terrain, origin, 1.0, refine=4) as gl:
+        renderer, store = gl.renderer, gl.store
+        gl.load(trees)
+        box = gl.geometry_box(trees)
+        masked = gl.render(SUN, box)
         refined = masked.refined
         assert refined.size > 0
         want = [a.copy() for a in (masked.visible, masked.total, masked.probe)]
@@ -316,14 +274,11 @@ def test_finer_view_counts_only_refined_faces_and_gives_their_unmasked_counts(ct
                 self.programs[name]["u_use_wanted"].value = 0
 
         monkeypatch.setattr(SunViewRenderer, "_set_wanted", draw_and_count_all)
-        unmasked = renderer.render(store, SUN)
+        unmasked = gl.render(SUN, box)
         np.testing.assert_array_equal(unmasked.refined, refined)
         assert renderer._fine_counters.read(store.n_ids)[1][others].sum() > 0  # the others counted now
         for got, exp in zip((unmasked.visible, unmasked.total, unmasked.probe), want):
             np.testing.assert_array_equal(got, exp)
-    finally:
-        store.release()
-        renderer.release()
 
 
 @settings(max_examples=100, deadline=None)
@@ -414,27 +369,24 @@ def test_block_rects_equal_a_loop_over_the_blocks(seed, block, span):
     assert got == want
 
 
-def test_store_bounds_of_instanced_trees_without_their_merged_mesh(ctx):
-    """Without a fixed view box the store fits views to the current configuration's box: computed once
-    per configuration, chunk by chunk, equal to the merged mesh's, which is never built for it."""
+def test_geometry_box_of_instanced_trees_without_their_merged_mesh(ctx, monkeypatch):
+    """A view fitted to the geometry alone takes the box of the DSM and the configuration, found chunk
+    by chunk, equal to the merged mesh's, which is never built for it; the box is the caller's, found
+    once: a render does not look for it again."""
+    from uhi_sim.render import buffers
     from uhi_sim.scene.trees import TreeSet
 
     terrain, origin, trees = block_scene(60)
-    renderer = SunViewRenderer(ctx, 1.0)
-    store = _store(ctx, renderer, terrain, origin, trees)
-    try:
-        renderer.render(store, SUN)
+    with _engine(ctx, terrain, origin, 1.0) as gl:
+        gl.load(trees)
+        box = gl.geometry_box(trees)
+        monkeypatch.setattr(buffers, "vertex_bounds", lambda *_: pytest.fail("a render looked for a box"))
+        gl.render(SUN, box)
         assert "mesh" not in trees.__dict__  # the TreeSet's merged mesh (a cached property) was not built
-        lo, hi = store.bounds
+        lo, hi = box
         v = np.concatenate([terrain.vertices, TreeSet(trees.merged, trees.instances, origin).mesh.vertices])
         np.testing.assert_array_equal(lo, v.min(axis=0) - origin)
         np.testing.assert_array_equal(hi, v.max(axis=0) - origin)
-        kept = store._dyn_bounds
-        store.bounds
-        assert kept is not None and store._dyn_bounds is kept  # computed once for the configuration
-    finally:
-        store.release()
-        renderer.release()
 
 
 def test_lit_fraction_known_values():
@@ -489,29 +441,28 @@ def test_trees_that_only_occlude_leave_the_dsm_counts_unchanged(ctx, strategy):
     renderer counting every face gives, to the bit, with refinement of top faces and 36 tiles, for
     closed instanced trees (culled) and an open merged mesh (two-sided), through render and
     render_shared; the counts stop at the DSM's ids and no tree id reaches the index map."""
-    from uhi_sim.render.buffers import TreeBuffers
+    from uhi_sim.render.store import STRATEGIES
 
     terrain, origin, closed = block_scene(60)
     configurations = [closed, _open_trees(closed)]
+    capacity = ((max(c.n_vertices for c in configurations) * 2, max(c.n_faces for c in configurations))
+                if STRATEGIES[strategy].needs_capacity else None)
     # one renderer (a store's draws are bound to its programs), switched between the two
-    renderer = SunViewRenderer(ctx, 0.5, max_tile=64, refine=4, refine_below=4.0, refine_kinds=(TOP,))
-
-    def render(count_trees: bool):
-        renderer.count_trees = count_trees
-        return renderer.render(store, SUN)
-
-    store = GeometryStore(ctx, renderer.programs, terrain, origin, strategy,
-                          capacity=(max(c.n_vertices for c in configurations) * 2,
-                                    max(c.n_faces for c in configurations))
-                          if strategy in ("subdata", "persistent") else None)
-    box = store.bounds
-    store.view_bounds = (box[0] - 5.0, box[1] + np.array([5.0, 5.0, 20.0]))
+    engine = _engine(ctx, terrain, origin, 0.5, strategy, capacity, max_tile=64, refine=4, refine_below=4.0,
+                     refine_kinds=(TOP,))
     n = 1 + terrain.n_faces
     resident = []
-    try:
-        assert renderer.view_for(store, SUN).tiled
+    with engine as gl:
+        renderer, store = gl.renderer, gl.store
+        box = _padded(gl.geometry_box(), (5.0, 5.0, 5.0), (5.0, 5.0, 20.0))
+
+        def render(count_trees: bool):
+            renderer.count_trees = count_trees
+            return gl.render(SUN, box)
+
+        assert renderer.view_for(box, SUN).tiled
         for ts in configurations:
-            store.load_configuration(ts)
+            gl.load(ts)
             assert any(d.cull for d in store.dynamic_draws) == (ts is closed)
             ref = render(True)
             assert len(ref.total) == store.n_ids
@@ -523,36 +474,25 @@ def test_trees_that_only_occlude_leave_the_dsm_counts_unchanged(ctx, strategy):
             assert (ref[0] < ref[1]).sum() > 100  # the trees and blocks do shade DSM faces
             assert renderer.last_index_map(got.view.tiles[-1]).max() < n
             if strategy == "instanced":
-                tb = TreeBuffers(ctx, renderer.programs, instanced=True)
-                tb.load(ts, origin, n)
-                resident.append((tb, ref))
+                resident.append((ts, ref))
         if resident:
             renderer.count_trees = False
-            shared = renderer.render_shared(store, [tb for tb, _ in resident], SUN)
-            for c, (_, ref) in zip(shared, resident):
-                assert len(c.total) == n
-                for a, b in zip((c.visible, c.total, c.probe), ref):
-                    np.testing.assert_array_equal(a, b)
-            assert all(tb.faces is None for tb, _ in resident)  # no tree face table is built for them
-    finally:
-        for tb, _ in resident:
-            tb.release()
-        store.release()
-        renderer.release()
+            with gl.resident([ts for ts, _ in resident]) as buffers:
+                shared = gl.render_shared(buffers, SUN, box)
+                for c, (_, ref) in zip(shared, resident):
+                    assert len(c.total) == n
+                    for a, b in zip((c.visible, c.total, c.probe), ref):
+                        np.testing.assert_array_equal(a, b)
+                assert all(tb.faces is None for tb in buffers)  # no tree face table is built for them
 
 
 @pytest.fixture(scope="module")
 def occluder_scene():
-    """The block scene's store and one renderer (both counting modes), shared by the examples below."""
-    with gl_context() as c:
-        terrain, origin, trees = block_scene(60)
-        renderer = SunViewRenderer(c, 0.5, max_tile=96, refine=4, refine_kinds=(TOP,))
-        store = _store(c, renderer, terrain, origin, trees)
-        box = store.bounds
-        store.view_bounds = (box[0] - 5.0, box[1] + np.array([5.0, 5.0, 20.0]))
-        yield renderer, store, 1 + terrain.n_faces
-        store.release()
-        renderer.release()
+    """The block scene in one engine (both counting modes) and its view box, shared by the examples below."""
+    terrain, origin, trees = block_scene(60)
+    with SunViewEngine(terrain, origin, RenderSettings(0.5, 96, refine=4, refine_kinds=(TOP,)), "instanced") as gl:
+        gl.load(trees)
+        yield gl, _padded(gl.geometry_box(trees), (5.0, 5.0, 5.0), (5.0, 5.0, 20.0)), 1 + terrain.n_faces
 
 
 @settings(max_examples=12, deadline=None, derandomize=True, database=None)
@@ -560,13 +500,13 @@ def occluder_scene():
 def test_dsm_counts_do_not_depend_on_counting_the_trees_at_any_sun(occluder_scene, azimuth, elevation):
     """From grazing (2 deg: long, tiled views) to near-zenith suns, the DSM's counts with the trees only
     occluding are those of a renderer counting every face, to the bit."""
-    renderer, store, n = occluder_scene
+    gl, box, n = occluder_scene
     a, e = np.radians(azimuth), np.radians(elevation)
     sun = np.array([np.sin(a) * np.cos(e), np.cos(a) * np.cos(e), np.sin(e)])
-    renderer.count_trees = True
-    ref = renderer.render(store, sun)
+    gl.renderer.count_trees = True
+    ref = gl.render(sun, box)
     ref = [x[:n].copy() for x in (ref.visible, ref.total, ref.probe)]
-    renderer.count_trees = False
-    got = renderer.render(store, sun)
+    gl.renderer.count_trees = False
+    got = gl.render(sun, box)
     for x, y in zip((got.visible, got.total, got.probe), ref):
         np.testing.assert_array_equal(x, y)

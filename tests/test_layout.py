@@ -79,8 +79,7 @@ def test_provoking_layout_keeps_triangles_and_gives_each_face_its_own_last_verte
 def test_culled_trees_render_the_same_sun_as_two_sided_ones(ctx):
     """Culling a closed mesh's back faces changes no lit fraction of a sun-facing face."""
     import uhi_sim.render.buffers as buffers
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
     from uhi_sim.scene.dsm import Dsm
     from uhi_sim.scene.mesh import dsm_to_mesh
     from uhi_sim.sun import sun_vectors
@@ -98,14 +97,11 @@ def test_culled_trees_render_the_same_sun_as_two_sided_ones(ctx):
     try:
         for cull in (True, False):
             buffers.closed_draw = (lambda *a: False) if not cull else real
-            r = SunViewRenderer(ctx, 0.1)
-            store = GeometryStore(ctx, r.programs, terrain, origin)
-            store.load_configuration(trees)
-            assert store.dynamic_draws[0].cull == cull
-            c = r.render(store, sun)
-            out[cull] = np.where(c.total[1:] > 0, c.visible[1:] / np.maximum(c.total[1:], 1), 0.0)
-            store.release()
-            r.release()
+            with SunViewEngine(terrain, origin, RenderSettings(0.1), ctx=ctx) as gl:
+                gl.load(trees)
+                assert gl.store.dynamic_draws[0].cull == cull
+                c = gl.render(sun, gl.geometry_box(trees))
+                out[cull] = np.where(c.total[1:] > 0, c.visible[1:] / np.maximum(c.total[1:], 1), 0.0)
     finally:
         buffers.closed_draw = real
     np.testing.assert_array_equal(out[True][facing], out[False][facing])

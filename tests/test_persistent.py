@@ -11,9 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uhi_sim.render.buffers import GeometryStore
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 from uhi_sim.render.persistent import PersistentRing
-from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
 from uhi_sim.scene.trees import TreeInstances, TreeSet, read_tree_model
@@ -66,36 +65,33 @@ def test_ring_regions_hold_what_was_written(ctx):
         ring.release()
 
 
-def _counts(renderer, store):
-    c = renderer.render(store, SUN)
+#: [m] the view box of every render here (local frame)
+BOX = (np.array([-40.0, -40.0, -20.0]), np.array([40.0, 40.0, 30.0]))
+
+
+def _counts(gl):
+    c = gl.render(SUN, BOX)
     return [a.copy() for a in (c.visible, c.total, c.probe)]
 
 
 def test_both_regions_and_a_reallocation_give_the_orphaned_counts(ctx):
     terrain, origin, trees = _scene()
-    renderer = SunViewRenderer(ctx, 0.5)
-    orphan = GeometryStore(ctx, renderer.programs, terrain, origin, "orphan")
-    mapped = GeometryStore(ctx, renderer.programs, terrain, origin, "persistent")  # no capacity: grows
-    try:
-        for store in (orphan, mapped):
-            store.view_bounds = (np.array([-40.0, -40.0, -20.0]), np.array([40.0, 40.0, 30.0]))
+    settings = RenderSettings(0.5)
+    with (SunViewEngine(terrain, origin, settings, "orphan", ctx=ctx) as orphan,
+          SunViewEngine(terrain, origin, settings, "persistent", ctx=ctx) as mapped):  # no capacity: grows
         # 2 trees (region 0), 2 elsewhere (region 1), 5 (larger: the rings re-allocate), 2 (region 1 of the
         # new rings); every load's trees stand in another row, so a region read in place of another differs
         for i, k in enumerate((2, 2, 5, 2)):
             ts = trees(k, row=i)
-            orphan.load_configuration(ts)
-            mapped.load_configuration(ts)
-            want, got = _counts(renderer, orphan), _counts(renderer, mapped)
+            orphan.load(ts)
+            mapped.load(ts)
+            want, got = _counts(orphan), _counts(mapped)
             for a, b in zip(got, want):
                 np.testing.assert_array_equal(a, b, err_msg=f"load {i} ({k} trees)")
             assert got[1][1 + terrain.n_faces:].sum() > 0  # the trees were drawn
-        assert mapped.reallocations == 1 and mapped.orphans == 0
-        assert mapped._trees._persistent.capacity[1] == trees(5).n_faces
-        assert mapped.buffer_bytes > orphan.buffer_bytes  # two regions of c_max
-    finally:
-        orphan.release()
-        mapped.release()
-        renderer.release()
+        assert mapped.stats.reallocations == 1 and mapped.stats.orphans == 0
+        assert mapped.store.buffers.trees._persistent.capacity[1] == trees(5).n_faces
+        assert mapped.store.buffer_bytes > orphan.store.buffer_bytes  # two regions of c_max
 
 
 def test_persistent_without_egl_is_one_clear_error(monkeypatch):
@@ -131,23 +127,16 @@ def test_a_one_face_configuration_in_either_region_gives_the_orphaned_counts(ctx
     from uhi_sim.scene.trees import mesh_from_triangles
 
     terrain, origin, _ = _scene()
-    renderer = SunViewRenderer(ctx, 0.5)
-    orphan = GeometryStore(ctx, renderer.programs, terrain, origin, "orphan")
-    mapped = GeometryStore(ctx, renderer.programs, terrain, origin, "persistent", capacity=(3, 1))
-    try:
-        for store in (orphan, mapped):
-            store.view_bounds = (np.array([-40.0, -40.0, -20.0]), np.array([40.0, 40.0, 30.0]))
+    settings = RenderSettings(0.5)
+    with (SunViewEngine(terrain, origin, settings, "orphan", ctx=ctx) as orphan,
+          SunViewEngine(terrain, origin, settings, "persistent", (3, 1), ctx=ctx) as mapped):
         for i, x in enumerate((1010.0, 1030.0)):  # region 0, then region 1
             tri = np.array([[[x, 2010.0, 20.0], [x + 4.0, 2010.0, 20.0], [x, 2014.0, 20.0]]])
             ts = TreeSet(mesh_from_triangles(tri))
-            orphan.load_configuration(ts)
-            mapped.load_configuration(ts)
-            want, got = _counts(renderer, orphan), _counts(renderer, mapped)
+            orphan.load(ts)
+            mapped.load(ts)
+            want, got = _counts(orphan), _counts(mapped)
             for a, b in zip(got, want):
                 np.testing.assert_array_equal(a, b, err_msg=f"region {i}")
             assert got[1][-1] > 0  # the triangle was drawn
-        assert mapped.reallocations == 0
-    finally:
-        orphan.release()
-        mapped.release()
-        renderer.release()
+        assert mapped.stats.reallocations == 0

@@ -92,9 +92,8 @@ def test_removing_an_occluder_never_lowers_exposure(gl, scene, which):
 def test_a_period_split_in_two_sums_to_the_whole(tmp_path_factory, split, seed):
     """Per-face float64 sums of [t0, t2) equal those of [t0, t1) plus [t1, t2)."""
     from uhi_sim.pipeline import compute_configuration, prepare
-    from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
 
     tmp = tmp_path_factory.mktemp("split")
     rng = np.random.default_rng(seed)
@@ -109,14 +108,9 @@ def test_a_period_split_in_two_sums_to_the_whole(tmp_path_factory, split, seed):
             cfg = run_config(tmp, dsm, [{"name": "bare"}], site=SITE,
                              period={"start": f"{a}Z", "end": f"{b}Z", "step": "1h"})
             scene = prepare(cfg)
-            r = SunViewRenderer(ctx, cfg.render.pixel_size, refine=cfg.render.refine)
-            store = GeometryStore(ctx, r.programs, scene.terrain, scene.origin)
-            try:
-                acc = compute_configuration(r, store, scene, scene.trees["bare"])
-            finally:
-                store.release()
-                r.release()
-            sums.append(acc)
+            settings = RenderSettings(cfg.render.pixel_size, refine=cfg.render.refine)
+            with SunViewEngine(scene.terrain, scene.origin, settings, ctx=ctx) as gl:
+                sums.append(compute_configuration(gl, scene, scene.trees["bare"]))
     whole, first, second = sums
     np.testing.assert_allclose(whole.sun_hours, first.sun_hours + second.sun_hours, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(whole.direct, first.direct + second.direct, rtol=1e-12, atol=1e-9)

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from uhi_sim.exposure import lit_fraction
-from uhi_sim.render.buffers import GeometryStore
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 from uhi_sim.render.projection import GRID_ANGLE, ViewBasis, fit_view
-from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
 from uhi_sim.scene.trees import mesh_from_triangles
@@ -17,17 +16,14 @@ from uhi_sim.sun import sun_vectors
 
 def _render(ctx, dsm, trees=None, sun=(0.0, 90.0), pixel=0.5, grid_angle=0.0):
     mesh = dsm_to_mesh(dsm)
-    r = SunViewRenderer(ctx, pixel, grid_angle=grid_angle)
     origin = np.array([*dsm.centre, float(np.nanmean(dsm.heights))])
-    store = GeometryStore(ctx, r.programs, mesh, origin)
-    store.load_configuration(trees if trees is not None else empty_mesh())
-    s = sun_vectors(*sun)
-    counts = r.render(store, s)
-    imap = r.last_index_map(counts.view.tiles[-1])
-    out = dict(mesh=mesh, counts=counts, index_map=imap, s=s, store=store)
-    store.release()
-    r.release()
-    return out
+    trees = trees if trees is not None else empty_mesh()
+    with SunViewEngine(mesh, origin, RenderSettings(pixel, grid_angle=grid_angle), ctx=ctx) as gl:
+        gl.load(trees)
+        s = sun_vectors(*sun)
+        counts = gl.render(s, gl.geometry_box(trees))
+        imap = gl.renderer.last_index_map(counts.view.tiles[-1])
+        return dict(mesh=mesh, counts=counts, index_map=imap, s=s, store=gl.store)
 
 
 def test_zenith_index_map_exact_face_ids(ctx):
@@ -118,13 +114,10 @@ def test_tiled_view_counts_match_untiled(ctx):
     s = sun_vectors(135.0, 20.0)
     res = []
     for tile in (4096, 64):
-        r = SunViewRenderer(ctx, 0.5, max_tile=tile)
-        st = GeometryStore(ctx, r.programs, mesh, origin)
-        st.load_configuration(empty_mesh())
-        c = r.render(st, s)
-        res.append((c.visible.copy(), c.total.copy(), len(c.view.tiles)))
-        st.release()
-        r.release()
+        with SunViewEngine(mesh, origin, RenderSettings(0.5, max_tile=tile), ctx=ctx) as gl:
+            gl.load(empty_mesh())
+            c = gl.render(s, gl.geometry_box())
+            res.append((c.visible.copy(), c.total.copy(), len(c.view.tiles)))
     assert res[0][2] == 1 and res[1][2] > 1
     # the same pixels, up to pixel centres lying exactly on a shared edge (a tie broken by rounding)
     assert res[0][0].sum() == res[1][0].sum()
