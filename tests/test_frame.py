@@ -76,7 +76,8 @@ def test_tiled_view_counts_equal_one_tile():
     terrain, origin, trees = block_scene(60)
     out = []
     for max_tile in (4096, 64):
-        with SunViewEngine(terrain, origin, RenderSettings(0.5, max_tile), "instanced") as gl:  # own context, as in a run
+        # a context of its own, as in a run
+        with SunViewEngine(terrain, origin, RenderSettings(0.5, max_tile), "instanced") as gl:
             gl.load(trees)
             c = gl.render(SUN, gl.geometry_box(trees))
             out.append((c.view.tiled, c.visible.copy(), c.total.copy(), c.probe.copy()))

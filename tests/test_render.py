@@ -125,3 +125,49 @@ def test_tiled_view_counts_match_untiled(ctx):
     assert np.abs(res[0][0] - res[1][0].astype(np.int64)).max() <= 1
     assert (res[0][0] != res[1][0]).mean() < 0.01
     np.testing.assert_array_equal(res[1][0][1:] <= res[1][1][1:], True)
+
+
+def test_engine_borrows_a_given_context_and_releases_its_own(ctx):
+    """A given context outlives the engine (the test's session context); without one the engine makes
+    its own through uhi_sim.render.context and releases it on exit, and an error inside the ``with``
+    still releases everything."""
+    dsm = Dsm.from_array(np.zeros((4, 4)))
+    mesh = dsm_to_mesh(dsm)
+    origin = np.array([*dsm.centre, 0.0])
+    with SunViewEngine(mesh, origin, RenderSettings(0.5), ctx=ctx) as gl:
+        assert gl.ctx is ctx and "OpenGL" in gl.describe()
+        gl.load(empty_mesh())
+        assert gl.render(sun_vectors(180.0, 60.0), gl.geometry_box()).total[1:].sum() > 0
+    assert ctx.error == "GL_NO_ERROR" and ctx.info["GL_RENDERER"]  # still usable
+    own = None
+    with pytest.raises(RuntimeError, match="inside"):
+        with SunViewEngine(mesh, origin, RenderSettings(0.5)) as gl:
+            own = gl.ctx
+            assert own is not ctx
+            raise RuntimeError("inside")
+    assert gl.ctx is None and gl.store is None and gl.renderer is None
+    with pytest.raises(Exception):  # released: moderngl refuses a released context
+        _ = own.info
+    with pytest.raises(ValueError, match=r"unknown strategy 'mapped'; choose one of orphan, subdata"):
+        SunViewEngine(mesh, origin, RenderSettings(0.5), "mapped", ctx=ctx)
+
+
+def test_profiling_times_each_pass_and_changes_no_count(ctx):
+    """``profile=True`` waits for the device after each pass (the pass times are their own): the
+    counts are the bits of the production path, which waits only at the readback."""
+    h = np.zeros((20, 20))
+    h[8:12, 8:12] = 6.0
+    dsm = Dsm.from_array(h)
+    mesh = dsm_to_mesh(dsm)
+    origin = np.array([*dsm.centre, 0.0])
+    s = sun_vectors(135.0, 20.0)
+    out = {}
+    for profile in (False, True):
+        with SunViewEngine(mesh, origin, RenderSettings(0.5, 64, refine=4), profile=profile, ctx=ctx) as gl:
+            gl.load(empty_mesh())
+            c = gl.render(s, gl.geometry_box())
+            out[profile] = [a.copy() for a in (c.visible, c.total, c.probe)]
+            assert gl.times.profiled is profile and ("each pass waited for" in gl.times.measured) is profile
+            assert gl.times.frames == 1 and gl.times.readback > 0
+    for a, b in zip(out[False], out[True]):
+        np.testing.assert_array_equal(a, b)

@@ -151,6 +151,35 @@ def test_render_keys_are_checked(inputs, render, match):
         parse_config(data, base_dir=inputs, source="c.yaml")
 
 
+def test_config_choices_are_the_registered_strategies():
+    """``render.strategy`` accepts exactly the registry's names, in its order (the error lists them),
+    and ``share_static`` exactly the strategies whose configurations stay resident."""
+    import typing
+
+    from uhi_sim.config import Render
+    from uhi_sim.render.store import STRATEGIES, strategy_class
+
+    assert typing.get_args(Render.model_fields["strategy"].annotation) == tuple(STRATEGIES)
+    assert [k for k, c in STRATEGIES.items() if c.keeps_resident] == ["orphan", "instanced"]
+    assert [k for k, c in STRATEGIES.items() if c.needs_capacity] == ["subdata", "persistent"]
+    with pytest.raises(ValueError, match=r"unknown strategy 'mapped'; choose one of orphan, subdata, reload, "
+                                         r"instanced, persistent"):
+        strategy_class("mapped")
+
+
+def test_strategies_that_keep_nothing_resident_say_which_do(ctx):
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
+    from uhi_sim.scene.dsm import Dsm
+    from uhi_sim.scene.mesh import dsm_to_mesh, empty_mesh
+
+    terrain = dsm_to_mesh(Dsm.from_array(np.zeros((3, 3))))
+    for strategy in ("subdata", "reload", "persistent"):
+        with SunViewEngine(terrain, np.zeros(3), RenderSettings(1.0), strategy, ctx=ctx) as gl:
+            with pytest.raises(ValueError, match=rf"render\.strategy {strategy}: .*use one of orphan, instanced"):
+                with gl.resident([empty_mesh()]):
+                    pass
+
+
 def test_tree_positions_errors_name_the_file(inputs, tmp_path):
     from uhi_sim.errors import InputFileError
 

@@ -813,12 +813,14 @@ class Computed:
     names: list[str] = field(default_factory=list)  # the configurations written
 
 
-def compute(scene: Scene, todo: list[Configuration], progress=None, plan=None) -> Computed:
+def compute(scene: Scene, todo: list[Configuration], progress=None, plan=None, profile: bool = False) -> Computed:
     """Render ``todo`` and write each configuration's NetCDF (atomically) as soon as it is done.
 
     The caller holds the results folder's lock (:func:`run_lock`). One GL context, made and released
-    here; ``progress`` (a tqdm-like ``update`` / ``set_description``) counts renders; ``plan``: the
-    :func:`~uhi_sim.plan.make_plan` of ``todo``, made here when not given.
+    here (:class:`~uhi_sim.render.engine.SunViewEngine`); ``progress`` (a tqdm-like ``update`` /
+    ``set_description``) counts renders; ``plan``: the :func:`~uhi_sim.plan.make_plan` of ``todo``,
+    made here when not given; ``profile``: time each render pass on its own (the device waited for
+    after each, :class:`~uhi_sim.render.sunview.PhaseTimes`).
     """
     from uhi_sim.passes import execute
     from uhi_sim.plan import make_plan
@@ -838,7 +840,7 @@ def compute(scene: Scene, todo: list[Configuration], progress=None, plan=None) -
     capacity = (subdata_capacity(config, scene, list(plan.recipes))
                 if strategy_class(rcfg.strategy).needs_capacity else None)
     settings = RenderSettings.from_render(rcfg, all_faces=config.output.faces)
-    with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity) as gl:
+    with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity, profile=profile) as gl:
         out.renderer = gl.describe()
         try:
             out.passes = execute(plan, gl, scene, write, progress, order=rcfg.order, share_static=rcfg.share_static)
