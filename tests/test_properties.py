@@ -93,9 +93,8 @@ def test_a_period_split_in_two_sums_to_the_whole(tmp_path_factory, split, seed):
     """Per-face float64 sums of [t0, t2) equal those of [t0, t1) plus [t1, t2)."""
     from uhi_sim.prepare import prepare
     from uhi_sim.simulate import compute_configuration
-    from uhi_sim.render.buffers import GeometryStore
     from uhi_sim.render.context import gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
 
     tmp = tmp_path_factory.mktemp("split")
     rng = np.random.default_rng(seed)
@@ -110,14 +109,9 @@ def test_a_period_split_in_two_sums_to_the_whole(tmp_path_factory, split, seed):
             cfg = run_config(tmp, dsm, [{"name": "bare"}], site=SITE,
                              period={"start": f"{a}Z", "end": f"{b}Z", "step": "1h"})
             scene = prepare(cfg)
-            r = SunViewRenderer(ctx, cfg.render.pixel_size, refine=cfg.render.refine)
-            store = GeometryStore(ctx, r.programs, scene.terrain, scene.origin)
-            try:
-                acc = compute_configuration(r, store, scene, scene.trees["bare"])
-            finally:
-                store.release()
-                r.release()
-            sums.append(acc)
+            settings = RenderSettings(cfg.render.pixel_size, refine=cfg.render.refine)
+            with SunViewEngine(scene.terrain, scene.origin, settings, ctx=ctx) as gl:
+                sums.append(compute_configuration(gl, scene, scene.trees["bare"]))
     whole, first, second = sums
     np.testing.assert_allclose(whole.sun_hours, first.sun_hours + second.sun_hours, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(whole.direct, first.direct + second.direct, rtol=1e-12, atol=1e-9)
@@ -130,7 +124,7 @@ def _files(tmp_path_factory, label, scene):
     """(folder, DSM file, OBJ with the first tree box, OBJ with the others) of a random scene."""
     h, boxes, _ = scene
     tmp = tmp_path_factory.mktemp(label)
-    dsm = write_dsm(tmp / "dsm.tif", h, x0=0.0, y0=float(N), epsg=None)
+    dsm = write_dsm(tmp / "dsm.tif", h, x0=0.0, y0=0.0, epsg=None)  # the boxes' frame: y = 0 the north edge
     a = write_obj(tmp / "a.obj", np.concatenate([box(*b) for b in boxes[:1]]))
     b = write_obj(tmp / "b.obj", np.concatenate([box(*b) for b in (boxes[1:] or boxes[:1])]))
     return tmp, dsm, a, b

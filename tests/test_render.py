@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from uhi_sim.exposure import lit_fraction
-from uhi_sim.render.buffers import GeometryStore
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 from uhi_sim.render.projection import GRID_ANGLE, ViewBasis, fit_view
-from uhi_sim.render.sunview import SunViewRenderer
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, dsm_to_mesh, empty_mesh
 from uhi_sim.scene.obj import mesh_from_triangles
@@ -18,17 +17,14 @@ from uhi_sim.sun import sun_vectors
 
 def _render(ctx, dsm, trees=None, sun=(0.0, 90.0), pixel=0.5, grid_angle=0.0):
     mesh = dsm_to_mesh(dsm)
-    r = SunViewRenderer(ctx, pixel, grid_angle=grid_angle)
     origin = np.array([*dsm.centre, float(np.nanmean(dsm.heights))])
-    store = GeometryStore(ctx, r.programs, mesh, origin)
-    store.load_configuration(TreeSet(trees if trees is not None else empty_mesh()))
-    s = sun_vectors(*sun)
-    counts = r.render(store, s)
-    imap = r.last_index_map(counts.view.tiles[-1])
-    out = dict(mesh=mesh, counts=counts, index_map=imap, s=s, store=store)
-    store.release()
-    r.release()
-    return out
+    trees = TreeSet(trees if trees is not None else empty_mesh())
+    with SunViewEngine(mesh, origin, RenderSettings(pixel, grid_angle=grid_angle), ctx=ctx) as gl:
+        gl.load(trees)
+        s = sun_vectors(*sun)
+        counts = gl.render(s, gl.geometry_box(trees))
+        imap = gl.renderer.last_index_map(counts.view.tiles[-1])
+        return dict(mesh=mesh, counts=counts, index_map=imap, s=s, store=gl.store)
 
 
 def test_zenith_index_map_exact_face_ids(ctx):
@@ -119,13 +115,10 @@ def test_tiled_view_counts_match_untiled(ctx):
     s = sun_vectors(135.0, 20.0)
     res = []
     for tile in (4096, 64):
-        r = SunViewRenderer(ctx, 0.5, max_tile=tile)
-        st = GeometryStore(ctx, r.programs, mesh, origin)
-        st.load_configuration(TreeSet(empty_mesh()))
-        c = r.render(st, s)
-        res.append((c.visible.copy(), c.total.copy(), len(c.view.tiles)))
-        st.release()
-        r.release()
+        with SunViewEngine(mesh, origin, RenderSettings(0.5, max_tile=tile), ctx=ctx) as gl:
+            gl.load(TreeSet(empty_mesh()))
+            c = gl.render(s, gl.geometry_box())
+            res.append((c.visible.copy(), c.total.copy(), len(c.view.tiles)))
     assert res[0][2] == 1 and res[1][2] > 1
     # the same pixels, up to pixel centres lying exactly on a shared edge (a tie broken by rounding)
     assert res[0][0].sum() == res[1][0].sum()
@@ -133,3 +126,49 @@ def test_tiled_view_counts_match_untiled(ctx):
     assert np.abs(res[0][0] - res[1][0].astype(np.int64)).max() <= 1
     assert (res[0][0] != res[1][0]).mean() < 0.01
     np.testing.assert_array_equal(res[1][0][1:] <= res[1][1][1:], True)
+
+
+def test_engine_borrows_a_given_context_and_releases_its_own(ctx):
+    """A given context outlives the engine (the test's session context); without one the engine makes
+    its own through uhi_sim.render.context and releases it on exit, and an error inside the ``with``
+    still releases everything."""
+    dsm = Dsm.from_array(np.zeros((4, 4)))
+    mesh = dsm_to_mesh(dsm)
+    origin = np.array([*dsm.centre, 0.0])
+    with SunViewEngine(mesh, origin, RenderSettings(0.5), ctx=ctx) as gl:
+        assert gl.ctx is ctx and "OpenGL" in gl.describe()
+        gl.load(TreeSet(empty_mesh()))
+        assert gl.render(sun_vectors(180.0, 60.0), gl.geometry_box()).total[1:].sum() > 0
+    assert ctx.error == "GL_NO_ERROR" and ctx.info["GL_RENDERER"]  # still usable
+    own = None
+    with pytest.raises(RuntimeError, match="inside"):
+        with SunViewEngine(mesh, origin, RenderSettings(0.5)) as gl:
+            own = gl.ctx
+            assert own is not ctx
+            raise RuntimeError("inside")
+    assert gl.ctx is None and gl.store is None and gl.renderer is None
+    with pytest.raises(Exception):  # released: moderngl refuses a released context
+        _ = own.info
+    with pytest.raises(ValueError, match=r"unknown strategy 'mapped'; choose one of orphan, subdata"):
+        SunViewEngine(mesh, origin, RenderSettings(0.5), "mapped", ctx=ctx)
+
+
+def test_profiling_times_each_pass_and_changes_no_count(ctx):
+    """``profile=True`` waits for the device after each pass (the pass times are their own): the
+    counts are the bits of the production path, which waits only at the readback."""
+    h = np.zeros((20, 20))
+    h[8:12, 8:12] = 6.0
+    dsm = Dsm.from_array(h)
+    mesh = dsm_to_mesh(dsm)
+    origin = np.array([*dsm.centre, 0.0])
+    s = sun_vectors(135.0, 20.0)
+    out = {}
+    for profile in (False, True):
+        with SunViewEngine(mesh, origin, RenderSettings(0.5, 64, refine=4), profile=profile, ctx=ctx) as gl:
+            gl.load(TreeSet(empty_mesh()))
+            c = gl.render(s, gl.geometry_box())
+            out[profile] = [a.copy() for a in (c.visible, c.total, c.probe)]
+            assert gl.times.profiled is profile and ("each pass waited for" in gl.times.measured) is profile
+            assert gl.times.frames == 1 and gl.times.readback > 0
+    for a, b in zip(out[False], out[True]):
+        np.testing.assert_array_equal(a, b)

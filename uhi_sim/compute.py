@@ -5,16 +5,14 @@ in each worker process for its shard of the configurations.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 from uhi_sim.output import result_dataset, write_atomic
 from uhi_sim.passes import PassCounts, execute
 from uhi_sim.plan import Plan, subdata_capacity
 from uhi_sim.prepare import Scene
-from uhi_sim.render.buffers import GeometryStore
-from uhi_sim.render.context import describe, gl_context
-from uhi_sim.render.sunview import SunViewRenderer
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
+from uhi_sim.render.store import strategy_class
 
 
 @dataclass
@@ -34,12 +32,12 @@ class Computed:
     names: list[str] = field(default_factory=list)  # the configurations written
 
 
-def compute(scene: Scene, plan: Plan, progress=None) -> Computed:
+def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> Computed:
     """Render the configurations of ``plan`` and write each one's NetCDF (atomically) as soon as it
     is done.
 
     The caller holds the results folder's lock (:func:`uhi_sim.runfolder.run_lock`). One GL context,
-    made and released here.
+    made and released here (:class:`~uhi_sim.render.engine.SunViewEngine`).
 
     Parameters
     ----------
@@ -48,6 +46,9 @@ def compute(scene: Scene, plan: Plan, progress=None) -> Computed:
         The :func:`~uhi_sim.plan.make_plan` of the configurations to compute.
     progress : tqdm-like, optional
         ``update(n)`` / ``set_description(text)``: counts renders.
+    profile : bool
+        Time each render pass on its own (the device waited for after each pass,
+        :class:`~uhi_sim.render.sunview.PhaseTimes`); off, nothing waits but the readback.
     """
     config = scene.config
     todo = [c for c in config.configurations if c.name in plan.recipes]
@@ -59,25 +60,19 @@ def compute(scene: Scene, plan: Plan, progress=None) -> Computed:
         write_atomic(ds, config.output_dir / f"{name}.nc")
 
     rcfg = config.render
-    with gl_context() as ctx:
-        out.renderer = describe(ctx)
-        renderer = SunViewRenderer.from_config(ctx, rcfg, all_faces=config.output.faces)
-        t0 = time.perf_counter()
-        capacity = (subdata_capacity(config, scene, list(plan.recipes))
-                    if rcfg.strategy in ("subdata", "persistent") else None)
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, rcfg.strategy, capacity)
-        store.view_bounds = plan.bounds
-        renderer.times.upload += time.perf_counter() - t0
+    capacity = (subdata_capacity(config, scene, list(plan.recipes))
+                if strategy_class(rcfg.strategy).needs_capacity else None)
+    settings = RenderSettings.from_render(rcfg, all_faces=config.output.faces)
+    with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity, profile=profile) as gl:
+        out.renderer = gl.describe()
         try:
-            out.passes = execute(plan, renderer, store, scene, write, progress, order=rcfg.order,
-                                 share_static=rcfg.share_static)
+            out.passes = execute(plan, gl, scene, write, progress, order=rcfg.order, share_static=rcfg.share_static)
         finally:
+            st = gl.stats
             out.buffers = {"strategy": rcfg.strategy, "order": rcfg.order, "share_static": rcfg.share_static,
-                           "orphans": store.orphans, "reallocations": store.reallocations,
-                           "reloads": store.reloads, "bytes_uploaded": store.bytes_uploaded}
-            store.release()
-            renderer.release()
-        t = renderer.times
+                           "orphans": st.orphans, "reallocations": st.reallocations,
+                           "reloads": st.reloads, "bytes_uploaded": st.bytes_uploaded}
+        t = gl.times
         out.renders, out.tiles, out.phases = t.frames, t.tiles, t.phases()
         if not rcfg.share_static:
             out.phases.pop("copy")  # only the shared static scene copies buffers

@@ -6,8 +6,6 @@ what the validation against analytic shadows and the accuracy benchmark call.
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 
 from uhi_sim.effects.direct import BEAM
@@ -15,9 +13,7 @@ from uhi_sim.exposure import FaceAccumulator, cell_values
 from uhi_sim.passes import run_geometry
 from uhi_sim.plan import Geometry, direct_plan
 from uhi_sim.prepare import Scene
-from uhi_sim.render.buffers import GeometryStore
-from uhi_sim.render.context import gl_context
-from uhi_sim.render.sunview import SunViewRenderer
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh, empty_mesh
 from uhi_sim.scene.treeset import TreeSet
@@ -60,32 +56,30 @@ def simulate(dsm: Dsm, sun: SunPath, trees: TriangleMesh | None = None, pixel_si
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     site = SiteInfo(0.0, 0.0, 0.0, grid_north_offset)
     scene = Scene(None, dsm, terrain, site, sun, {"_": trees}, origin, {}, {})
-    with contextlib.ExitStack() as stack:
-        if ctx is None:
-            ctx = stack.enter_context(gl_context())
-        renderer = SunViewRenderer(ctx, pixel_size, max_tile, refine=refine, refine_below=refine_below)
-        stack.callback(renderer.release)
-        store = GeometryStore(ctx, renderer.programs, terrain, origin)
-        stack.callback(store.release)
-        store.load_configuration(trees)
-        acc = compute_configuration(renderer, store, scene, trees, sun_bin=sun_bin)
+    settings = RenderSettings(pixel_size, max_tile, refine=refine, refine_below=refine_below)
+    with SunViewEngine(terrain, origin, settings, ctx=ctx) as gl:
+        gl.load(trees)
+        acc = compute_configuration(gl, scene, trees, sun_bin=sun_bin)
+        renders = gl.times.frames
     return {"sun_hours": cell_values(terrain, acc.sun_hours, dsm.shape),
             "direct_irradiation": cell_values(terrain, acc.direct, dsm.shape),
             "face_sun_hours": acc.sun_hours, "face_direct_irradiation": acc.direct, "mesh": terrain,
-            "renders": renderer.times.frames}
+            "renders": renders}
 
 
-def compute_configuration(renderer: SunViewRenderer, store: GeometryStore, scene: Scene, trees: TreeSet,
-                          progress=None, sun_bin: float = 0.0) -> FaceAccumulator:
-    """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now in ``store``;
-    ``sun_bin`` [deg]: render one view per sun-direction bin of this size (0: one per step).
+def compute_configuration(gl: SunViewEngine, scene: Scene, trees: TreeSet, progress=None,
+                          sun_bin: float = 0.0) -> FaceAccumulator:
+    """Effect ``direct`` only (trees opaque, every step with the sun up) for the trees now loaded in
+    ``gl``, every view fitted to the box of the DSM and ``trees``; ``sun_bin`` [deg]: render one view
+    per sun-direction bin of this size (0: one per step).
 
     Returns
     -------
     FaceAccumulator
         Per-face sums over all faces (DSM faces first, then this configuration's trees).
     """
-    plan = direct_plan(scene.sun, scene.site.grid_north_offset, store.bounds, scene.terrain.n_faces, sun_bin)
+    plan = direct_plan(scene.sun, scene.site.grid_north_offset, gl.geometry_box(trees), scene.terrain.n_faces,
+                       sun_bin)
     g = Geometry("current", "current", trees, sun=True, beam_weights={BEAM: np.ones(len(scene.sun))})
-    res = run_geometry(renderer, store, scene, plan, g, progress)
+    res = run_geometry(gl, scene, plan, g, progress)
     return FaceAccumulator(res.beam.sun_hours, res.beam.direct[BEAM])
