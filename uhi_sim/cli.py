@@ -13,6 +13,7 @@ from pathlib import Path
 import click
 
 from uhi_sim import __version__
+from uhi_sim.bench import accuracy
 from uhi_sim.config import Configuration, load_config
 from uhi_sim.errors import ConfigError, UhiSimError
 from uhi_sim.estimate import calibrate
@@ -199,8 +200,6 @@ def bench() -> None:
 @reports_errors
 def bench_accuracy(quick: bool, out: Path) -> None:
     """Error against an Embree reference vs wall time, sweeping pixel size, refinement, time step and sun bins."""
-    from uhi_sim.bench import accuracy
-
     accuracy.run_bench(accuracy.QUICK if quick else accuracy.FULL, out, echo=click.echo,
                        command="uhi-sim bench accuracy" + (" --quick" if quick else ""))
 

@@ -24,6 +24,7 @@ transcendental functions come from :mod:`math` (scalar libm), not from numpy's S
 
 from __future__ import annotations
 
+import json
 import math
 import pathlib
 import sys
@@ -31,6 +32,9 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
+import rasterio
+from rasterio.crs import CRS
+from rasterio.transform import Affine
 
 # --------------------------------------------------------------------------------------------
 # Fixed parameters of the demo scene
@@ -219,10 +223,6 @@ def bilinear(grid: np.ndarray, x: float, y: float) -> float:
 
 
 def write_dsm(path: pathlib.Path, dsm: np.ndarray) -> None:
-    import rasterio
-    from rasterio.crs import CRS
-    from rasterio.transform import Affine
-
     profile = dict(
         driver="GTiff",
         width=NCOLS,
@@ -430,8 +430,6 @@ AREAS = {"street": (STREET, "the east-west street canyon"), "park": (PARK, "the 
 def write_area(path: pathlib.Path, rect: Rect, name: str, description: str) -> None:
     """One rectangle of cells as a GeoJSON polygon in the DSM's CRS (a named ``crs`` member, as QGIS
     writes it), its ring counter-clockwise (RFC 7946), its edges on cell boundaries."""
-    import json
-
     x0, y0, x1, y1 = rect.bounds()
     ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]
     doc = {"type": "FeatureCollection", "name": f"{name}_area",

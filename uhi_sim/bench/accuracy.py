@@ -36,10 +36,17 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from uhi_sim.bench.results import write_result
 from uhi_sim.config import Period, Render
+from uhi_sim.exposure import FaceAccumulator, cell_values
+from uhi_sim.render.context import describe, gl_context
+from uhi_sim.scene.mesh import TOP
 from uhi_sim.sun import SiteInfo, SunBins, SunPath, bin_sun_directions, solar_path
+from uhi_sim.validation.compare import embree_lit, gl_lit
+from uhi_sim.validation.scenes import synthetic_scene
 
 SITE = SiteInfo(52.0, 0.0, 20.0)  #: a mid-latitude site (London's latitude)
 DAY = "2026-06-21"
@@ -144,8 +151,6 @@ def season_views(path: SunPath, step: str, sun_bin: float) -> tuple[np.ndarray, 
 
 def cell_sums(terrain, faces: np.ndarray, lit: np.ndarray, path: SunPath, shape) -> tuple[np.ndarray, np.ndarray]:
     """Per-cell sun hours [h] and direct irradiation [Wh m-2] from per-position sunlit fractions of ``faces``."""
-    from uhi_sim.exposure import FaceAccumulator, cell_values
-
     up = np.flatnonzero(path.up)
     dirs = path.directions()[up]
     normals = terrain.normals[faces]
@@ -176,8 +181,6 @@ def time_per_position(ctx, scene, combos, rounds: int, echo=print) -> dict[tuple
     turn, ``rounds`` times; the fastest round counts (the machine is shared: the minimum is the
     least disturbed). The time step does not change the time per position, only their number.
     """
-    from uhi_sim.validation.compare import gl_lit
-
     path = day_path(BASELINE["step"])
     dirs = path.directions()[path.up][::4]
     best: dict[tuple[float, int], float] = {}
@@ -210,11 +213,6 @@ def configurations(plan: Plan) -> list[tuple[str, dict]]:
 def run_bench(plan: Plan, out_dir: Path, echo=print, command: str | None = None) -> pd.DataFrame:
     """Score every configuration of ``plan`` against the reference; write the CSV, PNG and result file
     (``command``: the command line recorded in it)."""
-    from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.scene.mesh import TOP
-    from uhi_sim.validation.compare import embree_lit, gl_lit
-    from uhi_sim.validation.scenes import synthetic_scene
-
     out_dir.mkdir(parents=True, exist_ok=True)
     scene = synthetic_scene(size=plan.size, n_trees=plan.n_trees, n_buildings=plan.n_buildings)
     terrain, shape = scene.terrain, scene.dsm.shape
@@ -298,14 +296,9 @@ def format_table(table: pd.DataFrame, ref_sun: np.ndarray | None = None) -> str:
 
 
 def plot(table: pd.DataFrame, path: Path, reference: str = "Embree") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
-
     base = table[table["knob"] == "baseline"].iloc[0]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=120)
+    fig = Figure(figsize=(11, 4.2), dpi=120)  # no pyplot: no GUI backend, no global state
+    axes = fig.subplots(1, 2)
     for ax, col, label in ((axes[0], "mae_sun_hours", "MAE sun hours per cell [h]"),
                            (axes[1], "cells_off_5pct", "cells off by > 5 % [-]")):
         for knob, marker in (("pixel_size", "o"), ("refine", "s"), ("step", "^"), ("sun_bin", "v")):
@@ -335,4 +328,3 @@ def plot(table: pd.DataFrame, path: Path, reference: str = "Embree") -> None:
     fig.suptitle(f"uhi-sim bench accuracy: error against the reference ({reference}) vs time; one knob at a time")
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)

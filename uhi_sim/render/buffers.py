@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uhi_sim.scene.mesh import TREE, TriangleMesh
+from uhi_sim.render.persistent import PersistentRing
 from uhi_sim.scene.instances import TreeInstances
+from uhi_sim.scene.mesh import TREE, TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
 
 #: one probe record per face: centroid [m] (recentred), unit normal, edges ``v1 - v0`` and ``v2 - v0``
@@ -398,8 +399,6 @@ class _PersistentTrees:
             self._allocate(*capacity)
 
     def _allocate(self, cap_vertices: int, cap_faces: int) -> None:
-        from uhi_sim.render.persistent import PersistentRing
-
         self.release()
         cap_vertices, cap_faces = int(cap_vertices), max(int(cap_faces), 1)
         # a configuration of V vertices and F faces lays out to at most V + F vertices (provoking_layout)

@@ -20,7 +20,9 @@ import contextlib
 import os
 from collections.abc import Iterator
 
-from uhi_sim.errors import GLUnavailableError
+import moderngl
+
+from uhi_sim.errors import ConfigError, GLUnavailableError
 from uhi_sim.render.store import strategy_class
 
 #: GL 4.3 core is needed for shader storage buffers and atomics in fragment shaders.
@@ -39,10 +41,6 @@ def create_context(require: int = REQUIRED_GL):
         No EGL/GL could be loaded, or its version is below ``require``; the message names the
         Debian packages to install.
     """
-    try:
-        import moderngl
-    except ImportError as exc:  # pragma: no cover - moderngl is a hard dependency
-        raise GLUnavailableError(f"moderngl is not installed ({exc})") from None
     backend = os.environ.get("UHI_SIM_GL_BACKEND", "egl")
     settings, where = {}, ""
     device = os.environ.get("UHI_SIM_GL_DEVICE", "").strip()
@@ -97,8 +95,6 @@ def check_gl(max_tile: int | None = None, require: int = REQUIRED_GL, strategy: 
     ConfigError
         ``render.max_tile`` exceeds ``GL_MAX_RENDERBUFFER_SIZE`` or ``GL_MAX_VIEWPORT_DIMS``.
     """
-    from uhi_sim.errors import ConfigError
-
     with gl_context(require) as ctx:
         info = ctx.info
         dims = info.get("GL_MAX_VIEWPORT_DIMS") or (0, 0)

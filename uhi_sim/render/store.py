@@ -20,8 +20,18 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from uhi_sim.render.buffers import (PROBE_DTYPE, VERTEX_DTYPE, Draw, FaceTable, TreeBuffers, _Buffers, closed_draw,
-                                    mesh_arrays, tree_arrays)
+from uhi_sim.render.buffers import (
+    PROBE_DTYPE,
+    VERTEX_DTYPE,
+    Draw,
+    FaceTable,
+    TreeBuffers,
+    _Buffers,
+    closed_draw,
+    mesh_arrays,
+    tree_arrays,
+)
+from uhi_sim.render.persistent import gl_functions
 from uhi_sim.scene.mesh import TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
 
@@ -324,8 +334,6 @@ class Persistent(_StaticDsm):
 
     @classmethod
     def check(cls) -> None:
-        from uhi_sim.render.persistent import gl_functions  # ctypes and libEGL: loaded only for this strategy
-
         gl_functions()
 
 

@@ -47,16 +47,16 @@ import time
 import weakref
 from dataclasses import dataclass, field
 
+import moderngl
 import numpy as np
 
 from uhi_sim.render.buffers import Draw, FaceTable
 from uhi_sim.render.programs import COUNT_RUN, make_programs, release_programs
 from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
-from uhi_sim.render.targets import Counters, Target, copy_whole, cpu_counters, grown
 from uhi_sim.render.store import GeometryStore
+from uhi_sim.render.targets import Counters, Target, copy_whole, cpu_counters, grown
 from uhi_sim.render.tiling import REFINE_BLOCK, REFINE_PASS_PX_PER_FACE, block_rects, extent, merge_blocks
 from uhi_sim.scene.mesh import TREE
-
 
 #: probe points per face (the pattern in probe.comp); a face with no fragment gets total = PROBE_POINTS
 #: and visible = the points that passed
@@ -290,8 +290,6 @@ class SunViewRenderer:
         return n_ids if self.count_trees else 1 + n_static
 
     def _draw(self, draws: list[Draw], mat: bytes) -> None:
-        import moderngl
-
         ctx = self.ctx
         ctx.depth_func = "<"
         culled = None
@@ -502,8 +500,6 @@ class SunViewRenderer:
 
     # -- the frame ---------------------------------------------------------------------------
     def _start_frame(self, box: tuple, sun_local: np.ndarray, stash: bool) -> tuple[SunView, tuple]:
-        import moderngl
-
         self._reset_headers()
         view = self.view_for(box, sun_local)
         self._ensure_target(max(t.width for t in view.tiles), max(t.height for t in view.tiles), stash=stash)
