@@ -161,3 +161,19 @@ def test_bad_input_is_one_line_exit_2_nothing_written(project: Path, edit, needl
     assert len(lines) == 1 and lines[0].startswith("uhi-sim: error:"), p.stderr
     assert "Traceback" not in p.stderr
     assert not (project / "out").exists()
+
+
+def test_profile_waits_for_each_pass_and_changes_no_value(project: Path):
+    """``run --profile`` times each render pass on its own (the summary says so) and writes the same
+    values as a run without it, which says its pass times are only the time to issue them."""
+    plain = _cli("run", "run.yaml", "--no-progress", cwd=project)
+    assert plain.returncode == 0, plain.stderr
+    assert "the device's work is in readback" in plain.stdout
+    with xr.open_dataset(project / "out" / "one-tree.nc") as ds:
+        want = {k: ds[k].values.copy() for k in ("sun_hours", "direct_irradiation")}
+    profiled = _cli("run", "run.yaml", "--no-progress", "--profile", cwd=project)
+    assert profiled.returncode == 0, profiled.stderr
+    assert "each pass waited for (profiled)" in profiled.stdout
+    with xr.open_dataset(project / "out" / "one-tree.nc") as ds:
+        for k, v in want.items():
+            np.testing.assert_array_equal(ds[k].values, v, err_msg=k)

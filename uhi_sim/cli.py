@@ -80,9 +80,11 @@ config_arg = click.argument("config", type=click.Path(path_type=Path))
                    "and output.dir must be at the same paths on every worker.")
 @click.option("--gl-devices", default=None, metavar="LIST",
               help="EGL device indices for the --workers processes, in turn (e.g. 0,1,2,3: one per GPU).")
+@click.option("--profile", is_flag=True,
+              help="Time each render pass on its own (waits for the GPU after every pass: slower).")
 @reports_errors
 def run(config: Path, resume: bool, no_progress: bool, workers: int | None, scheduler: str | None,
-        gl_devices: str | None) -> None:
+        gl_devices: str | None, profile: bool) -> None:
     """Simulate every configuration of CONFIG (YAML) and write NetCDF results plus a ranking."""
     pool = None
     if workers is not None or scheduler is not None or gl_devices is not None:
@@ -90,7 +92,7 @@ def run(config: Path, resume: bool, no_progress: bool, workers: int | None, sche
     cfg = load_config(config)
     # every check first (prepare, GL, the folder's lock); then the warnings, each once; then the renders
     summary = run_all(cfg, resume=resume, progress=not no_progress, echo=click.echo, warn=_warn,
-                           workers=pool)
+                           workers=pool, profile=profile)
     click.echo("")
     for line in summary.lines():
         click.echo(line)

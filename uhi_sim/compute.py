@@ -30,6 +30,8 @@ class Computed:
     buffers: dict = field(default_factory=dict)
     workers: int = 0  # worker processes that rendered (0: this process)
     names: list[str] = field(default_factory=list)  # the configurations written
+    #: what the render, probe, count and copy times are (:attr:`~uhi_sim.render.sunview.PhaseTimes.measured`)
+    measured: str = ""
 
 
 def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> Computed:
@@ -73,7 +75,7 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
                            "orphans": st.orphans, "reallocations": st.reallocations,
                            "reloads": st.reloads, "bytes_uploaded": st.bytes_uploaded}
         t = gl.times
-        out.renders, out.tiles, out.phases = t.frames, t.tiles, t.phases()
+        out.renders, out.tiles, out.phases, out.measured = t.frames, t.tiles, t.phases(), t.measured
         if not rcfg.share_static:
             out.phases.pop("copy")  # only the shared static scene copies buffers
     return out

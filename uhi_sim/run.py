@@ -56,6 +56,8 @@ class RunSummary:
     #: (render.sun_bin [deg], steps rendered, sun directions rendered, max deviation [deg]) when binned
     sun_bins: tuple | None = None
     workers: int = 0  # worker processes that rendered (0: this process)
+    #: what the render, probe, count and copy times are (``--profile`` waits for each pass)
+    measured: str = ""
 
     def lines(self) -> list[str]:
         """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
@@ -75,6 +77,8 @@ class RunSummary:
         if self.phases:
             out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
                        + f"; wall {self.wall_s:.1f}")
+            if self.measured:
+                out.append(f"  ({self.measured})")
         if self.renderer:
             out.append(f"renderer: {self.renderer}")
         b = self.buffers
@@ -94,7 +98,7 @@ def _warn_default(message: str) -> None:
 
 
 def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: Scene | None = None,
-        echo=print, warn=None, workers: Workers | None = None) -> RunSummary:
+        echo=print, warn=None, workers: Workers | None = None, profile: bool = False) -> RunSummary:
     """Run a whole configuration file: every configuration, every sun position; write results.
 
     Nothing is written before every check passed: :func:`~uhi_sim.prepare.prepare` and
@@ -118,6 +122,9 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     workers : Workers, optional
         Render in worker processes (a local Dask cluster, or the workers of a running Dask
         scheduler), the configurations split between them; default: in this process.
+    profile : bool
+        Time each render pass on its own: the device is waited for after every pass (slower; for
+        finding where the time goes). Off, nothing waits for the device but the readback.
     """
     t_start = time.perf_counter()
     warn = warn or _warn_default
@@ -187,14 +194,16 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 bar = tqdm(total=plan.n_renders, unit="render", disable=not progress, dynamic_ncols=True,
                            desc="uhi-sim", mininterval=0.1 if sys.stderr.isatty() else 5.0)
                 try:
-                    done = compute(scene, plan, bar)
+                    done = compute(scene, plan, bar, profile=profile)
                 finally:
                     bar.close()
             else:
-                done = compute_distributed(scene, plan, client, workers, progress=progress, echo=echo, warn=note)
+                done = compute_distributed(scene, plan, client, workers, progress=progress, echo=echo, warn=note,
+                                           profile=profile)
             summary.renderer = done.renderer
             summary.renders, summary.tiles, summary.passes = done.renders, done.tiles, done.passes
             summary.phases, summary.buffers, summary.workers = done.phases, done.buffers, done.workers
+            summary.measured = done.measured
             if done.buffers["reallocations"]:
                 note(f"render.strategy {config.render.strategy}: {done.buffers['reallocations']} configuration(s) "
                      "were larger than the reserved capacity and re-allocated the buffers (check render.capacity)")

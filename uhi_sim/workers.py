@@ -234,7 +234,7 @@ class _EventProgress:
 
 
 def compute_shard(config: RunConfig, names: list[str], hashes: dict[str, str], gl_devices: tuple[int, ...] = (),
-                  topic: str = TOPIC) -> tuple[Computed, list[str]]:
+                  topic: str = TOPIC, profile: bool = False) -> tuple[Computed, list[str]]:
     """Worker task: prepare the scene, render ``names`` and write their NetCDF files; render counts
     go to the coordinator on the Dask event ``topic``.
 
@@ -265,7 +265,7 @@ def compute_shard(config: RunConfig, names: list[str], hashes: dict[str, str], g
                               f"uhi-sim version: the worker's is {__version__})")
         todo = [c for c in config.configurations if c.name in set(names)]
         progress = _EventProgress(worker, topic)
-        done = compute(scene, make_plan(scene, todo, views), progress)
+        done = compute(scene, make_plan(scene, todo, views), progress, profile=profile)
         progress.flush()
         done.phases = {"worker prepare": scene.prepare_s, **done.phases}
         seen = set(scene.warnings + views.notes)
@@ -277,6 +277,7 @@ def merge(parts: list[Computed]) -> Computed:
     """One :class:`~uhi_sim.compute.Computed` for several workers' (counts and phase times summed)."""
     out = Computed(workers=len(parts))
     out.renderer = "; ".join(dict.fromkeys(p.renderer for p in parts))
+    out.measured = "; ".join(dict.fromkeys(p.measured for p in parts))
     out.passes = PassCounts()
     for p in parts:
         out.renders += p.renders
@@ -292,7 +293,7 @@ def merge(parts: list[Computed]) -> Computed:
 
 
 def compute_distributed(scene: Scene, plan: Plan, client, workers: Workers, progress: bool = True, echo=print,
-                        warn=None) -> Computed:
+                        warn=None, profile: bool = False) -> Computed:
     """Render the configurations of ``plan`` on ``client``'s workers, one shard per worker; see the
     module docstring.
 
@@ -339,7 +340,7 @@ def compute_distributed(scene: Scene, plan: Plan, client, workers: Workers, prog
     futures = {}
     for i, part in enumerate(parts):
         pin = {"workers": [addresses[i]], "allow_other_workers": False} if workers.local else {}
-        fut = client.submit(compute_shard, config, part, {n: scene.hashes[n] for n in part}, devices, topic,
+        fut = client.submit(compute_shard, config, part, {n: scene.hashes[n] for n in part}, devices, topic, profile,
                             key=f"uhi-sim-shard-{i}-{run_id}", pure=False, **pin)
         futures[fut] = part
     done, failed, shown = [], [], set()
