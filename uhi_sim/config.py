@@ -28,6 +28,7 @@ from pydantic import (
 from rasterio.errors import CRSError
 
 from uhi_sim.errors import ConfigError
+from uhi_sim.render.store import STRATEGIES, strategy_class
 from uhi_sim.scene.geojson import parse_crs
 
 #: Configuration names become file names: letters, digits, '.', '_' and '-', not starting with '.'.
@@ -315,9 +316,10 @@ class Render(_Model):
         if self.share_static and self.order != "time-major":
             raise ValueError("share_static: needs order: time-major (the DSM is drawn once per sun position "
                              "for all configurations)")
-        if self.share_static and self.strategy not in ("orphan", "instanced"):
-            raise ValueError(f"share_static: keeps every configuration on the GPU; use strategy orphan or "
-                             f"instanced, not {self.strategy!r}")
+        if self.share_static and not strategy_class(self.strategy).keeps_resident:
+            resident = [name for name, cls in STRATEGIES.items() if cls.keeps_resident]
+            raise ValueError(f"share_static: keeps every configuration on the GPU; use strategy "
+                             f"{' or '.join(resident)}, not {self.strategy!r}")
         return self
 
 
