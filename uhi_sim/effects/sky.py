@@ -9,7 +9,7 @@ surface gets from an isotropic sky that reaches the face:
 vertical wall 1/2, an open face tilted by beta (1 + cos beta) / 2 (pvlib's isotropic model).
 
 The integral is a quadrature over ``sky.directions`` hemisphere directions, each rendered like a
-sun position (:meth:`uhi_sim.render.sunview.SunViewRenderer.render` with the direction as the
+sun position (:meth:`uhi_sim.render.engine.SunViewEngine.render` with the direction as the
 "sun"): each render gives every face's visible fraction ``V`` toward that direction. The sky is cut
 into cells of about equal solid angle in bands of equal elevation height (the layout of SOLWEIG's
 Robinson & Stone sky patches: 145 directions make 8 bands of 11.25 deg); each direction is its
