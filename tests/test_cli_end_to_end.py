@@ -168,12 +168,12 @@ def test_profile_waits_for_each_pass_and_changes_no_value(project: Path):
     values as a run without it, which says its pass times are only the time to issue them."""
     plain = _cli("run", "run.yaml", "--no-progress", cwd=project)
     assert plain.returncode == 0, plain.stderr
-    assert "the device's work is in readback" in plain.stdout
+    assert "the GPU's work is in readback" in plain.stdout
     with xr.open_dataset(project / "out" / "one-tree.nc") as ds:
         want = {k: ds[k].values.copy() for k in ("sun_hours", "direct_irradiation")}
     profiled = _cli("run", "run.yaml", "--no-progress", "--profile", cwd=project)
     assert profiled.returncode == 0, profiled.stderr
-    assert "each pass waited for (profiled)" in profiled.stdout
+    assert "each pass waited for (--profile)" in profiled.stdout
     with xr.open_dataset(project / "out" / "one-tree.nc") as ds:
         for k, v in want.items():
             np.testing.assert_array_equal(ds[k].values, v, err_msg=k)

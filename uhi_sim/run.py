@@ -77,10 +77,8 @@ class RunSummary:
         if self.phases:
             out.append("time [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in self.phases.items())
                        + f"; wall {self.wall_s:.1f}")
-            if self.measured:
-                out.append(f"  ({self.measured})")
         if self.renderer:
-            out.append(f"renderer: {self.renderer}")
+            out.append(f"renderer: {self.renderer}" + (f" ({self.measured})" if self.measured else ""))
         b = self.buffers
         if b and (b["strategy"], b["order"], b["share_static"]) != ("orphan", "configuration-major", False):
             out.append(f"buffers: strategy {b['strategy']}, order {b['order']}"

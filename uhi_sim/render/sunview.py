@@ -152,8 +152,8 @@ class PhaseTimes:
     def measured(self) -> str:
         """What the pass times are, in words (for a summary)."""
         if self.profiled:
-            return "render, probe, count, copy: each pass waited for (profiled)"
-        return "render, probe, count, copy: time to issue the passes; the device's work is in readback"
+            return "render, probe, count, copy: each pass waited for (--profile)"
+        return "render, probe, count, copy: time to issue the passes; the GPU's work is in readback"
 
 
 def _edge_on(view: SunView) -> float:
