@@ -16,7 +16,7 @@ spread of its sun positions, each repetition times, interleaved:
 * ``count-gpu`` (production) vs ``count-cpu``: index map read back + ``np.bincount``;
 * ``sums``: lit fraction and per-face sums on the CPU;
 * ``frame-unmerged``: the production frame with the finer view's blocks left unmerged (one tile per
-  ``REFINE_BLOCK``, as before :func:`~uhi_sim.render.sunview._merge_blocks`), and the finer view's
+  ``REFINE_BLOCK``, as before :func:`~uhi_sim.render.tiling.merge_blocks`), and the finer view's
   tiles per frame with (``fine-tiles``) and without the merge.
 
 With ``--profile`` a pyinstrument profile of the frame loop goes to ``profile.html``. Writes
@@ -25,9 +25,11 @@ With ``--profile`` a pyinstrument profile of the frame loop goes to ``profile.ht
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from pathlib import Path
+from unittest import mock
 
 import click
 import numpy as np
@@ -43,6 +45,24 @@ void main() { out_id = u_id_base + v_face; }
 """
 
 
+def _plain_draw_buffers(store) -> list:
+    """(draw, (vertex buffer, index buffer)) of each of the store's non-instanced draws, for a VAO of
+    another program over the same buffers (the strategies' own buffers: private, read here only)."""
+    strategy = store.buffers
+    out = []
+    for d in store.draws:
+        if d.instances:
+            continue
+        if store.strategy == "subdata":  # one shared set of buffers, the DSM's draw and the trees'
+            bufs = strategy._bufs.bufs
+        elif d.static:
+            bufs = strategy._static.bufs
+        else:
+            bufs = strategy.trees.merged_bufs
+        out.append((d, tuple(bufs[:2])))
+    return out
+
+
 def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, profile: bool, echo=print) -> dict:
     import moderngl
     import pandas as pd
@@ -51,11 +71,12 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     from uhi_sim.passes import FrameSums
     from uhi_sim.plan import plan_views
     from uhi_sim.prepare import prepare
-    from uhi_sim.render.buffers import VERTEX_FORMAT, GeometryStore
-    from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.projection import gl_matrix
     from uhi_sim.render import sunview
-    from uhi_sim.render.sunview import SunViewRenderer, _edge_on, shader_source
+    from uhi_sim.render.buffers import VERTEX_FORMAT
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
+    from uhi_sim.render.programs import shader_source
+    from uhi_sim.render.projection import gl_matrix
+    from uhi_sim.render.sunview import _edge_on
 
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = load_config(config_path)
@@ -65,133 +86,125 @@ def run_frame_bench(config_path: Path, out_dir: Path, suns: int, reps: int, prof
     up = np.flatnonzero(scene.sun.up)
     dirs = scene.sun.directions(scene.site.grid_north_offset)[up[np.linspace(0, len(up) - 1, suns).astype(int)]]
     rows: list[dict] = []
-    with gl_context() as ctx:
-        renderer = SunViewRenderer.from_config(ctx, cfg.render)  # as in a run: refinement included
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin, cfg.render.strategy)
-        store.load_configuration(trees)
-        store.view_bounds = plan_views(scene).bounds
+    box = plan_views(scene).bounds  # the run's one view box
+    # as in a run: the run's strategy and refinement; profile: each pass waited for, so the phases are its own
+    with (SunViewEngine(scene.terrain, scene.origin, RenderSettings.from_render(cfg.render), cfg.render.strategy,
+                        profile=True) as gl,
+          contextlib.ExitStack() as own):
+        ctx, store, renderer = gl.ctx, gl.store, gl.renderer
+        gl.load(trees)
+        gl.reset_times()  # the phases count the frames only (the uploads are not timed here)
         early = ctx.program(vertex_shader=shader_source("sunview.vert"), fragment_shader=EARLY_Z_FRAG)
+        own.callback(early.release)
         early_vaos = []
-        for d in store.draws:
-            if d.instances:
-                continue
-            own = d is store._static_draw or store.strategy == "subdata"
-            vbo, ibo = (store._static.bufs if own else store._trees.merged_bufs)[:2]
-            early_vaos.append(ctx.vertex_array(early, [(vbo, *VERTEX_FORMAT)], index_buffer=ibo,
-                                               index_element_size=4))
+        for d, (vbo, ibo) in _plain_draw_buffers(store):
+            va = ctx.vertex_array(early, [(vbo, *VERTEX_FORMAT)], index_buffer=ibo, index_element_size=4)
+            own.callback(va.release)
+            early_vaos.append(va)
         sums = FrameSums(scene, trees)
         ids = np.empty(0, np.uint32)
-        try:
-            renderer.render(store, dirs[0])  # warm-up: targets, counters, shader compilation
-            for rep in range(reps):
-                for k, s in enumerate(dirs):
-                    t: dict[str, float] = {}
-                    fine0 = renderer.times.fine_tiles
-                    t0 = time.perf_counter()
-                    counts = renderer.render(store, s)
-                    sums.add(counts, s, 800.0, 1.0)
-                    t["frame"] = time.perf_counter() - t0
-                    fine = {"fine_tiles": renderer.times.fine_tiles - fine0}
+        gl.render(dirs[0], box)  # warm-up: targets, counters, shader compilation
+        for rep in range(reps):
+            for k, s in enumerate(dirs):
+                t: dict[str, float] = {}
+                fine0 = renderer.times.fine_tiles
+                t0 = time.perf_counter()
+                counts = gl.render(s, box)
+                sums.add(counts, s, 800.0, 1.0)
+                t["frame"] = time.perf_counter() - t0
+                fine = {"fine_tiles": renderer.times.fine_tiles - fine0}
+                ta = time.perf_counter()
+                sums.add(counts, s, 800.0, 1.0)
+                t["sums"] = time.perf_counter() - ta
+                # the same frame with the finer view's blocks unmerged, kept out of the phase totals
+                # (the renderer reads REFINE_PASS_PX_PER_FACE, from uhi_sim.render.tiling, under its own name)
+                kept = dataclasses.replace(renderer.times)
+                with mock.patch.object(sunview, "REFINE_PASS_PX_PER_FACE", 0.0):
                     ta = time.perf_counter()
-                    sums.add(counts, s, 800.0, 1.0)
-                    t["sums"] = time.perf_counter() - ta
-                    # the same frame with the finer view's blocks unmerged, kept out of the phase totals
-                    kept, merge = dataclasses.replace(renderer.times), sunview.REFINE_PASS_PX_PER_FACE
-                    sunview.REFINE_PASS_PX_PER_FACE = 0.0
-                    try:
+                    sums.add(gl.render(s, box), s, 800.0, 1.0)
+                    t["frame-unmerged"] = time.perf_counter() - ta
+                fine["fine_tiles_unmerged"] = renderer.times.fine_tiles - kept.fine_tiles
+                renderer.times = kept
+                view = renderer.view_for(box, s)
+                sun = tuple(float(v) for v in s)
+                renderer._set_view(view, sun, (view.pixel_u, view.pixel_w), _edge_on(view))  # not the finer view's
+                target = renderer._target
+                ctx.enable(moderngl.DEPTH_TEST)
+                renderer.counters.bind()
+                for key in ("geometry", "draw", "draw-no-cull", "draw-early-z", "probe-all", "probe",
+                            "count-gpu", "count-cpu"):
+                    t[key] = 0.0
+                for tile in view.tiles:
+                    mat = gl_matrix(tile.matrix)
+                    renderer._begin_tile(target, tile)
+
+                    def timed(key, fn):
+                        ctx.finish()
                         ta = time.perf_counter()
-                        sums.add(renderer.render(store, s), s, 800.0, 1.0)
-                        t["frame-unmerged"] = time.perf_counter() - ta
-                        fine["fine_tiles_unmerged"] = renderer.times.fine_tiles - kept.fine_tiles
-                    finally:
-                        sunview.REFINE_PASS_PX_PER_FACE = merge
-                        renderer.times = kept
-                    view = renderer.view_for(store, s)
-                    sun = tuple(float(v) for v in s)
-                    renderer._set_view(view, sun, (view.pixel_u, view.pixel_w), _edge_on(view))  # not the finer view's
-                    target = renderer._target
-                    ctx.enable(moderngl.DEPTH_TEST)
-                    renderer.counters.bind()
-                    for key in ("geometry", "draw", "draw-no-cull", "draw-early-z", "probe-all", "probe",
-                                "count-gpu", "count-cpu"):
-                        t[key] = 0.0
-                    for tile in view.tiles:
-                        mat = gl_matrix(tile.matrix)
-                        renderer._begin_tile(target, tile)
+                        fn()
+                        ctx.finish()
+                        t[key] += time.perf_counter() - ta
 
-                        def timed(key, fn):
-                            ctx.finish()
-                            ta = time.perf_counter()
-                            fn()
-                            ctx.finish()
-                            t[key] += time.perf_counter() - ta
+                    target.fbo.viewport = (0, 0, 4, 4)
+                    target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                    timed("geometry", lambda: renderer._draw(store.draws, mat))
+                    target.fbo.viewport = (0, 0, tile.width, tile.height)
 
-                        target.fbo.viewport = (0, 0, 4, 4)
+                    def no_cull():
+                        for d in store.draws:
+                            d.cull, d._c = False, d.cull
+                        renderer._draw(store.draws, mat)
+                        for d in store.draws:
+                            d.cull = d._c
+
+                    def early_z():
+                        early["u_view_proj"].write(mat)
+                        ctx.depth_func = "<"
+                        for va, d in zip(early_vaos, [d for d in store.draws if not d.instances]):
+                            (ctx.enable if d.cull else ctx.disable)(moderngl.CULL_FACE)
+                            early["u_id_base"].value = d.id_base
+                            va.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first)
+                        ctx.disable(moderngl.CULL_FACE)
+
+                    for key, fn in (("draw-no-cull", no_cull), ("draw-early-z", early_z),
+                                    ("draw", lambda: renderer._draw(store.draws, mat))):
                         target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-                        timed("geometry", lambda: renderer._draw(store.draws, mat))
-                        target.fbo.viewport = (0, 0, tile.width, tile.height)
+                        timed(key, fn)
+                    below = renderer.probe_below
+                    renderer.probe_below = 2 ** 32 - 1
+                    timed("probe-all", lambda: renderer._probe(target, store.draws, mat, tile))
+                    renderer.probe_below = below
+                    timed("probe", lambda: renderer._probe(target, store.draws, mat, tile))
+                    timed("count-gpu", lambda: renderer._count(target, tile))
+                    n = tile.width * tile.height
+                    if len(ids) < n:
+                        ids = np.empty(n, np.uint32)
 
-                        def no_cull():
-                            for d in store.draws:
-                                d.cull, d._c = False, d.cull
-                            renderer._draw(store.draws, mat)
-                            for d in store.draws:
-                                d.cull = d._c
+                    def count_cpu():
+                        target.fbo.read_into(ids[:n], viewport=(0, 0, tile.width, tile.height), components=1,
+                                             dtype="u4")
+                        np.bincount(ids[:n], minlength=store.n_ids)
 
-                        def early_z():
-                            early["u_view_proj"].write(mat)
-                            ctx.depth_func = "<"
-                            for va, d in zip(early_vaos, [d for d in store.draws if not d.instances]):
-                                (ctx.enable if d.cull else ctx.disable)(moderngl.CULL_FACE)
-                                early["u_id_base"].value = d.id_base
-                                va.render(moderngl.TRIANGLES, vertices=d.n_indices, first=d.first)
-                            ctx.disable(moderngl.CULL_FACE)
-
-                        for key, fn in (("draw-no-cull", no_cull), ("draw-early-z", early_z),
-                                        ("draw", lambda: renderer._draw(store.draws, mat))):
-                            target.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-                            timed(key, fn)
-                        below = renderer.probe_below
-                        renderer.probe_below = 2 ** 32 - 1
-                        timed("probe-all", lambda: renderer._probe(target, store.draws, mat, tile))
-                        renderer.probe_below = below
-                        timed("probe", lambda: renderer._probe(target, store.draws, mat, tile))
-                        timed("count-gpu", lambda: renderer._count(target, tile))
-                        n = tile.width * tile.height
-                        if len(ids) < n:
-                            ids = np.empty(n, np.uint32)
-
-                        def count_cpu():
-                            target.fbo.read_into(ids[:n], viewport=(0, 0, tile.width, tile.height), components=1,
-                                                 dtype="u4")
-                            np.bincount(ids[:n], minlength=store.n_ids)
-
-                        timed("count-cpu", count_cpu)
-                    rows.append({"rep": rep, "sun": k, "pixels": view.pixels, "tiles": len(view.tiles), **fine,
-                                 **{f"{key}_ms": 1e3 * v for key, v in t.items()}})
-            phases = renderer.times.phases()
-            prof_path = None
-            if profile:
-                try:
-                    from pyinstrument import Profiler
-                except ImportError:
-                    echo("pyinstrument is not installed (pip install 'uhi-sim[bench]'); no profile")
-                else:
-                    prof = Profiler(interval=0.001)
-                    prof.start()
-                    for s in dirs:
-                        sums.add(renderer.render(store, s), s, 800.0, 1.0)
-                    prof.stop()
-                    prof_path = out_dir / "profile.html"
-                    prof_path.write_text(prof.output_html())
-                    echo(prof.output_text(unicode=False, color=False, show_all=False)[:4000])
-            renderer_name = describe(ctx)
-        finally:
-            for va in early_vaos:
-                va.release()
-            early.release()
-            store.release()
-            renderer.release()
+                    timed("count-cpu", count_cpu)
+                rows.append({"rep": rep, "sun": k, "pixels": view.pixels, "tiles": len(view.tiles), **fine,
+                             **{f"{key}_ms": 1e3 * v for key, v in t.items()}})
+        phases = renderer.times.phases()
+        prof_path = None
+        if profile:
+            try:
+                from pyinstrument import Profiler
+            except ImportError:
+                echo("pyinstrument is not installed (pip install 'uhi-sim[bench]'); no profile")
+            else:
+                prof = Profiler(interval=0.001)
+                prof.start()
+                for s in dirs:
+                    sums.add(gl.render(s, box), s, 800.0, 1.0)
+                prof.stop()
+                prof_path = out_dir / "profile.html"
+                prof_path.write_text(prof.output_html())
+                echo(prof.output_text(unicode=False, color=False, show_all=False)[:4000])
+        renderer_name = gl.describe()
     table = pd.DataFrame(rows)
     table.to_csv(out_dir / "frame.csv", index=False, float_format="%.4g")
     # the machine is shared: per sun position the fastest repetition, then the median over sun positions
