@@ -149,17 +149,19 @@ def sums_digest(results) -> str:
     return h.hexdigest()[:12]
 
 
-def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str, share: bool) -> dict:
-    """Render every configuration at every sun position; time per phase, FPS, CPU, memory."""
+def run_variant(ctx, pixel_size: float, sc: Scenario, suns: SunPath, strategy: str, order: str, share: bool) -> dict:
+    """Render every configuration at every sun position; time per phase, FPS, CPU, memory.
+
+    The variant's engine borrows ``ctx`` and is made inside the timed span (its DSM upload counts in
+    the wall and CPU time, not in the upload phase); ``profile``: each pass waited for, so the
+    phases are the passes' own times.
+    """
     from uhi_sim.effects.direct import BEAM
     from uhi_sim.passes import PassCounts, run_geometry, run_time_major
     from uhi_sim.plan import Geometry, direct_plan
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.sunview import PhaseTimes
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
 
-    ctx = renderer.ctx
     scene = SimpleNamespace(terrain=sc.terrain, sun=suns, site=SimpleNamespace(grid_north_offset=0.0))
-    renderer.times = PhaseTimes()
     # subdata: c_max from a metadata pass; subdata-stream: no metadata, the buffers grow when a larger
     # configuration arrives (a re-allocation each time)
     capacity = ((max(s.n_vertices for s in sc.sets), max(s.n_faces for s in sc.sets))
@@ -172,33 +174,30 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
             tree_arrays(s, sc.origin, 1 + sc.terrain.n_faces, with_instances=strategy != "instanced")
     for s in sc.sets:  # the per-face sums' normals (kept on each TreeSet), before the measurement starts
         _ = s.normals
-    w0, c0 = time.perf_counter(), time.process_time()
-    store = GeometryStore(ctx, renderer.programs, sc.terrain, sc.origin, strategy, capacity)
-    store.view_bounds = sc.bounds
-    peak = store.buffer_bytes
     # the runs' own passes: a plan of effect direct over the sun positions, one geometry per configuration
     plan = direct_plan(suns, 0.0, sc.bounds, sc.terrain.n_faces)
     geometries = [Geometry(f"c{i}", f"configuration {i}", ts, sun=True,
                            beam_weights={BEAM: np.ones(len(suns))}) for i, ts in enumerate(sc.sets)]
     passes = PassCounts()
     results: dict = {}
-    t = renderer.times
-    try:
+    w0, c0 = time.perf_counter(), time.process_time()
+    with SunViewEngine(sc.terrain, sc.origin, RenderSettings(pixel_size), strategy, capacity, ctx=ctx,
+                       profile=True) as gl:
+        gl.reset_times()  # the DSM's upload: in the wall time, not in the upload phase
+        t = gl.times
+        peak = gl.store.buffer_bytes
         if order == "configuration-major":
             for g in geometries:
-                ta = time.perf_counter()
-                store.load_configuration(g.trees)
-                t.upload += time.perf_counter() - ta
-                peak = max(peak, store.buffer_bytes)
-                results[g.key] = run_geometry(renderer, store, scene, plan, g, counts=passes)
+                gl.load(g.trees)
+                peak = max(peak, gl.store.buffer_bytes)
+                results[g.key] = run_geometry(gl, scene, plan, g, counts=passes)
         else:
-            results = run_time_major(plan, renderer, store, scene, geometries, share_static=share, counts=passes)
-            peak = max(peak, store.buffer_bytes + passes.resident_bytes)
+            results = run_time_major(plan, gl, scene, geometries, share_static=share, counts=passes)
+            peak = max(peak, gl.store.buffer_bytes + passes.resident_bytes)
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-    finally:
-        counters = {"orphans": store.orphans, "reallocations": store.reallocations, "reloads": store.reloads,
-                    "uploaded_mib": store.bytes_uploaded / 2 ** 20}
-        store.release()
+        stats = gl.stats
+        counters = {"orphans": stats.orphans, "reallocations": stats.reallocations, "reloads": stats.reloads,
+                    "uploaded_mib": stats.bytes_uploaded / 2 ** 20}
     frames = t.frames
     row = {"scenario": sc.name, "variant": variant_name(label, order, share), "strategy": label,
            "order": order, "share_static": share, "frames": frames, "fps": frames / wall,
@@ -213,24 +212,18 @@ def run_variant(renderer, sc: Scenario, suns: SunPath, strategy: str, order: str
 
 
 def instancing_memory(ctx, model, n: int = 10000) -> dict:
-    """GL buffer bytes of ``n`` copies of ``model``: merged (orphan) vs instanced."""
-    from uhi_sim.render.buffers import TreeBuffers
-    from uhi_sim.render.sunview import make_programs
+    """GL buffer bytes of ``n`` copies of ``model``: merged (orphan) vs instanced (the trees' own
+    buffers: one resident configuration of each strategy; the DSM under them is not counted)."""
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
 
     dsm = rolling_dtm(100)
     rng = np.random.default_rng(1)
     ts = TreeSet(terrain_empty(), random_trees(model, dsm, n, rng), np.array([*dsm.centre, 60.0]))
-    programs = make_programs(ctx)
     out = {"trees": n, "faces_per_tree": model.mesh.n_faces}
-    try:
-        for name, inst in (("merged", False), ("instanced", True)):
-            tb = TreeBuffers(ctx, programs, instanced=inst)
-            tb.load(ts, ts.origin, 1)
+    for name, strategy in (("merged", "orphan"), ("instanced", "instanced")):
+        with (SunViewEngine(dsm_to_mesh(dsm), ts.origin, RenderSettings(1.0), strategy, ctx=ctx) as gl,
+              gl.resident([ts]) as (tb,)):
             out[f"{name}_bytes"] = tb.nbytes
-            tb.release()
-    finally:
-        for p in programs.values():
-            p.release()
     out["ratio"] = out["merged_bytes"] / out["instanced_bytes"]
     return out
 
@@ -301,37 +294,31 @@ def run_bench(out_dir: Path, dsm_cells: int, configs: int, trees: int, suns: int
          f"({max(s.n_faces for s in scenarios[0].sets)} tree faces); {suns} sun positions; pixel {pixel_size} m "
          f"(set-up {time.perf_counter() - t0:.1f} s)")
     rows = []
-    from uhi_sim.render.sunview import SunViewRenderer
-
     with gl_context() as ctx:
         renderer_name = describe(ctx)
         mem = instancing_memory(ctx, model)
         echo(f"instancing memory: {mem['trees']} x {mem['faces_per_tree']}-face tree: merged "
              f"{mem['merged_bytes'] / 2**20:.1f} MiB, instanced {mem['instanced_bytes'] / 2**10:.1f} KiB "
              f"({mem['ratio']:.0f}x less)")
-        renderer = SunViewRenderer(ctx, pixel_size)
-        try:
-            sc0 = scenarios[0]
-            i0 = sc0.sets[0].instances
-            few = TreeInstances(i0.model, i0.xyz[:20], i0.scale[:20], i0.rotation[:20])
-            small = Scenario("warm-up", sc0.terrain, sc0.origin, [TreeSet(terrain_empty(), few, sc0.origin)], sc0.bounds)
-            for strategy, order, share in variants or VARIANTS:  # compile every shader path once, untimed
-                run_variant(renderer, small, summer_suns(1), strategy, order, share)
-            for sc in scenarios:
-                best: dict[str, dict] = {}
-                for rep in range(reps):  # round robin; the machine is shared, so each variant's best repetition
-                    for strategy, order, share in variants or VARIANTS:
-                        row = run_variant(renderer, sc, sun, strategy, order, share)
-                        row["reps"] = reps
-                        if row["variant"] not in best or row["fps"] > best[row["variant"]]["fps"]:
-                            best[row["variant"]] = row
-                        echo(f"  {sc.name:<10} {row['variant']:<22} {row['fps']:7.2f} FPS (repetition {rep + 1})")
-                rows.extend(best.values())
-                for s in sc.sets:  # free the scenario's CPU copies before the next one
-                    s.__dict__.pop("_upload_cache", None)
-                    s.__dict__.pop("_bench_normals", None)
-        finally:
-            renderer.release()
+        sc0 = scenarios[0]
+        i0 = sc0.sets[0].instances
+        few = TreeInstances(i0.model, i0.xyz[:20], i0.scale[:20], i0.rotation[:20])
+        small = Scenario("warm-up", sc0.terrain, sc0.origin, [TreeSet(terrain_empty(), few, sc0.origin)], sc0.bounds)
+        for strategy, order, share in variants or VARIANTS:  # compile every shader path once, untimed
+            run_variant(ctx, pixel_size, small, summer_suns(1), strategy, order, share)
+        for sc in scenarios:
+            best: dict[str, dict] = {}
+            for rep in range(reps):  # round robin; the machine is shared, so each variant's best repetition
+                for strategy, order, share in variants or VARIANTS:
+                    row = run_variant(ctx, pixel_size, sc, sun, strategy, order, share)
+                    row["reps"] = reps
+                    if row["variant"] not in best or row["fps"] > best[row["variant"]]["fps"]:
+                        best[row["variant"]] = row
+                    echo(f"  {sc.name:<10} {row['variant']:<22} {row['fps']:7.2f} FPS (repetition {rep + 1})")
+            rows.extend(best.values())
+            for s in sc.sets:  # free the scenario's CPU copies before the next one
+                s.__dict__.pop("_upload_cache", None)
+                s.__dict__.pop("_bench_normals", None)
     table = pd.DataFrame(rows)
     table[COLUMNS].to_csv(out_dir / "buffers.csv", index=False, float_format="%.6g")
     params = {"reps": reps, "dsm_cells": dsm_cells, "cell_size_m": dsm.cell_size,
