@@ -88,14 +88,15 @@ def sun_dir(az: float, el: float) -> np.ndarray:
     return np.array([np.sin(a) * np.cos(e), np.cos(a) * np.cos(e), np.sin(e)])
 
 
-def gl_lit(renderer, store, normals: np.ndarray, s: np.ndarray, scene) -> tuple[np.ndarray, float]:
-    """(n_faces,) GL sunlit fraction and the frame's wall time [s] (render + per-face sums)."""
+def gl_lit(gl, box, normals: np.ndarray, s: np.ndarray, scene) -> tuple[np.ndarray, float]:
+    """(n_faces,) GL sunlit fraction and the frame's wall time [s] (render + per-face sums) of the
+    engine ``gl``'s loaded configuration, the view fitted to ``box``."""
     from uhi_sim.passes import FrameSums
 
     sums = FrameSums(scene, SimpleNamespace(normals=normals[scene.terrain.n_faces:],
                                             n_faces=len(normals) - scene.terrain.n_faces))
     t0 = time.perf_counter()
-    counts = renderer.render(store, s)
+    counts = gl.render(s, box)
     sums.add(counts, s, 1.0, 1.0)
     return sums.beam.sun_hours.copy(), time.perf_counter() - t0
 
@@ -266,7 +267,7 @@ class _SideBySide:
         from uhi_sim.render.sunview import PhaseTimes
 
         self.gl, self.sh1, self.shk, self.em, self.es_static, self.es_cfg = [], [], [], [], [], []
-        self.phase_cm, self.phase_sh = PhaseTimes(), PhaseTimes()
+        self.phase_cm, self.phase_sh = PhaseTimes(profiled=True), PhaseTimes(profiled=True)
         self.es_diff = 0.0
         self.resident = 0
 
@@ -293,13 +294,14 @@ class _SideBySide:
                 "frame_s_at_configs": (es_static + configs * es_cfg) / configs,
                 "max_abs_diff_vs_whole_scene": self.es_diff}
 
-    def gl_frames(self, renderer, store, resident: list, own, sums: list, d: np.ndarray) -> None:
-        """One sun ``d``: a frame of the store's configuration, then shared frames of one and all of ``resident``,
-        each with its per-face sums (allocated once, as a run does it)."""
+    def gl_frames(self, gl, box, resident: list, own, sums: list, d: np.ndarray) -> None:
+        """One sun ``d``: a frame of the engine's loaded configuration, then shared frames of one and all
+        of ``resident``, each with its per-face sums (allocated once, as a run does it); views fitted to ``box``."""
         self.resident = len(resident)
+        renderer = gl.renderer
         renderer.times = self.phase_cm
         ta = time.perf_counter()
-        c = renderer.render(store, d)
+        c = gl.render(d, box)
         tb = time.perf_counter()
         own.add(c, d, 1.0, 1.0)
         self.phase_cm.accumulate += time.perf_counter() - tb
@@ -307,7 +309,7 @@ class _SideBySide:
         renderer.times = self.phase_sh
         for subset, acc in ((resident[:1], self.sh1), (resident, self.shk)):
             ta = time.perf_counter()
-            frames = renderer.render_shared(store, subset, d)
+            frames = gl.render_shared(subset, d, box)
             tb = time.perf_counter()
             for f, s_ in zip(frames, sums):
                 s_.add(f, d, 1.0, 1.0)
@@ -348,8 +350,7 @@ def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarr
     medians, as the per-face comparison.
     """
     from uhi_sim.passes import FrameSums, work_arrays
-    from uhi_sim.render.buffers import GeometryStore, TreeBuffers
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
 
     n_t = terrain.n_faces
     meeting = [r for r in acc_rows if _terrain_mae(r) <= BAR]
@@ -360,30 +361,21 @@ def cells_only(ctx, terrain, origin, ts, others: list, bounds, normals: np.ndarr
          f"{_terrain_mae(row):.4f}); Embree on the {int(is_t.sum())} sampled DSM faces:")
     k, emb = embree_at_bar(tri, dirs, pick[is_t], [r[is_t] for r in refs], echo)
     em = scene_e.with_samples(k)
-    renderer = SunViewRenderer(ctx, p, max_tile=max_tile, count_trees=False)
-    store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-    store.load_configuration(ts)
-    store.view_bounds = bounds
-    resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in others]
     scene = SimpleNamespace(terrain=terrain)
     work = work_arrays(n_t)
     own = FrameSums(scene, None, work)
     sums = [FrameSums(scene, None, work) for _ in others]
     sb = _SideBySide()
     none = np.zeros(0, dtype=np.int64)
-    try:
-        for tb, o in zip(resident, others):
-            tb.load(o, origin, 1 + n_t)
-        renderer.render_shared(store, resident, dirs[0])  # warm-up
+    settings = RenderSettings(p, max_tile, count_trees=False)
+    with (SunViewEngine(terrain, origin, settings, "instanced", ctx=ctx, profile=True) as gl,
+          gl.resident(others) as resident):
+        gl.load(ts)
+        gl.render_shared(resident, dirs[0], bounds)  # warm-up
         for rep_ in range(reps):
             for d in dirs:
-                sb.gl_frames(renderer, store, resident, own, sums, d)
+                sb.gl_frames(gl, bounds, resident, own, sums, d)
                 sb.embree_frames(em, np.flatnonzero(normals[:n_t] @ d > 0), none, d, normals, check=rep_ == 0)
-    finally:
-        for tb in resident:
-            tb.release()
-        store.release()
-        renderer.release()
     gl_frame, em_frame = float(np.median(sb.gl)), float(np.median(sb.em))
     gl, es = sb.gl_shared(configs), sb.embree_shared(configs)
     out = {"pixel_size": p, "mae_terrain": _terrain_mae(row), "embree_samples": k, "embree_accuracy": emb,
@@ -419,9 +411,8 @@ def season_renders(bins: tuple[float, ...] = (1.0, 2.0, 4.0)) -> dict[float, int
 def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_sizes: list[float], sample: int,
                    max_tile: int = 8192, reps: int = 2, echo=print) -> dict:
     from uhi_sim.passes import FrameSums, work_arrays
-    from uhi_sim.render.buffers import GeometryStore, TreeBuffers
     from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.sunview import PhaseTimes, SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
     from uhi_sim.validation.reference import embree_sunlit_fraction
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -456,17 +447,15 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         # 1. accuracy per pixel size (GL)
         acc_rows = []
         chosen = None
+        box = (lo, hi)
         for p in pixel_sizes:
-            renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
-            store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-            store.load_configuration(ts)
-            store.view_bounds = (lo, hi)
             maes, ses, secs, split = [], [], [], []
-            try:
-                renderer.render(store, sun_dir(*suns[0]))  # warm-up (shader compilation)
-                renderer.times = PhaseTimes()
+            with SunViewEngine(terrain, origin, RenderSettings(p, max_tile), "instanced", ctx=ctx, profile=True) as gl:
+                gl.load(ts)
+                gl.render(sun_dir(*suns[0]), box)  # warm-up (shader compilation)
+                gl.reset_times()
                 for (az, el), ref in zip(suns, refs):
-                    lit, dt = gl_lit(renderer, store, normals, sun_dir(az, el), scene)
+                    lit, dt = gl_lit(gl, box, normals, sun_dir(az, el), scene)
                     err = np.abs(lit[pick] - ref)
                     m_, se_ = mae_and_se(err)
                     maes.append(m_)
@@ -474,10 +463,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
                     is_tree = pick >= terrain.n_faces
                     split.append((float(err[~is_tree].mean()), float(err[is_tree].mean()) if is_tree.any() else 0.0))
                     secs.append(dt)
-                times = renderer.times.as_dict()
-            finally:
-                store.release()
-                renderer.release()
+                times = gl.times.as_dict()
             row = {"pixel_size": p, "mae_max": max(maes), "mae_max_se": ses[int(np.argmax(maes))], "mae": maes,
                    "mae_se": ses, "mae_terrain_trees": split,
                    "frame_s": float(np.mean(secs)), "fps": 1.0 / float(np.mean(secs)), "phases": times}
@@ -500,35 +486,25 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         scene_e = EmbreeFrame(tri, k, n_static=terrain.n_faces)
         scene_16 = scene_e.with_samples(16)  # the ray count of the validation reference (tests/test_validation.py)
         ref16_s: list[float] = []
-        renderer = SunViewRenderer(ctx, p, max_tile=max_tile)
-        store = GeometryStore(ctx, renderer.programs, terrain, origin, "instanced")
-        store.load_configuration(ts)
-        store.view_bounds = (lo, hi)
         resident_n = min(configs, 4)
         others = [TreeSet(empty_mesh(), street_trees(model, dsm, open_mask, trees, seed=100 + i), origin)
                   for i in range(resident_n)]
-        resident = [TreeBuffers(ctx, renderer.programs, instanced=True) for _ in others]
         work = work_arrays(terrain.n_faces + max(o.n_faces for o in others))  # shared, as in a time-major run
         sums = [FrameSums(scene, SimpleNamespace(normals=o.mesh.normals, n_faces=o.n_faces), work) for o in others]
         own = FrameSums(scene, SimpleNamespace(normals=normals[terrain.n_faces:], n_faces=ts.n_faces))
         sb = _SideBySide()
-        try:
-            for tb_, o in zip(resident, others):
-                tb_.load(o, origin, 1 + terrain.n_faces)
-            renderer.render_shared(store, resident, dirs[0])  # warm-up
+        with (SunViewEngine(terrain, origin, RenderSettings(p, max_tile), "instanced", ctx=ctx, profile=True) as gl,
+              gl.resident(others) as resident):
+            gl.load(ts)
+            gl.render_shared(resident, dirs[0], box)  # warm-up
             for _rep in range(reps):
                 for d in dirs:
-                    sb.gl_frames(renderer, store, resident, own, sums, d)
+                    sb.gl_frames(gl, box, resident, own, sums, d)
                     facing = np.flatnonzero(normals @ d > 0)
                     sb.embree_frames(scene_e, facing[facing < terrain.n_faces], facing[facing >= terrain.n_faces], d,
                                      normals, check=_rep == 0)
                     if _rep == 0:
                         ref16_s.append(scene_16.frame(facing, d, normals))
-        finally:
-            for tb_ in resident:
-                tb_.release()
-            store.release()
-            renderer.release()
         chosen["frame_s"] = float(np.median(sb.gl))
         chosen["fps"] = 1.0 / chosen["frame_s"]
         chosen["frames_s"] = sb.gl
@@ -550,7 +526,7 @@ def run_throughput(out_dir: Path, cells: int, trees: int, configs: int, pixel_si
         static_once, per_cfg, season_frame = (res["shared"][key] for key in ("static_once_s", "per_config_s",
                                                                              "frame_s_at_configs"))
         # 5. cells only: a run without output.faces (the trees occlude, only the DSM's faces are counted)
-        res["cells_only"] = cells_only(ctx, terrain, origin, ts, others, (lo, hi), normals, dirs, pick, refs,
+        res["cells_only"] = cells_only(ctx, terrain, origin, ts, others, box, normals, dirs, pick, refs,
                                        acc_rows, scene_e, tri, max_tile, configs, reps, echo)
         echo(f"side by side ({reps} x {len(dirs)} suns): GL {chosen['frame_s']:.2f} s (one configuration), "
              f"shared static {static_once:.2f} s + {per_cfg:.2f} s per configuration, Embree at {k} rays/face "
