@@ -103,9 +103,7 @@ def _station_hourly(cfg, data: Path, svf_bare: float, svf_trees: float) -> list[
     from uhi_sim.passes import run_geometry
     from uhi_sim.prepare import prepare
     from uhi_sim.plan import TERRAIN, Geometry, make_plan
-    from uhi_sim.render.buffers import GeometryStore
-    from uhi_sim.render.context import describe, gl_context
-    from uhi_sim.render.sunview import SunViewRenderer
+    from uhi_sim.render.engine import RenderSettings, SunViewEngine
     from uhi_sim.scene.mesh import TOP, empty_mesh
 
     scene = prepare(cfg)
@@ -115,17 +113,11 @@ def _station_hourly(cfg, data: Path, svf_bare: float, svf_trees: float) -> list[
     geoms = [Geometry(TERRAIN, "bare", TreeSet(empty_mesh()), sun=True, beam_weights=hot),
              Geometry("trees", "trees", scene.trees["trees"], sun=True, beam_weights=hot)]
     res = {}
-    with gl_context() as ctx:
-        renderer_name = describe(ctx)
-        renderer = SunViewRenderer.from_config(ctx, cfg.render)
-        store = GeometryStore(ctx, renderer.programs, scene.terrain, scene.origin)
-        try:
-            for g in geoms:
-                store.load_configuration(g.trees)
-                res[g.key] = run_geometry(renderer, store, scene, plan, g)
-        finally:
-            store.release()
-            renderer.release()
+    with SunViewEngine(scene.terrain, scene.origin, RenderSettings.from_render(cfg.render)) as gl:
+        renderer_name = gl.describe()
+        for g in geoms:
+            gl.load(g.trees)
+            res[g.key] = run_geometry(gl, scene, plan, g)
     t = scene.terrain
     faces = np.flatnonzero((t.kind == TOP) & (t.cell == STATION[0] * scene.dsm.shape[1] + STATION[1]))
     w = t.area[faces] / t.area[faces].sum()
