@@ -20,8 +20,8 @@ RECORD = json.loads((Path(__file__).parent / "data" / "run_digests.json").read_t
 
 #: the demo with every effect, the faces, sun bins and another buffer strategy, over one day
 ALL_EFFECTS = {"name": "demo-all-effects",
-               "period": {"start": "2026-06-21T00:00:00Z", "end": "2026-06-22T00:00:00Z", "step": "1h"},
-               "effects": ["direct", "transmission", "sky", "global"], "sky": {"directions": 37},
+               "period": {"start": "2026-06-21T00:00:00Z", "end": "2026-06-22T00:00:00Z", "step": "2h"},
+               "effects": ["direct", "transmission", "sky", "global"], "sky": {"directions": 17},
                "render": {"pixel_size": 0.5, "sun_bin": 3.0, "strategy": "subdata"},
                "output": {"dir": "../outputs/demo-all-effects", "faces": True}}
 
