@@ -1,4 +1,4 @@
-"""Stage 4, compute: render a plan's configurations in one GL context and write each one's NetCDF
+"""The compute stage: render a plan's configurations in one GL context and write each one's NetCDF
 as soon as it is done. ``uhi-sim run`` calls it in its own process; :mod:`uhi_sim.workers` calls it
 in each worker process for its shard of the configurations.
 """

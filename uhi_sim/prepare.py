@@ -1,4 +1,4 @@
-"""Stage 1, prepare: read and check every input of a run (config, DSM, trees, sun path) into a
+"""The prepare stage: read and check every input of a run (config, DSM, trees, sun path) into a
 :class:`Scene`; no GL, no view, nothing written.
 
 A run never dies on a typo after an hour: everything that can be checked without rendering is

@@ -1,4 +1,4 @@
-"""Stage 5, run: a whole run as the composition of the stages, and what it did.
+"""The run: a whole run as the composition of the stages, and what it did.
 
 ``run(config)``: :func:`~uhi_sim.prepare.prepare` (read and check the inputs), :func:`~uhi_sim.plan.plan_views`
 and :func:`~uhi_sim.plan.make_plan` (the renders), a GL check, the results folder's lock
