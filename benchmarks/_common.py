@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import shlex
 import sys
 from pathlib import Path
@@ -10,7 +9,7 @@ from pathlib import Path
 import click
 
 from uhi_sim.bench.results import write_result
-from uhi_sim.errors import UhiSimError
+from uhi_sim.cli import reports_errors  # noqa: F401 - the benchmarks report errors as uhi-sim does
 
 REPO = Path(__file__).resolve().parents[1]  #: the checkout (benchmarks/ is not installed)
 RESULTS = REPO / "benchmarks" / "results"  #: the committed result files the docs are generated from
@@ -47,16 +46,3 @@ def record(out_dir: Path, name: str, parameters: dict, results, gl_renderer: str
     """Write ``out_dir/NAME.json``, the benchmark's result file (:func:`~uhi_sim.bench.results.write_result`)."""
     return write_result(Path(out_dir) / f"{name}.json", name, parameters, results, gl_renderer=gl_renderer,
                         code=REPO, command=command_line(module or f"benchmarks.{name}"))
-
-
-def reports_errors(fn):
-    """A package error becomes one line and exit status 2, as in ``uhi-sim``."""
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except UhiSimError as exc:
-            raise click.ClickException(" ".join(str(exc).split("\n"))) from None
-
-    return wrapper
