@@ -17,7 +17,7 @@ from uhi_sim.bench import accuracy
 from uhi_sim.config import Configuration, load_config
 from uhi_sim.errors import ConfigError, UhiSimError
 from uhi_sim.estimate import calibrate
-from uhi_sim.plan import make_plan, plan_views
+from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
 from uhi_sim.render.context import check_gl
@@ -108,7 +108,7 @@ def validate(config: Path, no_gl: bool) -> None:
     cfg = load_config(config)
     scene = prepare(cfg)
     views = plan_views(scene)
-    notes = list(dict.fromkeys(scene.warnings + views.notes))
+    notes = run_warnings(scene, views)
     renderer = "not checked" if no_gl else check_gl(cfg.render.max_tile, strategy=cfg.render.strategy)
     for w in notes:
         _warn(w)
@@ -132,7 +132,7 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
     cfg = load_config(config)
     scene = prepare(cfg)
     views = plan_views(scene)
-    for w in dict.fromkeys(scene.warnings + views.notes):
+    for w in run_warnings(scene, views):
         _warn(w)
     p = make_plan(scene, views=views)
     click.echo(f"plan for run {cfg.name!r} ({config}): {len(cfg.configurations)} configurations, "

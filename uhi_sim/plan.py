@@ -328,6 +328,11 @@ class Views:
     notes: list[str] = field(default_factory=list)
 
 
+def run_warnings(scene: Scene, views: Views) -> list[str]:
+    """What a user should know before a run renders: the scene's warnings, then the views', each once."""
+    return list(dict.fromkeys(scene.warnings + views.notes))
+
+
 def plan_views(scene: Scene) -> Views:
     """The rendered directions and the view box of a prepared run, with its view checks.
 

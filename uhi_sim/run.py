@@ -25,7 +25,7 @@ from uhi_sim.config import RunConfig
 from uhi_sim.errors import UhiSimWarning
 from uhi_sim.maps import plot_ranking, plot_run
 from uhi_sim.passes import PassCounts
-from uhi_sim.plan import make_plan, plan_views
+from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import Scene, prepare
 from uhi_sim.provenance import plan_resume
 from uhi_sim.ranking import area_tables, format_rankings, metrics, rank_table, write_rankings
@@ -129,10 +129,11 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     own_scene = scene is None
     scene = scene or prepare(config)
     views = plan_views(scene)
+    notes = run_warnings(scene, views)
     shown = set(scene.warnings) if not own_scene else set()
-    pending = [w for w in dict.fromkeys(scene.warnings + views.notes) if w not in shown]
+    pending = [w for w in notes if w not in shown]
     summary = RunSummary(configurations=len(config.configurations), sun_positions=len(scene.sun),
-                         sun_up=int(scene.sun.up.sum()), warnings=list(dict.fromkeys(scene.warnings + views.notes)))
+                         sun_up=int(scene.sun.up.sum()), warnings=list(notes))
     out_dir = config.output_dir
     summary.output_dir = out_dir
 

@@ -42,7 +42,7 @@ from uhi_sim.compute import Computed, compute
 from uhi_sim.config import RunConfig
 from uhi_sim.errors import ConfigError, UhiSimError, UhiSimWarning
 from uhi_sim.passes import PassCounts
-from uhi_sim.plan import TERRAIN, Plan, make_plan, plan_views
+from uhi_sim.plan import TERRAIN, Plan, make_plan, plan_views, run_warnings
 from uhi_sim.prepare import Scene, prepare
 
 #: the prefix of the Dask event topic a run's render counts travel on (one topic per run)
@@ -268,7 +268,7 @@ def compute_shard(config: RunConfig, names: list[str], hashes: dict[str, str], g
         done = compute(scene, make_plan(scene, todo, views), progress, profile=profile)
         progress.flush()
         done.phases = {"worker prepare": scene.prepare_s, **done.phases}
-        seen = set(scene.warnings + views.notes)
+        seen = set(run_warnings(scene, views))
     notes = list(dict.fromkeys(str(w.message) for w in caught if str(w.message) not in seen))
     return done, notes
 
