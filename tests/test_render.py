@@ -105,14 +105,17 @@ def test_view_basis_is_orthonormal_and_right_handed():
         assert b.u[2] == 0.0
 
 
-def test_tiled_view_counts_match_untiled(ctx):
-    """Splitting a sun view into tiles changes no count."""
+def _block_under_a_low_sun():
+    """A 6 m block on 20 x 20 m of flat ground, its local origin, and a sun at 20 deg from the south-east."""
     h = np.zeros((20, 20))
     h[8:12, 8:12] = 6.0
     dsm = Dsm.from_array(h)
-    mesh = dsm_to_mesh(dsm)
-    origin = np.array([*dsm.centre, 0.0])
-    s = sun_vectors(135.0, 20.0)
+    return dsm_to_mesh(dsm), np.array([*dsm.centre, 0.0]), sun_vectors(135.0, 20.0)
+
+
+def test_tiled_view_counts_match_untiled(ctx):
+    """Splitting a sun view into tiles changes no count."""
+    mesh, origin, s = _block_under_a_low_sun()
     res = []
     for tile in (4096, 64):
         with SunViewEngine(mesh, origin, RenderSettings(0.5, max_tile=tile), ctx=ctx) as gl:
@@ -156,12 +159,7 @@ def test_engine_borrows_a_given_context_and_releases_its_own(ctx):
 def test_profiling_times_each_pass_and_changes_no_count(ctx):
     """``profile=True`` waits for the device after each pass (the pass times are their own): the
     counts are the bits of the production path, which waits only at the readback."""
-    h = np.zeros((20, 20))
-    h[8:12, 8:12] = 6.0
-    dsm = Dsm.from_array(h)
-    mesh = dsm_to_mesh(dsm)
-    origin = np.array([*dsm.centre, 0.0])
-    s = sun_vectors(135.0, 20.0)
+    mesh, origin, s = _block_under_a_low_sun()
     out = {}
     for profile in (False, True):
         with SunViewEngine(mesh, origin, RenderSettings(0.5, 64, refine=4), profile=profile, ctx=ctx) as gl:
