@@ -123,8 +123,20 @@ def test_resolve_effects(block):
     assert "transmitted_irradiation" not in fx(effects=["sky", "transmission"]).variables
     v = fx(output={"variables": ["transmitted_irradiation"]})
     assert v.ordered == ("direct", "transmission") and v.variables == ("transmitted_irradiation",)
-    with pytest.raises(ConfigError, match=r"effects\[0\]: Input should be 'direct', 'transmission', 'sky' or 'global'"):
+    with pytest.raises(ConfigError, match=r"effects\[0\]: Input should be 'direct', 'transmission', 'sky', 'global', "
+                       r"'reflected', 'longwave' or 'surface_temperature'"):
         fx(effects=["diffuse"])
+    # the thermal effects close over each other and over the shortwave they absorb
+    for asked in (["longwave"], ["reflected", "surface_temperature"]):
+        t = resolve(asked)
+        assert t.ordered == ("direct", "sky", "reflected", "longwave", "surface_temperature")
+    assert resolve(["reflected"]).ordered == ("direct", "sky", "reflected")
+    assert resolve(["direct"], ["surface_temperature_max"]).variables == ("surface_temperature_max",)
+    # ... and need the air: a clear-sky run asking for one is refused, naming the key
+    with pytest.raises(ConfigError, match=r"irradiance.model: the thermal effect 'reflected' needs air temperature"):
+        fx(effects=["reflected"])
+    with pytest.raises(ConfigError, match=r"irradiance.model: the thermal effect 'surface_temperature'"):
+        fx(output={"variables": ["surface_temperature_mean"]})
     with pytest.raises(ConfigError, match=r"output.variables\[0\]: Input should be 'sun_hours'"):
         fx(output={"variables": ["shade"]})
     with pytest.raises(ConfigError, match=r"sky.directions: Input should be greater than or equal to 4"):

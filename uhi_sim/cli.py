@@ -13,7 +13,7 @@ from pathlib import Path
 import click
 
 from uhi_sim import __version__
-from uhi_sim.bench import accuracy
+from uhi_sim.bench import accuracy, kronenhuset
 from uhi_sim.config import Configuration, load_config
 from uhi_sim.errors import ConfigError, UhiSimError
 from uhi_sim.estimate import calibrate
@@ -204,6 +204,19 @@ def bench_accuracy(quick: bool, out: Path) -> None:
     """Error against an Embree reference vs wall time, sweeping pixel size, refinement, time step and sun bins."""
     accuracy.run_bench(accuracy.QUICK if quick else accuracy.FULL, out, echo=click.echo,
                        command="uhi-sim bench accuracy" + (" --quick" if quick else ""))
+
+
+@bench.command("kronenhuset")
+@click.option("--data", type=click.Path(path_type=Path), default=Path("../shared/real-data/gothenburg-kronenhuset"),
+              show_default=True, help="The Kronenhuset folder (SOLWEIG's validation data, GPL-3.0, not shipped).")
+@click.option("--directions", type=click.IntRange(4, 4096), default=145, show_default=True,
+              help="Sky directions (the sky view factor and the view factors between surfaces).")
+@click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/kronenhuset"), show_default=True)
+@reports_errors
+def bench_kronenhuset(data: Path, directions: int, out: Path) -> None:
+    """The station's modelled Kdown, Kup, Ldown and Lup against the 2005-10-07 measurements, hour by hour."""
+    kronenhuset.run_bench(data, out, echo=click.echo, directions=directions,
+                          command="uhi-sim bench kronenhuset" + (f" --directions {directions}" if directions != 145 else ""))
 
 
 def main() -> None:

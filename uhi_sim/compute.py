@@ -7,6 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from uhi_sim.heat import configuration_heat, period_transmissivity
 from uhi_sim.output import result_dataset, write_atomic
 from uhi_sim.passes import PassCounts, execute
 from uhi_sim.plan import Plan, subdata_capacity
@@ -32,6 +35,8 @@ class Computed:
     names: list[str] = field(default_factory=list)  # the configurations written
     #: what the render, probe, count and copy times are (:attr:`~uhi_sim.render.sunview.PhaseTimes.measured`)
     measured: str = ""
+    #: configuration -> the thermal march's timings [s], view-factor bytes and largest balance residual
+    heat: dict = field(default_factory=dict)
 
 
 def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> Computed:
@@ -57,8 +62,22 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
     confs = {c.name: c for c in todo}
     out = Computed(names=[c.name for c in todo])
 
-    def write(name: str, faces: dict) -> None:
-        ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins)
+    step_bin = None
+    if scene.heat is not None:
+        step_bin = np.full(len(scene.sun), -1, np.int64)
+        step_bin[plan.rendered] = plan.bins.index
+
+    def write(name: str, faces: dict, result=None) -> None:
+        heat = None
+        if scene.heat is not None:
+            conf = confs[name]
+            heat = configuration_heat(gl, scene.heat, scene.dsm, scene.terrain, scene.trees[name], result, step_bin,
+                                      period_transmissivity(scene.sun.times, len(scene.sun), config.transmissivity_for(conf)),
+                                      scene.canopy_columns(conf), config.sky.directions, daily=config.output.daily)
+            faces = {**faces, **{k: heat.faces[k] for k in scene.effects.variables if k in heat.faces}}
+            out.heat[name] = {"exchange_s": heat.exchange_s, "march_s": heat.march_s,
+                              "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual}
+        ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins, heat)
         write_atomic(ds, config.output_dir / f"{name}.nc")
 
     rcfg = config.render

@@ -27,9 +27,13 @@ from pydantic import (
 )
 from rasterio.errors import CRSError
 
+from uhi_sim.decomposition import MODELS as DECOMPOSITIONS
+from uhi_sim.effects import THERMAL
+from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError
 from uhi_sim.render.store import STRATEGIES, strategy_class
 from uhi_sim.scene.geojson import parse_crs
+from uhi_sim.skylongwave import SKY_MODELS
 
 #: Configuration names become file names: letters, digits, '.', '_' and '-', not starting with '.'.
 SAFE_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}$")
@@ -165,10 +169,11 @@ class DesignSun(_Model):
 
 
 #: the physical effects a run can simulate (see :mod:`uhi_sim.effects`)
-EffectName = Literal["direct", "transmission", "sky", "global"]
+EffectName = Literal["direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature"]
 #: the per-cell result variables (see :data:`uhi_sim.output.VARIABLES`)
 VariableName = Literal["sun_hours", "direct_irradiation", "transmitted_irradiation", "sky_view_factor",
-                       "diffuse_irradiation", "global_irradiation"]
+                       "diffuse_irradiation", "global_irradiation", "reflected_irradiation", "longwave_in_mean",
+                       "longwave_out_mean", "surface_temperature_mean", "surface_temperature_max"]
 
 
 class Transmissivity(_Model):
@@ -332,6 +337,31 @@ class Output(_Model):
     maps: bool = Field(default=True, description="write PNG maps (maps.png) and the ranking as bars (ranking.png)")
     variables: list[VariableName] | None = Field(
         default=None, description="write only these variables (they also turn on the effects they need)")
+    points: Path | list[PointSpec] | None = Field(
+        default=None, description="thermal effects: time series at these points (a GeoJSON of Point features with a "
+        "'name' property, or a list of {name, x, y} in the DSM's CRS), written into each configuration's NetCDF")
+    height: float = Field(default=1.1, gt=0, le=100, description="[m] height of the points above the ground under them")
+    daily: bool = Field(default=False, description="thermal effects: also write daily means and maxima (dimension day)")
+
+    @field_validator("points")
+    @classmethod
+    def _unique_points(cls, v: Any) -> Any:
+        if isinstance(v, list):
+            if not v:
+                raise ValueError("give at least one point, or leave 'points' out")
+            names = [p.name for p in v]
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise ValueError(f"duplicate point name {dup[0]!r}; names must be unique")
+        return v
+
+
+class PointSpec(_Model):
+    """A point where the thermal effects write time series (``output.points``)."""
+
+    name: str = Field(min_length=1, description="the point's name (coordinate point_name)")
+    x: float = Field(description="[m] x in the DSM's CRS")
+    y: float = Field(description="[m] y in the DSM's CRS")
 
 
 class Ranking(_Model):
@@ -360,14 +390,28 @@ class Sky(_Model):
 
 
 class Irradiance(_Model):
-    """Where DNI and DHI come from."""
+    """Where the sun's and the sky's radiation (and, for the thermal effects, the air) come from."""
 
     model: Literal["clearsky", "weather"] = Field(
-        default="clearsky", description="'clearsky' (pvlib Ineichen) or 'weather' (an EPW/TMY file)")
-    file: Path | None = Field(default=None, description="EPW file for model 'weather' (record hour h = mean over [h-1, h) local standard "
-                                       "time; the file's year is ignored, 29 February reuses 28 February)")
+        default="clearsky", description="'clearsky' (pvlib Ineichen) or 'weather' (an EPW or a UMEP/SUEWS met file)")
+    file: Path | None = Field(default=None, description="weather file for model 'weather': EPW (record hour h = mean over "
+                              "[h-1, h) local standard time; the file's year is ignored, 29 February reuses 28 February) "
+                              "or UMEP/SUEWS met file (a row stamped it:imin covers the hour before; its years count)")
+    timezone: str | float | None = Field(
+        default=None, description="UMEP met files: the file's time zone, an IANA name (Europe/Stockholm) or hours from "
+        "UTC (1); the file holds none")
+    decomposition: str = Field(
+        default="reindl", description="model splitting global shortwave into beam and diffuse where the file gives only "
+        "global (UMEP Kdn without Kdiff/Kdir): reindl (SOLWEIG's) or one of pvlib's")
     sunshine_threshold: float = Field(
         default=120.0, ge=0, description="[W m-2] weather: a step counts as sunshine when DNI >= this (WMO)")
+
+    @field_validator("decomposition")
+    @classmethod
+    def _known_decomposition(cls, v: str) -> str:
+        if v not in DECOMPOSITIONS:
+            raise ValueError(f"unknown decomposition model {v!r}; choose one of {', '.join(DECOMPOSITIONS)}")
+        return v
 
     @model_validator(mode="after")
     def _file_for_weather(self) -> "Irradiance":
@@ -376,6 +420,55 @@ class Irradiance(_Model):
         if self.model == "clearsky" and self.file is not None:
             raise ValueError("'file' is only read with model 'weather' (got model 'clearsky')")
         return self
+
+
+class Longwave(_Model):
+    """The sky's longwave where the weather file has none (EPW field 12, UMEP ldown)."""
+
+    sky_model: str = Field(default="prata", description="clear-sky emissivity model: prata (SOLWEIG's), brutsaert, "
+                           "swinbank or idso")
+    cloud: Literal["solweig", "crawford_duchon"] = Field(
+        default="solweig", description="cloud fraction from the shortwave: SOLWEIG's clearness index (Lindberg et al. "
+        "2008) or Crawford & Duchon (1999) against pvlib's clear sky; the last daytime value holds through the night")
+
+    @field_validator("sky_model")
+    @classmethod
+    def _known_model(cls, v: str) -> str:
+        if v not in SKY_MODELS:
+            raise ValueError(f"unknown sky longwave model {v!r}; choose one of {', '.join(SKY_MODELS)}")
+        return v
+
+
+class MaterialOverride(_Model):
+    """A surface material's properties, each optional: what is given replaces the default."""
+
+    albedo: float | None = Field(default=None, ge=0, le=1, description="[1] shortwave albedo")
+    emissivity: float | None = Field(default=None, gt=0, le=1, description="[1] longwave emissivity")
+    conductivity: float | None = Field(default=None, gt=0, le=500, description="[W m-1 K-1] thermal conductivity")
+    heat_capacity: float | None = Field(default=None, gt=0, le=1e8, description="[J m-3 K-1] volumetric heat capacity")
+    depth: float | None = Field(default=None, gt=0, le=50, description="[m] depth of the conduction column (roofs "
+                                "and walls: their thickness to the indoor side; ground: to the zero-flux foot)")
+    n_layers: int | None = Field(default=None, ge=1, le=64, description="layers of the column, thinner near the surface")
+    layers: list[float] | None = Field(default=None, min_length=1, description="[m] explicit layer thicknesses, top "
+                                       "first (their sum is the depth)")
+    inner_temperature: float | None = Field(default=None, ge=-10, le=60, description="[degC] roofs and walls: the "
+                                            "indoor air; water: a fixed surface temperature")
+
+
+class Thermal(_Model):
+    """The surfaces' energy balance (effects reflected, longwave, surface_temperature)."""
+
+    spinup_days: int = Field(default=3, ge=0, le=60, description="days simulated before the period so that the "
+                             "materials' temperatures forget their start (see docs/accuracy.md); where the weather "
+                             "file does not reach back, the period's first day is repeated")
+    parameters: Path | None = Field(default=None, description="SOLWEIG's parameters JSON (UMEP "
+                                    "parametersforsolweig.json): albedo, emissivity and heat properties per land-cover "
+                                    "class and for the walls; default: the built-in table (SOLWEIG's values)")
+    default_material: int | str = Field(default=1, description="land-cover code or material name of every face "
+                                        "where there is no 'landcover' raster (with a warning); 1: paved")
+    materials: dict[int | str, MaterialOverride] = Field(
+        default_factory=dict, description="per land-cover code (0-7, walls 99) or material name (Dark_asphalt, "
+        "Walls, ...; see docs/method.md): properties replacing the defaults")
 
 
 class RunConfig(_Model):
@@ -402,6 +495,13 @@ class RunConfig(_Model):
                                            "configuration may override it")
     sky: Sky = Field(default=Sky(), description="the isotropic sky (effect sky)")
     irradiance: Irradiance = Field(default=Irradiance(), description="where DNI and DHI come from")
+    thermal: Thermal = Field(default=Thermal(), description="the surfaces' energy balance (thermal effects)")
+    longwave: Longwave = Field(default=Longwave(), description="the sky's longwave (thermal effects)")
+    landcover: Path | None = Field(default=None, description="UMEP land-cover raster on the DSM's grid (0 cobble stone, 1 "
+                                   "paved, 2 buildings, 3 evergreen, 4 deciduous trees, 5 grass, 6 bare soil, 7 water): "
+                                   "each face's material for the thermal effects")
+    dem: Path | None = Field(default=None, description="ground heights [m] on the DSM's grid (DSM without buildings): "
+                             "the ground under output.points")
     #: folder of the config file; relative paths were resolved against it
     base_dir: Path = Path(".")
     #: the config file's name, for messages (not a key, not hashed)
@@ -434,6 +534,14 @@ class RunConfig(_Model):
                 raise ValueError(f"configurations[{i}].name: duplicate configuration name {c.name!r}{same}; "
                                  "names must be unique")
             seen[key] = c.name
+        fx = resolve_effects(self.effects, self.output.variables)
+        thermal = [e for e in fx.asked + fx.ordered if e in THERMAL]  # what was asked for first
+        if thermal and self.irradiance.model != "weather":
+            raise ValueError(f"irradiance.model: the thermal effect {thermal[0]!r} needs air temperature and humidity: "
+                             "use model 'weather' with an EPW or UMEP met file (clear sky has no air)")
+        if thermal and self.period is None:
+            raise ValueError(f"period: the thermal effect {thermal[0]!r} steps temperatures through time and needs a "
+                             "'period' (design-sun positions have no time order)")
         if self.irradiance.model == "weather" and self.period is None:
             raise ValueError("irradiance.model: 'weather' needs a 'period' "
                              "(design-sun positions carry their own dni/dhi)")
@@ -557,6 +665,14 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
     irr = data.get("irradiance")
     if isinstance(irr, dict) and isinstance(irr.get("file"), str):
         irr["file"] = res(irr["file"])
+    for key in ("landcover", "dem"):
+        if isinstance(data.get(key), str):
+            data[key] = res(data[key])
+    th = data.get("thermal")
+    if isinstance(th, dict) and isinstance(th.get("parameters"), str):
+        data["thermal"] = {**th, "parameters": res(th["parameters"])}
+    if isinstance(out, dict) and isinstance(out.get("points"), str):
+        out["points"] = res(out["points"])
     rk = data.get("ranking")
     if isinstance(rk, dict) and isinstance(rk.get("areas"), dict):
         data["ranking"] = {**rk, "areas": {k: (res(v) if isinstance(v, str) else v) for k, v in rk["areas"].items()}}

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import xarray as xr
 
 from uhi_sim import __version__
@@ -44,6 +45,18 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
     "global_irradiation": (
         "Wh m-2", "global irradiation (direct + diffuse, no ground reflection) per m2 of the cell's own top surface",
         "integral_wrt_time_of_surface_downwelling_shortwave_flux_in_air"),
+    "reflected_irradiation": (
+        "W h m-2", "shortwave reflected onto the cell's top surface by the surfaces and canopy it sees (first "
+        "bounce), per m2 of the surface", None),
+    "longwave_in_mean": (
+        "W m-2", "mean incoming longwave on the cell's top surface over the period (sky, canopy and the surfaces it "
+        "sees at their modelled temperatures)", None),
+    "longwave_out_mean": (
+        "W m-2", "mean longwave leaving the cell's top surface over the period (emitted and reflected)", None),
+    "surface_temperature_mean": (
+        "degC", "mean temperature of the cell's top surface over the period", "surface_temperature"),
+    "surface_temperature_max": (
+        "degC", "highest temperature of the cell's top surface over the period's steps", "surface_temperature"),
 }
 FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sun_hours": ("h", "hours of direct sun per face"),
@@ -52,6 +65,11 @@ FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sky_view_factor": ("1", "sky view factor of the face (open horizontal surface = 1)"),
     "face_diffuse_irradiation": ("Wh m-2", "isotropic diffuse irradiation per m2 of the face"),
     "face_global_irradiation": ("Wh m-2", "global irradiation (direct + diffuse) per m2 of the face"),
+    "face_reflected_irradiation": ("W h m-2", "reflected shortwave received per m2 of the face (first bounce)"),
+    "face_longwave_in_mean": ("W m-2", "mean incoming longwave on the face"),
+    "face_longwave_out_mean": ("W m-2", "mean longwave leaving the face (emitted and reflected)"),
+    "face_surface_temperature_mean": ("degC", "mean surface temperature of the face (tree faces: air temperature)"),
+    "face_surface_temperature_max": ("degC", "highest surface temperature of the face"),
 }
 
 
@@ -116,6 +134,11 @@ def _encoding(ds: xr.Dataset) -> dict[str, dict]:
                          if var.dtype == np.float32 else np.nan}
     for name in ds.coords:
         enc[name] = {"_FillValue": None}
+    for name in ("time", "time_bnds", "day"):  # one CF time unit for a step and its bounds
+        if name in ds.variables:
+            enc.setdefault(name, {}).update(units="seconds since 1970-01-01 00:00:00", calendar="standard",
+                                           dtype="float64")
+            enc[name]["_FillValue"] = None
     return enc
 
 
@@ -176,12 +199,13 @@ def write_text_atomic(text: str, path: Path) -> Path:
 
 
 def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumulator, trees: TreeSet,
-                   bins: SunBins | None = None) -> xr.Dataset:
+                   bins: SunBins | None = None, heat=None) -> xr.Dataset:
     """The NetCDF dataset of one configuration.
 
     ``faces``: dict of variable name -> (n_faces,) float64 per-face values (or a FaceAccumulator: sun
     hours and direct irradiation). ``bins``: the run's :class:`~uhi_sim.sun.SunBins` (recorded in the
-    attributes when ``render.sun_bin`` is on).
+    attributes when ``render.sun_bin`` is on). ``heat``: the thermal effects' daily values and point
+    series (:class:`~uhi_sim.heat.ConfigurationHeat`), whose per-face variables are in ``faces``.
     """
     if isinstance(faces, FaceAccumulator):
         faces = {"sun_hours": faces.sun_hours, "direct_irradiation": faces.direct}
@@ -191,6 +215,77 @@ def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumula
     if scene.config.output.faces:
         allm = TriangleMesh.concatenate([scene.terrain, trees.mesh]) if trees.n_faces else scene.terrain
         ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
+    if heat is not None:
+        ds = add_heat(ds, scene, heat)
+    return ds
+
+
+#: daily variable -> (units, long_name)
+DAILY_VARIABLES: dict[str, tuple[str, str]] = {
+    "surface_temperature_daily_mean": ("degC", "daily mean temperature of the cell's top surface"),
+    "surface_temperature_daily_max": ("degC", "daily highest temperature of the cell's top surface"),
+    "longwave_in_daily_mean": ("W m-2", "daily mean incoming longwave on the cell's top surface"),
+    "longwave_out_daily_mean": ("W m-2", "daily mean longwave leaving the cell's top surface"),
+}
+#: point variable -> (units, long_name)
+POINT_VARIABLES: dict[str, tuple[str, str]] = {
+    "point_kdown": ("W m-2", "shortwave received by an upward-facing horizontal sensor at the point (sun, sky, "
+                    "reflected by the surfaces it sees)"),
+    "point_kup": ("W m-2", "shortwave received by a downward-facing horizontal sensor at the point"),
+    "point_ldown": ("W m-2", "longwave received by an upward-facing horizontal sensor at the point (sky, canopy, "
+                    "surfaces at their modelled temperatures)"),
+    "point_lup": ("W m-2", "longwave received by a downward-facing horizontal sensor at the point"),
+    "point_sunlit": ("1", "share of the sun's beam reaching the point itself (crowns and buildings above count; "
+                     "through a crown: its transmissivity)"),
+    "point_surface_temperature": ("degC", "modelled temperature of the ground surface under the point"),
+    "point_air_temperature": ("degC", "air temperature (weather file) at the step"),
+}
+_POINT_FIELDS = {"point_kdown": "kdown", "point_kup": "kup", "point_ldown": "ldown", "point_lup": "lup",
+                 "point_sunlit": "sunlit", "point_surface_temperature": "surface_temperature",
+                 "point_air_temperature": "air_temperature"}
+
+
+def add_heat(ds: xr.Dataset, scene: Scene, heat) -> xr.Dataset:
+    """The thermal effects' daily values (dimension ``day``) and point series (``time``, ``point``)."""
+    ds = ds.copy()
+    setup = scene.heat
+    f = setup.forcing
+    rec = f.recorded
+    if heat.daily:
+        n_days = f.n_days
+        day0 = pd.Timestamp(scene.config.period.start)
+        days = pd.DatetimeIndex([day0 + pd.Timedelta(days=i) for i in range(n_days)]).tz_convert(None)
+        ds = ds.assign_coords(day=("day", days.to_numpy(), {"long_name": "start of the day (UTC), from the period's "
+                                                              "start in steps of 24 h"}))
+        nodata = ~scene.dsm.valid
+        for name, values in heat.daily.items():
+            units, long_name = DAILY_VARIABLES[name]
+            cells = np.stack([cell_values(scene.terrain, v.astype(np.float64), scene.dsm.shape) for v in values])
+            cells[:, nodata] = np.nan
+            ds[name] = (("day", "y", "x"), cells.astype(np.float32),
+                        {"units": units, "long_name": long_name, "grid_mapping": "spatial_ref"})
+            if scene.config.output.faces:
+                ds[f"face_{name}"] = (("day", "face"), values, {"units": units, "long_name": long_name + " (per face)"})
+    if heat.points is not None:
+        pts = setup.points
+        start = pd.DatetimeIndex(f.start[rec])
+        step = pd.to_timedelta(f.hours[rec], unit="h")
+        mid = start + step / 2
+        ds = ds.assign_coords(
+            time=("time", mid.to_numpy(), {"long_name": "middle of the step's interval (UTC)", "standard_name": "time",
+                                           "bounds": "time_bnds"}),
+            point=("point", np.arange(len(pts))),
+            point_name=("point", np.array(pts.names, dtype=object), {"long_name": "name of the point"}),
+            point_x=("point", pts.xyz[:, 0], {"units": "m", "long_name": "x of the point (the DSM's CRS)"}),
+            point_y=("point", pts.xyz[:, 1], {"units": "m", "long_name": "y of the point (the DSM's CRS)"}),
+            point_z=("point", pts.xyz[:, 2], {"units": "m", "long_name": f"height of the point ({pts.height:g} m above "
+                                              "the ground under it)"}))
+        ds["time_bnds"] = (("time", "nv"), np.stack([start.to_numpy(), (start + step).to_numpy()], axis=1),
+                           {"long_name": "interval [start, end) of the step (UTC)"})
+        for name, field_name in _POINT_FIELDS.items():
+            units, long_name = POINT_VARIABLES[name]
+            ds[name] = (("time", "point"), getattr(heat.points, field_name).astype(np.float32),
+                        {"units": units, "long_name": long_name, "coordinates": "point_name point_x point_y point_z"})
     return ds
 
 

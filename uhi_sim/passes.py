@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uhi_sim.effects import THERMAL
 from uhi_sim.effects.direct import BEAM, BeamSums
 from uhi_sim.effects.sky import SkySums
 from uhi_sim.exposure import FaceNormals, lit_fraction
@@ -32,10 +33,18 @@ class GeometryResult:
         Sun hours and direct sums (None when the geometry renders no sun step).
     svf : (n,) float64 or None
         Sky view factor [1] (None when it renders no sky direction).
+    lit : (n_bins, n_dsm_faces) uint8 or None
+        The thermal effects' time march: each sun bin's lit fraction of every DSM face, in 1/255
+        (:data:`LIT_SCALE`); None without a thermal effect.
     """
 
     beam: BeamSums | None
     svf: np.ndarray | None
+    lit: np.ndarray | None = None
+
+
+#: a stored lit fraction ``f`` in [0, 1] is ``round(f * LIT_SCALE)`` in a uint8 (error <= 0.002)
+LIT_SCALE = 255
 
 
 @dataclass
@@ -88,6 +97,9 @@ class _Sums:
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
         self.plan = plan
         self._single = plan.bins.exact
+        n_dsm = scene.terrain.n_faces
+        keep = geometry.sun and bool(plan.effects.effects & THERMAL)
+        self.lit_bins = np.zeros((len(plan.sun_views), n_dsm), np.uint8) if keep else None
 
     def add(self, kind: str, k: int, c, direction: np.ndarray) -> None:
         """Add frame ``k`` of pass ``kind`` ("sun": bin ``k``; "sky": direction ``k``) from its counts ``c``."""
@@ -96,6 +108,11 @@ class _Sums:
         lit_fraction(c.visible[1:], c.total[1:], c.probe[1:], cos, out=lit, mask=self.mask)
         plan = self.plan
         if kind == "sun":
+            if self.lit_bins is not None:  # the time march's copy, 1 byte per face and bin
+                part = scratch[: self.lit_bins.shape[1]]
+                np.multiply(lit[: len(part)], LIT_SCALE, out=part)
+                np.rint(part, out=part)
+                self.lit_bins[k] = part
             members = plan.bins.members(k)
             if self._single[k]:  # rendered at the step's own direction
                 self._add_step(plan.rendered[members[0]], lit, cos)
@@ -118,7 +135,7 @@ class _Sums:
                       {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, self.scratch, self.work)
 
     def result(self) -> GeometryResult:
-        return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None)
+        return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None, self.lit_bins)
 
 
 class FrameSums:
@@ -205,7 +222,7 @@ def _hand_over(plan, results: dict, pending: list, on_ready) -> None:
     """Call ``on_ready`` for every configuration (in order) whose geometries are all done."""
     while pending and all(k in results for k in pending[0].keys):
         r = pending.pop(0)
-        on_ready(r.name, plan.assemble(r.name, results))
+        on_ready(r.name, plan.assemble(r.name, results), results[r.whole])
         needed = {k for p in pending for k in p.keys}
         for k in [k for k in results if k not in needed]:
             del results[k]
@@ -217,9 +234,10 @@ def execute(plan, gl: SunViewEngine, scene, on_ready: Callable[[str, dict], None
 
     Parameters
     ----------
-    on_ready : callable(name, variables)
+    on_ready : callable(name, variables, result)
         Called once per configuration, in the plan's order, as soon as its geometries are done, with
-        its per-face variables (``plan.assemble``).
+        its per-face variables (``plan.assemble``) and its whole geometry's :class:`GeometryResult`
+        (what the thermal march reads).
     order : {"configuration-major", "time-major"}
         ``render.order``: each geometry loaded once and all its directions rendered (the paper's
         Algorithm 2), or every geometry per direction (Algorithm 1; results handed over at the end).

@@ -18,17 +18,22 @@ import numpy as np
 from uhi_sim import checks
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import RunConfig
-from uhi_sim.effects import EffectSet
+from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
-from uhi_sim.errors import InputFileError
+from uhi_sim.errors import ConfigError, InputFileError
+from uhi_sim.heat import HeatSetup, canopy_columns, setup_heat
+from uhi_sim.met import MetRecords, is_umep, read_met
 from uhi_sim.provenance import input_hashes
-from uhi_sim.scene.canopy import canopy_from_raster
+from uhi_sim.scene.canopy import canopy_from_raster, read_canopy_height
 from uhi_sim.scene.dsm import Dsm, read_dsm
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
 from uhi_sim.scene.instances import place_instances, positions_in_dsm_crs, read_positions, read_tree_model
 from uhi_sim.scene.obj import load_configuration
+from uhi_sim.scene.points import read_points
+from uhi_sim.scene.rasters import read_on_grid
 from uhi_sim.scene.treeset import TreeSet
-from uhi_sim.sun import SiteInfo, SunPath, design_path, resolve_site, solar_path, with_weather
+from uhi_sim.sun import SiteInfo, SunPath, design_path, resolve_site, solar_path, with_met, with_weather
+from uhi_sim.thermal.materials import DEFAULT_MATERIALS, override_materials, read_solweig_parameters
 from uhi_sim.weather import WeatherFile, distance_km, read_weather
 
 #: the effects of a library call (:func:`uhi_sim.simulate.simulate`): sun hours and direct irradiation
@@ -77,6 +82,17 @@ class Scene:
     prepare_s: float = 0.0
     #: name -> (rows, cols) bool: the cells of each area of interest (config key ``ranking.areas``)
     areas: dict[str, np.ndarray] = field(default_factory=dict)
+    #: the thermal effects' inputs (:func:`uhi_sim.heat.setup_heat`); None without a thermal effect
+    heat: HeatSetup | None = None
+
+    def canopy_columns(self, conf) -> tuple[np.ndarray, np.ndarray] | None:
+        """(bottom, top) [m] of configuration ``conf``'s crowns on the DSM grid (the thermal effects' rays)."""
+        height = None
+        if conf.cdsm is not None:
+            height = read_canopy_height(conf.cdsm.path, self.dsm, conf.cdsm.band)
+        t = self.config.transmissivity_for(conf)
+        return canopy_columns(self.dsm, self.trees[conf.name], height,
+                              conf.cdsm.trunk_fraction if conf.cdsm is not None else 0.0, t.trunk_materials)
 
 
 def prepare(config: RunConfig) -> Scene:
@@ -95,8 +111,18 @@ def prepare(config: RunConfig) -> Scene:
     areas = area_masks(config, dsm, notes.append)
     s = config.site
     site = resolve_site(dsm, *((s.latitude, s.longitude, s.altitude) if s is not None else ()))
-    weather = read_weather(config.irradiance.file) if config.irradiance.model == "weather" else None
-    sun = sun_path(config, site, weather)
+    thermal = bool(effects.effects & THERMAL)
+    weather, records = None, None
+    if config.irradiance.model == "weather":
+        if is_umep(config.irradiance.file):  # a real period: every quantity from the met file
+            records = read_met(config.irradiance.file, config.irradiance.timezone)
+        else:
+            if config.irradiance.timezone is not None:
+                raise ConfigError(f"irradiance.timezone: {config.irradiance.file} is an EPW file, whose header gives "
+                                  "its time zone; leave the key out")
+            weather = read_weather(config.irradiance.file)
+            records = read_met(config.irradiance.file) if thermal else None
+    sun = sun_path(config, site, weather, records)
     if weather is not None:
         notes += weather_notes(weather, site)
     notes += checks.period_notes(config, sun.up)
@@ -146,21 +172,30 @@ def prepare(config: RunConfig) -> Scene:
                 share = 100 * out_n / n_all
                 notes.append(f"configuration {c.name!r}: {out_n:,} of its {n_all:,} tree vertices "
                              f"({share:.2g}%) lie outside the DSM")
+    heat = thermal_inputs(config, dsm, terrain, site, sun, records, notes) if thermal else None
+    if not thermal and config.output.points is not None:
+        notes.append("output.points: point series are written by the thermal effects (reflected, longwave, "
+                     "surface_temperature); none is on, so no point is written")
     hashes, keys = input_hashes(config, effects)
     scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, effects,
-                  list(dict.fromkeys(notes)), areas=areas)
+                  list(dict.fromkeys(notes)), areas=areas, heat=heat)
     scene.prepare_s = time.perf_counter() - t_start
     return scene
 
 
-def sun_path(config: RunConfig, site: SiteInfo, weather: WeatherFile | None = None) -> SunPath:
+def sun_path(config: RunConfig, site: SiteInfo, weather: WeatherFile | None = None,
+             records: MetRecords | None = None) -> SunPath:
     """The sun path a run configuration asks for (config keys ``period`` or ``sun.positions``, and
-    ``irradiance``): pvlib positions with clear-sky or weather-file irradiance, or design-sun
-    positions."""
+    ``irradiance``): pvlib positions with clear-sky or weather-file irradiance (an EPW file's
+    ``weather``, or a UMEP met file's ``records``), or design-sun positions."""
     p = config.period
     if p is not None:
         path = solar_path(p.start, p.end, p.step, site)
-        return with_weather(path, weather, p.step) if weather is not None else path
+        if weather is not None:
+            return with_weather(path, weather, p.step)
+        if records is not None:
+            return with_met(path, records, p.step, config.irradiance.decomposition)
+        return path
     pos = config.sun.positions
     return design_path([s.azimuth for s in pos], [s.elevation for s in pos], [s.dni for s in pos],
                        [s.dhi for s in pos], [s.hours for s in pos])
@@ -195,6 +230,25 @@ def _ground(dsm: Dsm, source: Path):
         return z
 
     return ground
+
+
+def thermal_inputs(config: RunConfig, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
+                   records: MetRecords, notes: list[str]) -> HeatSetup:
+    """The thermal effects' inputs (config keys ``landcover``, ``dem``, ``thermal``, ``longwave``,
+    ``output.points``): :func:`uhi_sim.heat.setup_heat`."""
+    th = config.thermal
+    landcover = read_on_grid(config.landcover, dsm, None, "landcover", "land-cover raster") if config.landcover else None
+    dem = read_on_grid(config.dem, dsm, None, "dem", "DEM") if config.dem else None
+    table = read_solweig_parameters(th.parameters) if th.parameters is not None else dict(DEFAULT_MATERIALS)
+    table = override_materials(table, {k: v.model_dump(exclude_none=True) for k, v in th.materials.items()})
+    points = None
+    if config.output.points is not None:
+        points = read_points(config.output.points, dsm, config.output.height, dem, landcover, warn=notes.append)
+    return setup_heat(dsm=dsm, terrain=terrain, site=site, sun=sun, weather=records, step=config.period.step,
+                      period_start=config.period.start, spinup_days=th.spinup_days, table=table,
+                      landcover=landcover, landcover_source=str(config.landcover or "thermal.default_material"),
+                      default_material=th.default_material, sky_model=config.longwave.sky_model,
+                      cloud=config.longwave.cloud, points=points, notes=notes)
 
 
 def weather_notes(weather: WeatherFile, site: SiteInfo) -> list[str]:

@@ -16,7 +16,7 @@ import xarray as xr
 
 from uhi_sim import __version__
 from uhi_sim.config import Configuration, RunConfig
-from uhi_sim.effects import EffectSet
+from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.scene.obj import material_libraries
 
 
@@ -50,6 +50,26 @@ def input_hashes(config: RunConfig, fx: EffectSet) -> tuple[dict[str, str], dict
         settings.pop("sky")
     if settings["irradiance"].pop("file", None) is not None:
         _file_digest(config.irradiance.file, common)
+    irr = settings["irradiance"]
+    if irr.pop("timezone", None) is None:  # an EPW file (or clear sky): no decomposition either
+        irr.pop("decomposition", None)
+    else:
+        irr["timezone"] = config.irradiance.timezone
+    thermal = {k: settings.pop(k, None) for k in ("thermal", "longwave", "landcover", "dem")}
+    if fx.effects & THERMAL:  # only a thermal run reads them: other runs keep their hashes
+        for key in ("landcover", "dem"):
+            if thermal.pop(key) is not None:
+                _file_digest(getattr(config, key), common)
+                thermal[key] = True
+        if thermal["thermal"].pop("parameters", None) is not None:
+            _file_digest(config.thermal.parameters, common)
+        points = config.output.points
+        if isinstance(points, Path):
+            _file_digest(points, common)
+        elif points is not None:
+            thermal["points"] = [p.model_dump(mode="json") for p in points]
+        thermal.update(height=config.output.height, daily=config.output.daily)
+        settings.update(thermal)
     for key in ("strategy", "order", "share_static", "capacity"):  # how, not what: every choice gives the same values
         settings.get("render", {}).pop(key, None)
     if not config.render.sun_bin:  # off: the values (and so the hash) of a config without the key

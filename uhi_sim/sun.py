@@ -18,7 +18,9 @@ import pvlib
 from rasterio.crs import CRS
 from rasterio.warp import transform
 
-from uhi_sim.errors import ConfigError
+from uhi_sim.decomposition import decompose
+from uhi_sim.errors import ConfigError, InputFileError
+from uhi_sim.met import MetRecords, met_step_means
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.weather import WeatherFile, step_means
 
@@ -200,6 +202,42 @@ def with_weather(path: SunPath, weather: WeatherFile, step) -> SunPath:
     step = pd.Timedelta(step)
     dni, dhi = step_means(weather, path.times - step / 2, step)
     return dataclasses.replace(path, dni=np.where(path.up, dni, 0.0), dhi=dhi)
+
+
+def with_met(path: SunPath, records: MetRecords, step, decomposition: str = "reindl") -> SunPath:
+    """``path`` (from :func:`solar_path`, every step ``step`` long) with DNI and DHI from a UMEP/SUEWS
+    met file (a real period), time-weighted onto each step.
+
+    Where the file gives only global shortwave (``Kdn`` with ``Kdir``/``Kdiff`` missing) the named
+    ``decomposition`` model splits it (:func:`uhi_sim.decomposition.decompose`, with the file's air
+    temperature, humidity and pressure). DNI only while the sun is up at the step's midpoint.
+
+    Raises
+    ------
+    InputFileError
+        A step of the period the file has no shortwave for (outside its records, or missing).
+    """
+    step = pd.Timedelta(step)
+    m = met_step_means(records, path.times - step / 2, step, ("ghi", "dni", "dhi", "ta", "rh", "pressure"))
+    dni, dhi = m["dni"].copy(), m["dhi"].copy()
+    split = ~(np.isfinite(dni) & np.isfinite(dhi)) & np.isfinite(m["ghi"])
+    if split.any():
+        d_dni, d_dhi = decompose(m["ghi"][split], 90.0 - path.elevation[split], path.times[split], decomposition,
+                                 ta=m["ta"][split], rh=m["rh"][split], pressure=m["pressure"][split])
+        dni[split], dhi[split] = d_dni, d_dhi
+    bad = ~(np.isfinite(dni) & np.isfinite(dhi))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputFileError(f"{records.path}: no shortwave (Kdn, or Kdir and Kdiff) for the step starting "
+                             f"{(path.times[i] - step / 2).isoformat()} ({int(bad.sum())} of {len(bad)} steps of the "
+                             "period); the met file must cover the whole period")
+    return dataclasses.replace(path, dni=np.where(path.up, np.maximum(dni, 0.0), 0.0), dhi=np.maximum(dhi, 0.0))
+
+
+def clear_sky_ghi(site: SiteInfo, times: pd.DatetimeIndex) -> np.ndarray:
+    """(n,) float64 [W m-2]: pvlib's Ineichen clear-sky global horizontal irradiance at ``times`` (UTC)."""
+    loc = pvlib.location.Location(site.latitude, site.longitude, altitude=site.altitude, tz="UTC")
+    return loc.get_clearsky(pd.DatetimeIndex(times), model="ineichen")["ghi"].to_numpy(np.float64)
 
 
 # ----------------------------------------------------------------------------------------------

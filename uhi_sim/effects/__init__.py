@@ -7,7 +7,14 @@ effect                    what it adds                                          
 ``transmission``          the share of the beam (and of the sky) that passes canopy       transmission
 ``sky``                   sky view factor and isotropic diffuse irradiation (SVF x DHI)   sky
 ``global``                global irradiation = direct + diffuse                            global_irradiation
+``reflected``             shortwave reflected onto each face by the surfaces it sees       surface
+``longwave``              longwave from the sky, the canopy and every surface it sees      surface
+``surface_temperature``   each DSM face's energy balance and temperature through time      surface
 ========================  ==============================================================  =========
+
+The three thermal effects (module :mod:`uhi_sim.effects.surface`) are computed together in one
+time-ordered march per configuration (:mod:`uhi_sim.heat`); they need a weather file with air
+temperature and humidity (``irradiance.model: weather``).
 
 Effects are turned on by the config key ``effects`` (default ``[direct]``) and by the variables asked
 for in ``output.variables``; :func:`resolve` closes the set over what each effect needs.
@@ -20,7 +27,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 #: every effect, in the order a plan lists them
-EFFECTS: tuple[str, ...] = ("direct", "transmission", "sky", "global")
+EFFECTS: tuple[str, ...] = ("direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature")
+
+#: the effects of the thermal march (:mod:`uhi_sim.heat`): they need air temperature and humidity
+THERMAL: frozenset[str] = frozenset({"reflected", "longwave", "surface_temperature"})
 
 #: effect -> the per-cell variables it writes (units and CF names in :data:`uhi_sim.output.VARIABLES`)
 EFFECT_VARIABLES: dict[str, tuple[str, ...]] = {
@@ -28,6 +38,9 @@ EFFECT_VARIABLES: dict[str, tuple[str, ...]] = {
     "transmission": ("transmitted_irradiation",),
     "sky": ("sky_view_factor", "diffuse_irradiation"),
     "global": ("global_irradiation",),
+    "reflected": ("reflected_irradiation",),
+    "longwave": ("longwave_in_mean", "longwave_out_mean"),
+    "surface_temperature": ("surface_temperature_mean", "surface_temperature_max"),
 }
 
 #: variable -> effects it needs (the transmitted beam needs the beam)
@@ -37,7 +50,14 @@ VARIABLE_NEEDS: dict[str, tuple[str, ...]] = {
 }
 
 #: effect -> effects it needs
-REQUIRES: dict[str, tuple[str, ...]] = {"direct": (), "transmission": (), "sky": (), "global": ("direct", "sky")}
+REQUIRES: dict[str, tuple[str, ...]] = {
+    "direct": (), "transmission": (), "sky": (), "global": ("direct", "sky"),
+    # a face's reflected light is what the faces it sees receive from the sun and the sky
+    "reflected": ("direct", "sky"),
+    # emission at each surface's own temperature, and the temperature from the full budget
+    "longwave": ("surface_temperature",),
+    "surface_temperature": ("direct", "sky", "reflected", "longwave"),
+}
 
 
 @dataclass(frozen=True)

@@ -19,13 +19,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import rasterio
-from rasterio.crs import CRS
-from rasterio.errors import RasterioError
 
-from uhi_sim.errors import InputFileError
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TREE, TriangleMesh, empty_mesh
+from uhi_sim.scene.rasters import read_on_grid
 
 MATERIAL = "canopy"
 
@@ -40,39 +37,7 @@ def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key:
     InputFileError
         Missing or unreadable file, or a raster not on the DSM's grid (shape, cell, origin, CRS).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: canopy raster not found (key '{key}')")
-    try:
-        with rasterio.open(path) as src:
-            if band is None and src.count != 1:
-                raise InputFileError(f"{path}: the canopy raster has {src.count} bands; say which one with "
-                                     f"'{key}: {{path: ..., band: N}}' (1..{src.count})")
-            band = band or 1
-            if not 1 <= band <= src.count:
-                raise InputFileError(f"{path}: band {band} does not exist (the raster has {src.count})")
-            t = src.transform
-            shape = (src.height, src.width)
-            crs = src.crs
-            masked = src.read(band, masked=True)
-    except InputFileError:
-        raise
-    except (RasterioError, OSError, ValueError) as exc:
-        raise InputFileError(f"{path}: cannot read the canopy raster ({str(exc).splitlines()[0]})") from None
-    if shape != dsm.shape:
-        raise InputFileError(f"{path}: the canopy raster is {shape[0]} x {shape[1]} cells, the DSM "
-                             f"{dsm.shape[0]} x {dsm.shape[1]}; it must be on the DSM's grid (key '{key}')")
-    tol = 1e-6 * dsm.cell_size
-    shift = 1e-3 * dsm.cell_size
-    same = (abs(t.a - dsm.cell_size) < tol and abs(t.e + dsm.cell_size) < tol and abs(t.b) < tol
-            and abs(t.d) < tol and abs(t.c - dsm.x0) < shift and abs(t.f - dsm.y0) < shift)
-    if not same:
-        raise InputFileError(f"{path}: the canopy raster's grid (origin {t.c}, {t.f}, cell {t.a} x {-t.e}) is not "
-                             f"the DSM's (origin {dsm.x0}, {dsm.y0}, cell {dsm.cell_size}); resample it onto the "
-                             f"DSM grid (key '{key}')")
-    if crs is not None and dsm.crs_wkt is not None and CRS.from_wkt(dsm.crs_wkt) != crs:
-        raise InputFileError(f"{path}: the canopy raster's CRS ({crs.to_string()}) is not the DSM's (key '{key}')")
-    h = np.ma.filled(masked.astype(np.float64), np.nan)
+    h = read_on_grid(path, dsm, band, key, "canopy raster")
     h[~np.isfinite(h) | (h < 0) | (np.abs(h) > 1e30)] = 0.0
     return h
 

@@ -1,0 +1,169 @@
+"""``uhi-sim bench kronenhuset``: the thermal model against the Kronenhuset courtyard's measurements.
+
+SOLWEIG's validation site (Lindberg, Holmer & Thorsson 2008): a courtyard in Gothenburg, measured
+on 2005-10-07 with six pyranometers and six pyrgeometers at 1.1 m (station in row 51, col 117 of the
+1 m DSM). The data are GPL-3.0 and are not shipped: the command reads them from ``--data`` (the
+folder ``gothenburg-kronenhuset`` with the DSM, DEM, CDSM, land cover, the UMEP met file, SOLWEIG's
+parameters JSON, ``measurements_kr.csv`` and ``poi.geojson``).
+
+The run: the DSM with the courtyard's trees from the CDSM (trunk zone 25 %, SOLWEIG's), the land
+cover for the materials and SOLWEIG's parameters for their properties, the met file in UTC+1, the
+station from ``poi.geojson`` at 1.1 m, effects ``surface_temperature`` (with everything it needs).
+
+Time convention: a met-file row stamped ``it`` covers the hour before it (local time, UTC+1), as
+SOLWEIG reads it; the measurements carry the hour of the met row they go with, so measured hour
+``h`` is compared with the model's interval ``[h-1, h)`` local, ``[h-2, h-1)`` UTC.
+
+Printed: the hourly table of modelled and measured Kdown, Kup, Ldown and Lup at the station, and
+RMSE and bias per component beside SOLWEIG's published values for the same day. Written:
+``kronenhuset.csv``, ``kronenhuset.png`` (modelled against measured through the day) and the result
+file ``kronenhuset.json`` (:func:`~uhi_sim.bench.results.write_result`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+from matplotlib.figure import Figure
+
+from uhi_sim.bench.results import write_result
+from uhi_sim.config import parse_config
+from uhi_sim.errors import InputFileError
+from uhi_sim.run import run
+
+#: local standard time of the met file and the measurements [h from UTC]
+TZ_HOURS = 1
+#: the measured components compared, and the model's point variable of each
+COMPONENTS = {"Kdown": "point_kdown", "Kup": "point_kup", "Ldown": "point_ldown", "Lup": "point_lup"}
+#: SOLWEIG's errors on this day [W m-2] as its current release reports them (RMSE; bias where given):
+#: the reference the issue quotes; ``benchmarks/solweig_kronenhuset.py`` reruns SOLWEIG where installed
+SOLWEIG_PUBLISHED = {"Kdown": {"rmse": "47-51"}, "Kup": {"rmse": "6.6"},
+                     "Ldown": {"rmse": "39-45", "bias": "+39-45"}, "Lup": {"rmse": "13.1", "bias": "+9"}}
+#: what the thermal model must reach here (issue #20): Lup RMSE <= 10, |Ldown bias| <= 15 W m-2
+GOALS = {"Lup_rmse": 10.0, "Ldown_abs_bias": 15.0}
+FILES = ("DSM_KRbig.tif", "DEM_KRbig.tif", "CDSM_KRbig.tif", "landcover.tif", "MetFile_Prepared.txt",
+         "parametersforsolweig_KR.json", "measurements_kr.csv", "poi.geojson")
+
+
+def config_dict(data: Path, out: Path, directions: int = 145, pixel_size: float = 0.5,
+                spinup_days: int | None = None) -> dict:
+    """The run configuration (a mapping as read from YAML) of the courtyard day."""
+    data = Path(data)
+    cfg = {
+        "name": "kronenhuset",
+        "dsm": str(data / "DSM_KRbig.tif"),
+        "dem": str(data / "DEM_KRbig.tif"),
+        "landcover": str(data / "landcover.tif"),
+        # the met file's day, 2005-10-07 00:00-24:00 local: its rows it=0..23 cover [it-1, it) UTC+1
+        "period": {"start": "2005-10-06T23:00:00", "end": "2005-10-07T23:00:00", "step": "1h",
+                   "timezone": "Etc/GMT-1"},
+        "irradiance": {"model": "weather", "file": str(data / "MetFile_Prepared.txt"), "timezone": TZ_HOURS},
+        "thermal": {"parameters": str(data / "parametersforsolweig_KR.json")},
+        "configurations": [{"name": "courtyard", "cdsm": {"path": str(data / "CDSM_KRbig.tif"),
+                                                          "trunk_fraction": 0.25}}],
+        "effects": ["surface_temperature"],
+        "sky": {"directions": directions},
+        "render": {"pixel_size": pixel_size},
+        "output": {"dir": str(out / "run"), "maps": False, "points": str(data / "poi.geojson")},
+    }
+    if spinup_days is not None:
+        cfg["thermal"]["spinup_days"] = spinup_days
+    return cfg
+
+
+def measured(data: Path) -> pd.DataFrame:
+    """The station's hourly measurements, indexed by the UTC start of the interval they go with."""
+    m = pd.read_csv(Path(data) / "measurements_kr.csv")
+    start = pd.Timestamp("2005-10-07T00:00:00Z") + pd.to_timedelta(m["hour"] - 1 - TZ_HOURS, unit="h")
+    return m.set_index(pd.DatetimeIndex(start, name="start"))
+
+
+def modelled(result: Path, point: int = 0) -> pd.DataFrame:
+    """The modelled point series of ``result`` (a configuration's NetCDF), indexed by interval start (UTC)."""
+    with xr.open_dataset(result) as ds:
+        start = pd.DatetimeIndex(ds["time_bnds"].values[:, 0]).tz_localize("UTC")
+        cols = {k: ds[v].isel(point=point).values.astype(np.float64) for k, v in COMPONENTS.items()}
+        cols["Tsurf"] = ds["point_surface_temperature"].isel(point=point).values
+        cols["Ta"] = ds["point_air_temperature"].isel(point=point).values
+        cols["sunlit"] = ds["point_sunlit"].isel(point=point).values
+    return pd.DataFrame(cols, index=pd.DatetimeIndex(start, name="start"))
+
+
+def errors(model: pd.DataFrame, meas: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """RMSE and bias (model - measured) [W m-2] per component over the measured hours."""
+    both = model.join(meas, how="inner", lsuffix="_model")
+    out = {}
+    for k in COMPONENTS:
+        d = both[f"{k}_model"] - both[k]
+        out[k] = {"rmse": float(np.sqrt(np.mean(d**2))), "bias": float(d.mean()), "n": int(d.count())}
+    return out
+
+
+def check_data(data: Path) -> None:
+    missing = [f for f in FILES if not (Path(data) / f).is_file()]
+    if missing:
+        raise InputFileError(f"{data}: the Kronenhuset data are incomplete (missing {', '.join(missing)}); give the "
+                             "folder gothenburg-kronenhuset with --data")
+
+
+def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench kronenhuset",
+              directions: int = 145) -> dict:
+    """Run the courtyard day and compare the station's fluxes with the measurements (see the module docstring)."""
+    data, out = Path(data), Path(out)
+    check_data(data)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = parse_config(config_dict(data, out, directions=directions), base_dir=out, source="kronenhuset")
+    t0 = time.perf_counter()
+    summary = run(cfg, echo=lambda *_: None, warn=lambda *_: None)
+    wall = time.perf_counter() - t0
+    model = modelled(out / "run" / "courtyard.nc")
+    meas = measured(data)
+    err = errors(model, meas)
+    table = model.join(meas[list(COMPONENTS)], how="inner", lsuffix="_model")
+    table.index = (table.index + pd.Timedelta(hours=TZ_HOURS + 1)).hour  # the measured hour label (local)
+    table.index.name = "hour"
+    table.to_csv(out / "kronenhuset.csv", float_format="%.1f")
+    echo("Kronenhuset courtyard, 2005-10-07: the station at 1.1 m, modelled against measured [W m-2]")
+    echo("(measured hour h = the met row stamped h = the interval [h-1, h) local, UTC+1)")
+    cols = [c for k in COMPONENTS for c in (f"{k}_model", k)]
+    echo(table[cols].round(1).to_string())
+    echo("")
+    echo(f"{'':8}{'RMSE':>8}{'bias':>8}   SOLWEIG (published, same day)")
+    for k, e in err.items():
+        ref = SOLWEIG_PUBLISHED[k]
+        echo(f"{k:8}{e['rmse']:8.1f}{e['bias']:+8.1f}   RMSE {ref['rmse']}" + (f", bias {ref['bias']}" if "bias" in ref
+                                                                             else ""))
+    goals = {"Lup_rmse": err["Lup"]["rmse"] <= GOALS["Lup_rmse"],
+             "Ldown_abs_bias": abs(err["Ldown"]["bias"]) <= GOALS["Ldown_abs_bias"]}
+    echo(f"goals: Lup RMSE <= {GOALS['Lup_rmse']:g}: {'met' if goals['Lup_rmse'] else 'NOT met'}; "
+         f"|Ldown bias| <= {GOALS['Ldown_abs_bias']:g}: {'met' if goals['Ldown_abs_bias'] else 'NOT met'}")
+    _figure(table, err, out / "kronenhuset.png")
+    results = {"errors": err, "goals_met": goals, "solweig_published": SOLWEIG_PUBLISHED, "wall_s": wall,
+               "renders": summary.renders if hasattr(summary, "renders") else None,
+               "hourly": {str(h): {c: float(v) for c, v in row.items()} for h, row in table[cols].iterrows()}}
+    write_result(out / "kronenhuset.json", "kronenhuset", command,
+                 {"sky_directions": directions, "pixel_size_m": 0.5, "period": "2005-10-07 (UTC+1), 1 h steps"},
+                 results)
+    return results
+
+
+def _figure(table: pd.DataFrame, err: dict, path: Path) -> None:
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
+    for ax, k in zip(axes.ravel(), COMPONENTS):
+        ax.plot(table.index, table[k], "o-", color="black", label="measured")
+        ax.plot(table.index, table[f"{k}_model"], "s--", color="tab:red", label="uhi-sim")
+        e = err[k]
+        ax.set_title(f"{k}: RMSE {e['rmse']:.1f}, bias {e['bias']:+.1f} W m-2 (SOLWEIG RMSE "
+                     f"{SOLWEIG_PUBLISHED[k]['rmse']})", fontsize=9)
+        ax.set_ylabel("W m-2")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("hour (UTC+1; the hour the measurement ends)")
+    axes[0, 0].legend()
+    fig.suptitle("Kronenhuset courtyard, Gothenburg, 2005-10-07: station at 1.1 m")
+    fig.savefig(path, dpi=110)

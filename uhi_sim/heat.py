@@ -1,0 +1,353 @@
+"""The thermal stage: what the thermal effects (``reflected``, ``longwave``, ``surface_temperature``)
+need from the inputs, and their time march per configuration.
+
+Two parts, like the rest of the run:
+
+* :func:`setup_heat` (called by :func:`uhi_sim.prepare.prepare`, no GL): the weather of every step
+  (the period's and the spin-up days' before it), each DSM face's material, the points;
+* :func:`configuration_heat` (called by :mod:`uhi_sim.compute` for each configuration, GL open):
+  the view factors between surfaces and of the points (:mod:`uhi_sim.thermal.exchange`, once per
+  geometry), then the march (:mod:`uhi_sim.thermal.march`) over the lit fractions the sun renders
+  left (:attr:`uhi_sim.passes.GeometryResult.lit`).
+
+Spin-up: ``thermal.spinup_days`` days are stepped before the period with the same rules. Their sun
+geometry is the period's first day's at the same time of day (the sun's path moves by less than
+0.5 deg a day); their weather is the file's where it reaches back, else the period's first day's at
+the same time of day (the run's notes say so).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pandas as pd
+
+from uhi_sim import met as met_io
+from uhi_sim import skylongwave
+from uhi_sim.effects.transmission import canopy_faces, transmissivity_series
+from uhi_sim.errors import InputFileError
+from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.canopy import MATERIAL as CANOPY_MATERIAL
+from uhi_sim.scene.mesh import TOP, WALL, TriangleMesh
+from uhi_sim.scene.points import Points
+from uhi_sim.sun import SiteInfo, SunPath, clear_sky_ghi
+from uhi_sim.thermal import balance, exchange, raytrace
+from uhi_sim.thermal import materials as mat
+from uhi_sim.thermal.march import Exchange, Forcing, PointSensors, march
+
+DAY = pd.Timedelta(days=1)
+
+
+@dataclass(frozen=True)
+class HeatSetup:
+    """The thermal effects' inputs, shared by every configuration.
+
+    Attributes
+    ----------
+    forcing : Forcing
+        Every step, spin-up first; ``lit_row`` and ``point_tau`` are filled per configuration.
+    source_step : (T,) int64
+        The period step whose sun geometry each step takes (itself for the period's steps; -1: a
+        spin-up step at a time of day the period's first day does not have: no beam).
+    faces : (n,) int64
+        The DSM faces with an energy balance (TOP and WALL, skirts excluded), ascending.
+    surfaces : balance.Surfaces
+        Their materials' properties.
+    materials : tuple of Material
+        The materials present; ``material_index`` (n,) int16 indexes it.
+    points : Points or None
+    spinup_days : int
+    repeated_days : int
+        Spin-up days whose weather repeats the period's first day.
+    """
+
+    forcing: Forcing
+    source_step: np.ndarray
+    faces: np.ndarray
+    surfaces: balance.Surfaces
+    materials: tuple
+    material_index: np.ndarray
+    points: Points | None
+    spinup_days: int
+    repeated_days: int
+
+
+def balance_faces(terrain: TriangleMesh) -> np.ndarray:
+    """(n,) int64: the DSM faces that carry an energy balance (TOP and WALL; skirts have none)."""
+    return np.flatnonzero((terrain.kind == TOP) | (terrain.kind == WALL))
+
+
+def face_codes(terrain: TriangleMesh, faces: np.ndarray, landcover: np.ndarray | None, default) -> np.ndarray:
+    """(n,) float64: each balance face's land-cover code: its cell's for TOP faces, the walls' code
+    (:data:`~uhi_sim.thermal.materials.WALL_CODE`) for walls; ``default`` everywhere without a raster."""
+    kind = terrain.kind[faces]
+    codes = np.full(len(faces), float(mat.WALL_CODE))
+    top = kind == TOP
+    if landcover is None:
+        codes[top] = float(default)
+    else:
+        codes[top] = landcover.ravel()[terrain.cell[faces[top]]]
+    return codes
+
+
+def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath, weather: met_io.MetRecords,
+               step: pd.Timedelta, period_start: pd.Timestamp, spinup_days: int, table: dict,
+               landcover: np.ndarray | None, landcover_source: str, default_material, sky_model: str,
+               cloud: str, points: Points | None, notes: list[str]) -> HeatSetup:
+    """The thermal effects' inputs (see :class:`HeatSetup`); appends what a user should know to ``notes``.
+
+    Parameters
+    ----------
+    sun : SunPath
+        The period's steps (their DNI and DHI already from the weather file).
+    weather : MetRecords
+        The weather file: air temperature, humidity, wind and sky longwave for every step.
+    table : dict of int -> Material
+        Land-cover code -> material (defaults, SOLWEIG's JSON, the YAML's overrides applied).
+    default_material : int or str
+        Code or material name of every top face without a land-cover raster.
+    sky_model, cloud : str
+        The sky longwave model where the file has none, and the cloud rule (``solweig`` or
+        ``crawford_duchon``).
+    """
+    n_period = len(sun)
+    starts = pd.DatetimeIndex(sun.times) - step / 2
+    per_day = max(1, int(round(DAY / step)))
+    k = spinup_days * per_day
+    spin_starts = pd.DatetimeIndex([period_start - spinup_days * DAY + i * step for i in range(k)])
+    all_starts = spin_starts.append(starts)
+    # the period step with the same time of day on the period's first day
+    tod = ((spin_starts - period_start) % DAY) // step if k else np.zeros(0, np.int64)
+    source = np.concatenate([np.where(np.asarray(tod) < n_period, np.asarray(tod), -1),
+                             np.arange(n_period)]).astype(np.int64)
+    q = ("ta", "rh", "wind", "ldown", "pressure")
+    means = met_io.met_step_means(weather, all_starts, step, q)
+    period = slice(k, k + n_period)
+    missing = ~(np.isfinite(means["ta"][period]) & np.isfinite(means["rh"][period]))
+    if missing.any():
+        i = int(np.flatnonzero(missing)[0])
+        raise InputFileError(f"{weather.path}: no air temperature or humidity for the step starting "
+                             f"{starts[i].isoformat()} ({int(missing.sum())} of {n_period} steps); the thermal effects "
+                             "need both at every step of the period")
+    repeated = 0
+    if k:
+        gap = ~(np.isfinite(means["ta"][:k]) & np.isfinite(means["rh"][:k]))
+        usable = source[:k] >= 0
+        for name in q:  # a spin-up step the file does not reach takes the first day's value
+            v = means[name]
+            fill = gap & usable
+            v[:k][fill] = v[k + source[:k][fill]]
+        repeated = int(np.ceil(gap.sum() / per_day))
+        if repeated:
+            notes.append(f"thermal spin-up: the weather file does not reach back {spinup_days} day(s) before the "
+                         f"period; {repeated} spin-up day(s) repeat the period's first day")
+        if (~usable).any():
+            notes.append(f"thermal spin-up: the period is shorter than a day; {int((~usable).sum())} spin-up steps "
+                         "at other times of day have no direct sun")
+    if not np.isfinite(means["wind"]).all():
+        notes.append(f"{weather.path}: wind speed missing at {int((~np.isfinite(means['wind'])).sum())} steps; "
+                     f"convection uses {balance.DEFAULT_WIND:g} m s-1 there (FAO-56's default)")
+    geo = np.maximum(source, 0)
+    have = source >= 0
+    up = sun.up[geo] & have
+    sunvec = sun.directions(site.grid_north_offset)[geo]
+    dni = np.where(up, sun.dni[geo], 0.0)
+    dhi = np.where(have, sun.dhi[geo], 0.0)
+    ghi = dni * np.clip(sunvec[:, 2], 0.0, None) + dhi
+    ta, rh = means["ta"], means["rh"]
+    l_sky = means["ldown"]
+    if not np.isfinite(l_sky).all():
+        zenith = 90.0 - np.where(have, sun.elevation[geo], -90.0)
+        if cloud == "solweig":
+            clf = skylongwave.solweig_cloud_fraction(ghi, zenith, all_starts.day_of_year.to_numpy(), ta, rh,
+                                                     means["pressure"], site.latitude)
+        else:
+            clf = skylongwave.hold_through_night(skylongwave.cloud_fraction(ghi, clear_sky_ghi(site, all_starts + step / 2)))
+        model = skylongwave.sky_longwave(ta, rh, sky_model, clf)
+        gaps = ~np.isfinite(l_sky)
+        l_sky = np.where(gaps, model, l_sky)
+        notes.append(f"sky longwave: {sky_model} clear sky with {cloud} cloud fraction at {int(gaps.sum())} of "
+                     f"{len(l_sky)} steps (the weather file has none there)")
+    recorded = np.arange(k + n_period) >= k
+    day = np.where(recorded, ((all_starts - period_start) // DAY).to_numpy(), -1).astype(np.int64)
+    forcing = Forcing(start=all_starts.tz_convert("UTC").tz_localize(None).to_numpy(),
+                      hours=np.full(k + n_period, step / pd.Timedelta(hours=1)), sun=sunvec, dni=dni, dhi=dhi, ghi=ghi,
+                      l_sky=l_sky, ta=ta, wind=means["wind"], lit_row=np.full(k + n_period, -1, np.int64),
+                      recorded=recorded, day=day, point_tau=np.ones(k + n_period))
+    faces = balance_faces(terrain)
+    if landcover is None:
+        notes.append(f"thermal: no 'landcover' raster; every ground and roof face is material "
+                     f"{default_material!r} and every wall {table[mat.WALL_CODE].name!r}")
+        default = _code_of(default_material, table)
+    else:
+        default = None
+    codes = face_codes(terrain, faces, landcover, default)
+    cells = None
+    if landcover is not None:
+        top = terrain.kind[faces] == TOP
+        rc = np.full((len(faces), 2), -1)
+        rc[top] = np.column_stack(np.divmod(terrain.cell[faces[top]], dsm.shape[1]))
+        cells = rc
+    index, materials = mat.face_materials(codes, table, cells, source=landcover_source)
+    surfaces = balance.surfaces(materials, index)
+    return HeatSetup(forcing, source, faces, surfaces, materials, index, points, spinup_days, repeated)
+
+
+def _code_of(name_or_code, table: dict) -> int:
+    """The land-cover code of ``thermal.default_material`` (a code or a material name)."""
+    for code, m in table.items():
+        if str(code) == str(name_or_code) or m.name == str(name_or_code):
+            return int(code)
+    known = ", ".join(f"{m.name} ({c})" for c, m in sorted(table.items()))
+    raise InputFileError(f"thermal.default_material: unknown material {name_or_code!r}; choose among {known}")
+
+
+def with_configuration(setup: HeatSetup, step_bin: np.ndarray, tau: np.ndarray) -> Forcing:
+    """The forcing of one configuration's geometry.
+
+    Parameters
+    ----------
+    step_bin : (n_period,) int64
+        The sun bin (row of the lit fractions) of each period step, -1 where none was rendered.
+    tau : (n_period,) float64
+        [1] the configuration's canopy transmissivity per period step.
+    """
+    src = setup.source_step
+    ok = src >= 0
+    rows = np.where(ok, step_bin[np.maximum(src, 0)], -1)
+    return replace(setup.forcing, lit_row=rows.astype(np.int64),
+                   point_tau=np.where(ok, tau[np.maximum(src, 0)], 1.0))
+
+
+def period_transmissivity(times, n: int, t) -> np.ndarray:
+    """(n,) float64: a configuration's canopy transmissivity (``transmissivity`` settings ``t``) per step."""
+    return transmissivity_series(times, n, t.leaf_on, t.leaf_off, t.first_leaf_day, t.last_leaf_day, t.evergreen)
+
+
+# ----------------------------------------------------------------------------------------------
+# per configuration (GL open)
+
+
+@dataclass
+class ConfigurationHeat:
+    """One configuration's thermal results.
+
+    Attributes
+    ----------
+    faces : dict of str -> (n_faces,) float64
+        Per face of the geometry (DSM faces, then the trees'): the thermal variables; NaN on skirts;
+        tree faces: surface temperature = air temperature, the rest NaN.
+    daily : dict of str -> (days, n_faces) float32
+    points : PointSeries or None
+    exchange_s, march_s : float
+        [s] building the view factors, and the march.
+    operator_bytes : int
+        [B] the view factors' memory.
+    max_residual : float
+        [W m-2] the largest balance residual of any face and step.
+    """
+
+    faces: dict
+    daily: dict
+    points: object
+    exchange_s: float
+    march_s: float
+    operator_bytes: int
+    max_residual: float
+
+
+def canopy_columns(dsm: Dsm, trees, cdsm_height: np.ndarray | None, trunk_fraction: float,
+                   trunk_materials) -> tuple[np.ndarray, np.ndarray] | None:
+    """(bottom, top) (rows, cols) float64 [m] of a configuration's tree crowns, or None without trees.
+
+    A CDSM gives its columns exactly (:func:`~uhi_sim.thermal.raytrace.canopy_columns_from_height`);
+    tree meshes give theirs from their canopy faces (trunks left out), the CDSM's own canopy faces
+    excluded (material ``canopy``)."""
+    parts = []
+    if cdsm_height is not None:
+        parts.append(raytrace.canopy_columns_from_height(dsm, cdsm_height, trunk_fraction))
+    if trees.n_faces:
+        mesh = trees.mesh
+        crown = canopy_faces(mesh, trunk_materials)
+        if cdsm_height is not None:
+            names = np.array([n.lower() for n in mesh.material_names] + [""])
+            crown &= names[mesh.material] != CANOPY_MATERIAL
+        if crown.any():
+            parts.append(raytrace.canopy_columns_from_mesh(mesh, dsm, crown))
+    if not parts:
+        return None
+    return raytrace.merge_canopy(*parts) if len(parts) > 1 else parts[0]
+
+
+def _balance_exchange(op: exchange.ViewOperator, faces: np.ndarray) -> Exchange:
+    """The march's view factors: ``op``'s columns restricted to the balance faces (skirt columns are empty)."""
+    return Exchange(op.sky, op.canopy, op.outside, op.faces.tocsc()[:, faces].tocsr())
+
+
+def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, trees, result, step_bin: np.ndarray,
+                       tau: np.ndarray, columns, n_directions: int, daily: bool = False) -> ConfigurationHeat:
+    """The thermal march of one configuration.
+
+    Parameters
+    ----------
+    gl : SunViewEngine
+        Open; its context traces the rays.
+    setup : HeatSetup
+    trees : TreeSet
+        The configuration's trees (their faces follow the DSM's in the results).
+    result : GeometryResult
+        The geometry's renders: ``lit`` (n_bins, n_dsm) uint8 and ``svf`` (n_faces,) [1].
+    step_bin : (n_period,) int64
+        Each period step's row in ``result.lit`` (-1: not rendered).
+    tau : (n_period,) float64
+        [1] canopy transmissivity per period step.
+    columns : (bottom, top) or None
+        The crowns (:func:`canopy_columns`).
+    n_directions : int
+        ``sky.directions``: the hemisphere quadrature of the view factors.
+    """
+    t0 = time.perf_counter()
+    hf = raytrace.HeightField.from_dsm(dsm, columns)
+    faces = setup.faces
+    tracer = gl.ray_tracer(hf)
+    op = exchange.build_face_operator(tracer, terrain, hf, n_directions, faces)
+    ex = _balance_exchange(op, faces)
+    forcing = with_configuration(setup, step_bin, tau)
+    sensors = None
+    if setup.points is not None:
+        pts = setup.points
+        up, down = exchange.build_sensor_operators(tracer, terrain, hf, pts.xyz, n_directions)
+        vis = exchange.sun_visibility(tracer, pts.xyz, forcing.sun)
+        sun_open = np.where(vis.through_canopy, -1.0, vis.open)
+        ground = []
+        for r, c in zip(pts.row, pts.col):
+            cell = int(r) * dsm.shape[1] + int(c)
+            top = np.flatnonzero((terrain.kind[faces] == TOP) & (terrain.cell[faces] == cell))
+            ground.append(top)
+        sensors = PointSensors(_balance_exchange(up, faces), _balance_exchange(down, faces), sun_open, ground)
+    tracer.release()
+    t1 = time.perf_counter()
+    svf = result.svf[faces] if result.svf is not None else np.ones(len(faces))
+    lit = result.lit if result.lit is not None else np.zeros((1, terrain.n_faces), np.uint8)
+    out = march(forcing, setup.surfaces, terrain.normals[faces], svf, lit, faces, ex, daily=daily, points=sensors)
+    t2 = time.perf_counter()
+    n_all = terrain.n_faces + trees.n_faces
+    per_face = {}
+    for name, values in out.variables.items():
+        a = np.full(n_all, np.nan)
+        a[faces] = values
+        per_face[name] = a
+    rec = forcing.recorded
+    if trees.n_faces:  # tree faces exchange at the air temperature
+        ta = forcing.ta[rec]
+        h = forcing.hours[rec]
+        per_face["surface_temperature_mean"][terrain.n_faces:] = float(np.sum(ta * h) / np.sum(h))
+        per_face["surface_temperature_max"][terrain.n_faces:] = float(np.max(ta))
+    days = {}
+    for name, values in out.daily.items():
+        a = np.full((values.shape[0], n_all), np.nan, np.float32)
+        a[:, faces] = values
+        days[name] = a
+    return ConfigurationHeat(per_face, days, out.points, t1 - t0, t2 - t1, op.nbytes, out.max_residual)

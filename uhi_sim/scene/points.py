@@ -1,0 +1,148 @@
+"""Points in the air where the thermal effects write time series (config key ``output.points``).
+
+A point is given by name and ``x, y`` in the DSM's CRS (a list in the YAML), or as GeoJSON Point
+features with a ``name`` property (moved into the DSM's CRS when the file names another one). Its
+height is ``output.height`` above the ground of the cell under it: the DEM's height where a DEM is
+given, else the DSM's (the DSM is the ground wherever there is no building).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rasterio
+from rasterio.crs import CRS
+from rasterio.warp import transform as transform_xy
+
+from uhi_sim.errors import InputFileError
+from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.geojson import coordinates_crs, parse_crs, read_features
+
+#: UMEP land-cover code of buildings: a point there stands on a roof
+BUILDING = 2
+#: [m] a cell whose DSM stands this much above the DEM is a building (without a land-cover raster)
+BUILDING_STEP = 2.0
+
+
+@dataclass(frozen=True)
+class Points:
+    """Named points above the ground.
+
+    Attributes
+    ----------
+    names : tuple of str
+    xyz : (p, 3) float64
+        [m] position in the DSM's CRS; z is ``ground + height``.
+    row, col : (p,) int64
+        The DSM cell under each point (row 0 = north edge).
+    ground : (p,) float64
+        [m] ground height under each point.
+    height : float
+        [m] above the ground.
+    """
+
+    names: tuple[str, ...]
+    xyz: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    ground: np.ndarray
+    height: float
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
+def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray | None = None,
+                landcover: np.ndarray | None = None, key: str = "output.points",
+                warn: Callable[[str], None] | None = None) -> Points:
+    """The points of ``output.points`` on the DSM's grid.
+
+    Parameters
+    ----------
+    spec : Path or sequence of objects with ``name``, ``x``, ``y``
+        A GeoJSON file of Point features (property ``name``), or the YAML list.
+    dsm : Dsm
+    height : float
+        [m] above the ground (``output.height``).
+    dem : (rows, cols) float64, optional
+        Ground heights [m] (config key ``dem``).
+    landcover : (rows, cols) int, optional
+        UMEP land-cover codes; a point on code 2 (buildings) is an error.
+
+    Raises
+    ------
+    InputFileError
+        A point outside the DSM, on nodata or on a building, naming it.
+    """
+    if isinstance(spec, (str, Path)):
+        names, x, y = _read_geojson(Path(spec), dsm, key, warn)
+        where = str(spec)
+    else:
+        names = [p.name for p in spec]
+        x = np.array([p.x for p in spec], np.float64)
+        y = np.array([p.y for p in spec], np.float64)
+        where = key
+    cs = dsm.cell_size
+    col = np.floor((x - dsm.x0) / cs).astype(np.int64)
+    row = np.floor((dsm.y0 - y) / cs).astype(np.int64)
+    rows, cols = dsm.shape
+    ground = np.zeros(len(names))
+    for i, n in enumerate(names):
+        if not (0 <= row[i] < rows and 0 <= col[i] < cols):
+            raise InputFileError(f"{where}: point {n!r} at x={x[i]:.2f}, y={y[i]:.2f} is outside the DSM "
+                                 f"(x {dsm.x0:.1f}..{dsm.x0 + cols * cs:.1f}, y {dsm.y0 - rows * cs:.1f}..{dsm.y0:.1f})")
+        h = dsm.heights[row[i], col[i]]
+        if not np.isfinite(h):
+            raise InputFileError(f"{where}: point {n!r} is on a nodata cell of the DSM (row {row[i]}, col {col[i]})")
+        on_roof = (landcover is not None and int(landcover[row[i], col[i]]) == BUILDING) or (
+            landcover is None and dem is not None and np.isfinite(dem[row[i], col[i]])
+            and h - dem[row[i], col[i]] > BUILDING_STEP)
+        if on_roof:
+            raise InputFileError(f"{where}: point {n!r} (row {row[i]}, col {col[i]}) is on a building; points are "
+                                 "where people walk")
+        g = dem[row[i], col[i]] if dem is not None and np.isfinite(dem[row[i], col[i]]) else h
+        ground[i] = g
+    xyz = np.column_stack([x, y, ground + height])
+    return Points(tuple(names), xyz, row, col, ground, float(height))
+
+
+def _read_geojson(path: Path, dsm: Dsm, key: str, warn) -> tuple[list[str], np.ndarray, np.ndarray]:
+    try:
+        feats, named = read_features(path)
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: cannot read {key} ({exc})") from None
+    names, xy = [], []
+    for i, f in enumerate(feats):
+        g = f.get("geometry")
+        if not isinstance(g, dict) or g.get("type") != "Point":
+            what = f"is a {g.get('type')!r}" if isinstance(g, dict) else "has no geometry"
+            raise InputFileError(f"{path}: feature {i + 1} of {key} {what}, not a Point")
+        name = (f.get("properties") or {}).get("name")
+        if not isinstance(name, str) or not name:
+            raise InputFileError(f"{path}: feature {i + 1} of {key} has no 'name' property")
+        c = g.get("coordinates")
+        try:
+            xy.append((float(c[0]), float(c[1])))
+        except (TypeError, ValueError, IndexError):
+            raise InputFileError(f"{path}: feature {i + 1} ({name!r}) of {key} has malformed coordinates") from None
+        names.append(name)
+    if not names:
+        raise InputFileError(f"{path}: {key} has no point")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputFileError(f"{path}: duplicate point name {dup[0]!r} in {key}")
+    a = np.array(xy, np.float64)
+    x, y = a[:, 0], a[:, 1]
+    crs = coordinates_crs(named, x, y, path, warn)
+    if crs is not None:
+        if dsm.crs_wkt is None:
+            raise InputFileError(f"{path}: {key} is in {crs}, but the DSM has no CRS to move it into")
+        with rasterio.Env():
+            src, dst = parse_crs(crs), CRS.from_wkt(dsm.crs_wkt)
+            if src != dst:
+                xs, ys = transform_xy(src, dst, list(x), list(y))
+                x, y = np.array(xs), np.array(ys)
+    return names, x, y

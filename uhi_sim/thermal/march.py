@@ -1,0 +1,309 @@
+"""The time-ordered march of the thermal effects: every DSM face's shortwave, longwave and
+temperature, step by step through the spin-up days and the period.
+
+The renders came first, in whatever order was cheapest: each sun bin's lit fraction of every face
+(one byte per face and bin), the sky view factor, and the view factors between surfaces (who sees
+whom, :mod:`uhi_sim.thermal.exchange`). The march is array work only, no render. Per step ``t`` and
+face ``f`` (all [W m-2] per m2 of the face):
+
+* direct ``S_f = DNI_t max(0, n_f . s_t) lit_f(bin_t)`` (the step's own cosine, its bin's lit
+  fraction), diffuse ``D_f = DHI_t SVF_f`` (isotropic sky, canopy opaque);
+* reflected (the first bounce): every DSM face ``g`` leaves ``J_g = albedo_g (S_g + D_g)``
+  (Lambertian), the canopy ``LEAF_ALBEDO x GHI_t``, the ground outside the DSM
+  ``OUTSIDE_ALBEDO x GHI_t``, and ``R_f = sum_g F_fg J_g + F_f,canopy J_canopy + F_f,outside J_outside``;
+* incoming longwave ``L_f = F_f,sky L_sky + F_f,canopy eps_leaf sigma Ta^4 + F_f,outside
+  eps_out sigma Ta^4 + sum_g F_fg Lout_g``: the canopy and the ground outside the DSM are at the air
+  temperature, every face ``g`` at its own (``Lout = eps sigma Ts^4 + (1 - eps) L_in``);
+* the balance (:func:`uhi_sim.thermal.balance.step`) with ``K_abs = (1 - albedo)(S + D + R)``.
+
+The faces' own outgoing longwave enters each other's ``L_in``; a step is solved with the previous
+step's ``Lout`` and then once more with the ``Lout`` it gave (:data:`EXCHANGE_PASSES` = 2: a
+predictor and a corrector), which takes the lag of one step out of the exchange.
+
+Points (people's radiometers at ``output.height``) read the same quantities through their own view
+factors: an upward-facing sensor (``point_kdown``, ``point_ldown``: the sun through the point's own
+sun visibility, the sky, and the surfaces above the horizon) and a downward-facing one
+(``point_kup``, ``point_lup``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uhi_sim.thermal import balance
+
+#: [1] shortwave albedo of tree canopy (Oke 1987, *Boundary Layer Climates*, table 1.1: deciduous
+#: trees 0.15-0.18; the lower end)
+LEAF_ALBEDO = 0.15
+#: [1] longwave emissivity of tree canopy (Oke 1987, table 1.1: trees 0.97-0.98)
+LEAF_EMISSIVITY = 0.98
+#: the ground outside the DSM, seen by rays that leave the grid downward: at the air temperature,
+#: with the albedo and emissivity of SOLWEIG's paved classes (0.18 and 0.95)
+OUTSIDE_ALBEDO = 0.18
+OUTSIDE_EMISSIVITY = 0.95
+#: balance solves per step: the predictor with the previous step's outgoing longwave of the faces
+#: seen, and a corrector with what the predictor gave
+EXCHANGE_PASSES = 2
+
+
+@dataclass(frozen=True)
+class Forcing:
+    """What drives every step, in time order (spin-up steps first). All (T,) unless noted.
+
+    Attributes
+    ----------
+    start : (T,) datetime64[ns]
+        UTC start of each step's interval.
+    hours : (T,) float64
+        [h] the step's length.
+    sun : (T, 3) float64
+        Unit vector toward the sun (grid frame: x east, y north, z up); the step's own.
+    dni, dhi, ghi : (T,) float64
+        [W m-2] direct normal, diffuse horizontal and global horizontal irradiance.
+    l_sky : (T,) float64
+        [W m-2] the sky's longwave on a horizontal surface.
+    ta : (T,) float64
+        [degC] air temperature.
+    wind : (T,) float64
+        [m s-1] wind speed (NaN: :data:`uhi_sim.thermal.balance.DEFAULT_WIND`).
+    lit_row : (T,) int64
+        Row of the lit fractions (the step's sun bin) or -1: no beam this step.
+    recorded : (T,) bool
+        The step belongs to the period (False: spin-up).
+    day : (T,) int64
+        Day of the period (0, 1, ...; -1 for spin-up steps).
+    point_tau : (T,) float64
+        [1] canopy transmissivity of the beam at the step (points under a crown).
+    """
+
+    start: np.ndarray
+    hours: np.ndarray
+    sun: np.ndarray
+    dni: np.ndarray
+    dhi: np.ndarray
+    ghi: np.ndarray
+    l_sky: np.ndarray
+    ta: np.ndarray
+    wind: np.ndarray
+    lit_row: np.ndarray
+    recorded: np.ndarray
+    day: np.ndarray
+    point_tau: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.hours)
+
+    @property
+    def n_days(self) -> int:
+        return int(self.day.max()) + 1 if len(self.day) else 0
+
+
+@dataclass(frozen=True)
+class Exchange:
+    """View factors of ``n`` receivers (faces or point sensors) over the full sphere; each row sums to 1.
+
+    Attributes
+    ----------
+    sky, canopy, outside : (n,) float64
+        [1] view factor to the sky, to tree canopy, to the ground outside the DSM.
+    faces : scipy.sparse.csr_matrix (n, m)
+        [1] view factors to the ``m`` balance faces (their order in the march).
+    """
+
+    sky: np.ndarray
+    canopy: np.ndarray
+    outside: np.ndarray
+    faces: object
+
+    def incoming(self, per_face: np.ndarray, sky: float, canopy: float, outside: float) -> np.ndarray:
+        """(n,) float64: ``faces @ per_face + sky * F_sky + canopy * F_canopy + outside * F_outside``."""
+        return self.faces @ per_face + sky * self.sky + canopy * self.canopy + outside * self.outside
+
+
+@dataclass
+class PointSeries:
+    """Per recorded step and point, (T_rec, p) float64 [W m-2] and [degC] and [1]."""
+
+    kdown: np.ndarray
+    kup: np.ndarray
+    ldown: np.ndarray
+    lup: np.ndarray
+    sunlit: np.ndarray
+    surface_temperature: np.ndarray
+    air_temperature: np.ndarray
+
+
+@dataclass
+class MarchResult:
+    """The period's per-face results of the balance faces, (n,) float64 (daily: (days, n) float32).
+
+    ``surface_temperature_mean``/``_max`` [degC], ``reflected_irradiation`` [W h m-2],
+    ``longwave_in_mean``/``longwave_out_mean`` [W m-2]; ``daily`` holds ``<name>_daily_mean`` and
+    ``<name>_daily_max`` for surface temperature and the two longwave means per day when asked.
+    """
+
+    variables: dict[str, np.ndarray]
+    daily: dict[str, np.ndarray] = field(default_factory=dict)
+    points: PointSeries | None = None
+    max_residual: float = 0.0
+    steps: int = 0
+
+
+@dataclass(frozen=True)
+class PointSensors:
+    """The points' sensors: view factors of the upward- and downward-facing ones, the sun's visibility.
+
+    Attributes
+    ----------
+    up, down : Exchange
+        (p rows each).
+    sun_open : (T, p) float64
+        [1] per step: 1 where the sun is seen, 0 where the DSM blocks it, ``-1`` where it shines
+        through canopy (the step's :attr:`Forcing.point_tau` applies).
+    ground : list of (k_i,) int64
+        Each point's balance faces under it (the top faces of its cell).
+    """
+
+    up: Exchange
+    down: Exchange
+    sun_open: np.ndarray
+    ground: list
+
+
+def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf: np.ndarray, lit: np.ndarray,
+          lit_faces: np.ndarray, exchange: Exchange, daily: bool = False, points: PointSensors | None = None,
+          start_temperature: float | None = None, lit_scale: float = 255.0) -> MarchResult:
+    """Step every balance face through ``forcing`` (see the module docstring).
+
+    Parameters
+    ----------
+    forcing : Forcing
+    surfaces : balance.Surfaces
+        The ``n`` balance faces' materials.
+    normals : (n, 3) float64
+        Unit normals of the balance faces.
+    svf : (n,) float64
+        [1] sky view factor of each balance face (effect ``sky``).
+    lit : (n_bins, n_dsm) uint8
+        Each sun bin's lit fraction of every DSM face, in ``1 / lit_scale``.
+    lit_faces : (n,) int64
+        The balance faces' columns in ``lit`` (their DSM face indices).
+    exchange : Exchange
+        The balance faces' view factors (columns: the balance faces).
+    daily : bool
+        Also keep daily means and maxima.
+    points : PointSensors, optional
+    start_temperature : float, optional
+        [degC] every node's temperature before the first step; default: the mean air temperature of
+        the first day of steps.
+
+    Returns
+    -------
+    MarchResult
+    """
+    n = surfaces.n
+    T = len(forcing)
+    if start_temperature is None:
+        first = forcing.start < forcing.start[0] + np.timedelta64(1, "D")
+        start_temperature = float(np.nanmean(forcing.ta[first]))
+    state = balance.initial_state(surfaces, start_temperature)
+    albedo, eps = surfaces.albedo, surfaces.emissivity
+    sigma, kelvin = balance.SIGMA, balance.KELVIN
+    lout = np.full(n, sigma * (start_temperature + kelvin) ** 4)  # surroundings at the start temperature
+    ts = np.full(n, start_temperature)
+
+    rec = forcing.recorded
+    total_h = float(forcing.hours[rec].sum())
+    acc = {k: np.zeros(n) for k in ("surface_temperature_mean", "reflected_irradiation", "longwave_in_mean",
+                                    "longwave_out_mean")}
+    tmax = np.full(n, -np.inf)
+    n_days = forcing.n_days
+    days: dict[str, np.ndarray] = {}
+    day_hours = np.zeros(n_days)
+    if daily:
+        for k in ("surface_temperature", "longwave_in", "longwave_out"):
+            days[f"{k}_daily_mean"] = np.zeros((n_days, n), np.float64)
+        days["surface_temperature_daily_max"] = np.full((n_days, n), -np.inf)
+    n_rec = int(rec.sum())
+    pts = None
+    if points is not None:
+        p = points.up.sky.shape[0]
+        pts = PointSeries(*(np.full((n_rec, p), np.nan) for _ in range(7)))
+    cos = np.empty(n)
+    direct = np.empty(n)
+    max_res = 0.0
+    k_rec = 0
+    for t in range(T):
+        dt = float(forcing.hours[t]) * 3600.0
+        ta = float(forcing.ta[t])
+        ta_k4 = sigma * (ta + kelvin) ** 4
+        row = int(forcing.lit_row[t])
+        if row >= 0 and forcing.dni[t] > 0:
+            np.matmul(normals, forcing.sun[t], out=cos)
+            np.maximum(cos, 0.0, out=cos)
+            np.multiply(lit[row, lit_faces], cos, out=direct)
+            direct *= forcing.dni[t] / lit_scale
+        else:
+            direct.fill(0.0)
+        k_in = direct + forcing.dhi[t] * svf
+        ghi = float(forcing.ghi[t])
+        radiosity = albedo * k_in
+        j_canopy, j_out = LEAF_ALBEDO * ghi, OUTSIDE_ALBEDO * ghi
+        reflected = exchange.incoming(radiosity, 0.0, j_canopy, j_out)
+        absorbed = (1.0 - albedo) * (k_in + reflected)
+        l_canopy, l_out_ground = LEAF_EMISSIVITY * ta_k4, OUTSIDE_EMISSIVITY * ta_k4
+        l_sky = float(forcing.l_sky[t])
+        for _ in range(EXCHANGE_PASSES):
+            l_in = exchange.incoming(lout, l_sky, l_canopy, l_out_ground)
+            new_state, fl = balance.step(state, surfaces, absorbed, l_in, ta, forcing.wind[t], dt)
+            lout = fl.longwave_out
+        state = new_state
+        ts = fl.surface_temperature
+        max_res = max(max_res, float(np.abs(fl.residual).max()) if n else 0.0)
+        if not rec[t]:
+            continue
+        h = float(forcing.hours[t])
+        acc["surface_temperature_mean"] += ts * h
+        acc["reflected_irradiation"] += reflected * h
+        acc["longwave_in_mean"] += l_in * h
+        acc["longwave_out_mean"] += lout * h
+        np.maximum(tmax, ts, out=tmax)
+        d = int(forcing.day[t])
+        day_hours[d] += h
+        if daily:
+            days["surface_temperature_daily_mean"][d] += ts * h
+            days["longwave_in_daily_mean"][d] += l_in * h
+            days["longwave_out_daily_mean"][d] += lout * h
+            np.maximum(days["surface_temperature_daily_max"][d], ts, out=days["surface_temperature_daily_max"][d])
+        if pts is not None:
+            _points_step(points, pts, k_rec, t, forcing, radiosity, lout, ts, j_canopy, j_out, l_sky, l_canopy,
+                         l_out_ground)
+        k_rec += 1
+    out = {k: v / total_h for k, v in acc.items() if k != "reflected_irradiation"}
+    out["reflected_irradiation"] = acc["reflected_irradiation"]
+    out["surface_temperature_max"] = tmax
+    if daily:
+        for k in ("surface_temperature_daily_mean", "longwave_in_daily_mean", "longwave_out_daily_mean"):
+            days[k] = (days[k] / day_hours[:, None]).astype(np.float32)
+        days["surface_temperature_daily_max"] = days["surface_temperature_daily_max"].astype(np.float32)
+    return MarchResult(out, days, pts, max_res, T)
+
+
+def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing: Forcing, radiosity, lout, ts,
+                 j_canopy, j_out, l_sky, l_canopy, l_out_ground) -> None:
+    """Fill row ``k`` of the point series from step ``t``."""
+    s = forcing.sun[t]
+    open_ = points.sun_open[t]
+    sunlit = np.where(open_ < 0, forcing.point_tau[t], open_)
+    beam = float(forcing.dni[t]) * max(float(s[2]), 0.0) if forcing.dni[t] > 0 and s[2] > 0 else 0.0
+    up, down = points.up, points.down
+    dhi = float(forcing.dhi[t])
+    pts.sunlit[k] = sunlit if s[2] > 0 else 0.0
+    pts.kdown[k] = beam * sunlit + up.incoming(radiosity, dhi, j_canopy, j_out)
+    pts.kup[k] = down.incoming(radiosity, dhi, j_canopy, j_out)
+    pts.ldown[k] = up.incoming(lout, l_sky, l_canopy, l_out_ground)
+    pts.lup[k] = down.incoming(lout, l_sky, l_canopy, l_out_ground)
+    pts.surface_temperature[k] = [float(np.mean(ts[g])) if len(g) else np.nan for g in points.ground]
+    pts.air_temperature[k] = float(forcing.ta[t])
