@@ -66,6 +66,30 @@ def read_weather(path: str | Path) -> WeatherFile:
         Missing or unparsable file, or a file without DNI/DHI.
     """
     path = Path(path)
+    data, meta, pos, keep = read_epw_records(path)
+    dni, dhi = (year_slots(epw_field(data, key, 9999.0), pos, keep) for key in ("dni", "dhi"))
+    return WeatherFile(path, float(meta["latitude"]), float(meta["longitude"]), float(meta["TZ"]), dni, dhi)
+
+
+def read_epw_records(path: Path) -> tuple[pd.DataFrame, dict, np.ndarray, np.ndarray]:
+    """An EPW file's records as pvlib reads them, and where each goes in a non-leap year.
+
+    Returns
+    -------
+    data : pandas.DataFrame
+        pvlib's fields, one row per record, in file order.
+    meta : dict
+        pvlib's header fields (``latitude``, ``longitude``, ``TZ`` [h], ...).
+    pos : (n,) int64
+        Hour of the year ``[0, 8760)`` of each record's interval start, local standard time.
+    keep : (n,) bool
+        False for Feb 29 records (a non-leap typical year has none).
+
+    Raises
+    ------
+    InputFileError
+        Missing or unparsable file, no records, or a record with an impossible month/day/hour.
+    """
     if not path.is_file():
         raise InputFileError(f"{path}: weather file not found (key 'irradiance.file')")
     try:
@@ -85,15 +109,23 @@ def read_weather(path: str | Path) -> WeatherFile:
                              "(EPW: month 1-12, day 1-31, hour 1-24 ending the interval)")
     keep = ~((month == 2) & (day == 29))
     pos = (_MONTH_START[month - 1] + day - 1) * 24 + (hour - 1)
-    out = {}
-    for key in ("dni", "dhi"):
-        v = pd.to_numeric(data[key], errors="coerce").to_numpy(np.float64, copy=True)
-        v[(v >= 9999) | (v < 0)] = np.nan
-        arr = np.full(HOURS_PER_YEAR, np.nan)
-        arr[pos[keep][::-1]] = v[keep][::-1]  # the first record wins for repeated hours
-        out[key] = arr
-    return WeatherFile(path, float(meta["latitude"]), float(meta["longitude"]), float(meta["TZ"]),
-                       out["dni"], out["dhi"])
+    return data, meta, pos, keep
+
+
+def epw_field(data: pd.DataFrame, key: str, missing: float, low: float = 0.0) -> np.ndarray:
+    """(n,) float64: field ``key`` of every record, NaN where it is ``>= missing`` (the EPW missing
+    code of that field), below ``low`` or not a number."""
+    v = pd.to_numeric(data[key], errors="coerce").to_numpy(np.float64, copy=True)
+    v[(v >= missing) | (v < low)] = np.nan
+    return v
+
+
+def year_slots(values: np.ndarray, pos: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """(8760,) float64: ``values`` by hour of a non-leap year; NaN where no record; the first record
+    wins for a repeated hour."""
+    arr = np.full(HOURS_PER_YEAR, np.nan)
+    arr[pos[keep][::-1]] = values[keep][::-1]
+    return arr
 
 
 def hour_of_year(times: pd.DatetimeIndex, tz_hours: float) -> np.ndarray:
