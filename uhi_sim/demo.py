@@ -15,6 +15,12 @@ Run ``python -m uhi_sim.demo [OUT_DIR]`` to regenerate everything. ``OUT_DIR`` d
 * ``tree.mtl``: the Kenney material library, which the OBJ files refer to.
 * ``street_area.geojson`` / ``park_area.geojson``: the street canyon and the park as polygons
   (areas of interest the demo ranks on their own).
+* ``landcover.tif``: UMEP land-cover codes on the DSM's grid (2 buildings, 5 grass in the park,
+  1 paved elsewhere), uint8, for the thermal effects' materials.
+* ``weather.epw``: a **synthetic** clear design month (June) at the block, for the thermal demo: pvlib's
+  Ineichen clear sky, an air temperature that follows ASHRAE's design-day profile between
+  :data:`DESIGN_TMAX` - :data:`DESIGN_RANGE` and :data:`DESIGN_TMAX`, a constant dew point and wind. It
+  is not a measurement.
 * ``README.md``: a description of the scene.
 
 The output is byte-identical on every run. The random generator has a fixed seed, the GeoTIFF is
@@ -32,9 +38,14 @@ from dataclasses import dataclass
 from importlib import resources
 
 import numpy as np
+import pandas as pd
+import pvlib
 import rasterio
 from rasterio.crs import CRS
 from rasterio.transform import Affine
+from rasterio.warp import transform as transform_xy
+
+from uhi_sim.weather import write_epw
 
 # --------------------------------------------------------------------------------------------
 # Fixed parameters of the demo scene
@@ -243,6 +254,68 @@ def write_dsm(path: pathlib.Path, dsm: np.ndarray) -> None:
         with rasterio.open(path, "w", **profile) as ds:
             ds.write(dsm.astype(np.float32), 1)
             ds.set_band_description(1, "surface height [m]")
+
+
+#: UMEP land-cover codes of the demo (paved, buildings, grass)
+PAVED, BUILDINGS_CODE, GRASS = 1, 2, 5
+
+
+def landcover_codes() -> np.ndarray:
+    """(rows, cols) uint8: UMEP land cover: buildings 2, the park 5 (grass), every other cell 1 (paved)."""
+    lc = np.full((NROWS, NCOLS), PAVED, np.uint8)
+    lc[PARK.cells((NROWS, NCOLS))] = GRASS
+    lc[building_mask()] = BUILDINGS_CODE
+    return lc
+
+
+def write_landcover(path: pathlib.Path, codes: np.ndarray) -> None:
+    profile = dict(driver="GTiff", width=NCOLS, height=NROWS, count=1, dtype="uint8", crs=CRS.from_epsg(CRS_EPSG),
+                   transform=Affine(CELL, 0.0, X0, 0.0, -CELL, Y0), tiled=False, compress="none", interleave="band")
+    with rasterio.Env(GDAL_PAM_ENABLED="NO"):
+        with rasterio.open(path, "w", **profile) as ds:
+            ds.write(codes, 1)
+            ds.set_band_description(1, "UMEP land cover (1 paved, 2 buildings, 5 grass)")
+
+
+#: the synthetic design month of ``weather.epw`` (a warm clear London summer spell, not a measurement)
+DESIGN_MONTH = 6
+DESIGN_TMAX = 28.0  #: [degC] daily maximum air temperature, at 15:00 local standard time
+DESIGN_RANGE = 10.0  #: [K] daily range
+DESIGN_DEWPOINT = 12.0  #: [degC] constant through the day
+DESIGN_WIND = 2.0  #: [m s-1] (FAO-56's default where no wind is measured)
+#: ASHRAE Handbook - Fundamentals (2009), ch. 14, table 6: fraction of the daily range below the
+#: maximum, for the hours 1..24 local standard time (the hour ending at h)
+ASHRAE_FRACTIONS = (0.87, 0.92, 0.96, 0.99, 1.00, 0.98, 0.93, 0.84, 0.71, 0.56, 0.39, 0.23, 0.11, 0.03, 0.00,
+                    0.03, 0.10, 0.21, 0.34, 0.47, 0.58, 0.68, 0.76, 0.82)
+
+
+def design_weather() -> list[tuple]:
+    """EPW records (year, month, day, hour, dni, dhi, ghi, ta, rh, wind) of the design month, UTC = local time.
+
+    Clear sky: pvlib's Ineichen model at the middle of each hour (rounded to 1 W m-2). Air temperature:
+    ``DESIGN_TMAX - f(h) DESIGN_RANGE`` with ASHRAE's fractions; relative humidity from the dew point
+    (Magnus, Alduchov & Eskridge 1996).
+    """
+    loc = pvlib.location.Location(*demo_site(), tz="UTC")
+    days = 30
+    start = pd.Timestamp(f"2001-{DESIGN_MONTH:02d}-01T00:30:00Z")
+    times = pd.date_range(start, periods=24 * days, freq="1h")
+    cs = loc.get_clearsky(times, model="ineichen")
+    recs = []
+    for k, t in enumerate(times):
+        h = t.hour + 1
+        ta = DESIGN_TMAX - ASHRAE_FRACTIONS[h - 1] * DESIGN_RANGE
+        rh = 100.0 * math.exp(17.625 * DESIGN_DEWPOINT / (243.04 + DESIGN_DEWPOINT) - 17.625 * ta / (243.04 + ta))
+        dni, dhi, ghi = (round(float(cs[c].iloc[k]), 0) for c in ("dni", "dhi", "ghi"))
+        recs.append((2001, t.month, t.day, h, dni, dhi, ghi, ta, rh, DESIGN_WIND))
+    return recs
+
+
+def demo_site() -> tuple[float, float]:
+    """(latitude, longitude) [deg] of the block's centre (EPSG:27700 -> WGS84), rounded to 1e-4 deg."""
+    lon, lat = transform_xy(CRS.from_epsg(CRS_EPSG), CRS.from_epsg(4326), [X0 + NCOLS * CELL / 2],
+                            [Y0 - NROWS * CELL / 2])
+    return round(lat[0], 4), round(lon[0], 4)
 
 
 # --------------------------------------------------------------------------------------------
@@ -577,6 +650,8 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
         "park_csv": demo / "park_trees.csv",
         "street_csv": demo / "street_trees.csv",
         "mtl": demo / "tree.mtl",
+        "landcover": demo / "landcover.tif",
+        "weather": demo / "weather.epw",
         "readme": demo / "README.md",
         **{f"{name}_area": demo / f"{name}_area.geojson" for name in AREAS},
     }
@@ -585,6 +660,9 @@ def make_demo_data(out_dir: pathlib.Path) -> dict[str, pathlib.Path]:
         write_obj(paths[f"{plan}_obj"], trees, model, plan)
         write_csv(paths[f"{plan}_csv"], trees)
     paths["mtl"].write_bytes(TREE_MATERIALS.read_bytes())
+    write_landcover(paths["landcover"], landcover_codes())
+    lat, lon = demo_site()
+    write_epw(paths["weather"], design_weather(), lat, lon, 0.0, altitude=20.0, name="uhi-sim demo design month")
     for name, (rect, description) in AREAS.items():
         write_area(paths[f"{name}_area"], rect, name, description)
     paths["readme"].write_text(_readme(ground, dsm, plans, model), encoding="utf-8", newline="\n")

@@ -400,3 +400,13 @@ def span(met: MetRecords) -> tuple[pd.Timestamp, pd.Timestamp] | None:
         return None
     return met.starts.min(), met.ends.max()
 
+
+
+def is_umep(path: str | Path) -> bool:
+    """True when ``path`` starts like a UMEP/SUEWS met file (``%iy id it imin ...``); False for anything
+    else (EPW, a missing or unreadable file: the EPW reader reports those)."""
+    try:
+        with Path(path).open("r", encoding="utf-8", errors="replace") as fh:
+            return fh.readline().lstrip().startswith("%iy")
+    except OSError:
+        return False

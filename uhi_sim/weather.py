@@ -187,7 +187,7 @@ _EPW_HEADER = (
     "TYPICAL/EXTREME PERIODS,0",
     "GROUND TEMPERATURES,0",
     "HOLIDAYS/DAYLIGHT SAVINGS,No,0,0,0",
-    "COMMENTS 1,written by uhi-sim: only DNI, DHI and GHI are meaningful",
+    "COMMENTS 1,written by uhi-sim: synthetic records, not a measurement",
     "COMMENTS 2,",
     "DATA PERIODS,1,1,Data,Sunday, 1/ 1,12/31",
 )
@@ -199,19 +199,24 @@ def write_epw(path: str | Path, records, latitude: float, longitude: float, tz_h
 
     Parameters
     ----------
-    records : iterable of (year, month, day, hour, dni, dhi)
-        ``hour`` 1..24 ends the record's hour, local standard time; dni, dhi [W m-2] hourly means.
+    records : iterable of (year, month, day, hour, dni, dhi) or (..., dni, dhi, ghi, ta, rh, wind)
+        ``hour`` 1..24 ends the record's hour, local standard time; dni, dhi, ghi [W m-2] hourly means;
+        ta [degC] dry bulb, rh [%], wind [m s-1] (without them: 20 degC, 50 %, 2 m s-1, ghi = dhi).
     latitude, longitude : float
         [deg] of the station.
     tz_hours : float
         [h] local standard time minus UTC.
     """
     lines = [h.format(name=name, lat=latitude, lon=longitude, tz=tz_hours, alt=altitude) for h in _EPW_HEADER]
-    for y, m, d, h, dni, dhi in records:
-        ghi = dhi  # not used by uhi-sim; a plausible value for other readers
-        fields = [y, m, d, h, 60, "?9?9?9?9E0?9?9?9?9?9?9?9?9?9?9?9?9?9?9?9*9*9?9?9?9", 20.0, 10.0, 50, 101325,
-                  0, 0, 350, f"{ghi:.1f}", f"{dni:.1f}", f"{dhi:.1f}", 0, 0, 0, 0, 180, 2.0, 5, 5, 20.0, 77777,
-                  9, 999999999, 10, 0.1, 0, 88, 0.2, 0, 0]
+    for rec in records:
+        y, m, d, h, dni, dhi = rec[:6]
+        ghi, ta, rh, wind = rec[6:] if len(rec) > 6 else (dhi, 20.0, 50.0, 2.0)
+        # dew point from ta and rh (Magnus, Alduchov & Eskridge 1996 coefficients)
+        g = math.log(max(rh, 1e-3) / 100.0) + 17.625 * ta / (243.04 + ta)
+        dew = 243.04 * g / (17.625 - g) if len(rec) > 6 else 10.0
+        fields = [y, m, d, h, 60, "?9?9?9?9E0?9?9?9?9?9?9?9?9?9?9?9?9?9?9?9*9*9?9?9?9", f"{ta:.1f}", f"{dew:.1f}",
+                  f"{rh:.0f}", 101325, 0, 0, 9999, f"{ghi:.1f}", f"{dni:.1f}", f"{dhi:.1f}", 0, 0, 0, 0, 180,
+                  f"{wind:.1f}", 5, 5, 20.0, 77777, 9, 999999999, 10, 0.1, 0, 88, 0.2, 0, 0]
         lines.append(",".join(str(f) for f in fields))
     path = Path(path)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
