@@ -20,7 +20,7 @@ from uhi_sim.thermal.balance import (
     step,
     surfaces,
 )
-from uhi_sim.thermal.materials import DEFAULT_MATERIALS, face_materials
+from uhi_sim.thermal.materials import DEFAULT_MATERIALS, face_materials, override_materials
 
 DAY = 86400.0
 #: one face of every default material: ground classes, roofs, walls, water
@@ -205,3 +205,15 @@ def test_memory_per_face_is_as_documented():
     faces = _faces(np.zeros(1000, int))
     assert initial_state(faces, 0.0).nbytes == 88 * 1000
     assert faces.nbytes == 209 * 1000
+
+
+def test_materials_with_fewer_layers_share_the_column_with_their_depth_and_heat():
+    """A 3-layer soil beside 10-layer asphalt: its deepest layer is split into 8 equal ones."""
+    table = override_materials(DEFAULT_MATERIALS, {"Bare_soil": {"layers": [0.05, 0.15, 0.8]}})
+    index, materials = face_materials(np.array([1, 6]), table)
+    faces = surfaces(materials, index)
+    col = faces.column
+    assert col.n_nodes == 11
+    soil = table[6]
+    np.testing.assert_allclose(col.conductance[:, 1], soil.conductivity / np.array([0.05, 0.15] + [0.1] * 8))
+    np.testing.assert_allclose(col.capacity.sum(axis=0), [table[1].heat_capacity * 1.0, soil.heat_capacity * 1.0])

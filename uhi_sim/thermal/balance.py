@@ -33,9 +33,9 @@ Water faces carry no conduction: their surface is at the air temperature or a fi
 
 Memory per face (float64, ``N`` layers, ``N + 1`` nodes; 10 layers by default): the state is
 ``8 (N + 1)`` bytes (88 B); the static :class:`Surfaces` hold ``8 (N + 1) + 8 N + 16`` bytes of
-column coefficients and 25 bytes of surface properties (209 B); a step allocates about
-``3 x 8 (N + 1) + 15 x 8`` bytes per face of temporaries (~390 B), freed after it. A 2 M-face DSM
-holds 176 MB of state and 418 MB of coefficients.
+column coefficients and 25 bytes of surface properties (209 B); a step's peak allocation is about
+390 B per face (tracemalloc, 10 layers), of which the new state (88 B) and the eight flux arrays
+(64 B) are returned. A 2 M-face DSM holds 176 MB of state and 418 MB of coefficients.
 """
 
 from __future__ import annotations
@@ -234,12 +234,22 @@ def step(state: np.ndarray, surfaces: Surfaces, absorbed_sw, l_in, ta_c, wind, d
     alpha, beta, a0, r0 = eliminate(col, state, dt_s)
     source = k_abs + eps * l_in + h * ta + r0              # the terms of f that do not depend on Ts
     slope = h + a0
+    es = eps * SIGMA
     ts = state[0].copy()
+    f, t3 = np.empty(n), np.empty(n)
     for _ in range(max_iter):
-        f = source - eps * SIGMA * ts ** 4 - slope * ts
-        if np.all(np.abs(f) < tol):
+        np.multiply(ts, ts, out=t3)
+        t3 *= ts
+        t3 *= es                                           # eps sigma Ts^3
+        np.multiply(t3, ts, out=f)
+        np.subtract(source, f, out=f)
+        f -= slope * ts                                    # f = source - eps sigma Ts^4 - slope Ts
+        if not np.any(np.abs(f) >= tol):                   # NaN inputs (nodata) do not hold the others back
             break
-        ts += f / (4.0 * eps * SIGMA * ts ** 3 + slope)
+        t3 *= 4.0
+        t3 += slope                                        # -f'(Ts)
+        f /= t3
+        ts += f
     new = substitute(alpha, beta, ts)
 
     water = surfaces.water
@@ -247,11 +257,16 @@ def step(state: np.ndarray, surfaces: Surfaces, absorbed_sw, l_in, ta_c, wind, d
         tw = np.where(np.isnan(surfaces.water_temperature), ta, surfaces.water_temperature)[water]
         new[:, water] = tw
     ts = new[0]
-    emitted = eps * SIGMA * ts ** 4
+    emitted = ts * ts
+    emitted *= emitted
+    emitted *= es
     convective = h * (ts - ta)
-    cap = col.capacity / dt_s
-    conductive = cap[0] * (ts - state[0]) + col.conductance[0] * (ts - new[1])
-    storage = np.einsum("ij,ij->j", cap, new - state)
+    cap = col.capacity
+    conductive = cap[0] * (ts - state[0]) / dt_s + col.conductance[0] * (ts - new[1])
+    storage = np.zeros(n)
+    for i in range(col.n_nodes):
+        storage += cap[i] * (new[i] - state[i])
+    storage /= dt_s
     inner = inner_flux(col, new)
     net = k_abs + eps * l_in - emitted - convective
     if water.any():

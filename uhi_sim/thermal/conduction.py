@@ -113,7 +113,7 @@ def make_column(dz, conductivity, heat_capacity, inner_conductance, inner_temper
     inner_temperature : (n,) float64
         Inner reservoir's temperature [K].
     """
-    dz = np.asarray(dz, dtype=np.float64)
+    dz = np.ascontiguousarray(dz, dtype=np.float64)   # rows contiguous: the layer loops read rows
     if dz.ndim != 2 or np.any(~(dz > 0)):
         raise ValueError("make_column: dz must be (n_layers, n) with every thickness > 0")
     k = np.asarray(conductivity, dtype=np.float64)
@@ -147,20 +147,34 @@ def eliminate(column: Column, temps: np.ndarray, dt: float):
     r0 : (n,) float64
         ... [W m-2], with ``F`` the heat flux into the slab at its surface [W m-2].
     """
-    cap = column.capacity / dt
-    g = column.conductance
+    inv_dt = 1.0 / dt
+    cap_all, g, g_in = column.capacity, column.conductance, column.inner_conductance
     last = column.n_nodes - 1
     alpha = np.empty_like(temps)
     beta = np.empty_like(temps)
-    d = cap[last] + g[last - 1] + column.inner_conductance
-    alpha[last] = (cap[last] * temps[last] + column.inner_conductance * column.inner_temperature) / d
-    beta[last] = g[last - 1] / d
+    # row buffers, written in place: a step over millions of faces allocates no (n,) temporary per layer
+    cap, d, tmp = (np.empty(temps.shape[1]) for _ in range(3))
+    np.multiply(cap_all[last], inv_dt, out=cap)
+    np.add(cap, g[last - 1], out=d)
+    d += g_in
+    np.multiply(cap, temps[last], out=tmp)
+    tmp += g_in * column.inner_temperature
+    np.divide(tmp, d, out=alpha[last])
+    np.divide(g[last - 1], d, out=beta[last])
     for i in range(last - 1, 0, -1):
-        d = cap[i] + g[i - 1] + g[i] * (1.0 - beta[i + 1])
-        alpha[i] = (cap[i] * temps[i] + g[i] * alpha[i + 1]) / d
-        beta[i] = g[i - 1] / d
-    a0 = cap[0] + g[0] * (1.0 - beta[1])
-    r0 = cap[0] * temps[0] + g[0] * alpha[1]
+        np.multiply(cap_all[i], inv_dt, out=cap)
+        np.subtract(1.0, beta[i + 1], out=d)            # d = cap + g[i-1] + g[i] (1 - beta[i+1])
+        d *= g[i]
+        d += cap
+        d += g[i - 1]
+        np.multiply(cap, temps[i], out=tmp)             # alpha = (cap T_i + g[i] alpha[i+1]) / d
+        np.multiply(g[i], alpha[i + 1], out=alpha[i])
+        alpha[i] += tmp
+        alpha[i] /= d
+        np.divide(g[i - 1], d, out=beta[i])
+    np.multiply(cap_all[0], inv_dt, out=cap)
+    a0 = cap + g[0] * (1.0 - beta[1])
+    r0 = cap * temps[0] + g[0] * alpha[1]
     return alpha, beta, a0, r0
 
 
@@ -169,7 +183,8 @@ def substitute(alpha: np.ndarray, beta: np.ndarray, surface: np.ndarray) -> np.n
     out = np.empty_like(alpha)
     out[0] = surface
     for i in range(1, alpha.shape[0]):
-        out[i] = alpha[i] + beta[i] * out[i - 1]
+        np.multiply(beta[i], out[i - 1], out=out[i])
+        out[i] += alpha[i]
     return out
 
 
