@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 #: ratio of each layer's thickness to the one above it (documented default: with 10 layers over
-#: 1 m the top layer is 1.4 cm thick, a tenth of the diurnal damping depth of SOLWEIG's paved classes)
+#: 1 m the top layer is 1.4 cm thick, about a tenth of the diurnal damping depth of the ground classes)
 GROWTH = 1.4
 
 

@@ -14,7 +14,7 @@ Sources
 
   - ground classes (0, 1, 5, 6; 3 and 4, see below): a column of :data:`GROUND_DEPTH` = 1 m with zero
     heat flux at its foot. The diurnal damping depth ``d = sqrt(2 kappa / omega)`` of the table's
-    classes is 0.10-0.18 m, so the foot lies 5.7-10 damping depths down, where the diurnal wave
+    classes is 0.10-0.18 m, so the foot lies 5.7-9.2 damping depths down, where the diurnal wave
     is below 0.4 % of its surface amplitude (``exp(-z/d)``); a zero-flux foot conserves energy and
     needs no deep temperature (a run of days to weeks; the annual wave is not modelled).
   - roofs (2) and walls (99): slabs of :data:`SLAB_THICKNESS` = 0.2 m (the table's concrete wall
