@@ -31,7 +31,7 @@ from uhi_sim.errors import InputFileError
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.canopy import MATERIAL as CANOPY_MATERIAL
 from uhi_sim.scene.mesh import TOP, WALL, TriangleMesh
-from uhi_sim.scene.points import Points
+from uhi_sim.scene.points import BUILDING, Points
 from uhi_sim.sun import SiteInfo, SunPath, clear_sky_ghi
 from uhi_sim.thermal import balance, exchange, raytrace
 from uhi_sim.thermal import materials as mat
@@ -79,16 +79,33 @@ def balance_faces(terrain: TriangleMesh) -> np.ndarray:
     return np.flatnonzero((terrain.kind == TOP) | (terrain.kind == WALL))
 
 
-def face_codes(terrain: TriangleMesh, faces: np.ndarray, landcover: np.ndarray | None, default) -> np.ndarray:
-    """(n,) float64: each balance face's land-cover code: its cell's for TOP faces, the walls' code
-    (:data:`~uhi_sim.thermal.materials.WALL_CODE`) for walls; ``default`` everywhere without a raster."""
+def face_codes(terrain: TriangleMesh, faces: np.ndarray, landcover: np.ndarray | None, default,
+               dsm: Dsm | None = None) -> np.ndarray:
+    """(n,) float64: each balance face's land-cover code.
+
+    TOP faces: their cell's code (``default`` everywhere without a raster). WALL faces: the walls' code
+    (:data:`~uhi_sim.thermal.materials.WALL_CODE`) where the cell behind the wall (half a cell into
+    the solid, against its normal) is a building (code 2) or there is no raster; a step in the terrain
+    (a bank, a retaining wall in a park) takes the code of the ground it belongs to.
+    """
     kind = terrain.kind[faces]
     codes = np.full(len(faces), float(mat.WALL_CODE))
     top = kind == TOP
     if landcover is None:
         codes[top] = float(default)
-    else:
-        codes[top] = landcover.ravel()[terrain.cell[faces[top]]]
+        return codes
+    codes[top] = landcover.ravel()[terrain.cell[faces[top]]]
+    walls = faces[~top]
+    if len(walls) and dsm is not None:
+        behind = terrain.centroids[walls][:, :2] - 0.5 * dsm.cell_size * terrain.normals[walls][:, :2]
+        rows, cols = dsm.shape
+        c = np.clip(np.floor((behind[:, 0] - dsm.x0) / dsm.cell_size).astype(np.int64), 0, cols - 1)
+        r = np.clip(np.floor((dsm.y0 - behind[:, 1]) / dsm.cell_size).astype(np.int64), 0, rows - 1)
+        code = landcover[r, c]
+        ground = np.isfinite(code) & (code != BUILDING)
+        w = codes[~top]
+        w[ground] = code[ground]
+        codes[~top] = w
     return codes
 
 
@@ -183,7 +200,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
         default = _code_of(default_material, table)
     else:
         default = None
-    codes = face_codes(terrain, faces, landcover, default)
+    codes = face_codes(terrain, faces, landcover, default, dsm)
     cells = None
     if landcover is not None:
         top = terrain.kind[faces] == TOP
