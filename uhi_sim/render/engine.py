@@ -8,6 +8,7 @@
         with gl.resident(loads) as buffers:     # render.share_static: every configuration on the GPU
             gl.render_shared(buffers, direction, box, on_frame=...)
         gl.describe(), gl.times, gl.stats       # renderer name, PhaseTimes, BufferStats
+        tracer = gl.ray_tracer(heightfield)     # first-surface rays (uhi_sim.thermal), released on exit
 
 ``ctx=None`` creates the context (:func:`uhi_sim.render.context.create_context`, the one place that
 creates one) and releases it on exit; a given ``ctx`` (a test's session context) is borrowed and left
@@ -30,6 +31,7 @@ from uhi_sim.render.store import BufferStats, GeometryStore, strategy_class
 from uhi_sim.render.sunview import FrameCounts, PhaseTimes, SunViewRenderer
 from uhi_sim.scene.mesh import TOP, TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
+from uhi_sim.thermal.raytrace import HeightField, RayTracer
 
 
 @dataclass(frozen=True)
@@ -182,6 +184,13 @@ class SunViewEngine:
         """(lo, hi) (3,) float64 [m]: the box of the DSM and ``trees``, local frame (a view fitted to
         this geometry alone; a run fits every view to its plan's box instead)."""
         return geometry_box(self.terrain, self.origin, trees)
+
+    def ray_tracer(self, heightfield: HeightField) -> RayTracer:
+        """A ray caster over ``heightfield`` in this engine's context (:mod:`uhi_sim.thermal.raytrace`),
+        released when the engine closes."""
+        tracer = RayTracer(self.ctx, heightfield)
+        self._stack.callback(tracer.release)
+        return tracer
 
     # -- renders ----------------------------------------------------------------------------------
     def render(self, direction: np.ndarray, box: tuple[np.ndarray, np.ndarray], probes: bool = True) -> FrameCounts:

@@ -1,0 +1,1 @@
+"""Heat: the surfaces' radiation exchange, conduction and energy balance (issue 20)."""
