@@ -11,7 +11,7 @@ from scenes import write_epw
 
 from benchmarks._common import GOTHENBURG
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.met import QUANTITIES, covers, met_step_means, parse_timezone, read_met, span
+from uhi_sim.met import QUANTITIES, covered_days, covers, met_step_means, parse_timezone, read_met, span
 from uhi_sim.weather import read_weather, step_means
 
 KRONENHUSET = GOTHENBURG / "MetFile_Prepared.txt"
@@ -116,6 +116,17 @@ def test_ten_minute_rows_cover_the_ten_minutes_before_their_stamp(ten_minutes):
     assert np.isnan(means["ldown"]).all()
     ok = covers(met, starts, pd.Timedelta(minutes=30), quantities=("ta",))
     assert ok.tolist() == [True, True, False, False]
+    assert len(covered_days(met)) == 0  # two hours, no whole day
+
+
+def test_covered_days_of_a_real_period(tmp_path):
+    # Dec 31 2020 00:00 to Jan 2 2021 00:00 UTC (hour-ending stamps 01:00 ... 24:00 as it 1..23 and the next day's 0)
+    rows = [umep_row(2020, 366, h, 0) for h in range(1, 24)] + [umep_row(2021, 1, h, 0) for h in range(0, 24)]
+    rows.append(umep_row(2021, 2, 0, 0, ta=-999))
+    met = read_met(write_umep(tmp_path / "nye.txt", rows), timezone=0)
+    days = covered_days(met)
+    assert days.tolist() == [utc("2020-12-31")]  # Jan 1's last hour has no Ta
+    assert covered_days(met, quantities=("rh",)).tolist() == [utc("2020-12-31"), utc("2021-01-01")]
 
 
 def test_columns_are_found_by_name_in_any_order(tmp_path):

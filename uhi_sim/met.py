@@ -400,3 +400,14 @@ def span(met: MetRecords) -> tuple[pd.Timestamp, pd.Timestamp] | None:
         return None
     return met.starts.min(), met.ends.max()
 
+
+
+def covered_days(met: MetRecords, quantities=("ta", "rh")) -> pd.DatetimeIndex | None:
+    """UTC midnights of the days ``[d, d + 1 day)`` over which a UMEP file has every quantity of
+    ``quantities``; None for a typical year (EPW: see :func:`covers`). A file of one local day is not
+    a whole UTC day unless its zone is UTC: for spin-up, ask :func:`covers` about the run's own steps."""
+    if met.typical_year:
+        return None
+    first, last = span(met)
+    days = pd.date_range(first.floor("D"), last.ceil("D"), freq="1D", inclusive="left")
+    return days[covers(met, days, pd.Timedelta(days=1), quantities)]
