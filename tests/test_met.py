@@ -75,8 +75,9 @@ def test_a_umep_file_without_time_zone_is_an_error_naming_the_key(tmp_path):
     with pytest.raises(ConfigError, match="outside -14..14"):
         read_met(path, timezone=20)
     epw = write_epw(tmp_path / "w.epw", [(2001, 6, 15, 12, 100.0, 50.0)])
-    with pytest.raises(ConfigError, match="irradiance.timezone: .*EPW file"):
-        read_met(epw, timezone=1)
+    with pytest.raises(ConfigError, match=r"irradiance.timezone: .*EPW file, whose header .*\(UTC\+0, standard"):
+        read_met(epw, timezone="Europe/London")
+    assert read_met(epw, timezone=0).tz_hours == 0.0
 
 
 def test_timezone_forms():

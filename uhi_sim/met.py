@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.weather import _integral, epw_field, hour_of_year, read_epw_records, year_slots
+from uhi_sim.weather import epw_field, hour_of_year, read_epw_records, year_integral, year_slots
 
 #: the quantities of a :class:`MetRecords`, in this order, with their units
 QUANTITIES = {"ghi": "W m-2", "dni": "W m-2", "dhi": "W m-2", "ldown": "W m-2", "ta": "degC", "rh": "%",
@@ -131,7 +131,8 @@ def read_met(path: str | Path, timezone: str | float | None = None) -> MetRecord
     timezone : str, float or None
         UMEP files: the stamps' time zone (key ``irradiance.timezone``), hours from UTC (``1``,
         ``"+1"``, ``"-3.5"``) or an IANA name (``"Europe/Stockholm"``, daylight saving followed).
-        Required for a UMEP file; must be None for an EPW file, whose header holds its time zone.
+        Required for a UMEP file. An EPW file's header holds its time zone (standard time): None, or
+        the same hours.
 
     Raises
     ------
@@ -139,7 +140,7 @@ def read_met(path: str | Path, timezone: str | float | None = None) -> MetRecord
         Missing file, unknown header, missing columns, a non-numeric field or impossible time (the
         message names the file and line).
     ConfigError
-        ``timezone`` missing for a UMEP file, given for an EPW file, or unknown.
+        ``timezone`` missing for a UMEP file, unknown, or for an EPW file other than its header's.
     """
     path = Path(path)
     if not path.is_file():
@@ -152,10 +153,11 @@ def read_met(path: str | Path, timezone: str | float | None = None) -> MetRecord
                               "give the stamps' zone (hours from UTC, e.g. 1, or an IANA name, e.g. Europe/Stockholm)")
         return read_umep(path, timezone)
     if first.upper().startswith("LOCATION"):
-        if timezone is not None:
-            raise ConfigError(f"irradiance.timezone: {path} is an EPW file, whose header gives its time zone; "
-                              "leave the key out")
-        return read_epw_met(path)
+        met = read_epw_met(path)
+        if timezone is not None and parse_timezone(timezone) != met.tz_hours:
+            raise ConfigError(f"irradiance.timezone: {path} is an EPW file, whose header gives its time zone "
+                              f"(UTC{met.tz_hours:+g}, standard time); leave the key out")
+        return met
     raise InputFileError(f"{path}:1: unknown weather file header {first[:40]!r} (an EPW file starts with "
                          "'LOCATION', a UMEP met file with '%iy id it imin')")
 
@@ -328,7 +330,8 @@ def _missing_and_sums(met: MetRecords, starts: pd.DatetimeIndex, step: pd.Timede
             slots = year_slots(met.values(q), met.hour_of_year, keep)
             missing = (~np.isfinite(slots)).astype(np.float64)
             filled = np.where(np.isfinite(slots), slots, 0.0)
-            out[q] = (_integral(missing, b) - _integral(missing, a), _integral(filled, b) - _integral(filled, a))
+            out[q] = (year_integral(missing, b) - year_integral(missing, a),
+                      year_integral(filled, b) - year_integral(filled, a))
         return out
     edges, rec = _segments(met)
     a = np.asarray((starts - met.starts[0]) / pd.Timedelta(hours=1), dtype=np.float64)

@@ -34,8 +34,8 @@ module reproduces as follows:
    band and season, table :data:`SMITH_G`, northern-hemisphere seasons whatever the hemisphere, as
    SOLWEIG); ``Tar = 0.935^m``;
 2. clearness ``CI = ghi / I0 + 1 - (0.1473 ln(90 - zenith_deg) + 0.3454)`` (Lindberg et al. 2008's
-   low-sun correction), computed when the sun is up (elevation >= 0.01 deg), set to 1 where above 1 or
-   undefined;
+   low-sun correction), computed when the sun is up (zenith < 90 deg), set to 1 where above 1,
+   undefined (NaN ``ghi``, ``I0 = 0``) or the elevation is below 0.01 deg (SOLWEIG's guard);
 3. at night (sun down) the last daytime ``CI`` holds (umep-rust: "the last daytime CI value
    persists"); before the first daytime step ``CI = 1``;
 4. ``clf = 1 - CI`` where ``CI < 0.95``, else 0 (SOLWEIG's ``if CI < 0.95: c = 1 - CI``), then
@@ -216,15 +216,16 @@ def solweig_clear_sky_ghi(zenith_deg, doy, ta_c, rh, pressure, latitude: float):
 
 def solweig_clearness_index(ghi, zenith_deg, doy, ta_c, rh, pressure, latitude: float):
     """(n,) float64 [1]: SOLWEIG's clearness index ``CI`` (steps 1-2 of the module docstring) in
-    (-inf, 1]; NaN with the sun below 0.01 deg elevation. Parameters as
+    (-inf, 1]; NaN with the sun down (zenith >= 90 deg). Parameters as
     :func:`solweig_clear_sky_ghi`, and ``ghi`` [W m-2]."""
     zenith = np.asarray(zenith_deg, dtype=np.float64)
     i0 = solweig_clear_sky_ghi(zenith, doy, ta_c, rh, pressure, latitude)
-    up = (90.0 - zenith >= 0.01) & (i0 > 0)
-    corr = 0.1473 * np.log(np.where(up, 90.0 - zenith, 1.0)) + 0.3454
-    ci = np.asarray(ghi, dtype=np.float64) / np.where(up, i0, 1.0) + (1.0 - corr)
-    ci = np.where(np.isfinite(ci), np.minimum(ci, 1.0), 1.0)
-    return np.where(up, ci, np.nan)
+    day = zenith < 90.0
+    ok = (90.0 - zenith >= 0.01) & (i0 > 0)
+    corr = 0.1473 * np.log(np.where(ok, 90.0 - zenith, 1.0)) + 0.3454
+    ci = np.asarray(ghi, dtype=np.float64) / np.where(ok, i0, 1.0) + (1.0 - corr)
+    ci = np.where(ok & np.isfinite(ci), np.minimum(ci, 1.0), 1.0)
+    return np.where(day, ci, np.nan)
 
 
 def solweig_cloud_fraction(ghi, zenith_deg, doy, ta_c, rh, pressure, latitude: float):

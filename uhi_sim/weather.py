@@ -137,7 +137,7 @@ def hour_of_year(times: pd.DatetimeIndex, tz_hours: float) -> np.ndarray:
     return (_MONTH_START[month - 1] + day - 1) * 24.0 + np.asarray(frac, dtype=np.float64)
 
 
-def _integral(values: np.ndarray, p: np.ndarray) -> np.ndarray:
+def year_integral(values: np.ndarray, p: np.ndarray) -> np.ndarray:
     """integral from 0 to p [h] of the periodic (8760 h) piecewise-constant ``values``."""
     c = np.concatenate([[0.0], np.cumsum(values)])
     k = np.floor(p / HOURS_PER_YEAR)
@@ -158,7 +158,7 @@ def step_means(weather: WeatherFile, starts: pd.DatetimeIndex, step: pd.Timedelt
     a = hour_of_year(starts, weather.tz_hours)
     b = a + hours
     missing = ~(np.isfinite(weather.dni) & np.isfinite(weather.dhi))
-    gap = _integral(missing.astype(np.float64), b) - _integral(missing.astype(np.float64), a)
+    gap = year_integral(missing.astype(np.float64), b) - year_integral(missing.astype(np.float64), a)
     if (gap > 1e-9).any():
         i = int(np.flatnonzero(gap > 1e-9)[0])
         t = starts[i] + pd.Timedelta(hours=weather.tz_hours)
@@ -169,7 +169,7 @@ def step_means(weather: WeatherFile, starts: pd.DatetimeIndex, step: pd.Timedelt
     out = []
     for v in (weather.dni, weather.dhi):
         filled = np.where(missing, 0.0, v)
-        out.append((_integral(filled, b) - _integral(filled, a)) / hours)
+        out.append((year_integral(filled, b) - year_integral(filled, a)) / hours)
     return out[0], out[1]
 
 
