@@ -72,7 +72,7 @@ def test_open_plane_is_the_column_model_alone(tmp_path, weather):
         # the open plane reflects nothing onto itself, and sees only the sky
         assert float(ds.face_reflected_irradiation[centre]) == pytest.approx(0.0, abs=1e-9)
         assert float(ds.face_longwave_in_mean[centre]) == pytest.approx(
-            float(scene.heat.forcing.l_sky[scene.heat.forcing.recorded].mean()), rel=1e-9)
+            float(scene.heat.forcing.l_sky[scene.heat.forcing.recorded].mean()), rel=1e-6)  # stored as float32
         # CF units and the cell grid
         assert ds.surface_temperature_mean.units == "degC" and ds.reflected_irradiation.units == "W h m-2"
         assert ds.surface_temperature_mean.shape == (24, 24)

@@ -221,7 +221,8 @@ class Plan:
 
         Returns
         -------
-        dict of variable name -> (n_faces,) float64, the plan's variables only, in their order.
+        dict of variable name -> (n_faces,) float64, the plan's shortwave variables only, in their order
+        (the thermal effects' come from :func:`uhi_sim.heat.configuration_heat`).
         """
         r = self.recipes[name]
         whole = results[r.whole]
@@ -245,7 +246,7 @@ class Plan:
             out.update(sky_effect.variables(whole.svf, self.diffuse_wh, behind, r.tau_diffuse_wh))
         if "global" in fx:
             out.update(global_effect.variables(out["direct_irradiation"], out["diffuse_irradiation"]))
-        return {k: out[k] for k in fx.variables}
+        return {k: out[k] for k in fx.variables if k in out}  # the thermal ones come from uhi_sim.heat
 
     # -- description -------------------------------------------------------------------------
     def lines(self, order: str = "configuration-major", share_static: bool = False) -> list[str]:
