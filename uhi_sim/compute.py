@@ -97,4 +97,7 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
         out.renders, out.tiles, out.phases, out.measured = t.frames, t.tiles, t.phases(), t.measured
         if not rcfg.share_static:
             out.phases.pop("copy")  # only the shared static scene copies buffers
+        if out.heat:  # the thermal effects: view factors (rays) and the time march, per configuration
+            out.phases["view factors"] = sum(h["exchange_s"] for h in out.heat.values())
+            out.phases["march"] = sum(h["march_s"] for h in out.heat.values())
     return out

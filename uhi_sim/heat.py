@@ -28,16 +28,18 @@ from uhi_sim import met as met_io
 from uhi_sim import skylongwave
 from uhi_sim.effects.transmission import canopy_faces, transmissivity_series
 from uhi_sim.errors import InputFileError
-from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.canopy import MATERIAL as CANOPY_MATERIAL
+from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, WALL, TriangleMesh
 from uhi_sim.scene.points import BUILDING, Points
-from uhi_sim.sun import SiteInfo, SunPath, clear_sky_ghi
+from uhi_sim.sun import SiteInfo, SunPath, clear_sky_ghi, solar_position, sun_vectors
 from uhi_sim.thermal import balance, exchange, raytrace
 from uhi_sim.thermal import materials as mat
 from uhi_sim.thermal.march import Exchange, Forcing, PointSensors, march
 
 DAY = pd.Timedelta(days=1)
+#: sun positions per step for the points' sun visibility (10 min apart at a 1 h step)
+SUB_STEPS = 6
 
 
 @dataclass(frozen=True)
@@ -189,10 +191,18 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
                      f"{len(l_sky)} steps (the weather file has none there)")
     recorded = np.arange(k + n_period) >= k
     day = np.where(recorded, ((all_starts - period_start) // DAY).to_numpy(), -1).astype(np.int64)
+    # the sun within each step, for the points (S instants per step; the faces' renders use the middle)
+    sub = SUB_STEPS
+    utc = starts.tz_convert("UTC").tz_localize(None)
+    inst = pd.DatetimeIndex(np.concatenate([(utc + (j + 0.5) * step / sub).to_numpy()[:, None]
+                                            for j in range(sub)], axis=1).ravel()).tz_localize("UTC")
+    az, el = solar_position(inst, site.latitude, site.longitude, site.altitude)
+    sub_sun = sun_vectors(az + site.grid_north_offset, el).reshape(n_period, sub, 3)[geo]
+    sub_sun[~have] = 0.0
     forcing = Forcing(start=all_starts.tz_convert("UTC").tz_localize(None).to_numpy(),
                       hours=np.full(k + n_period, step / pd.Timedelta(hours=1)), sun=sunvec, dni=dni, dhi=dhi, ghi=ghi,
                       l_sky=l_sky, ta=ta, wind=means["wind"], lit_row=np.full(k + n_period, -1, np.int64),
-                      recorded=recorded, day=day, point_tau=np.ones(k + n_period))
+                      recorded=recorded, day=day, point_tau=np.ones(k + n_period), sub_sun=sub_sun)
     faces = balance_faces(terrain)
     if landcover is None:
         notes.append(f"thermal: no 'landcover' raster; every ground and roof face is material "
@@ -336,14 +346,20 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
     if setup.points is not None:
         pts = setup.points
         up, down = exchange.build_sensor_operators(tracer, terrain, hf, pts.xyz, n_directions)
-        vis = exchange.sun_visibility(tracer, pts.xyz, forcing.sun)
-        sun_open = np.where(vis.through_canopy, -1.0, vis.open)
+        T, sub = forcing.sub_sun.shape[:2]
+        vis = exchange.sun_visibility(tracer, pts.xyz, forcing.sub_sun.reshape(-1, 3))
+        sin_el = np.clip(forcing.sub_sun[:, :, 2], 0.0, None)[:, :, None]  # (T, S, 1)
+        seen = vis.open.reshape(T, sub, -1) * sin_el
+        crown = vis.through_canopy.reshape(T, sub, -1)
+        sun_open = np.where(crown, 0.0, seen).mean(axis=1)
+        sun_canopy = np.where(crown, seen, 0.0).mean(axis=1)
         ground = []
         for r, c in zip(pts.row, pts.col):
             cell = int(r) * dsm.shape[1] + int(c)
             top = np.flatnonzero((terrain.kind[faces] == TOP) & (terrain.cell[faces] == cell))
             ground.append(top)
-        sensors = PointSensors(_balance_exchange(up, faces), _balance_exchange(down, faces), sun_open, ground)
+        sensors = PointSensors(_balance_exchange(up, faces), _balance_exchange(down, faces), sun_open, sun_canopy,
+                               ground)
     tracer.release()
     t1 = time.perf_counter()
     svf = result.svf[faces] if result.svf is not None else np.ones(len(faces))

@@ -26,8 +26,8 @@ from uhi_sim.met import MetRecords, is_umep, read_met
 from uhi_sim.provenance import input_hashes
 from uhi_sim.scene.canopy import canopy_from_raster, read_canopy_height
 from uhi_sim.scene.dsm import Dsm, read_dsm
-from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
 from uhi_sim.scene.instances import place_instances, positions_in_dsm_crs, read_positions, read_tree_model
+from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
 from uhi_sim.scene.obj import load_configuration
 from uhi_sim.scene.points import read_points
 from uhi_sim.scene.rasters import read_on_grid

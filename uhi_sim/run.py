@@ -58,6 +58,8 @@ class RunSummary:
     workers: int = 0  # worker processes that rendered (0: this process)
     #: what the render, probe, count and copy times are (``--profile`` waits for each pass)
     measured: str = ""
+    #: the thermal effects per configuration: exchange_s, march_s, operator_bytes, max_residual
+    heat: dict = field(default_factory=dict)
 
     def lines(self) -> list[str]:
         """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
@@ -79,6 +81,10 @@ class RunSummary:
                        + f"; wall {self.wall_s:.1f}")
         if self.renderer:
             out.append(f"renderer: {self.renderer}" + (f" ({self.measured})" if self.measured else ""))
+        if self.heat:
+            h = self.heat.values()
+            out.append(f"thermal: view factors {max(x['operator_bytes'] for x in h) / 2**20:.1f} MiB per geometry; "
+                       f"largest balance residual {max(x['max_residual'] for x in h):.1e} W m-2")
         b = self.buffers
         if b and (b["strategy"], b["order"], b["share_static"]) != ("orphan", "configuration-major", False):
             out.append(f"buffers: strategy {b['strategy']}, order {b['order']}"
@@ -203,6 +209,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             summary.renders, summary.tiles, summary.passes = done.renders, done.tiles, done.passes
             summary.phases, summary.buffers, summary.workers = done.phases, done.buffers, done.workers
             summary.measured = done.measured
+            summary.heat = done.heat
             if done.buffers["reallocations"]:
                 note(f"render.strategy {config.render.strategy}: {done.buffers['reallocations']} configuration(s) "
                      "were larger than the reserved capacity and re-allocated the buffers (check render.capacity)")

@@ -10,9 +10,11 @@ The run: the DSM with the courtyard's trees from the CDSM (trunk zone 25 %, SOLW
 cover for the materials and SOLWEIG's parameters for their properties, the met file in UTC+1, the
 station from ``poi.geojson`` at 1.1 m, effects ``surface_temperature`` (with everything it needs).
 
-Time convention: a met-file row stamped ``it`` covers the hour before it (local time, UTC+1), as
-SOLWEIG reads it; the measurements carry the hour of the met row they go with, so measured hour
-``h`` is compared with the model's interval ``[h-1, h)`` local, ``[h-2, h-1)`` UTC.
+Time convention: a met-file row stamped ``it:imin`` covers the hour before it (local time, UTC+1),
+as SOLWEIG reads it; every row of this file is stamped at minute 7, so the run's steps are the
+rows' own hours, ``[it-1:07, it:07)`` local. The measurements carry the hour of the met row they go
+with: measured hour ``h`` is compared with the model's interval ``[h-1:07, h:07)`` local,
+``[h-2:07, h-1:07)`` UTC.
 
 Printed: the hourly table of modelled and measured Kdown, Kup, Ldown and Lup at the station, and
 RMSE and bias per component beside SOLWEIG's published values for the same day. Written:
@@ -58,8 +60,8 @@ def config_dict(data: Path, out: Path, directions: int = 145, pixel_size: float 
         "dsm": str(data / "DSM_KRbig.tif"),
         "dem": str(data / "DEM_KRbig.tif"),
         "landcover": str(data / "landcover.tif"),
-        # the met file's day, 2005-10-07 00:00-24:00 local: its rows it=0..23 cover [it-1, it) UTC+1
-        "period": {"start": "2005-10-06T23:00:00", "end": "2005-10-07T23:00:00", "step": "1h",
+        # the met file's day: its rows it=0..23, stamped it:07, cover [it-1:07, it:07) UTC+1
+        "period": {"start": "2005-10-06T23:07:00", "end": "2005-10-07T23:07:00", "step": "1h",
                    "timezone": "Etc/GMT-1"},
         "irradiance": {"model": "weather", "file": str(data / "MetFile_Prepared.txt"), "timezone": TZ_HOURS},
         "thermal": {"parameters": str(data / "parametersforsolweig_KR.json")},
@@ -78,7 +80,7 @@ def config_dict(data: Path, out: Path, directions: int = 145, pixel_size: float 
 def measured(data: Path) -> pd.DataFrame:
     """The station's hourly measurements, indexed by the UTC start of the interval they go with."""
     m = pd.read_csv(Path(data) / "measurements_kr.csv")
-    start = pd.Timestamp("2005-10-07T00:00:00Z") + pd.to_timedelta(m["hour"] - 1 - TZ_HOURS, unit="h")
+    start = pd.Timestamp("2005-10-07T00:07:00Z") + pd.to_timedelta(m["hour"] - 1 - TZ_HOURS, unit="h")
     return m.set_index(pd.DatetimeIndex(start, name="start"))
 
 
@@ -113,7 +115,7 @@ def check_data(data: Path) -> None:
 def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench kronenhuset",
               directions: int = 145) -> dict:
     """Run the courtyard day and compare the station's fluxes with the measurements (see the module docstring)."""
-    data, out = Path(data), Path(out)
+    data, out = Path(data).resolve(), Path(out).resolve()
     check_data(data)
     out.mkdir(parents=True, exist_ok=True)
     cfg = parse_config(config_dict(data, out, directions=directions), base_dir=out, source="kronenhuset")
@@ -128,7 +130,7 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     table.index.name = "hour"
     table.to_csv(out / "kronenhuset.csv", float_format="%.1f")
     echo("Kronenhuset courtyard, 2005-10-07: the station at 1.1 m, modelled against measured [W m-2]")
-    echo("(measured hour h = the met row stamped h = the interval [h-1, h) local, UTC+1)")
+    echo("(measured hour h = the met row stamped h:07 = the interval [h-1:07, h:07) local, UTC+1)")
     cols = [c for k in COMPONENTS for c in (f"{k}_model", k)]
     echo(table[cols].round(1).to_string())
     echo("")

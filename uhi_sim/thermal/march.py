@@ -76,6 +76,9 @@ class Forcing:
         Day of the period (0, 1, ...; -1 for spin-up steps).
     point_tau : (T,) float64
         [1] canopy transmissivity of the beam at the step (points under a crown).
+    sub_sun : (T, S, 3) float64
+        The sun at ``S`` instants spread evenly over each step (the middles of ``S`` equal parts): a
+        point's sun visibility is their mean, so a step half in a wall's shadow gives half the beam.
     """
 
     start: np.ndarray
@@ -91,6 +94,7 @@ class Forcing:
     recorded: np.ndarray
     day: np.ndarray
     point_tau: np.ndarray
+    sub_sun: np.ndarray
 
     def __len__(self) -> int:
         return len(self.hours)
@@ -159,9 +163,10 @@ class PointSensors:
     ----------
     up, down : Exchange
         (p rows each).
-    sun_open : (T, p) float64
-        [1] per step: 1 where the sun is seen, 0 where the DSM blocks it, ``-1`` where it shines
-        through canopy (the step's :attr:`Forcing.point_tau` applies).
+    sun_open, sun_canopy : (T, p) float64
+        [1] per step: the beam on a horizontal plane at the point relative to ``DNI`` (the mean over the
+        step's :attr:`Forcing.sub_sun` of ``max(0, sin elevation)`` where the sun is seen), split into
+        what arrives in the open and what arrives through a crown (its transmissivity applies).
     ground : list of (k_i,) int64
         Each point's balance faces under it (the top faces of its cell).
     """
@@ -169,6 +174,7 @@ class PointSensors:
     up: Exchange
     down: Exchange
     sun_open: np.ndarray
+    sun_canopy: np.ndarray
     ground: list
 
 
@@ -209,7 +215,7 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         first = forcing.start < forcing.start[0] + np.timedelta64(1, "D")
         start_temperature = float(np.nanmean(forcing.ta[first]))
     state = balance.initial_state(surfaces, start_temperature)
-    albedo, eps = surfaces.albedo, surfaces.emissivity
+    albedo = surfaces.albedo
     sigma, kelvin = balance.SIGMA, balance.KELVIN
     lout = np.full(n, sigma * (start_temperature + kelvin) ** 4)  # surroundings at the start temperature
     ts = np.full(n, start_temperature)
@@ -294,14 +300,15 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
 def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing: Forcing, radiosity, lout, ts,
                  j_canopy, j_out, l_sky, l_canopy, l_out_ground) -> None:
     """Fill row ``k`` of the point series from step ``t``."""
-    s = forcing.sun[t]
-    open_ = points.sun_open[t]
-    sunlit = np.where(open_ < 0, forcing.point_tau[t], open_)
-    beam = float(forcing.dni[t]) * max(float(s[2]), 0.0) if forcing.dni[t] > 0 and s[2] > 0 else 0.0
+    tau = forcing.point_tau[t]
+    beam_h = points.sun_open[t] + tau * points.sun_canopy[t]  # [1] horizontal beam relative to DNI
+    dni = float(forcing.dni[t])
+    s_up = np.clip(forcing.sub_sun[t][:, 2], 0.0, None).mean()
+    sunlit = beam_h / s_up if s_up > 0 else np.zeros_like(beam_h)
     up, down = points.up, points.down
     dhi = float(forcing.dhi[t])
-    pts.sunlit[k] = sunlit if s[2] > 0 else 0.0
-    pts.kdown[k] = beam * sunlit + up.incoming(radiosity, dhi, j_canopy, j_out)
+    pts.sunlit[k] = sunlit
+    pts.kdown[k] = dni * beam_h + up.incoming(radiosity, dhi, j_canopy, j_out)
     pts.kup[k] = down.incoming(radiosity, dhi, j_canopy, j_out)
     pts.ldown[k] = up.incoming(lout, l_sky, l_canopy, l_out_ground)
     pts.lup[k] = down.incoming(lout, l_sky, l_canopy, l_out_ground)
