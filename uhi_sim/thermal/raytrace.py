@@ -60,6 +60,8 @@ SKIRT_HIT = -2
 SKIP_START, WHOLE_START = -1e30, 1e30
 #: [m] a big number: "no boundary ahead", and the sentinel for empty columns
 _BIG = 1e30
+#: [cells] side of the blocks the shader crosses in one step where the ray passes above all of them
+BLOCK = 8
 #: rays per dispatch (at most 65,535 work groups of 64): 16 MiB of hits
 BATCH_RAYS = 1 << 20
 
@@ -138,6 +140,16 @@ class HeightField:
         r = np.floor((self.y0 - xy[:, 1]) / self.cell_size).astype(np.int64)
         inside = (c >= 0) & (c < cols) & (r >= 0) & (r < rows)
         return np.where(inside, r * cols + c, -1)
+
+
+def block_tops(heights: np.ndarray, canopy_top: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    """(ceil(rows / block) * ceil(cols / block),) float64 [m]: each block's highest surface, row-major
+    (the inputs with the shader's sentinels: -1e30 = none)."""
+    rows, cols = heights.shape
+    pr, pc = -(-rows // block) * block, -(-cols // block) * block
+    top = np.full((pr, pc), -_BIG)
+    top[:rows, :cols] = np.maximum(heights, canopy_top)
+    return top.reshape(pr // block, block, pc // block, block).max(axis=(1, 3)).ravel()
 
 
 def canopy_columns_from_height(dsm: Dsm, height: np.ndarray, trunk_fraction: float = 0.25
@@ -379,7 +391,11 @@ class RayTracer:
         self._cells = ctx.buffer(col.astype(np.float32).tobytes())
         self._out = ctx.buffer(reserve=self.batch_rays * 16)
         rows, cols = heightfield.shape
+        self._block_top = ctx.buffer(block_tops(col[:, 0].reshape(rows, cols), col[:, 2].reshape(rows, cols), BLOCK)
+                                     .astype(np.float32).tobytes())
         p = self.program
+        p["u_block"].value = BLOCK
+        p["u_block_cols"].value = -(-cols // BLOCK)
         p["u_grid"].value = (cols, rows)
         p["u_corner"].value = (heightfield.x0 - self.origin[0], heightfield.y0 - self.origin[1])
         p["u_cell"].value = heightfield.cell_size
@@ -396,7 +412,7 @@ class RayTracer:
     def release(self) -> None:
         if not self._released:
             self._released = True
-            for r in (self._cells, self._out, self.program):
+            for r in (self._cells, self._out, self._block_top, self.program):
                 r.release()
 
     def _vec4(self, xyz: np.ndarray, w: np.ndarray | float = 0.0, recentre: bool = False):
@@ -423,6 +439,7 @@ class RayTracer:
                 b.bind_to_storage_buffer(1 + i)
             self._cells.bind_to_storage_buffer(0)
             self._out.bind_to_storage_buffer(5)
+            self._block_top.bind_to_storage_buffer(6)
             for a, b, rays in batches:
                 n = b - a if rays is None else len(rays)
                 p["u_list"].value = int(rays is not None)

@@ -12,6 +12,7 @@ layout(std430, binding = 1) readonly buffer Origins { vec4 origins[]; };  // xyz
 layout(std430, binding = 2) readonly buffer Dirs { vec4 dirs[]; };        // xyz unit
 layout(std430, binding = 3) readonly buffer Pairs { uint pairs[]; };      // u_list: the rays to trace
 layout(std430, binding = 5) writeonly buffer Hits { ivec4 hits[]; };     // kind, cell, side, bits of t
+layout(std430, binding = 6) readonly buffer BlockTop { float block_top[]; };  // per block, row-major
 
 uniform ivec2 u_grid;     // cols, rows
 uniform vec2 u_corner;    // recentred (x, y) of the north-west corner [m]
@@ -23,6 +24,8 @@ uniform uint u_first;     // index of its first ray
 uniform uint u_k;         // directions per origin (ray = origin * u_k + direction); 0: paired rays
 uniform int u_list;       // 1: ray = pairs[gid] (the pairs a receiver faces), else u_first + gid
 uniform int u_canopy;     // 1: the canopy stops rays
+uniform int u_block;      // cells per block side (BLOCK in raytrace.py)
+uniform int u_block_cols; // blocks per row
 
 const float BIG = 1e30;
 const int SKY = 0, DSM = 1, CANOPY = 2, OUTSIDE = 3;
@@ -74,8 +77,36 @@ void main() {
     float tmx = fx ? (float(dg.x > 0.0 ? c + 1 : c) - g.x) / dg.x : BIG;
     float tmy = fy ? (float(dg.y > 0.0 ? r + 1 : r) - g.y) / dg.y : BIG;
     bool first = entry < 0;
+    int checked = -1;  // the last block tested for a skip
 
     for (int i = 0; i < cols + rows + 2; ++i) {
+        int bc = c / u_block, br = r / u_block, blk = br * u_block_cols + bc;
+        if (blk != checked) {
+            checked = blk;
+            // where the ray leaves the block (or the grid)
+            int ex = dg.x > 0.0 ? min((bc + 1) * u_block, cols) : bc * u_block;
+            int ey = dg.y > 0.0 ? min((br + 1) * u_block, rows) : br * u_block;
+            float tbx = fx ? (float(ex) - g.x) / dg.x : BIG, tby = fy ? (float(ey) - g.y) / dg.y : BIG;
+            float tb = min(tbx, tby);
+            if (min(o.z + t * d.z, o.z + tb * d.z) > block_top[blk] && tb < BIG) {
+                t = tb;
+                first = false;
+                vec2 q = g + t * dg;
+                if (tbx < tby) {
+                    c = dg.x > 0.0 ? ex : ex - 1;
+                    r = clamp(int(floor(q.y)), br * u_block, min((br + 1) * u_block, rows) - 1);
+                    entry = sc > 0 ? WEST : EAST;
+                } else {
+                    r = dg.y > 0.0 ? ey : ey - 1;
+                    c = clamp(int(floor(q.x)), bc * u_block, min((bc + 1) * u_block, cols) - 1);
+                    entry = sr > 0 ? NORTH : SOUTH;
+                }
+                if (c < 0 || c >= cols || r < 0 || r >= rows) break;
+                tmx = fx ? (float(dg.x > 0.0 ? c + 1 : c) - g.x) / dg.x : BIG;
+                tmy = fy ? (float(dg.y > 0.0 ? r + 1 : r) - g.y) / dg.y : BIG;
+                continue;
+            }
+        }
         float tout = min(tmx, tmy);
         float zin = o.z + t * d.z, zout = o.z + tout * d.z;
         if (d.z >= 0.0 ? zin > u_top : zin < u_base) break;
