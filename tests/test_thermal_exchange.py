@@ -70,6 +70,17 @@ def test_shader_equals_the_numpy_reference(ctx):
             assert np.quantile(err, 0.999) < 1e-4 and err.max() < 0.01
             assert set(np.unique(ref.kind)) == {rt.SKY, rt.DSM, rt.OUTSIDE} | ({rt.CANOPY} if canopy_on else set())
             assert set(np.unique(ref.side[ref.kind == rt.DSM])) == {rt.TOP, rt.WEST, rt.EAST, rt.NORTH, rt.SOUTH}
+        # the product of origins and directions, culled to the pairs each normal faces
+        dirs, moments = sphere_directions(16)
+        normals = d[:300]
+        culled = normals @ moments.T <= 0
+        for a, b, hits in tracer.trace_product(o[:300], dirs, ceil[:300], normals, moments):
+            ref = rt.trace_reference(hf, np.repeat(o[a:b], len(dirs), axis=0), np.tile(dirs, (b - a, 1)),
+                                     np.repeat(ceil[a:b], len(dirs)))
+            assert (hits.kind[culled[a:b].ravel()] == rt.NONE).all()
+            traced = ~culled[a:b].ravel()
+            assert (hits.kind[traced] != ref.kind[traced]).sum() <= 1
+            assert (hits.cell[traced] != ref.cell[traced]).sum() <= 1
 
 
 def test_known_hits():
@@ -274,6 +285,10 @@ def test_sensors_over_an_open_plane(ctx):
     assert down.sky[0] == 0 and down.outside[0] == 0
     assert down.faces.sum() == pytest.approx(1.0, abs=1e-12)
     assert set(mesh.kind[down.faces.indices]) == {TOP}
+    under = rt.DsmFaceLookup(mesh, hf).top_face_at(np.array([[X0 + 30.2, Y0 - 29.7], [X0 + 30.7, Y0 - 29.2],
+                                                              [X0 - 1.0, Y0]]))
+    assert under.tolist() == [2 * (29 * 60 + 30), 2 * (29 * 60 + 30) + 1, -1]  # SW half, NE half, off the grid
+    assert down.faces[0, under[0]] > down.faces[0].max() / 2  # the ground right under it fills the most
     assert irradiance(up, np.zeros(mesh.n_faces), sky=320.0)[0] == pytest.approx(320.0)
     assert irradiance(down, np.full(mesh.n_faces, 400.0), sky=320.0)[0] == pytest.approx(400.0)
 

@@ -601,6 +601,18 @@ class DsmFaceLookup:
         valid[1:-1, 1:-1] = np.isfinite(hf.heights)
         self._valid_pad = valid
 
+    def top_face_at(self, xy: np.ndarray) -> np.ndarray:
+        """(n,) int64: the TOP face under each point ``xy`` (n, 2) [m] (the ground under a sensor); -1 off
+        the grid or over nodata."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        n = len(xy)
+        cell = self.hf.cell_of(xy)
+        ok = cell >= 0
+        ok[ok] = self.top_first[cell[ok]] >= 0
+        hits = Hits(np.where(ok, DSM, SKY).astype(np.int8), cell, np.zeros(n, np.int8), np.zeros(n))
+        o = np.column_stack([xy, np.zeros(n)])
+        return self.faces(hits, o, o)
+
     def faces(self, hits: Hits, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(n,) int64: the DSM mesh face of each DSM hit (:data:`SKIRT_HIT` on a skirt); -1 for other kinds.
 
