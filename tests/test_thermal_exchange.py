@@ -323,7 +323,9 @@ def test_the_engine_lends_its_context(ctx):
         tracer = gl.ray_tracer(hf)
         hits = tracer.trace(np.array([[X0 + 1.5, Y0 - 1.5, 5.0]]), np.array([[0.0, 0.0, -1.0]]))
         assert hits.kind[0] == rt.DSM and hits.t[0] == pytest.approx(5.0)
-    assert tracer._released
+        tracer.release()  # early, as a caller may; the engine's own release is then a no-op
+        again = gl.ray_tracer(hf)
+    assert tracer._released and again._released and again.hf is None
 
 
 @pytest.mark.slow

@@ -410,10 +410,13 @@ class RayTracer:
         self.release()
 
     def release(self) -> None:
+        """Release the GL resources (again: nothing). The height field is let go too: an engine keeps
+        each tracer it lent until it closes."""
         if not self._released:
             self._released = True
             for r in (self._cells, self._out, self._block_top, self.program):
                 r.release()
+            self.hf = None
 
     def _vec4(self, xyz: np.ndarray, w: np.ndarray | float = 0.0, recentre: bool = False):
         a = np.zeros((max(len(xyz), 1), 4), dtype=np.float64)
