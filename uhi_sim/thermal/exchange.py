@@ -52,6 +52,7 @@ from uhi_sim.thermal.raytrace import (
     WHOLE_START,
     DsmFaceLookup,
     HeightField,
+    Hits,
     RayTracer,
 )
 
@@ -145,8 +146,11 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
         w[hits.kind == NONE] = 0.0
         row = np.repeat(np.arange(nb), k)
         total[a:b] = np.bincount(row, weights=w, minlength=nb)
-        face = lookup.faces(hits, np.repeat(origins[a:b], k, axis=0), np.tile(dirs, (nb, 1)))
         kind = hits.kind
+        j = np.flatnonzero(kind == DSM)  # only these need their rays: the hit point picks the face
+        face = np.full(len(kind), -1, np.int64)
+        sub = Hits(kind[j], hits.cell[j], hits.side[j], hits.t[j])
+        face[j] = lookup.faces(sub, origins[a + j // k], dirs[j % k])
         out = (kind == OUTSIDE) | (face == SKIRT_HIT)
         for i, sel in enumerate((kind == SKY, kind == CANOPY, out)):
             sums[i, a:b] = np.bincount(row[sel], weights=w[sel], minlength=nb)
