@@ -60,6 +60,8 @@ SKIRT_HIT = -2
 SKIP_START, WHOLE_START = -1e30, 1e30
 #: [m] a big number: "no boundary ahead", and the sentinel for empty columns
 _BIG = 1e30
+#: [cells] side of the blocks the shader crosses in one step where the ray passes above all of them
+BLOCK = 8
 #: rays per dispatch (at most 65,535 work groups of 64): 16 MiB of hits
 BATCH_RAYS = 1 << 20
 
@@ -138,6 +140,16 @@ class HeightField:
         r = np.floor((self.y0 - xy[:, 1]) / self.cell_size).astype(np.int64)
         inside = (c >= 0) & (c < cols) & (r >= 0) & (r < rows)
         return np.where(inside, r * cols + c, -1)
+
+
+def block_tops(heights: np.ndarray, canopy_top: np.ndarray, block: int = BLOCK) -> np.ndarray:
+    """(ceil(rows / block) * ceil(cols / block),) float64 [m]: each block's highest surface, row-major
+    (the inputs with the shader's sentinels: -1e30 = none)."""
+    rows, cols = heights.shape
+    pr, pc = -(-rows // block) * block, -(-cols // block) * block
+    top = np.full((pr, pc), -_BIG)
+    top[:rows, :cols] = np.maximum(heights, canopy_top)
+    return top.reshape(pr // block, block, pc // block, block).max(axis=(1, 3)).ravel()
 
 
 def canopy_columns_from_height(dsm: Dsm, height: np.ndarray, trunk_fraction: float = 0.25
@@ -379,7 +391,11 @@ class RayTracer:
         self._cells = ctx.buffer(col.astype(np.float32).tobytes())
         self._out = ctx.buffer(reserve=self.batch_rays * 16)
         rows, cols = heightfield.shape
+        self._block_top = ctx.buffer(block_tops(col[:, 0].reshape(rows, cols), col[:, 2].reshape(rows, cols), BLOCK)
+                                     .astype(np.float32).tobytes())
         p = self.program
+        p["u_block"].value = BLOCK
+        p["u_block_cols"].value = -(-cols // BLOCK)
         p["u_grid"].value = (cols, rows)
         p["u_corner"].value = (heightfield.x0 - self.origin[0], heightfield.y0 - self.origin[1])
         p["u_cell"].value = heightfield.cell_size
@@ -394,10 +410,13 @@ class RayTracer:
         self.release()
 
     def release(self) -> None:
+        """Release the GL resources (again: nothing). The height field is let go too: an engine keeps
+        each tracer it lent until it closes."""
         if not self._released:
             self._released = True
-            for r in (self._cells, self._out, self.program):
+            for r in (self._cells, self._out, self._block_top, self.program):
                 r.release()
+            self.hf = None
 
     def _vec4(self, xyz: np.ndarray, w: np.ndarray | float = 0.0, recentre: bool = False):
         a = np.zeros((max(len(xyz), 1), 4), dtype=np.float64)
@@ -423,6 +442,7 @@ class RayTracer:
                 b.bind_to_storage_buffer(1 + i)
             self._cells.bind_to_storage_buffer(0)
             self._out.bind_to_storage_buffer(5)
+            self._block_top.bind_to_storage_buffer(6)
             for a, b, rays in batches:
                 n = b - a if rays is None else len(rays)
                 p["u_list"].value = int(rays is not None)
@@ -583,6 +603,18 @@ class DsmFaceLookup:
         valid = np.zeros((rows + 2, cols + 2), bool)
         valid[1:-1, 1:-1] = np.isfinite(hf.heights)
         self._valid_pad = valid
+
+    def top_face_at(self, xy: np.ndarray) -> np.ndarray:
+        """(n,) int64: the TOP face under each point ``xy`` (n, 2) [m] (the ground under a sensor); -1 off
+        the grid or over nodata."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        n = len(xy)
+        cell = self.hf.cell_of(xy)
+        ok = cell >= 0
+        ok[ok] = self.top_first[cell[ok]] >= 0
+        hits = Hits(np.where(ok, DSM, SKY).astype(np.int8), cell, np.zeros(n, np.int8), np.zeros(n))
+        o = np.column_stack([xy, np.zeros(n)])
+        return self.faces(hits, o, o)
 
     def faces(self, hits: Hits, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(n,) int64: the DSM mesh face of each DSM hit (:data:`SKIRT_HIT` on a skirt); -1 for other kinds.
