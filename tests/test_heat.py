@@ -14,6 +14,7 @@ from uhi_sim.config import parse_config
 from uhi_sim.errors import InputFileError
 from uhi_sim.prepare import prepare
 from uhi_sim.run import run
+from uhi_sim.sun import solar_position
 from uhi_sim.thermal import balance
 
 SITE = {"latitude": 51.5, "longitude": -0.13, "altitude": 20.0}
@@ -111,8 +112,12 @@ def test_points_series_and_daily_values(tmp_path, weather):
             assert np.isfinite(ds[v].values).all(), v
         # the wall west of the street hides sky: less sky longwave, more from the warm wall; the open
         # point's upward sensor sees sky only
-        night = ds.point_kdown.values[:, 1] == 0
-        assert (ds.point_sunlit.values[night] == 0).all()
+        # the sun below the horizon over the whole step: no beam, not sunlit
+        ends = pd.DatetimeIndex(np.concatenate([b[:, 0], b[:, 1]])).tz_localize("UTC")
+        _, el = solar_position(ends, SITE["latitude"], SITE["longitude"])
+        night = (el[:48] < 0) & (el[48:] < 0)
+        assert night.sum() >= 10 and (ds.point_sunlit.values[night] == 0).all()
+        assert (ds.point_kdown.values[night] == 0).all()
         assert ds.surface_temperature_daily_mean.dims == ("day", "y", "x") and ds.sizes["day"] == 2
         assert ds.surface_temperature_daily_max.values[0, 15, 27] >= ds.surface_temperature_daily_mean.values[0, 15, 27]
 

@@ -113,6 +113,10 @@ class ViewOperator:
     outside: np.ndarray
     faces: sp.csr_matrix
     rows: np.ndarray
+    #: (n,) float64 [1]: the sky view weighted by the sky's relative longwave deficit toward each
+    #: direction (:func:`sky_deficit`), normalised so that an open horizontal receiver has 1; a
+    #: receiver's sky longwave is ``sky * sigma Ta^4 - sky_deficit * (sigma Ta^4 - L_sky)``
+    sky_deficit: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -130,6 +134,27 @@ class ViewOperator:
         return self.sky + self.canopy + self.outside + np.asarray(self.faces.sum(axis=1)).ravel()
 
 
+#: Martin & Berdahl (1984), Solar Energy 33:321-336: the clear sky's emissivity toward zenith angle
+#: theta is ``1 - (1 - eps) exp(b (1.7 - 1/cos theta))``, eps the hemispherical emissivity; b = 0.308
+#: (Angstrom 1915, as proposed by Nahon et al. 2019 and used by SOLWEIG's anisotropic sky)
+MARTIN_BERDAHL_B = 0.308
+
+
+def sky_deficit(directions: np.ndarray, moments: np.ndarray) -> np.ndarray:
+    """(k,) float64 [1]: the relative longwave deficit of the sky toward each direction.
+
+    ``g(theta) = exp(b (1.7 - 1/cos theta))`` (Martin & Berdahl 1984): the sky's emissivity toward
+    ``theta`` is ``1 - (1 - eps) g(theta)``. ``g`` is normalised so that its cosine-weighted mean over
+    the upper quadrature is 1 (an open horizontal plane then receives exactly the sky's horizontal
+    longwave ``eps sigma Ta^4``); 0 below the horizon.
+    """
+    up = directions[:, 2] > 0
+    cz = np.clip(directions[:, 2], 1e-6, 1.0)
+    g = np.where(up, np.exp(MARTIN_BERDAHL_B * (1.7 - 1.0 / cz)), 0.0)
+    w = np.where(up, np.maximum(moments[:, 2], 0.0), 0.0)
+    return g / (np.sum(w * g) / np.sum(w))
+
+
 def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, normals: np.ndarray,
               ceilings: np.ndarray | float, n_directions: int, n_columns: int, rows: np.ndarray) -> ViewOperator:
     """Trace every (receiver, direction) pair it faces and sum the weights per destination."""
@@ -137,7 +162,8 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
     k = len(dirs)
     m = len(origins)
     n_use = np.where((np.abs(normals) > 0).any(axis=1, keepdims=True), normals, _UP)
-    sums = np.zeros((3, m))  # sky, canopy, outside (before normalising)
+    sums = np.zeros((4, m))  # sky, canopy, outside, sky weighted by its longwave deficit (before normalising)
+    deficit = sky_deficit(dirs, moments)
     total = np.zeros(m)
     blocks = []
     for a, b, hits in tracer.trace_product(origins, dirs, ceilings, n_use, moments):
@@ -154,6 +180,8 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
         out = (kind == OUTSIDE) | (face == SKIRT_HIT)
         for i, sel in enumerate((kind == SKY, kind == CANOPY, out)):
             sums[i, a:b] = np.bincount(row[sel], weights=w[sel], minlength=nb)
+        sky = kind == SKY
+        sums[3, a:b] = np.bincount(row[sky], weights=(w * np.tile(deficit, nb))[sky], minlength=nb)
         on = (kind == DSM) & (face >= 0) & (w > 0)
         blocks.append(sp.coo_matrix((w[on], (row[on], face[on])), shape=(nb, n_columns)).tocsr())
     scale = np.zeros(m)
@@ -162,7 +190,8 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
     faces = sp.diags(scale) @ faces
     faces.sum_duplicates()
     faces.indices = faces.indices.astype(np.int32, copy=False)
-    return ViewOperator(sums[0] * scale, sums[1] * scale, sums[2] * scale, faces.tocsr(), np.asarray(rows, np.int64))
+    return ViewOperator(sums[0] * scale, sums[1] * scale, sums[2] * scale, faces.tocsr(), np.asarray(rows, np.int64),
+                        sums[3] * scale)
 
 
 def face_origins(mesh: TriangleMesh, faces: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:
