@@ -30,7 +30,7 @@ from uhi_sim.bench.results import read_result
 DOCS = {"throughput": "performance", "buffers": "performance", "frame": "performance", "workers": "performance",
         "season_run": "performance",
         "accuracy": "accuracy", "sky_directions": "accuracy", "gothenburg": "accuracy",
-        "canopy_gothenburg": "accuracy"}
+        "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy"}
 TITLES = {"performance": "Performance", "accuracy": "Accuracy"}
 BLOCK = re.compile(r"(<!-- BEGIN results:(?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- END results:(?P=name) -->)",
                    re.DOTALL)
@@ -245,8 +245,33 @@ def canopy_gothenburg(doc: dict) -> str:
     return "\n\n".join(parts)
 
 
+def solweig_kronenhuset(doc: dict) -> str:
+    r, p = doc["results"], doc["parameters"]
+    comps = list(next(iter(r["stats"].values())))
+    parts = [f"SOLWEIG {p['solweig']} at the station (row {p['station'][0]}, col {p['station'][1]}) on {p['day']}; "
+             f"{p['time_convention']}. Person: {p['human']['posture']}, absK {p['human']['abs_k']:g}, "
+             f"absL {p['human']['abs_l']:g}; trees: transmissivity {p['tree_settings']['Transmissivity']:g}, "
+             f"trunk ratio {p['tree_settings']['Trunk_ratio']:g}; DEM and land cover used (station: "
+             f"{p['station_land_cover']}). Runtime: prepare {r['runtime_s']['prepare']:.0f} s, "
+             + ", ".join(f"{sky} {r['runtime_s'][sky]:.0f} s" for sky in p["skies"]) + " (24 steps)."]
+    rows = [[f"{c} [{'degC' if c == 'Tmrt' else 'W m-2'}]", *(f"{r['stats'][sky][c][w]['rmse']:.1f} / "
+                                                               f"{r['stats'][sky][c][w]['bias']:+.1f}"
+                                                               for sky in p["skies"] for w in ("07-18", "08-18"))]
+            for c in comps]
+    parts.append("RMSE / bias (model - measured) over the measured hours:\n\n" + _table(
+        ["component", *(f"{sky} {w}" for sky in p["skies"] for w in ("07-18", "08-18"))], rows))
+    for sky in p["skies"]:
+        names = ("kdown", "kup", "ldown", "lup", "tmrt")
+        parts.append(f"{sky.capitalize()} sky, modelled / measured (sun: SOLWEIG's shadow flag, 1 sunlit):\n\n"
+                     + _table(["hour (UTC+1)", "sun", *(n.capitalize() if n != "tmrt" else "Tmrt" for n in names)],
+                              [[h["hour"], f"{h['shadow_model']:.0f}",
+                                *(f"{h[f'{n}_model']:.1f} / {h[f'{n}_measured']:.1f}" for n in names)]
+                               for h in r["hourly"][sky]]))
+    return "\n\n".join(parts)
+
+
 TABLES = {f.__name__: f for f in (throughput, buffers, frame, workers, season_run, accuracy, sky_directions,
-                                  gothenburg, canopy_gothenburg)}
+                                  gothenburg, canopy_gothenburg, solweig_kronenhuset)}
 
 
 def blocks(results: Path = RESULTS) -> dict[str, dict[str, str]]:
