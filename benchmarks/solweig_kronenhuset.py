@@ -29,6 +29,7 @@ Writes ``station.csv`` (hourly, one row per sky model and hour) and the result f
 from __future__ import annotations
 
 import json
+import logging
 import tempfile
 import time
 from importlib import metadata
@@ -143,9 +144,8 @@ def run_solweig(data: Path, work: Path, skies: tuple[str, ...]) -> tuple[dict[st
     import solweig  # optional dependency (the bench extra): imported only when the benchmark runs
     from solweig.loaders import load_params  # (the same extra)
     from solweig.models.config import HumanParams  # (the same extra)
-    from solweig.solweig_logging import LogLevel, set_global_level  # (the same extra)
 
-    set_global_level(LogLevel.WARNING)  # its INFO lines would bury the table (the progress bars stay)
+    logging.getLogger("solweig").setLevel(logging.WARNING)  # its INFO lines would bury the table (progress bars stay)
 
     params = load_params(str(data / "parametersforsolweig_KR.json"))
     trunk_ratio = float(params.Tree_settings.Value.Trunk_ratio)
