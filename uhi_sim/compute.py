@@ -73,7 +73,8 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
             conf = confs[name]
             heat = configuration_heat(gl, scene.heat, scene.dsm, scene.terrain, scene.trees[name], result, step_bin,
                                       period_transmissivity(scene.sun.times, len(scene.sun), config.transmissivity_for(conf)),
-                                      scene.canopy_columns(conf), config.sky.directions, daily=config.output.daily)
+                                      scene.canopy_columns(conf), config.sky.directions, daily=config.output.daily,
+                                      anisotropic_sky=config.longwave.sky_distribution == "anisotropic")
             faces = {k: faces[k] if k in faces else heat.faces[k] for k in scene.effects.variables}
             out.heat[name] = {"exchange_s": heat.exchange_s, "march_s": heat.march_s,
                               "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual}

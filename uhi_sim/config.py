@@ -427,6 +427,9 @@ class Longwave(_Model):
 
     sky_model: str = Field(default="prata", description="clear-sky emissivity model: prata (SOLWEIG's), brutsaert, "
                            "swinbank or idso")
+    sky_distribution: Literal["anisotropic", "isotropic"] = Field(
+        default="anisotropic", description="how the sky's longwave spreads over the sky vault: growing toward the "
+        "horizon (Martin & Berdahl 1984, SOLWEIG's anisotropic sky) or the same from every direction")
     cloud: Literal["solweig", "crawford_duchon"] = Field(
         default="solweig", description="cloud fraction from the shortwave: SOLWEIG's clearness index (Lindberg et al. "
         "2008) or Crawford & Duchon (1999) against pvlib's clear sky; the last daytime value holds through the night")

@@ -308,13 +308,16 @@ def canopy_columns(dsm: Dsm, trees, cdsm_height: np.ndarray | None, trunk_fracti
     return raytrace.merge_canopy(*parts) if len(parts) > 1 else parts[0]
 
 
-def _balance_exchange(op: exchange.ViewOperator, faces: np.ndarray) -> Exchange:
-    """The march's view factors: ``op``'s columns restricted to the balance faces (skirt columns are empty)."""
-    return Exchange(op.sky, op.canopy, op.outside, op.faces.tocsc()[:, faces].tocsr())
+def _balance_exchange(op: exchange.ViewOperator, faces: np.ndarray, anisotropic: bool = True) -> Exchange:
+    """The march's view factors: ``op``'s columns restricted to the balance faces (skirt columns are
+    empty); ``anisotropic``: the sky's longwave by Martin & Berdahl (1984), else isotropic."""
+    return Exchange(op.sky, op.canopy, op.outside, op.faces.tocsc()[:, faces].tocsr(),
+                    op.sky_deficit if anisotropic else None)
 
 
 def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, trees, result, step_bin: np.ndarray,
-                       tau: np.ndarray, columns, n_directions: int, daily: bool = False) -> ConfigurationHeat:
+                       tau: np.ndarray, columns, n_directions: int, daily: bool = False,
+                       anisotropic_sky: bool = True) -> ConfigurationHeat:
     """The thermal march of one configuration.
 
     Parameters
@@ -334,13 +337,15 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
         The crowns (:func:`canopy_columns`).
     n_directions : int
         ``sky.directions``: the hemisphere quadrature of the view factors.
+    anisotropic_sky : bool
+        ``longwave.sky_distribution: anisotropic`` (Martin & Berdahl 1984), else isotropic.
     """
     t0 = time.perf_counter()
     hf = raytrace.HeightField.from_dsm(dsm, columns)
     faces = setup.faces
     tracer = gl.ray_tracer(hf)
     op = exchange.build_face_operator(tracer, terrain, hf, n_directions, faces)
-    ex = _balance_exchange(op, faces)
+    ex = _balance_exchange(op, faces, anisotropic_sky)
     forcing = with_configuration(setup, step_bin, tau)
     sensors = None
     if setup.points is not None:
@@ -358,8 +363,8 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
             cell = int(r) * dsm.shape[1] + int(c)
             top = np.flatnonzero((terrain.kind[faces] == TOP) & (terrain.cell[faces] == cell))
             ground.append(top)
-        sensors = PointSensors(_balance_exchange(up, faces), _balance_exchange(down, faces), sun_open, sun_canopy,
-                               ground)
+        sensors = PointSensors(_balance_exchange(up, faces, anisotropic_sky),
+                               _balance_exchange(down, faces, anisotropic_sky), sun_open, sun_canopy, ground)
     tracer.release()
     t1 = time.perf_counter()
     svf = result.svf[faces] if result.svf is not None else np.ones(len(faces))

@@ -11,9 +11,14 @@ face ``f`` (all [W m-2] per m2 of the face):
 * reflected (the first bounce): every DSM face ``g`` leaves ``J_g = albedo_g (S_g + D_g)``
   (Lambertian), the canopy ``LEAF_ALBEDO x GHI_t``, the ground outside the DSM
   ``OUTSIDE_ALBEDO x GHI_t``, and ``R_f = sum_g F_fg J_g + F_f,canopy J_canopy + F_f,outside J_outside``;
-* incoming longwave ``L_f = F_f,sky L_sky + F_f,canopy eps_leaf sigma Ta^4 + F_f,outside
-  eps_out sigma Ta^4 + sum_g F_fg Lout_g``: the canopy and the ground outside the DSM are at the air
-  temperature, every face ``g`` at its own (``Lout = eps sigma Ts^4 + (1 - eps) L_in``);
+* incoming longwave ``L_f = S_f + F_f,canopy eps_leaf sigma Ta^4 + F_f,outside eps_out sigma Ta^4 +
+  sum_g F_fg Lout_g``: the canopy and the ground outside the DSM are at the air temperature, every
+  face ``g`` at its own (``Lout = eps sigma Ts^4 + (1 - eps) L_in``). The sky's part ``S_f`` is
+  anisotropic by default: the clear sky's emissivity grows toward the horizon (Martin & Berdahl
+  1984), so a receiver that sees only the sky near the zenith (a courtyard's floor) gets less than
+  ``F_sky L_sky``: ``S_f = F_sky sigma Ta^4 - D_f (sigma Ta^4 - L_sky)`` with ``D_f`` its sky view
+  weighted by the sky's relative deficit (:attr:`Exchange.sky_deficit`; an open horizontal plane
+  gets exactly ``L_sky``);
 * the balance (:func:`uhi_sim.thermal.balance.step`) with ``K_abs = (1 - albedo)(S + D + R)``.
 
 The faces' own outgoing longwave enters each other's ``L_in``; a step is solved with the previous
@@ -114,16 +119,33 @@ class Exchange:
         [1] view factor to the sky, to tree canopy, to the ground outside the DSM.
     faces : scipy.sparse.csr_matrix (n, m)
         [1] view factors to the ``m`` balance faces (their order in the march).
+    sky_deficit : (n,) float64 or None
+        [1] the sky view weighted by the sky's longwave deficit toward each direction
+        (:func:`uhi_sim.thermal.exchange.sky_deficit`, Martin & Berdahl 1984); None or equal to
+        ``sky``: an isotropic sky.
     """
 
     sky: np.ndarray
     canopy: np.ndarray
     outside: np.ndarray
     faces: object
+    sky_deficit: np.ndarray | None = None
 
     def incoming(self, per_face: np.ndarray, sky: float, canopy: float, outside: float) -> np.ndarray:
         """(n,) float64: ``faces @ per_face + sky * F_sky + canopy * F_canopy + outside * F_outside``."""
         return self.faces @ per_face + sky * self.sky + canopy * self.canopy + outside * self.outside
+
+    def sky_longwave(self, l_sky: float, black: float) -> np.ndarray:
+        """(n,) float64 [W m-2]: the sky's longwave on each receiver, ``l_sky`` the sky's on an open
+        horizontal plane and ``black`` = ``sigma Ta^4``: ``F_sky black - D (black - l_sky)`` with ``D`` the
+        deficit-weighted sky view (isotropic: ``F_sky l_sky``)."""
+        d = self.sky if self.sky_deficit is None else self.sky_deficit
+        return self.sky * black - d * (black - l_sky)
+
+    def longwave(self, lout: np.ndarray, l_sky: float, black: float, canopy: float, outside: float) -> np.ndarray:
+        """(n,) float64 [W m-2]: longwave arriving from the faces seen (their ``lout``), the sky, the canopy and
+        the ground outside the DSM."""
+        return self.faces @ lout + self.sky_longwave(l_sky, black) + canopy * self.canopy + outside * self.outside
 
 
 @dataclass
@@ -262,7 +284,7 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         l_canopy, l_out_ground = LEAF_EMISSIVITY * ta_k4, OUTSIDE_EMISSIVITY * ta_k4
         l_sky = float(forcing.l_sky[t])
         for _ in range(EXCHANGE_PASSES):
-            l_in = exchange.incoming(lout, l_sky, l_canopy, l_out_ground)
+            l_in = exchange.longwave(lout, l_sky, ta_k4, l_canopy, l_out_ground)
             new_state, fl = balance.step(state, surfaces, absorbed, l_in, ta, forcing.wind[t], dt)
             lout = fl.longwave_out
         state = new_state
@@ -284,8 +306,8 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
             days["longwave_out_daily_mean"][d] += lout * h
             np.maximum(days["surface_temperature_daily_max"][d], ts, out=days["surface_temperature_daily_max"][d])
         if pts is not None:
-            _points_step(points, pts, k_rec, t, forcing, radiosity, lout, ts, j_canopy, j_out, l_sky, l_canopy,
-                         l_out_ground)
+            _points_step(points, pts, k_rec, t, forcing, radiosity, lout, ts, j_canopy, j_out, l_sky, ta_k4,
+                         l_canopy, l_out_ground)
         k_rec += 1
     out = {k: v / total_h for k, v in acc.items() if k != "reflected_irradiation"}
     out["reflected_irradiation"] = acc["reflected_irradiation"]
@@ -298,7 +320,7 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
 
 
 def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing: Forcing, radiosity, lout, ts,
-                 j_canopy, j_out, l_sky, l_canopy, l_out_ground) -> None:
+                 j_canopy, j_out, l_sky, black, l_canopy, l_out_ground) -> None:
     """Fill row ``k`` of the point series from step ``t``."""
     tau = forcing.point_tau[t]
     beam_h = points.sun_open[t] + tau * points.sun_canopy[t]  # [1] horizontal beam relative to DNI
@@ -310,7 +332,7 @@ def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing
     pts.sunlit[k] = sunlit
     pts.kdown[k] = dni * beam_h + up.incoming(radiosity, dhi, j_canopy, j_out)
     pts.kup[k] = down.incoming(radiosity, dhi, j_canopy, j_out)
-    pts.ldown[k] = up.incoming(lout, l_sky, l_canopy, l_out_ground)
-    pts.lup[k] = down.incoming(lout, l_sky, l_canopy, l_out_ground)
+    pts.ldown[k] = up.longwave(lout, l_sky, black, l_canopy, l_out_ground)
+    pts.lup[k] = down.longwave(lout, l_sky, black, l_canopy, l_out_ground)
     pts.surface_temperature[k] = [float(np.mean(ts[g])) if len(g) else np.nan for g in points.ground]
     pts.air_temperature[k] = float(forcing.ta[t])
