@@ -30,7 +30,7 @@ from uhi_sim.bench.results import read_result
 DOCS = {"throughput": "performance", "buffers": "performance", "frame": "performance", "workers": "performance",
         "season_run": "performance",
         "accuracy": "accuracy", "sky_directions": "accuracy", "gothenburg": "accuracy",
-        "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy"}
+        "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy", "kronenhuset": "accuracy"}
 TITLES = {"performance": "Performance", "accuracy": "Accuracy"}
 BLOCK = re.compile(r"(<!-- BEGIN results:(?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- END results:(?P=name) -->)",
                    re.DOTALL)
@@ -270,8 +270,30 @@ def solweig_kronenhuset(doc: dict) -> str:
     return "\n\n".join(parts)
 
 
+def kronenhuset(doc: dict) -> str:
+    r, p = doc["results"], doc["parameters"]
+    comps = ("Kdown", "Kup", "Ldown", "Lup")
+    parts = [f"uhi-sim at the station, 1.1 m, on {p['period']}; sky directions {p['sky_directions']}, pixel "
+             f"{p['pixel_size_m']:g} m; {r['wall_s']:.0f} s for the renders, the view factors and every variant."]
+    rows = [[name, *(f"{e[c]['rmse']:.1f} / {e[c]['bias']:+.1f}" for c in comps)] for name, e in r["errors"].items()]
+    sol = r["solweig_published"]
+    rows.append(["SOLWEIG (its current release, the issue's figures)",
+                 *(sol[c]["rmse"] + (f" / {sol[c]['bias']}" if "bias" in sol[c] else "") for c in comps)])
+    parts.append("RMSE / bias (model - measured) [W m-2] over the measured hours 07-18:\n\n"
+                 + _table(["run", *comps], rows))
+    hourly = r["hourly"]
+    parts.append("The default run, modelled / measured [W m-2] (hour h: the met row stamped h:07, the interval "
+                 "[h-1:07, h:07) UTC+1):\n\n" + _table(
+                     ["hour", *comps],
+                     [[h, *(f"{v[f'{c}_model']:.1f} / {v[c]:.1f}" for c in comps)] for h, v in hourly.items()]))
+    g = r["goals_met"]
+    parts.append(f"Issue 20's goals: Lup RMSE <= 10 W m-2 {'met' if g['Lup_rmse'] else 'not met'}; "
+                 f"|Ldown bias| <= 15 W m-2 {'met' if g['Ldown_abs_bias'] else 'not met'}.")
+    return "\n\n".join(parts)
+
+
 TABLES = {f.__name__: f for f in (throughput, buffers, frame, workers, season_run, accuracy, sky_directions,
-                                  gothenburg, canopy_gothenburg, solweig_kronenhuset)}
+                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, kronenhuset)}
 
 
 def blocks(results: Path = RESULTS) -> dict[str, dict[str, str]]:

@@ -145,3 +145,15 @@ def test_spinup_repeats_the_first_day_when_the_file_starts_with_the_period(tmp_p
     f = scene.heat.forcing
     assert len(f) == 24 * 4 and f.recorded.sum() == 48
     np.testing.assert_array_equal(f.ta[:24], f.ta[48:72])  # a spin-up day is the first day again
+
+
+def test_unknown_land_cover_codes_are_named_with_their_cells(tmp_path, weather):
+    dsm = write_raster(tmp_path / "flat.tif", np.full((6, 6), 10.0))
+    codes = np.ones((6, 6))
+    codes[2, 3] = 9
+    lc = write_raster(tmp_path / "lc.tif", codes, dtype="uint8", nodata=None)
+    with pytest.raises(InputFileError, match=r"lc.tif: unknown land-cover code\(s\) 9 at \(row, col\) \(2, 3\)"):
+        prepare(thermal_config(tmp_path, dsm, weather, landcover=str(lc)))
+    other = write_raster(tmp_path / "small.tif", np.ones((5, 6)), dtype="uint8", nodata=None)
+    with pytest.raises(InputFileError, match=r"small.tif: the land-cover raster is 5 x 6 cells, the DSM 6 x 6"):
+        prepare(thermal_config(tmp_path, dsm, weather, landcover=str(other)))

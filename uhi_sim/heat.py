@@ -315,10 +315,74 @@ def _balance_exchange(op: exchange.ViewOperator, faces: np.ndarray, anisotropic:
                     op.sky_deficit if anisotropic else None)
 
 
+@dataclass
+class HeatGeometry:
+    """What one geometry's thermal march reads besides the weather: its view factors and the points'.
+
+    Attributes
+    ----------
+    exchange : Exchange
+        The balance faces' view factors (the longwave sky anisotropic or not, as asked).
+    sensors : PointSensors or None
+        The points' sensors and their sun (the sun's sub-steps of :attr:`Forcing.sub_sun`).
+    operator_bytes : int
+        [B] the face view factors' memory.
+    seconds : float
+        [s] tracing the rays and building the view factors.
+    """
+
+    exchange: Exchange
+    sensors: PointSensors | None
+    operator_bytes: int
+    seconds: float
+
+
+def heat_geometry(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, forcing: Forcing, columns,
+                  n_directions: int, anisotropic_sky: bool = True) -> HeatGeometry:
+    """The view factors of the balance faces and of the points, for one geometry (rays traced in ``gl``'s
+    context; ``columns`` the crowns, :func:`canopy_columns`; ``n_directions``: ``sky.directions``)."""
+    t0 = time.perf_counter()
+    hf = raytrace.HeightField.from_dsm(dsm, columns)
+    faces = setup.faces
+    tracer = gl.ray_tracer(hf)
+    op = exchange.build_face_operator(tracer, terrain, hf, n_directions, faces)
+    ex = _balance_exchange(op, faces, anisotropic_sky)
+    sensors = None
+    if setup.points is not None:
+        pts = setup.points
+        up, down = exchange.build_sensor_operators(tracer, terrain, hf, pts.xyz, n_directions)
+        T, sub = forcing.sub_sun.shape[:2]
+        vis = exchange.sun_visibility(tracer, pts.xyz, forcing.sub_sun.reshape(-1, 3))
+        sin_el = np.clip(forcing.sub_sun[:, :, 2], 0.0, None)[:, :, None]  # (T, S, 1)
+        seen = vis.open.reshape(T, sub, -1) * sin_el
+        crown = vis.through_canopy.reshape(T, sub, -1)
+        sun_open = np.where(crown, 0.0, seen).mean(axis=1)
+        sun_canopy = np.where(crown, seen, 0.0).mean(axis=1)
+        ground = []
+        for r, c in zip(pts.row, pts.col):
+            cell = int(r) * dsm.shape[1] + int(c)
+            ground.append(np.flatnonzero((terrain.kind[faces] == TOP) & (terrain.cell[faces] == cell)))
+        sensors = PointSensors(_balance_exchange(up, faces, anisotropic_sky),
+                               _balance_exchange(down, faces, anisotropic_sky), sun_open, sun_canopy, ground)
+    tracer.release()
+    return HeatGeometry(ex, sensors, op.nbytes, time.perf_counter() - t0)
+
+
+def march_geometry(setup: HeatSetup, geometry: HeatGeometry, forcing: Forcing, terrain: TriangleMesh, result,
+                   daily: bool = False, surfaces: balance.Surfaces | None = None):
+    """:func:`~uhi_sim.thermal.march.march` over one geometry's renders (``result``: its
+    :class:`~uhi_sim.passes.GeometryResult`); ``surfaces``: other materials than the setup's."""
+    faces = setup.faces
+    svf = result.svf[faces] if result.svf is not None else np.ones(len(faces))
+    lit = result.lit if result.lit is not None else np.zeros((1, terrain.n_faces), np.uint8)
+    return march(forcing, surfaces or setup.surfaces, terrain.normals[faces], svf, lit, faces, geometry.exchange,
+                 daily=daily, points=geometry.sensors)
+
+
 def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, trees, result, step_bin: np.ndarray,
                        tau: np.ndarray, columns, n_directions: int, daily: bool = False,
                        anisotropic_sky: bool = True) -> ConfigurationHeat:
-    """The thermal march of one configuration.
+    """The thermal march of one configuration: :func:`heat_geometry`, then :func:`march_geometry`.
 
     Parameters
     ----------
@@ -340,37 +404,12 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
     anisotropic_sky : bool
         ``longwave.sky_distribution: anisotropic`` (Martin & Berdahl 1984), else isotropic.
     """
-    t0 = time.perf_counter()
-    hf = raytrace.HeightField.from_dsm(dsm, columns)
-    faces = setup.faces
-    tracer = gl.ray_tracer(hf)
-    op = exchange.build_face_operator(tracer, terrain, hf, n_directions, faces)
-    ex = _balance_exchange(op, faces, anisotropic_sky)
     forcing = with_configuration(setup, step_bin, tau)
-    sensors = None
-    if setup.points is not None:
-        pts = setup.points
-        up, down = exchange.build_sensor_operators(tracer, terrain, hf, pts.xyz, n_directions)
-        T, sub = forcing.sub_sun.shape[:2]
-        vis = exchange.sun_visibility(tracer, pts.xyz, forcing.sub_sun.reshape(-1, 3))
-        sin_el = np.clip(forcing.sub_sun[:, :, 2], 0.0, None)[:, :, None]  # (T, S, 1)
-        seen = vis.open.reshape(T, sub, -1) * sin_el
-        crown = vis.through_canopy.reshape(T, sub, -1)
-        sun_open = np.where(crown, 0.0, seen).mean(axis=1)
-        sun_canopy = np.where(crown, seen, 0.0).mean(axis=1)
-        ground = []
-        for r, c in zip(pts.row, pts.col):
-            cell = int(r) * dsm.shape[1] + int(c)
-            top = np.flatnonzero((terrain.kind[faces] == TOP) & (terrain.cell[faces] == cell))
-            ground.append(top)
-        sensors = PointSensors(_balance_exchange(up, faces, anisotropic_sky),
-                               _balance_exchange(down, faces, anisotropic_sky), sun_open, sun_canopy, ground)
-    tracer.release()
+    geo = heat_geometry(gl, setup, dsm, terrain, forcing, columns, n_directions, anisotropic_sky)
     t1 = time.perf_counter()
-    svf = result.svf[faces] if result.svf is not None else np.ones(len(faces))
-    lit = result.lit if result.lit is not None else np.zeros((1, terrain.n_faces), np.uint8)
-    out = march(forcing, setup.surfaces, terrain.normals[faces], svf, lit, faces, ex, daily=daily, points=sensors)
+    out = march_geometry(setup, geo, forcing, terrain, result, daily)
     t2 = time.perf_counter()
+    faces = setup.faces
     n_all = terrain.n_faces + trees.n_faces
     per_face = {}
     for name, values in out.variables.items():
@@ -388,4 +427,4 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
         a = np.full((values.shape[0], n_all), np.nan, np.float32)
         a[:, faces] = values
         days[name] = a
-    return ConfigurationHeat(per_face, days, out.points, t1 - t0, t2 - t1, op.nbytes, out.max_residual)
+    return ConfigurationHeat(per_face, days, out.points, geo.seconds, t2 - t1, geo.operator_bytes, out.max_residual)

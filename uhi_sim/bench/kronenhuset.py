@@ -17,7 +17,9 @@ with: measured hour ``h`` is compared with the model's interval ``[h-1:07, h:07)
 ``[h-2:07, h-1:07)`` UTC.
 
 Printed: the hourly table of modelled and measured Kdown, Kup, Ldown and Lup at the station, and
-RMSE and bias per component beside SOLWEIG's published values for the same day. Written:
+RMSE and bias per component beside SOLWEIG's published values for the same day, for the default run
+and for each documented alternative of :data:`VARIANTS` (what each choice changes; none is fitted
+to this day). The renders and view factors are computed once for all of them. Written:
 ``kronenhuset.csv``, ``kronenhuset.png`` (modelled against measured through the day) and the result
 file ``kronenhuset.json`` (:func:`~uhi_sim.bench.results.write_result`).
 """
@@ -25,17 +27,22 @@ file ``kronenhuset.json`` (:func:`~uhi_sim.bench.results.write_result`).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import xarray as xr
 from matplotlib.figure import Figure
 
 from uhi_sim.bench.results import write_result
 from uhi_sim.config import parse_config
 from uhi_sim.errors import InputFileError
-from uhi_sim.run import run
+from uhi_sim.heat import heat_geometry, march_geometry, period_transmissivity, with_configuration
+from uhi_sim.met import read_met
+from uhi_sim.passes import execute
+from uhi_sim.plan import make_plan, plan_views
+from uhi_sim.prepare import prepare, thermal_inputs
+from uhi_sim.render.engine import RenderSettings, SunViewEngine
 
 #: local standard time of the met file and the measurements [h from UTC]
 TZ_HOURS = 1
@@ -84,17 +91,6 @@ def measured(data: Path) -> pd.DataFrame:
     return m.set_index(pd.DatetimeIndex(start, name="start"))
 
 
-def modelled(result: Path, point: int = 0) -> pd.DataFrame:
-    """The modelled point series of ``result`` (a configuration's NetCDF), indexed by interval start (UTC)."""
-    with xr.open_dataset(result) as ds:
-        start = pd.DatetimeIndex(ds["time_bnds"].values[:, 0]).tz_localize("UTC")
-        cols = {k: ds[v].isel(point=point).values.astype(np.float64) for k, v in COMPONENTS.items()}
-        cols["Tsurf"] = ds["point_surface_temperature"].isel(point=point).values
-        cols["Ta"] = ds["point_air_temperature"].isel(point=point).values
-        cols["sunlit"] = ds["point_sunlit"].isel(point=point).values
-    return pd.DataFrame(cols, index=pd.DatetimeIndex(start, name="start"))
-
-
 def errors(model: pd.DataFrame, meas: pd.DataFrame) -> dict[str, dict[str, float]]:
     """RMSE and bias (model - measured) [W m-2] per component over the measured hours."""
     both = model.join(meas, how="inner", lsuffix="_model")
@@ -112,19 +108,79 @@ def check_data(data: Path) -> None:
                              "folder gothenburg-kronenhuset with --data")
 
 
+#: what each documented choice changes (config overlays on the default run; none is fitted to this day)
+VARIANTS = {
+    "default": {},
+    "longwave.sky_distribution: isotropic": {"longwave": {"sky_distribution": "isotropic"}},
+    "longwave.cloud: crawford_duchon": {"longwave": {"cloud": "crawford_duchon"}},
+    "longwave.sky_model: brutsaert": {"longwave": {"sky_model": "brutsaert"}},
+    "longwave.sky_model: idso": {"longwave": {"sky_model": "idso"}},
+    "walls 0.5 m thick": {"thermal": {"materials": {99: {"depth": 0.5}}}},
+}
+
+
+def _merged(base: dict, overlay: dict) -> dict:
+    out = dict(base)
+    for k, v in overlay.items():
+        out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) else v
+    return out
+
+
+def simulate_variants(data: Path, out: Path, directions: int = 145, variants: dict = VARIANTS, echo=print) -> dict:
+    """{variant: point series (DataFrame indexed by interval start, UTC)} of the courtyard day.
+
+    The renders and the view factors are computed once (the run's own stages: prepare, plan, passes,
+    :func:`uhi_sim.heat.heat_geometry`); each variant re-reads its thermal inputs
+    (:func:`uhi_sim.prepare.thermal_inputs`) and marches (:func:`uhi_sim.heat.march_geometry`).
+    """
+    base = config_dict(data, out, directions=directions)
+    cfg = parse_config(base, base_dir=out, source="kronenhuset")
+    scene = prepare(cfg)
+    plan = make_plan(scene, None, plan_views(scene))
+    conf = cfg.configurations[0]
+    got = {}
+    records = read_met(cfg.irradiance.file, cfg.irradiance.timezone)
+    with SunViewEngine(scene.terrain, scene.origin, RenderSettings.from_render(cfg.render, all_faces=False)) as gl:
+        execute(plan, gl, scene, lambda name, variables, result: got.setdefault("result", result))
+        step_bin = np.full(len(scene.sun), -1, np.int64)
+        step_bin[plan.rendered] = plan.bins.index
+        tau = period_transmissivity(scene.sun.times, len(scene.sun), cfg.transmissivity_for(conf))
+        forcing = with_configuration(scene.heat, step_bin, tau)
+        geo = heat_geometry(gl, scene.heat, scene.dsm, scene.terrain, forcing, scene.canopy_columns(conf), directions)
+    echo(f"renders and view factors done ({geo.seconds:.0f} s for the view factors, "
+         f"{geo.operator_bytes / 2**20:.0f} MiB)")
+    series = {}
+    for name, overlay in variants.items():
+        vcfg = parse_config(_merged(base, overlay), base_dir=out, source="kronenhuset")
+        setup = thermal_inputs(vcfg, scene.dsm, scene.terrain, scene.site, scene.sun, records, [])
+        f = with_configuration(setup, step_bin, tau)
+        g = geo
+        if vcfg.longwave.sky_distribution == "isotropic":
+            g = replace(geo, exchange=replace(geo.exchange, sky_deficit=None),
+                        sensors=replace(geo.sensors, up=replace(geo.sensors.up, sky_deficit=None),
+                                        down=replace(geo.sensors.down, sky_deficit=None)))
+        res = march_geometry(setup, g, f, scene.terrain, got["result"])
+        p = res.points
+        start = pd.DatetimeIndex(f.start[f.recorded]).tz_localize("UTC")
+        series[name] = pd.DataFrame({"Kdown": p.kdown[:, 0], "Kup": p.kup[:, 0], "Ldown": p.ldown[:, 0],
+                                     "Lup": p.lup[:, 0], "Tsurf": p.surface_temperature[:, 0],
+                                     "sunlit": p.sunlit[:, 0]}, index=pd.DatetimeIndex(start, name="start"))
+    return series
+
+
 def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench kronenhuset",
               directions: int = 145) -> dict:
-    """Run the courtyard day and compare the station's fluxes with the measurements (see the module docstring)."""
+    """The courtyard day, its documented variants, and the station's fluxes against the measurements
+    (see the module docstring)."""
     data, out = Path(data).resolve(), Path(out).resolve()
     check_data(data)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = parse_config(config_dict(data, out, directions=directions), base_dir=out, source="kronenhuset")
     t0 = time.perf_counter()
-    summary = run(cfg, echo=lambda *_: None, warn=lambda *_: None)
+    series = simulate_variants(data, out, directions, echo=echo)
     wall = time.perf_counter() - t0
-    model = modelled(out / "run" / "courtyard.nc")
     meas = measured(data)
-    err = errors(model, meas)
+    err = {name: errors(m, meas) for name, m in series.items()}
+    model = series["default"]
     table = model.join(meas[list(COMPONENTS)], how="inner", lsuffix="_model")
     table.index = (table.index + pd.Timedelta(hours=TZ_HOURS + 1)).hour  # the measured hour label (local)
     table.index.name = "hour"
@@ -134,22 +190,22 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     cols = [c for k in COMPONENTS for c in (f"{k}_model", k)]
     echo(table[cols].round(1).to_string())
     echo("")
-    echo(f"{'':8}{'RMSE':>8}{'bias':>8}   SOLWEIG (published, same day)")
-    for k, e in err.items():
-        ref = SOLWEIG_PUBLISHED[k]
-        echo(f"{k:8}{e['rmse']:8.1f}{e['bias']:+8.1f}   RMSE {ref['rmse']}" + (f", bias {ref['bias']}" if "bias" in ref
-                                                                             else ""))
-    goals = {"Lup_rmse": err["Lup"]["rmse"] <= GOALS["Lup_rmse"],
-             "Ldown_abs_bias": abs(err["Ldown"]["bias"]) <= GOALS["Ldown_abs_bias"]}
+    echo(f"{'RMSE / bias [W m-2]':42}" + "".join(f"{k:>15}" for k in COMPONENTS))
+    for name, e in err.items():
+        echo(f"{name:42}" + "".join(f"{e[k]['rmse']:7.1f} {e[k]['bias']:+7.1f}" for k in COMPONENTS))
+    echo(f"{'SOLWEIG (published, same day)':42}" + "".join(
+        f"{SOLWEIG_PUBLISHED[k]['rmse'] + ' ' + SOLWEIG_PUBLISHED[k].get('bias', ''):>15}" for k in COMPONENTS))
+    e = err["default"]
+    goals = {"Lup_rmse": e["Lup"]["rmse"] <= GOALS["Lup_rmse"],
+             "Ldown_abs_bias": abs(e["Ldown"]["bias"]) <= GOALS["Ldown_abs_bias"]}
     echo(f"goals: Lup RMSE <= {GOALS['Lup_rmse']:g}: {'met' if goals['Lup_rmse'] else 'NOT met'}; "
          f"|Ldown bias| <= {GOALS['Ldown_abs_bias']:g}: {'met' if goals['Ldown_abs_bias'] else 'NOT met'}")
-    _figure(table, err, out / "kronenhuset.png")
+    _figure(table, e, out / "kronenhuset.png")
     results = {"errors": err, "goals_met": goals, "solweig_published": SOLWEIG_PUBLISHED, "wall_s": wall,
-               "renders": summary.renders if hasattr(summary, "renders") else None,
                "hourly": {str(h): {c: float(v) for c, v in row.items()} for h, row in table[cols].iterrows()}}
     write_result(out / "kronenhuset.json", "kronenhuset", command,
-                 {"sky_directions": directions, "pixel_size_m": 0.5, "period": "2005-10-07 (UTC+1), 1 h steps"},
-                 results)
+                 {"sky_directions": directions, "pixel_size_m": 0.5, "period": "2005-10-07 (UTC+1), 1 h steps",
+                  "variants": {k: str(v) for k, v in VARIANTS.items()}}, results)
     return results
 
 
