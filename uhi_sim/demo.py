@@ -620,6 +620,17 @@ To rebuild a tree's vertices from its CSV row (this is what `place_tree` in `uhi
    (X, Y, Z) = ({bx:g}, {by + 0.0 if abs(by) > 1e-9 else 0.0:g}, {bz:g}). The map (x, y, z) -> (x, -z, y) has det +1, so the winding stays
    counter-clockwise.
 3. Compute `world = R_z(rotation) * (height / {model.height:g}) * v + (x, y, z)`.
+
+## For the thermal demo: `landcover.tif`, `weather.epw`
+
+* `landcover.tif`: UMEP land-cover codes on the DSM's grid, uint8: {BUILDINGS_CODE} where there is a
+  building, {GRASS} (grass) in the park, {PAVED} (paved) everywhere else.
+* `weather.epw`: **synthetic**, not a measurement: a clear June at the block ({demo_site()[0]:.4f} N,
+  {-demo_site()[1]:.4f} W; EPW, local standard time = UTC). Hourly DNI, DHI and GHI from pvlib's Ineichen
+  clear sky; the air temperature follows ASHRAE's design-day profile (Handbook of Fundamentals 2009,
+  ch. 14, table 6) between {DESIGN_TMAX - DESIGN_RANGE:g} and {DESIGN_TMAX:g} degC (the maximum at 15:00),
+  with a constant dew point of {DESIGN_DEWPOINT:g} degC and a wind of {DESIGN_WIND:g} m s-1; no sky longwave
+  (uhi-sim models it). `configs/demo_heat.yaml` uses both.
 """
 
 
