@@ -33,7 +33,7 @@ import pandas as pd
 
 from uhi_sim import checks
 from uhi_sim.config import Configuration, RunConfig
-from uhi_sim.effects import EffectSet
+from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.effects import direct as direct_effect
 from uhi_sim.effects import global_irradiation as global_effect
 from uhi_sim.effects import sky as sky_effect
@@ -291,6 +291,10 @@ class Plan:
         out.append(f"renders: {self.n_renders} ({self.n_sun_renders} sun + {self.n_sky_renders} sky), "
                    f"tree uploads: {self.n_uploads}"
                    + (f"; computed from others' renders: {', '.join(reused)}" if reused else ""))
+        if fx.effects & THERMAL:
+            out.append(f"thermal: per configuration, view factors of the {self.n_static:,} DSM faces by ray casting "
+                       f"({2 * len(self.sky_directions)} rays per face), then the march over the spin-up days and "
+                       f"the period's {n_steps} steps (1 byte per face and sun render kept for it)")
         return out
 
 
