@@ -8,15 +8,23 @@ as a real ``python -m uhi_sim run`` subprocess.
 from __future__ import annotations
 
 import re
+import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rasterio
 import yaml
 from click.testing import CliRunner
+from rasterio.transform import from_origin
+from rasterio.windows import Window
 
-from _builders import X0, Y0, box_obj_text, cli, dsm_file, one_error_line, small_project, snapshot, write_config
+from _builders import REPO, X0, Y0, box_obj_text, cli, dsm_file, one_error_line, small_project, snapshot, write_config
+from uhi_sim import memory
 from uhi_sim.cli import cli as cli_group
+from uhi_sim.config import load_config
+from uhi_sim.prepare import prepare
 
 
 @pytest.fixture
@@ -89,6 +97,57 @@ def _truncate_dsm(folder: Path) -> None:
 
 
 BOX = box_obj_text(X0 + 3, X0 + 6, Y0 - 30, Y0 - 26, 502, 506)
+
+
+def _dsm_inside_output_as(name: str):
+    """The DSM moved into the output folder under the name of a result (the issue's baseline.nc)."""
+    def apply(folder: Path) -> None:
+        (folder / "dsm.tif").rename(folder / "out" / name)
+        cfg = _cfg(folder)
+        cfg["dsm"] = f"out/{name}"
+        write_config(folder / "run.yaml", cfg)
+    return apply
+
+
+def _geographic_dsm_with_area(folder: Path) -> None:
+    dsm_file(folder / "dsm.tif", np.full((40, 40), 500.0), crs="EPSG:4326", x0=11.5, y0=48.1, cell=1e-5)
+    (folder / "a.geojson").write_text('{"type": "Polygon", "coordinates": [[[11.5, 48.1], [11.5001, 48.1], '
+                                      '[11.5001, 48.0999], [11.5, 48.1]]]}')
+    cfg = _cfg(folder)
+    cfg["ranking"] = {"areas": {"a": "a.geojson"}}
+    write_config(folder / "run.yaml", cfg)
+
+
+def _trees_csv(content: str):
+    """Configuration c1's trees as positions (``{x}``, ``{y}``: a point inside the DSM) + the bundled model."""
+    def apply(folder: Path) -> None:
+        (folder / "t.csv").write_text(content.format(x=X0 + 20, y=Y0 - 20))
+        cfg = _cfg(folder)
+        cfg["configurations"][1] = {"name": "c1", "trees": {"positions": "t.csv",
+                                                            "model": str(REPO / "data/trees/kenney/tree.obj")}}
+        write_config(folder / "run.yaml", cfg)
+    return apply
+
+
+def _canopy(height: float):
+    """Configuration c1's trees as a canopy raster with one cell of ``height`` [m]."""
+    def apply(folder: Path) -> None:
+        h = np.zeros((40, 40))
+        h[20, 20] = height
+        dsm_file(folder / "cdsm.tif", h)
+        cfg = _cfg(folder)
+        cfg["configurations"][1] = {"name": "c1", "cdsm": "cdsm.tif"}
+        write_config(folder / "run.yaml", cfg)
+    return apply
+
+
+def _weather(content: str):
+    def apply(folder: Path) -> None:
+        (folder / "w.epw").write_text(content)
+        cfg = _cfg(folder)
+        cfg["irradiance"] = {"model": "weather", "file": "w.epw"}
+        write_config(folder / "run.yaml", cfg)
+    return apply
 
 #: (id, how to break the project, regex the one error line must match, also as a real subprocess)
 CASES = [
@@ -201,6 +260,50 @@ CASES = [
     ("obj-binary", obj(b"v 0 0 0\n\xff\xfe\x00garbage\n"), r"t1\.obj:2: not UTF-8 text", False),
     ("obj-is-folder", _files(lambda f: ((f / "t1.obj").unlink(), (f / "t1.obj").mkdir())),
      r"configurations\[1\]\.obj\[0\]: .*t1\.obj is a folder, not a file", False),
+    # issue 24: a run never destroys an input, nor a file it did not write
+    ("input-named-like-a-result", _files(_dsm_inside_output_as("c1.nc")),
+     r"run\.yaml: output\.dir: the result .*out/c1\.nc would replace the input dsm \(.*out/c1\.nc\); choose another "
+     r"output\.dir or move the input$", True),
+    ("output-dir-empty", edit(_set("output.dir", "")),
+     r"run\.yaml: output\.dir: is empty: give a folder, or leave the key out", True),
+    ("foreign-ranking-in-output", _files(lambda f: ((f / "out" / "ranking_mine.csv").write_text("my,own\n"),
+                                          (f / "out" / "ranking.csv").write_text("my own ranking\n"))),
+     r"output\.dir: .*out/ranking\.csv is a file uhi-sim did not write \(not in the folder's manifest "
+     r"\.uhi-sim-manifest\.json\) and a result would replace it", False),
+    # issue 24: a site far from a DSM with a CRS
+    ("site-swapped", edit(_set("site", {"latitude": 11.55, "longitude": 48.15})),
+     r"run\.yaml: site: latitude 11\.55, longitude 48\.15 is [\d,]+ km from the centre of the DSM dsm\.tif "
+     r"\(longitude 11\.5\d+, latitude 48\.1\d+ from its CRS\), more than 50 km; latitude and longitude swapped\?$", True),
+    ("site-far", edit(_set("site", {"latitude": 51.5, "longitude": -0.12})),
+     r"site: latitude 51\.5, longitude -0\.12 is [\d,]+ km from the centre of the DSM .*more than 50 km; fix the site",
+     False),
+    # issue 24, smaller: the DSM's own checks come before the areas placed on it
+    ("dsm-geographic-with-areas", _files(_geographic_dsm_with_area),
+     r"dsm\.tif: the DSM's CRS is geographic \(degrees\); uhi-sim needs a projected CRS in metres", False),
+    ("tree-height-huge", _files(_trees_csv("x,y,height\n{x},{y},1e6\n")),
+     r"t\.csv: 1 tree\(s\) taller than 150 m \(first: tree 1, height = 1e\+06 m\)", False),
+    ("tree-scale-huge", _files(_trees_csv("x,y,scale\n{x},{y},100000\n")),
+     r"t\.csv: 1 tree\(s\) taller than 150 m \(first: tree 1, scale x the model's height", False),
+    ("canopy-height-huge", _files(_canopy(1e7)),
+     r"cdsm\.tif: 1 cells have canopy heights over 150 m \(e\.g\. 1e\+07 at row 20, column 20\); a canopy raster "
+     r"holds vegetation heights \[m\] above the ground, not elevations \(key 'configurations\[1\]\.cdsm'\)", False),
+    ("trees-header-only", _files(_trees_csv("x,y,height\n")),
+     r"t\.csv: no trees in the tree positions file \(a header and no rows\); add trees, or drop", True),
+    ("trees-xy-and-lonlat", _files(_trees_csv("x,y,lon,lat\n{x},{y},11.55,48.15\n")),
+     r"t\.csv: the tree positions have both x, y and lon, lat columns; keep one pair", False),
+    ("epw-empty", _files(_weather("")), r"w\.epw: the weather file is empty \(key 'irradiance\.file'\)", True),
+    # issue 24, smaller: strict types, no silent conversion
+    ("pixel-size-true", edit(_set("render.pixel_size", True)),
+     r"render\.pixel_size: Input should be a number, not true", True),
+    ("pixel-size-text", edit(_set("render.pixel_size", "0.5")),
+     r"render\.pixel_size: Input should be a valid number, not text \(got '0\.5'\)", False),
+    ("max-pixels-exponent-text", text("pixel_size: 0.5", "pixel_size: 0.5\n  max_pixels: 2e9"),
+     r"render\.max_pixels: .*not text \(got '2e9'\) \(YAML reads a number with an exponent as text unless it has a "
+     r"dot: write 2\.0e9\)", False),
+    ("maps-one", edit(_set("output.maps", 1)), r"output\.maps: Input should be true or false \(got 1\)", False),
+    ("effects-typo", edit(_set("effects", ["globl"])),
+     r"run\.yaml: effects\[0\]: unknown value 'globl' \(did you mean 'global'\?\); valid: direct, transmission, "
+     r"sky, global$", False),
 ]
 
 
@@ -275,3 +378,99 @@ def test_gl_device_index_is_checked_and_named(tmp_path: Path):
         assert snapshot(tmp_path) == before
     ok = cli("validate", tmp_path / "run.yaml", UHI_SIM_GL_DEVICE="0")
     assert ok.returncode == 0, ok.stderr
+
+
+# ------------------------------------------------------------------------------------------------
+# issue 24: memory follows the valid cells; a scene that would not fit is refused in one line
+
+
+def _sparse_dsm(path: Path, n: int = 20000, valid: int = 200) -> Path:
+    """An n x n GeoTIFF (256 x 256 tiles, deflate, only the tiles with data stored) whose valid cells
+    are one ``valid`` x ``valid`` block with a building: about 50 KB on disk."""
+    with rasterio.open(path, "w", driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:32632",
+                       transform=from_origin(X0, Y0, 1.0, 1.0), nodata=-9999.0, tiled=True, blockxsize=256,
+                       blockysize=256, compress="deflate", sparse_ok=True) as dst:
+        h = np.full((valid, valid), 500.0, np.float32)
+        h[50:60, 20:150] = 512.0
+        dst.write(h, 1, window=Window(9000, 9000, valid, valid))
+    return path
+
+
+def test_a_sparse_20000_square_dsm_validates_in_seconds_from_its_valid_cells(tmp_path):
+    small_project(tmp_path, configurations=1)
+    _sparse_dsm(tmp_path / "dsm.tif")
+    assert (tmp_path / "dsm.tif").stat().st_size < 200_000
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    try:
+        scene = prepare(load_config(tmp_path / "run.yaml"))
+        seconds = time.perf_counter() - t0
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert scene.dsm.shape == (200, 200) and scene.dsm.window == (9000, 9000, 20000, 20000)
+    assert scene.dsm.x0 == X0 + 9000 and scene.dsm.y0 == Y0 - 9000  # the window's own corner
+    assert int(scene.dsm.valid.sum()) == 40_000
+    assert seconds < 10, seconds  # 0.6 s measured on 2 cores
+    assert peak < 300 * 2**20, peak  # the whole raster as float64 would be 3.2 GB
+    assert ("DSM: only rows 9000..9199 and columns 9000..9199 of its 20000 x 20000 cells hold data: the run and "
+            "its results cover that window (200 x 200 cells)") in scene.warnings
+    for args in (["validate", "--no-gl"], ["plan", "--no-calibrate"]):
+        p = cli(args[0], tmp_path / "run.yaml", *args[1:])
+        assert p.returncode == 0, p.stderr
+        assert "DSM 200 x 200 cells" in p.stdout
+
+
+def test_a_million_tree_positions_merged_are_refused_before_they_are_built(tmp_path):
+    """1,000,000 trees of the bundled 560-face model with the default strategy (orphan: merged into
+    one mesh) would need about 94 GiB: validate, plan and run refuse in one line naming the estimate,
+    what drives it and the way out, within seconds and before the mesh is built."""
+    small_project(tmp_path, configurations=2)
+    rng = np.random.default_rng(0)
+    xy = np.column_stack([X0 + rng.uniform(1, 39, 1_000_000), Y0 - rng.uniform(1, 39, 1_000_000)])
+    np.savetxt(tmp_path / "t.csv", np.column_stack([xy, np.full(len(xy), 500.0), np.full(len(xy), 8.0)]), fmt="%.2f",
+               delimiter=",", header="x,y,z,height", comments="")
+    _trees_csv((tmp_path / "t.csv").read_text())(tmp_path)
+    before = snapshot(tmp_path)
+    for args in (["validate", "--no-gl"], ["plan", "--no-calibrate"], ["run", "--no-progress"]):
+        t0 = time.perf_counter()
+        result = CliRunner().invoke(cli_group, [args[0], str(tmp_path / "run.yaml"), *args[1:]],
+                                    env={"UHI_SIM_MEMORY_LIMIT": "16G"})
+        assert time.perf_counter() - t0 < 60
+        assert result.exit_code == 2, result.output
+        line = one_error_line(result.stderr)
+        assert re.fullmatch(
+            r"uhi-sim: error: .*run\.yaml: the run would need about 94\.\d GiB of memory at its peak, more than the "
+            r"\d+\.\d GiB available \((UHI_SIM_MEMORY_LIMIT|MemAvailable in /proc/meminfo|the cgroup's memory\.max)\); "
+            r"what drives it: trees: 560,000,000 faces of tree positions, merged into one mesh \(render\.strategy is "
+            r"not instanced\): 93\.9 GiB; the way out: render\.strategy: instanced \(draws "
+            r"each tree model once: about 9\.\d GiB\) or a window of the DSM \(gdal_translate -projwin\), fewer trees "
+            r"or configurations per run", line), line
+    assert snapshot(tmp_path) == before
+
+
+def test_the_memory_estimate_and_the_memory_available(tmp_path):
+    # the estimate: linear in its drivers, with the measured constants (uhi_sim/memory.py)
+    est = memory.estimate_peak(1_000_000, 1000, 2000, 4096 ** 2, instanced=True)
+    assert est.total == (memory.BASE_BYTES + 1_000_000 * memory.CELL_BYTES + 1000 * memory.MERGED_FACE_BYTES
+                         + 2000 * memory.INSTANCED_FACE_BYTES + 4096 ** 2 * memory.PIXEL_BYTES)
+    assert est.trees_merged == 0 and memory.estimate_peak(0, 0, 2000, 0, instanced=False).trees_merged == 2000
+    # what is available: MemAvailable (at most MemTotal), lowered by UHI_SIM_MEMORY_LIMIT
+    info = dict(ln.split(":", 1) for ln in Path("/proc/meminfo").read_text().splitlines())
+    total = int(info["MemTotal"].split()[0]) * 1024
+    got, where = memory.available_memory()
+    assert 0 < got <= total and where in ("MemAvailable in /proc/meminfo", "the cgroup's memory.max")
+    assert memory.parse_size("1.5G") == 3 * 2**29 and memory.parse_size("800M") == 800 * 2**20
+    # a DSM-driven refusal names the DSM's valid cells and a window as the way out
+    small_project(tmp_path, configurations=1)
+    result = CliRunner().invoke(cli_group, ["validate", str(tmp_path / "run.yaml"), "--no-gl"],
+                                env={"UHI_SIM_MEMORY_LIMIT": "300M"})
+    assert result.exit_code == 2
+    line = one_error_line(result.stderr)
+    assert "more than the 0.3 GiB available (UHI_SIM_MEMORY_LIMIT); what drives it: uhi-sim itself: 0.4 GiB" in line
+    assert "the way out: a window of the DSM (gdal_translate -projwin)" in line
+    result = CliRunner().invoke(cli_group, ["validate", str(tmp_path / "run.yaml"), "--no-gl"],
+                                env={"UHI_SIM_MEMORY_LIMIT": "lots"})
+    assert result.exit_code == 2
+    assert one_error_line(result.stderr) == ("uhi-sim: error: UHI_SIM_MEMORY_LIMIT: 'lots' is not a size (bytes, or "
+                                             "a number with K, M, G or T)")

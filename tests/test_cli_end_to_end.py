@@ -132,7 +132,8 @@ def test_rank_refuses_results_not_computed_alike(project: Path):
     assert r.returncode == 2 and not r.stdout
     assert re.fullmatch(r"uhi-sim: error: out: baseline\.nc and july\.nc were not computed alike \(period_start: "
                         r"2026-06-21T00:00:00\+00:00 vs 2026-07-21T00:00:00\+00:00\); rank the results of one run "
-                        r"together, or move the others out of the folder\n", r.stderr), r.stderr
+                        r"together, move the others out of the folder, or leave them out with rank --keep-matching\n",
+                        r.stderr), r.stderr
     assert (project / "out" / "ranking.csv").read_bytes() == before
 
 

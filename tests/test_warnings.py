@@ -237,7 +237,10 @@ def test_view_size_limit_of_a_binned_run_looks_at_the_bins_it_renders(tmp_path):
 
 
 def test_partial_last_step_and_polar_night_warn(tmp_path):
-    cfg = _edit(small_project(tmp_path), lambda c: c.update(
+    # a DSM without a CRS: a site far from a DSM with one is an error (issue 24)
+    project = small_project(tmp_path)
+    dsm_file(tmp_path / "dsm.tif", np.full((40, 40), 500.0), crs=None)
+    cfg = _edit(project, lambda c: c.update(
         site={"latitude": 80.0, "longitude": 11.6},
         period={"start": "2026-12-20T00:00:00Z", "end": "2026-12-21T01:00:00Z", "step": "2h"}))
     _, warnings = validate(cfg)

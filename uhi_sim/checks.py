@@ -16,6 +16,7 @@ import numpy as np
 from uhi_sim.config import RunConfig, duration_text
 from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.render.projection import image_size
+from uhi_sim.runfolder import MANIFEST_NAME, foreign_files
 from uhi_sim.scene.mesh import TriangleMesh
 
 #: a group of faces is worth a warning when at least this share of it is smaller than one pixel ...
@@ -54,11 +55,36 @@ def check_input_files(config: RunConfig) -> None:
             raise InputFileError(f"{config.source}: {key}: {path} is not readable (permissions)")
 
 
+def result_names(config: RunConfig) -> list[str]:
+    """The files a run writes into its results folder: ``<name>.nc`` per configuration, the rankings
+    (``ranking.csv``, ``ranking_<area>.csv``) and, with ``output.maps``, ``maps.png`` and ``ranking.png``."""
+    names = [f"{c.name}.nc" for c in config.configurations]
+    names += ["ranking.csv", *(f"ranking_{a}.csv" for a in config.ranking.areas)]
+    return names + (["maps.png", "ranking.png"] if config.output.maps else [])
+
+
 def check_output_dir(config: RunConfig) -> None:
-    """The results folder is a folder (or can be made one) and is writable; nothing is created."""
+    """The results folder is a folder (or can be made one) and is writable; no input file has the name
+    of a result in it; no file there that uhi-sim did not write would be replaced
+    (:func:`uhi_sim.runfolder.foreign_files`). Nothing is created."""
     out = Path(config.output_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{config.source}: output.dir: {out} exists and is not a folder")
+    names = result_names(config)
+    where = Path(os.path.realpath(out))
+    inputs = input_files(config) + [("the configuration file", Path(config.source))]
+    if config.render.capacity is not None:
+        inputs.append(("render.capacity", config.render.capacity))
+    for key, path in inputs:
+        real = Path(os.path.realpath(path))
+        if real.parent == where and real.name in names:
+            raise ConfigError(f"{config.source}: output.dir: the result {out / real.name} would replace the input "
+                              f"{key} ({path}); choose another output.dir or move the input")
+    foreign = foreign_files(out, names)
+    if foreign:
+        raise ConfigError(f"{config.source}: output.dir: {out / foreign[0]} is a file uhi-sim did not write (not in "
+                          f"the folder's manifest {MANIFEST_NAME}) and a result would replace it; move it or choose "
+                          "another output.dir")
     parent = out
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent

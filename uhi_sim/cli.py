@@ -1,6 +1,7 @@
 """The ``uhi-sim`` command: run | validate | rank | bench.
 
-Every :class:`~uhi_sim.errors.UhiSimError` becomes one line on stderr and exit status 2, no traceback.
+Every :class:`~uhi_sim.errors.UhiSimError` becomes one line on stderr and exit status 2, no traceback
+(an I/O error part-way through a run, :class:`~uhi_sim.errors.WriteError`: exit status 1).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import click
 from uhi_sim import __version__
 from uhi_sim.bench import accuracy
 from uhi_sim.config import Configuration, load_config
-from uhi_sim.errors import ConfigError, UhiSimError
+from uhi_sim.errors import ConfigError, UhiSimError, WriteError
 from uhi_sim.estimate import calibrate
 from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import prepare
@@ -31,14 +32,23 @@ def _fail(message: str) -> None:
 
 
 def reports_errors(fn):
-    """Turn package errors into one line and exit status 2 (Ctrl-C: one line, exit status 130)."""
+    """Turn package errors into one line and exit status 2; an I/O error part-way through (disk full,
+    permissions) into one line naming the file and the reason, exit status 1; Ctrl-C: one line, exit
+    status 130."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
+        except WriteError as exc:  # part-way through: what is finished is kept
+            click.echo(f"uhi-sim: error: {' '.join(str(exc).split())}", err=True)
+            sys.exit(1)
         except UhiSimError as exc:
             _fail(" ".join(str(exc).split("\n")))
+        except OSError as exc:  # an I/O error no stage named (a full disk while drawing the maps, ...)
+            where = f"{exc.filename}: " if exc.filename else ""
+            click.echo(f"uhi-sim: error: {where}{exc.strerror or exc}", err=True)
+            sys.exit(1)
         except KeyboardInterrupt:
             click.echo("\nuhi-sim: interrupted; finished configurations are kept, `uhi-sim run CONFIG --resume` "
                        "computes the rest", err=True)
@@ -180,10 +190,14 @@ def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
 @click.option("--area", "areas", multiple=True, metavar="NAME=FILE",
               help="Also rank over an area of interest (GeoJSON polygons or a mask raster on the results' grid); "
                    "writes FOLDER/ranking_NAME.csv. Repeatable.")
+@click.option("--keep-matching", is_flag=True,
+              help="Rank the results of the scene most files share (on a tie, the newest file's) and leave out, "
+                   "with a warning each, files computed on another scene (DSM, site, period, effects, settings); "
+                   "without it such a folder is refused.")
 @reports_errors
-def rank(folder: Path, areas: tuple[str, ...]) -> None:
+def rank(folder: Path, areas: tuple[str, ...], keep_matching: bool) -> None:
     """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
-    table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn)
+    table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn, keep_matching=keep_matching)
     click.echo(format_rankings(table, by_area))
 
 

@@ -22,6 +22,7 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -50,8 +51,33 @@ def duration_text(td: pd.Timedelta) -> str:
     return "".join(parts) or str(td)
 
 
+def _scalar_kind(annotation: Any) -> type | None:
+    """``bool``, ``int`` or ``float`` when a field's type is that scalar (or that scalar or None)."""
+    args = [a for a in (getattr(annotation, "__args__", None) or (annotation,)) if a is not type(None)]
+    return args[0] if len(args) == 1 and args[0] in (bool, int, float) else None
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _strict_scalars(cls, v: Any, info: ValidationInfo) -> Any:
+        """Numbers and true/false are taken as written, never converted: ``true`` is not 1.0, ``1`` or
+        ``'yes'`` is not true, ``'0.5'`` (text) is not 0.5."""
+        kind = _scalar_kind(cls.model_fields[info.field_name].annotation)
+        if kind is None or v is None:
+            return v
+        if kind is bool:
+            if not isinstance(v, bool):
+                raise ValueError(f"Input should be true or false (got {v!r})")
+        elif isinstance(v, bool):
+            raise ValueError(f"Input should be a number, not {str(v).lower()} (got {v!r})")
+        elif isinstance(v, str):
+            hint = (" (YAML reads a number with an exponent as text unless it has a dot: write 2.0e9)"
+                    if re.fullmatch(r"[+-]?\d+[eE][+-]?\d+", v.strip()) else "")
+            raise ValueError(f"Input should be a valid number, not text (got {v!r}){hint}")
+        return v
 
 
 class Site(_Model):
@@ -327,6 +353,14 @@ class Output(_Model):
     """Where the results go and what they hold."""
 
     dir: Path | None = Field(default=None, description="results folder; default: <config folder>/outputs/<name>")
+
+    @field_validator("dir", mode="before")
+    @classmethod
+    def _not_empty(cls, v: Any) -> Any:
+        if isinstance(v, str) and not v.strip():
+            raise ValueError("is empty: give a folder, or leave the key out for <config folder>/outputs/<name> "
+                             "(an empty path would write into whatever folder uhi-sim runs from)")
+        return v
     faces: bool = Field(default=False, description="also write per-face results (face dimension); every face is "
                         "then counted and refined, the trees' too, which is slower")
     maps: bool = Field(default=True, description="write PNG maps (maps.png) and the ranking as bars (ranking.png)")
@@ -510,6 +544,11 @@ def _format_error(err: dict[str, Any], source: str) -> str:
         return msg
     if err["type"] == "missing":
         return f"{source}: missing required key '{where}'"
+    if err["type"] == "literal_error" and isinstance(err.get("input"), str):
+        choices = re.findall(r"'([^']*)'", str((err.get("ctx") or {}).get("expected", "")))
+        hint = difflib.get_close_matches(err["input"], choices, n=1)
+        if hint:
+            return f"{source}: {where}: unknown value {err['input']!r} (did you mean {hint[0]!r}?); valid: {', '.join(choices)}"
     text = err.get("msg", "invalid value").removeprefix("Value error, ")
     text = re.sub(r"a valid dictionary or instance of \w+", "a mapping of keys ({key: value, ...})", text)
     text = text.replace("Input is not a valid path for <class 'pathlib.Path'>", "Input should be a file path (text)")

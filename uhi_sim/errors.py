@@ -1,6 +1,7 @@
 """One root error class for the package; each subclass also derives from a stdlib type.
 
-The CLI turns every :class:`UhiSimError` into one line on stderr and exit status 2.
+The CLI turns every :class:`UhiSimError` into one line on stderr and exit status 2 (a
+:class:`WriteError`, an I/O error part-way through a run: exit status 1).
 """
 
 
@@ -22,6 +23,11 @@ class GLUnavailableError(UhiSimError, RuntimeError):
 
 class OutputError(UhiSimError, OSError):
     """The output folder cannot be written, is locked by another run, or holds incompatible results."""
+
+
+class WriteError(OutputError):
+    """Writing a result failed part-way through a run (disk full, permissions): the CLI gives one line
+    naming the file and the reason and exit status 1; finished results are kept."""
 
 
 class UhiSimWarning(UserWarning):

@@ -18,9 +18,10 @@ import xarray as xr
 
 from uhi_sim import __version__
 from uhi_sim.config import Configuration, RunConfig
-from uhi_sim.errors import OutputError
+from uhi_sim.errors import WriteError
 from uhi_sim.exposure import FaceAccumulator, cell_values
 from uhi_sim.prepare import Scene
+from uhi_sim.runfolder import add_checksum, file_mode
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
@@ -119,25 +120,28 @@ def _encoding(ds: xr.Dataset) -> dict[str, dict]:
     return enc
 
 
-def _file_mode() -> int:
-    """The mode a plain ``open(path, "w")`` would give a new file (0o666 less the umask)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def write_atomic(ds: xr.Dataset, path: Path) -> Path:
-    """Write ``ds`` as NetCDF4 to ``path`` atomically (temporary file, fsync, rename).
+    """Write ``ds`` as NetCDF4 to ``path`` atomically (temporary file, checksum, fsync, rename).
 
     A crash at any moment leaves either the old file or the complete new one, never a partial file.
+    The data checksum (:func:`uhi_sim.runfolder.add_checksum`) is the last thing written into the
+    temporary file, before the rename.
+
+    Raises
+    ------
+    WriteError
+        An I/O error (disk full, permissions): one line naming the file and the reason; the
+        temporary file is removed, an older file at ``path`` is left as it was.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
         ds.to_netcdf(tmp, format="NETCDF4", engine="netcdf4", encoding=_encoding(ds))
-        os.chmod(tmp, _file_mode())  # mkstemp's 0600 would hide the results from colleagues
+        add_checksum(Path(tmp))
+        os.chmod(tmp, file_mode())  # mkstemp's 0600 would hide the results from colleagues
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
@@ -146,27 +150,11 @@ def write_atomic(ds: xr.Dataset, path: Path) -> Path:
             os.fsync(dfd)
         finally:
             os.close(dfd)
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write result ({exc})") from None
+    except (OSError, RuntimeError) as exc:  # netCDF4 reports a full disk as RuntimeError('NetCDF: HDF error')
+        reason = getattr(exc, "strerror", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise WriteError(f"{path}: cannot write result ({reason})") from None
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
-
-
-def write_text_atomic(text: str, path: Path) -> Path:
-    """Write a small text file atomically (temporary file, fsync, rename)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
     return path
 
@@ -216,6 +204,7 @@ def result_attrs(scene: Scene, conf: Configuration, bins: SunBins | None = None)
         "sampling": "each interval [t, t+step) is represented by the sun at t + step/2 (pvlib apparent "
                     "elevation > 0 = sun up); " + _irradiance_note(cfg),
         "input_hash": scene.hashes[conf.name],
+        "scene_digest": scene.scene_digest,
         "software": f"uhi-sim {__version__}",
     }
     if bins is not None and bins.size > 0:

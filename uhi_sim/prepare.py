@@ -20,12 +20,19 @@ from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import RunConfig
 from uhi_sim.effects import EffectSet
 from uhi_sim.effects import resolve as resolve_effects
-from uhi_sim.errors import InputFileError
-from uhi_sim.provenance import input_hashes
+from uhi_sim.errors import ConfigError, InputFileError
+from uhi_sim.memory import LIMIT_ENV, available_memory, estimate_peak, refusal
+from uhi_sim.provenance import input_hashes, scene_hash
 from uhi_sim.scene.canopy import canopy_from_raster
 from uhi_sim.scene.dsm import Dsm, read_dsm
+from uhi_sim.scene.instances import (
+    check_tree_heights,
+    place_instances,
+    positions_in_dsm_crs,
+    read_positions,
+    read_tree_model,
+)
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.instances import place_instances, positions_in_dsm_crs, read_positions, read_tree_model
 from uhi_sim.scene.obj import load_configuration
 from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SiteInfo, SunPath, design_path, resolve_site, solar_path, with_weather
@@ -77,13 +84,18 @@ class Scene:
     prepare_s: float = 0.0
     #: name -> (rows, cols) bool: the cells of each area of interest (config key ``ranking.areas``)
     areas: dict[str, np.ndarray] = field(default_factory=dict)
+    #: sha256 of what makes results comparable (:func:`uhi_sim.provenance.scene_hash`): the
+    #: ``scene_digest`` attribute of every result
+    scene_digest: str = ""
 
 
 def prepare(config: RunConfig) -> Scene:
     """Read and check every input (no GL, nothing written).
 
-    Order: every input file exists, the output folder can be written, the DSM, the site, the sun
-    path, the OBJ files, the view size; then the warnings that need the whole scene. Raises
+    Order: every input file exists, the output folder can be written (and holds no input a result
+    would replace), the DSM, the site (near the DSM), the areas, the sun path, the trees, the
+    estimated peak memory (before the DSM's mesh is built); then the warnings that need the whole
+    scene. Raises
     :class:`~uhi_sim.errors.UhiSimError` subclasses with one line naming the key or file.
     """
     t_start = time.perf_counter()
@@ -92,9 +104,11 @@ def prepare(config: RunConfig) -> Scene:
     checks.check_input_files(config)
     checks.check_output_dir(config)
     dsm = read_dsm(config.dsm.path, config.dsm.band)
-    areas = area_masks(config, dsm, notes.append)
     s = config.site
     site = resolve_site(dsm, *((s.latitude, s.longitude, s.altitude) if s is not None else ()))
+    if s is not None and dsm.crs_wkt is not None:
+        check_site_near_dsm(config, dsm, site)
+    areas = area_masks(config, dsm, notes.append)  # after the DSM's own checks (resolve_site: its CRS)
     weather = read_weather(config.irradiance.file) if config.irradiance.model == "weather" else None
     sun = sun_path(config, site, weather)
     if weather is not None:
@@ -107,16 +121,18 @@ def prepare(config: RunConfig) -> Scene:
     if n_nodata:
         notes.append(f"DSM: {n_nodata} nodata cells ({100 * n_nodata / dsm.valid.size:.1f}%) are holes: "
                      "no geometry, no shadow, NaN in the results")
+    if dsm.window is not None:
+        r0, c0, file_rows, file_cols = dsm.window
+        notes.append(f"DSM: only rows {r0}..{r0 + dsm.shape[0] - 1} and columns {c0}..{c0 + dsm.shape[1] - 1} of its "
+                     f"{file_rows} x {file_cols} cells hold data: the run and its results cover that window "
+                     f"({dsm.shape[0]} x {dsm.shape[1]} cells)")
     if abs(site.grid_north_offset) > 0.5:
         notes.append(f"grid north differs from true north by {site.grid_north_offset:.2f} deg at the site; "
                      "sun azimuths are turned into the grid's frame")
-    terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
     trees: dict[str, TreeSet] = {}
     models: dict = {}
-    x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
-    y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
     for i, c in enumerate(config.configurations):
         mesh = load_configuration(list(c.obj), warn=notes.append)
         if c.cdsm is not None:
@@ -132,10 +148,18 @@ def prepare(config: RunConfig) -> Scene:
             if key not in models:
                 models[key] = read_tree_model(c.trees.model, c.trees.up)
             cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
+            check_tree_heights(models[key], cols, c.trees.positions)
             cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
             inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
-        trees[c.name] = ts = TreeSet(mesh, inst, origin)
+        trees[c.name] = TreeSet(mesh, inst, origin)
+    # before anything large is built (the DSM's mesh, merged trees): does the run fit in memory?
+    check_memory(config, dsm, trees)
+    terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
+    x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
+    y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
+    for c in config.configurations:
+        ts = trees[c.name]
         if ts.n_faces:
             n_in, n_all = ts.vertices_inside(x_lo, x_hi, y_lo, y_hi)
             if not n_in:
@@ -146,11 +170,63 @@ def prepare(config: RunConfig) -> Scene:
                 share = 100 * out_n / n_all
                 notes.append(f"configuration {c.name!r}: {out_n:,} of its {n_all:,} tree vertices "
                              f"({share:.2g}%) lie outside the DSM")
-    hashes, keys = input_hashes(config, effects)
+    common = scene_hash(config, effects)
+    hashes, keys = input_hashes(config, effects, common.copy())
     scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, effects,
-                  list(dict.fromkeys(notes)), areas=areas)
+                  list(dict.fromkeys(notes)), areas=areas, scene_digest=common.hexdigest())
     scene.prepare_s = time.perf_counter() - t_start
     return scene
+
+
+#: [km] farthest a configured site may be from the centre of a DSM with a CRS (as far as the weather
+#: station warning, :func:`weather_notes`): farther, the site is taken for a typing error
+SITE_DISTANCE_KM = 50.0
+
+
+def check_site_near_dsm(config: RunConfig, dsm: Dsm, site: SiteInfo) -> None:
+    """The configured site lies within :data:`SITE_DISTANCE_KM` of the DSM's centre (a DSM with a CRS).
+
+    Raises
+    ------
+    ConfigError
+        Naming both positions (the DSM's centre in longitude/latitude from its CRS) and the distance.
+    """
+    centre = resolve_site(dsm, altitude=0.0)
+    km = distance_km(site.latitude, site.longitude, centre.latitude, centre.longitude)
+    if km > SITE_DISTANCE_KM:
+        swapped = distance_km(site.longitude, site.latitude, centre.latitude, centre.longitude) <= SITE_DISTANCE_KM
+        raise ConfigError(
+            f"{config.source}: site: latitude {site.latitude:g}, longitude {site.longitude:g} is {km:,.0f} km from "
+            f"the centre of the DSM {dsm.path.name} (longitude {centre.longitude:.4f}, latitude {centre.latitude:.4f} "
+            f"from its CRS), more than {SITE_DISTANCE_KM:g} km"
+            + ("; latitude and longitude swapped?" if swapped else "; fix the site or drop it (default: the DSM's centre)"))
+
+
+def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet]) -> None:
+    """Refuse a run whose estimated peak memory (:func:`uhi_sim.memory.estimate_peak`: the DSM's valid
+    cells, every configuration's tree faces, the largest render target) exceeds the memory available
+    (:func:`uhi_sim.memory.available_memory`), in one line naming the estimate, its drivers and the
+    way out.
+
+    Raises
+    ------
+    ConfigError
+    """
+    try:
+        available, where = available_memory()
+    except ValueError as exc:
+        raise ConfigError(f"{LIMIT_ENV}: {exc}") from None
+    if available is None:
+        return
+    r = config.render
+    merged = sum(t.merged.n_faces for t in trees.values())
+    instanced = sum(t.instances.n_faces for t in trees.values() if t.instances is not None)
+    rows, cols = dsm.shape
+    pixels = min((rows * dsm.cell_size / r.pixel_size) * (cols * dsm.cell_size / r.pixel_size), float(r.max_tile) ** 2)
+    est = estimate_peak(int(np.count_nonzero(dsm.valid)), merged, instanced, pixels, r.strategy == "instanced")
+    line = refusal(est, available, where, config.source)
+    if line is not None:
+        raise ConfigError(line)
 
 
 def sun_path(config: RunConfig, site: SiteInfo, weather: WeatherFile | None = None) -> SunPath:

@@ -1,8 +1,12 @@
 """Provenance: what a result was made from (the input hashes) and which results a resumed run keeps.
 
 A result file records the sha256 of everything that changes its values (:func:`input_hashes`, the
-``input_hash`` attribute). ``uhi-sim run --resume`` keeps exactly the results whose recorded hash equals
-the current one (:func:`plan_resume`), so results from different inputs are never mixed into one run.
+``input_hash`` attribute) and, apart from it, the sha256 of what makes results comparable: the scene
+(``scene_digest``: the DSM's bytes and so its grid, the site, the period, the effects and every
+setting that changes values, the weather file; not the configuration's own trees). ``uhi-sim run
+--resume`` keeps exactly the results whose recorded hash equals the current one and whose data
+checksum holds (:func:`plan_resume`), so results from different inputs are never mixed into one run,
+and ``uhi-sim rank`` ranks only results of one scene together.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import xarray as xr
 from uhi_sim import __version__
 from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import EffectSet
+from uhi_sim.runfolder import damage
 from uhi_sim.scene.obj import material_libraries
 
 
@@ -26,16 +31,10 @@ def _file_digest(path: Path, h: "hashlib._Hash") -> None:
             h.update(chunk)
 
 
-def input_hashes(config: RunConfig, fx: EffectSet) -> tuple[dict[str, str], dict[str, str]]:
-    """(result hash, geometry key) per configuration.
-
-    The result hash covers the software version, every setting that changes values (the effects and
-    variables, the settings of the effects computed; not the buffer strategy or loop order, which give
-    identical values), the DSM's and the weather file's bytes and the configuration's OBJ,
-    tree-position, tree-model and canopy-raster bytes; the geometry key covers only the configuration's
-    tree geometry (OBJ bytes, positions + model, canopy raster bytes and trunk fraction): configurations
-    with the same key are rendered once. ``fx``: the run's effects (:func:`uhi_sim.effects.resolve`).
-    """
+def scene_hash(config: RunConfig, fx: EffectSet) -> "hashlib._Hash":
+    """The sha256 of the scene every configuration of a run shares (its hex digest: the ``scene_digest``
+    attribute): the software version, every setting that changes values (see :func:`input_hashes`), the
+    site as configured, the DSM's and the weather file's bytes."""
     common = hashlib.sha256()
     common.update(__version__.encode())
     settings = config.model_dump(mode="json", exclude={"configurations", "output", "ranking", "base_dir", "name",
@@ -56,6 +55,22 @@ def input_hashes(config: RunConfig, fx: EffectSet) -> tuple[dict[str, str], dict
         settings.get("render", {}).pop("sun_bin", None)
     common.update(json.dumps(settings, sort_keys=True, default=str).encode())
     _file_digest(config.dsm.path, common)
+    return common
+
+
+def input_hashes(config: RunConfig, fx: EffectSet, scene: "hashlib._Hash | None" = None
+                 ) -> tuple[dict[str, str], dict[str, str]]:
+    """(result hash, geometry key) per configuration.
+
+    The result hash covers the software version, every setting that changes values (the effects and
+    variables, the settings of the effects computed; not the buffer strategy or loop order, which give
+    identical values), the DSM's and the weather file's bytes and the configuration's OBJ,
+    tree-position, tree-model and canopy-raster bytes; the geometry key covers only the configuration's
+    tree geometry (OBJ bytes, positions + model, canopy raster bytes and trunk fraction): configurations
+    with the same key are rendered once. ``fx``: the run's effects (:func:`uhi_sim.effects.resolve`);
+    ``scene``: its :func:`scene_hash` when already computed.
+    """
+    common = scene if scene is not None else scene_hash(config, fx)
     out, keys = {}, {}
     for c in config.configurations:
         g = hashlib.sha256()
@@ -98,7 +113,9 @@ class ResumePlan:
     changed : list of str
         A result exists but was made from other inputs (or another uhi-sim version): recomputed.
     unreadable : list of str
-        A result file exists but cannot be read (or has no hash): recomputed.
+        A result file exists but cannot be read, fails its data checksum or has no hash: recomputed.
+    why : dict of str -> str
+        For each of ``unreadable``: what is wrong with its file.
     overwritten : list of str
         Results that exist and are recomputed because ``resume`` is off.
     """
@@ -108,13 +125,14 @@ class ResumePlan:
     changed: list[str] = field(default_factory=list)
     unreadable: list[str] = field(default_factory=list)
     overwritten: list[str] = field(default_factory=list)
+    why: dict[str, str] = field(default_factory=dict)
 
 
 def plan_resume(config: RunConfig, hashes: dict[str, str], resume: bool) -> ResumePlan:
     """Compare each configuration's recorded input hash with the current one (reads, writes nothing).
 
-    With ``resume``, a result whose ``input_hash`` equals the current hash is kept; any other is
-    recomputed (results from different inputs are never mixed into one run). Without ``resume``
+    With ``resume``, a result whose ``input_hash`` equals the current hash and whose data checksum
+    holds (:func:`uhi_sim.runfolder.damage`) is kept; any other is recomputed (results from different inputs are never mixed into one run). Without ``resume``
     every configuration is computed. ``hashes``: name -> the current input hash (:func:`input_hashes`).
     """
     out = ResumePlan()
@@ -126,13 +144,15 @@ def plan_resume(config: RunConfig, hashes: dict[str, str], resume: bool) -> Resu
             out.todo.append(c)
             continue
         old = existing_hash(path)
-        if old is not None and old == hashes[c.name]:
+        bad = damage(path) if path.is_file() else None
+        if old is not None and old == hashes[c.name] and bad is None:
             out.kept.append(c.name)
             continue
-        if old is not None:
-            out.changed.append(c.name)
-        elif path.exists():
+        if bad is not None or (old is None and path.exists()):
             out.unreadable.append(c.name)
+            out.why[c.name] = bad or "it has no input hash"
+        elif old is not None:
+            out.changed.append(c.name)
         out.todo.append(c)
     return out
 

@@ -1,11 +1,15 @@
 """Scenario metrics and ranking from the NetCDF files of a run.
 
 Ranked by mean direct irradiation over valid cells, lowest (most shade) first. When a configuration
-named ``baseline`` exists, each row also gives the change against it.
+named ``baseline`` exists, each row also gives the change against it. Only results of one scene are
+ranked together (the ``scene_digest`` attribute, :mod:`uhi_sim.provenance`), and only intact ones (the
+data checksum, :func:`uhi_sim.runfolder.damage`).
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +17,8 @@ import pandas as pd
 import xarray as xr
 
 from uhi_sim.areas import Grid, area_mask
-from uhi_sim.errors import InputFileError
-from uhi_sim.output import write_text_atomic
+from uhi_sim.errors import InputFileError, OutputError
+from uhi_sim.runfolder import MANIFEST_NAME, claim, damage, foreign_files, forget, record, run_lock, write_text_atomic
 
 BASELINE = "baseline"
 COLUMNS = ["rank", "name", "mean_sun_hours_h", "mean_direct_irradiation_Wh_m2",
@@ -27,9 +31,13 @@ def result_files(folder: Path) -> list[Path]:
 
 
 #: global attributes that must agree for two results to be ranked together: the period or design
-#: suns, the site, the effects and irradiance source (``sampling``) and the accuracy settings
+#: suns, the site, the effects and irradiance source (``sampling``) and the accuracy settings; then
+#: the grid, then the scene digest, which covers all of these and the DSM's bytes
 COMPARABLE = ("period_start", "period_end", "period_step", "period", "sun_positions", "site_latitude_deg",
-              "site_longitude_deg", "effects", "sampling", "pixel_size_m", "refine", "sun_bin_deg")
+              "site_longitude_deg", "site_altitude_m", "effects", "sampling", "pixel_size_m", "refine",
+              "sun_bin_deg")
+#: the attribute that records the scene a result was computed on (:func:`uhi_sim.provenance.scene_hash`)
+SCENE_DIGEST = "scene_digest"
 
 
 def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarray] | None = None) -> dict:
@@ -60,8 +68,8 @@ def _read(path: Path):
                                        ("direct_irradiation", "mean_direct_irradiation_Wh_m2"))}
             grid = Grid.of_result(ds) if {"x", "y"} <= set(ds.coords) else None
             return str(name), values, _signature(ds), grid
-    except (OSError, KeyError, ValueError, IndexError) as exc:
-        raise InputFileError(f"{path}: not a uhi-sim result ({exc})") from None
+    except (OSError, KeyError, ValueError, IndexError, RuntimeError) as exc:  # RuntimeError: NetCDF: HDF error
+        raise InputFileError(f"{path}: not a uhi-sim result ({str(exc).splitlines()[0] if str(exc) else exc!r})") from None
 
 
 def _row(path: Path, name: str, values: dict, areas: dict[str, np.ndarray] | None) -> dict:
@@ -98,25 +106,38 @@ def _signature(ds: xr.Dataset) -> dict:
     for axis in ("y", "x"):
         c = ds[axis].values if axis in ds.coords else np.array([])
         sig[f"grid {axis}"] = (len(c), float(c[0]) if len(c) else None, float(c[-1]) if len(c) else None)
+    sig[SCENE_DIGEST] = ds.attrs.get(SCENE_DIGEST)  # last: a difference above names what differs
     return sig
 
 
+def difference(ref: dict, sig: dict) -> str | None:
+    """What differs between two result signatures (:func:`metrics`), as ``key: a vs b``; None when
+    they were computed alike."""
+    for key, want in ref.items():
+        got = sig.get(key)
+        if got != want:
+            why = (": another DSM, site, period, effect or setting" if key == SCENE_DIGEST else "")
+            return f"{key}: {_show(want, key)} vs {_show(got, key)}{why}"
+    return None
+
+
 def check_comparable(folder: Path, signatures: list[tuple[Path, dict]]) -> None:
-    """Refuse to rank results that were not computed alike (another period, site, grid, effect or
-    accuracy setting): their means would not compare scenarios."""
+    """Refuse to rank results that were not computed alike (another period, site, grid, effect,
+    accuracy setting or scene digest): their means would not compare scenarios."""
     if not signatures:
         return
     first, ref = signatures[0]
     for path, sig in signatures[1:]:
-        for key, want in ref.items():
-            got = sig.get(key)
-            if got != want:
-                raise InputFileError(
-                    f"{folder}: {first.name} and {path.name} were not computed alike ({key}: {_show(want)} vs "
-                    f"{_show(got)}); rank the results of one run together, or move the others out of the folder")
+        what = difference(ref, sig)
+        if what is not None:
+            raise InputFileError(
+                f"{folder}: {first.name} and {path.name} were not computed alike ({what}); rank the results of "
+                "one run together, move the others out of the folder, or leave them out with rank --keep-matching")
 
 
-def _show(v) -> str:
+def _show(v, key: str = "") -> str:
+    if key == SCENE_DIGEST:
+        return str(v)[:12] if v else "none recorded"
     if isinstance(v, pd.Timedelta):
         return v.isoformat()
     if isinstance(v, pd.Timestamp):
@@ -177,19 +198,43 @@ def write_rankings(folder: Path, table: pd.DataFrame, areas: dict[str, pd.DataFr
     run): the area rankings of areas no longer asked for are removed, so that the folder describes
     the run just made."""
     folder = Path(folder)
-    if prune:
-        for _, old in other_area_files(folder, areas):
-            old.unlink(missing_ok=True)
+    names = ranking_names(areas)
+    foreign = foreign_files(folder, names)
+    if foreign:
+        raise_foreign(folder, foreign[0])
+    if prune:  # only the ones uhi-sim wrote (the manifest's, or an earlier uhi-sim's)
+        ours = [old.name for _, old in other_area_files(folder, areas) if not foreign_files(folder, [old.name])]
+        for name in ours:
+            (folder / name).unlink(missing_ok=True)
+        forget(folder, ours)
+    claim(folder, names)
     write_text_atomic(table.to_csv(index=False, float_format="%.6g"), folder / "ranking.csv")
     for a, df in areas.items():
         write_text_atomic(df.to_csv(index=False, float_format="%.6g"), area_file(folder, a))
+    record(folder, names)
+
+
+def ranking_names(areas) -> list[str]:
+    """The files a ranking writes: ``ranking.csv`` and one ``ranking_<area>.csv`` per area."""
+    return ["ranking.csv", *(area_file(".", a).name for a in areas)]
+
+
+def raise_foreign(folder: Path, name: str) -> None:
+    """Refuse to replace a file uhi-sim did not write (:func:`uhi_sim.runfolder.foreign_files`)."""
+    raise OutputError(f"{Path(folder) / name}: a file uhi-sim did not write (not in the folder's manifest "
+                      f"{MANIFEST_NAME}) would be replaced; move it, or choose another folder")
 
 
 def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None = None,
-                warn=None) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
+                warn=None, keep_matching: bool = False) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
     """Rank every result in ``folder``, over every valid cell and over each area of ``areas`` (name ->
     GeoJSON or mask raster, :func:`uhi_sim.areas.area_mask` on the results' grid); writes
-    ``folder/ranking.csv`` and ``folder/ranking_<area>.csv`` when ``write``. ``warn`` gets one-line notes.
+    ``folder/ranking.csv`` and ``folder/ranking_<area>.csv`` when ``write``, holding the folder's run
+    lock (:func:`uhi_sim.runfolder.run_lock`). ``warn`` gets one-line notes.
+
+    ``keep_matching``: instead of refusing results of different scenes (``scene_digest``), rank those
+    of the scene most of the files share (on a tie: the newest file's) and leave out every other file,
+    each with a warning.
 
     Returns
     -------
@@ -198,33 +243,63 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
     Raises
     ------
     InputFileError
-        No such folder, no results, a file that is not a uhi-sim result, results not computed alike
-        (:data:`COMPARABLE`, the grid), or a bad area: nothing is written then.
+        No such folder, no results, a file that is not a uhi-sim result or is damaged (its data
+        checksum fails), results not computed alike (:data:`COMPARABLE`, the grid, the scene digest),
+        or a bad area: nothing is written then.
+    OutputError
+        A run holds the folder's lock, or ``ranking.csv`` is a file uhi-sim did not write.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise InputFileError(f"{folder}: no such results folder")
-    files = result_files(folder)
-    if not files:
-        raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
-    rows, first, masks = [], None, {}
-    for p in files:  # one read per file, one file's arrays at a time
-        name, values, sig, grid = _read(p)
-        if first is None:
-            first = (p, sig)
-            if areas and grid is None:
-                raise InputFileError(f"{p}: not a uhi-sim result (no x, y grid to place the areas on)")
-            masks = {a: area_mask(f, grid, f"--area {a}", warn) for a, f in (areas or {}).items()}
-        check_comparable(folder, [first, (p, sig)])  # the same grid, among other things, before the areas
-        rows.append(_row(p, name, values, masks))
-    df, by_area = rank_table(rows), area_tables(rows)
-    if write:
-        write_rankings(folder, df, by_area)
-        for name, old in other_area_files(folder, by_area) if warn is not None else []:
-            # left as they were: they may rank other results
-            warn(f"{old}: not updated (an earlier ranking of area {name!r}); rank with --area {name}=FILE "
-                 "to update it, or delete it")
+    lock = run_lock(folder, what="rank when it is done") if write else contextlib.nullcontext()
+    with lock:
+        files = result_files(folder)
+        if not files:
+            raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
+        for p in files:
+            bad = damage(p)
+            if bad is not None:
+                raise InputFileError(f"{p}: a damaged result ({bad}); recompute it with `uhi-sim run CONFIG "
+                                     "--resume`, or move it out of the folder")
+        read = [(p, *_read(p)) for p in files]  # (path, name, values, signature, grid)
+        if keep_matching:
+            read = _matching(read, warn)
+        rows, first, masks = [], None, {}
+        for p, name, values, sig, grid in read:
+            if first is None:
+                first = (p, sig)
+                if areas and grid is None:
+                    raise InputFileError(f"{p}: not a uhi-sim result (no x, y grid to place the areas on)")
+                masks = {a: area_mask(f, grid, f"--area {a}", warn) for a, f in (areas or {}).items()}
+            check_comparable(folder, [first, (p, sig)])  # the same grid, among other things, before the areas
+            rows.append(_row(p, name, values, masks))
+        df, by_area = rank_table(rows), area_tables(rows)
+        if write:
+            write_rankings(folder, df, by_area)
+            for name, old in other_area_files(folder, by_area) if warn is not None else []:
+                # left as they were: they may rank other results
+                warn(f"{old}: not updated (an earlier ranking of area {name!r}); rank with --area {name}=FILE "
+                     "to update it, or delete it")
     return df, by_area
+
+
+def _matching(read: list[tuple], warn) -> list[tuple]:
+    """The results of the scene most files share (on a tie, the newest file's scene); a warning for
+    each file left out, naming what differs."""
+    count = Counter(sig[SCENE_DIGEST] for _, _, _, sig, _ in read)
+    newest = max(read, key=lambda r: r[0].stat().st_mtime_ns)[3][SCENE_DIGEST]
+    top = max(count.values())
+    want = newest if count[newest] == top else next(d for d, n in count.items() if n == top)
+    ref = next(r for r in read if r[3][SCENE_DIGEST] == want)
+    kept = []
+    for r in read:
+        if r[3][SCENE_DIGEST] == want:
+            kept.append(r)
+        elif warn is not None:
+            warn(f"{r[0]}: left out of the ranking (--keep-matching): not computed like {ref[0].name} and "
+                 f"{count[want] - 1} other(s) ({difference(ref[3], r[3])})")
+    return kept
 
 
 def format_table(df: pd.DataFrame) -> str:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from uhi_sim.checks import result_names
 from uhi_sim.compute import compute
 from uhi_sim.config import RunConfig
 from uhi_sim.errors import UhiSimWarning
@@ -28,9 +29,9 @@ from uhi_sim.passes import PassCounts
 from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import Scene, prepare
 from uhi_sim.provenance import plan_resume
-from uhi_sim.ranking import area_tables, format_rankings, metrics, rank_table, write_rankings
+from uhi_sim.ranking import area_tables, format_rankings, metrics, raise_foreign, rank_table, write_rankings
 from uhi_sim.render.context import check_gl
-from uhi_sim.runfolder import remove_run_products, remove_temporaries, run_lock
+from uhi_sim.runfolder import claim, foreign_files, record, remove_run_products, remove_temporaries, run_lock
 from uhi_sim.workers import Workers, compute_distributed, shards
 
 
@@ -161,6 +162,9 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             note(f"--workers {workers.n} on llvmpipe, a CPU renderer that already uses every core: expect no "
                  "speed-up (on 2 cores `python -m benchmarks.workers` measured 2 workers slower than one process); "
                  "worker processes pay off with a GPU each (--gl-devices), or on several machines (--scheduler)")
+        foreign = foreign_files(out_dir, result_names(config))  # again, under the lock
+        if foreign:
+            raise_foreign(out_dir, foreign[0])
         stale = remove_temporaries(out_dir)
         if stale:
             echo(f"removed {len(stale)} unfinished temporary file(s) of an interrupted run")
@@ -171,7 +175,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
             note(f"configuration {name!r}: {name}.nc was made from other inputs (config, DSM, OBJ or uhi-sim "
                  "version changed); recomputing it")
         for name in rp.unreadable:
-            note(f"configuration {name!r}: {name}.nc is damaged or has no input hash; recomputing it")
+            note(f"configuration {name!r}: {name}.nc is damaged ({rp.why[name]}); recomputing it")
         if resume:
             echo(f"resuming: keeping {len(rp.kept)} finished configuration(s)"
                  + (f" ({', '.join(rp.kept)})" if rp.kept else "") + f", computing {len(todo)}"
@@ -181,6 +185,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                  "(--resume keeps finished ones)")
         if todo:  # the ranking and maps describe a complete run: none until this one is complete
             remove_run_products(out_dir)
+        # the names this run may write, before it writes them: a killed run's temporaries are its own
+        claim(out_dir, [f"{c.name}.nc" for c in todo] + result_names(config)[len(config.configurations):])
         plan = make_plan(scene, todo, views)
         summary.computed += [r.name for r in plan.recipes.values() if r.new]
         summary.reused += [r.name for r in plan.recipes.values() if not r.new]
@@ -212,6 +218,7 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(scene.effects.variables):
             plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
             plot_ranking(out_dir, table, by_area)
+        record(out_dir, result_names(config))
         start = {"workers start": pool_s} if client is not None else {}
         summary.phases = {"prepare": scene.prepare_s, **start, **summary.phases,
                           "ranking+maps": time.perf_counter() - t0}

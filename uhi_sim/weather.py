@@ -69,6 +69,18 @@ def read_weather(path: str | Path) -> WeatherFile:
     if not path.is_file():
         raise InputFileError(f"{path}: weather file not found (key 'irradiance.file')")
     try:
+        with open(path, "rb") as fh:
+            first = fh.readline()
+    except OSError as exc:
+        raise InputFileError(f"{path}: cannot read the weather file ({exc.strerror or exc})") from None
+    if not first.strip():
+        raise InputFileError(f"{path}: the weather file is empty (key 'irradiance.file'); an EPW file starts with "
+                             "a LOCATION line, then 7 more header lines and 8760 hourly records")
+    first = first.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte order mark
+    if not first.upper().startswith(b"LOCATION,") or first.count(b",") < 9:
+        raise InputFileError(f"{path}: not an EPW weather file: its first line is not 'LOCATION,city,state,country,"
+                             "source,WMO,latitude,longitude,time zone,elevation' (key 'irradiance.file')")
+    try:
         data, meta = read_epw(str(path))
     except Exception as exc:  # pandas / pvlib raise many types for a malformed file
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

@@ -22,9 +22,11 @@ import numpy as np
 import rasterio
 from rasterio.crs import CRS
 from rasterio.errors import RasterioError
+from rasterio.transform import Affine
+from rasterio.windows import Window
 
 from uhi_sim.errors import InputFileError
-from uhi_sim.scene.dsm import Dsm
+from uhi_sim.scene.dsm import TREE_HEIGHT_MAX, Dsm
 from uhi_sim.scene.mesh import TREE, TriangleMesh, empty_mesh
 
 MATERIAL = "canopy"
@@ -33,7 +35,9 @@ MATERIAL = "canopy"
 def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key: str = "cdsm") -> np.ndarray:
     """Vegetation height [m] above ground, (rows, cols) float64 on the DSM's grid; 0 where none.
 
-    Nodata (the Gothenburg CDSM's -3.4e38), non-finite and negative values mean no vegetation.
+    Nodata (the Gothenburg CDSM's -3.4e38), non-finite and negative values mean no vegetation. On a
+    DSM cropped to its valid cells (:attr:`~uhi_sim.scene.dsm.Dsm.window`), a raster on the grid of
+    the DSM's whole file is read over the same window.
 
     Raises
     ------
@@ -54,7 +58,13 @@ def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key:
             t = src.transform
             shape = (src.height, src.width)
             crs = src.crs
-            masked = src.read(band, masked=True)
+            win = None
+            if dsm.window is not None and shape == dsm.window[2:]:  # on the grid of the DSM's whole file
+                r0, c0 = dsm.window[:2]
+                win = Window(c0, r0, dsm.shape[1], dsm.shape[0])
+                t = t * Affine.translation(c0, r0)
+                shape = dsm.shape
+            masked = src.read(band, masked=True, window=win)
     except InputFileError:
         raise
     except (RasterioError, OSError, ValueError) as exc:
@@ -74,6 +84,12 @@ def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key:
         raise InputFileError(f"{path}: the canopy raster's CRS ({crs.to_string()}) is not the DSM's (key '{key}')")
     h = np.ma.filled(masked.astype(np.float64), np.nan)
     h[~np.isfinite(h) | (h < 0) | (np.abs(h) > 1e30)] = 0.0
+    tall = h > TREE_HEIGHT_MAX
+    if tall.any():
+        r, c = (int(v[0]) for v in np.nonzero(tall))
+        raise InputFileError(f"{path}: {int(tall.sum())} cells have canopy heights over {TREE_HEIGHT_MAX:g} m (e.g. "
+                             f"{h[r, c]:g} at row {r}, column {c}); a canopy raster holds vegetation heights [m] above "
+                             f"the ground, not elevations (key '{key}')")
     return h
 
 

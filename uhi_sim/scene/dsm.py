@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import rasterio
 from rasterio.errors import NotGeoreferencedWarning, RasterioError
+from rasterio.transform import Affine
+from rasterio.windows import Window
 
 from uhi_sim.errors import InputFileError
 
@@ -35,6 +37,9 @@ class Dsm:
         True when the CRS is in degrees.
     path : Path or None
         The file it came from.
+    window : (row_off, col_off, file_rows, file_cols) or None
+        Where these cells lie in the file when :func:`read_dsm` cropped a large raster to the box of
+        its valid cells (:data:`CROP_ABOVE`); None: the whole raster.
     """
 
     heights: np.ndarray
@@ -44,6 +49,7 @@ class Dsm:
     crs_wkt: str | None = None
     crs_is_geographic: bool = False
     path: Path | None = None
+    window: tuple[int, int, int, int] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -89,8 +95,37 @@ class Dsm:
 
 #: [m] heights outside this range are not a surface on Earth: an undeclared nodata value (-9999, -3.4e38)
 HEIGHT_RANGE = (-500.0, 9000.0)
+#: [m] the tallest tree a canopy raster or a tree position may describe: above the tallest tree
+#: measured, a coast redwood of 115.9 m ("Hyperion", Redwood National Park, 2006; Sillett et al.), with
+#: a margin; taller is a unit or column mistake (cm, an absolute elevation)
+TREE_HEIGHT_MAX = 150.0
 
 _METRES = {"metre", "meter", "metres", "meters", "m"}
+
+#: [cells] a raster larger than this (4096 x 4096, the largest render target's side squared; 134 MB as
+#: float64) is cropped to the box of its valid cells when that box holds less than half of it: memory
+#: follows the valid cells, not the raster's extent
+CROP_ABOVE = 4096 * 4096
+def valid_box(src, band: int) -> tuple[int, int, int, int] | None:
+    """(row_off, col_off, rows, cols): the smallest window of an open raster that holds every valid
+    cell of ``band`` (GDAL's mask: nodata, per-dataset masks), read block by block; None when no cell
+    is valid. The blocks a sparse GeoTIFF does not store (no ``BLOCK_OFFSET``: nodata throughout)
+    are not read."""
+    sparse = src.driver == "GTiff"
+    r0 = c0 = None
+    r1 = c1 = -1
+    for (bi, bj), win in src.block_windows(band):
+        if sparse and src.get_tag_item(f"BLOCK_OFFSET_{bj}_{bi}", "TIFF", bidx=band) is None:
+            continue
+        m = src.read_masks(band, window=win) > 0
+        rr, cc = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        if not len(rr):
+            continue
+        top, left = int(win.row_off), int(win.col_off)
+        r0 = top + int(rr[0]) if r0 is None else min(r0, top + int(rr[0]))
+        c0 = left + int(cc[0]) if c0 is None else min(c0, left + int(cc[0]))
+        r1, c1 = max(r1, top + int(rr[-1])), max(c1, left + int(cc[-1]))
+    return None if r0 is None else (r0, c0, r1 - r0 + 1, c1 - c0 + 1)
 
 
 def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
@@ -151,7 +186,16 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
                     if units and units not in _METRES and units != "unknown":
                         raise InputFileError(f"{path}: the DSM's CRS is in {crs.linear_units}, uhi-sim needs metres "
                                              "(reproject with gdalwarp -t_srs EPSG:<a metric CRS>)")
-                masked = src.read(band, masked=True)
+                window = None
+                if src.height * src.width > CROP_ABOVE:
+                    box = valid_box(src, band)
+                    if box is None:
+                        raise InputFileError(f"{path}: every cell of the DSM is nodata; nothing to simulate")
+                    if box[2] * box[3] < src.height * src.width / 2:
+                        window = (box[0], box[1], src.height, src.width)
+                        t = t * Affine.translation(box[1], box[0])
+                masked = src.read(band, masked=True,
+                                  window=None if window is None else Window(window[1], window[0], box[3], box[2]))
                 crs_wkt = crs.to_wkt() if crs is not None else None
     except InputFileError:
         raise
@@ -174,4 +218,4 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
             f"{path}: {int(odd.sum())} cells have heights outside {lo:g}..{hi:g} m (e.g. {example:g}): an undeclared "
             f"nodata value? declare it (gdal_edit.py -a_nodata {example:g} {path.name}) or fix the heights")
     return Dsm(heights=heights, x0=float(t.c), y0=float(t.f), cell_size=float(t.a), crs_wkt=crs_wkt,
-               crs_is_geographic=geographic, path=path)
+               crs_is_geographic=geographic, path=path, window=window)

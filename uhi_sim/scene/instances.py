@@ -18,6 +18,7 @@ from rasterio.errors import CRSError
 from rasterio.warp import transform
 
 from uhi_sim.errors import InputFileError
+from uhi_sim.scene.dsm import HEIGHT_RANGE, TREE_HEIGHT_MAX
 from uhi_sim.scene.geojson import LONLAT, coordinates_crs, is_geojson, not_lonlat, parse_crs, read_features
 from uhi_sim.scene.mesh import TriangleMesh
 from uhi_sim.scene.obj import read_obj
@@ -233,6 +234,13 @@ def read_positions(path: str | Path, crs: str | None = None,
     except (ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError, pd.errors.ParserError) as exc:
         raise InputFileError(f"{path}: cannot read tree positions ({exc})") from None
     frame.columns = [str(c).strip().lower() for c in frame.columns]
+    if not len(frame):
+        raise InputFileError(f"{path}: no trees in the tree positions file ({'no Point features' if geojson else 'a header and no rows'}); "
+                             "add trees, or drop the configuration's 'trees' key for a configuration without them")
+    both = [pair for pair in (("lon", "lat"), ("longitude", "latitude")) if set(pair) <= set(frame.columns)]
+    if not geojson and {"x", "y"} <= set(frame.columns) and both:
+        raise InputFileError(f"{path}: the tree positions have both x, y and {', '.join(both[0])} columns; keep one "
+                             "pair (x, y in the DSM's CRS or trees.crs; lon, lat in WGS84)")
     if not geojson and not {"x", "y"} <= set(frame.columns):
         for lon, lat in (("lon", "lat"), ("longitude", "latitude")):
             if {lon, lat} <= set(frame.columns):
@@ -309,6 +317,33 @@ def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_w
         raise InputFileError(f"{source}: tree {bad + 1} (x={cols['x'][bad]}, y={cols['y'][bad]}) cannot be moved "
                              f"from {crs} into the DSM's CRS")
     return {**cols, "x": x, "y": y}
+
+
+def check_tree_heights(model: TreeModel, cols: dict[str, np.ndarray], source: Path) -> None:
+    """Each tree's height (``height``, else ``scale`` x the model's height) is at most
+    :data:`~uhi_sim.scene.dsm.TREE_HEIGHT_MAX`, and a given ``z`` is within
+    :data:`~uhi_sim.scene.dsm.HEIGHT_RANGE`.
+
+    Raises
+    ------
+    InputFileError
+        Naming the file, the first tree and its value.
+    """
+    heights = cols["height"] if "height" in cols else cols.get("scale", np.ones(len(cols["x"]))) * model.height
+    tall = np.flatnonzero(heights > TREE_HEIGHT_MAX)
+    if len(tall):
+        i = int(tall[0])
+        what = "height" if "height" in cols else f"scale x the model's height {model.height:g}"
+        raise InputFileError(f"{source}: {len(tall)} tree(s) taller than {TREE_HEIGHT_MAX:g} m (first: tree {i + 1}, "
+                             f"{what} = {heights[i]:g} m); a tree's height is in metres (column height, or scale "
+                             "times the model's height)")
+    if "z" in cols:
+        lo, hi = HEIGHT_RANGE
+        odd = np.flatnonzero((cols["z"] < lo) | (cols["z"] > hi))
+        if len(odd):
+            i = int(odd[0])
+            raise InputFileError(f"{source}: {len(odd)} tree(s) with z outside {lo:g}..{hi:g} m (first: tree {i + 1}, "
+                                 f"z = {cols['z'][i]:g}); z is the height [m] of the trunk's foot in the DSM's frame")
 
 
 def place_instances(model: TreeModel, cols: dict[str, np.ndarray], ground=None) -> TreeInstances:
