@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-#: global attributes left out: the version (``software``, ``source``; the input hash covers it too)
-SKIP_ATTRS = {"software", "source", "input_hash"}
+#: global attributes left out: the version (``software``, ``source``; the input hash and the scene
+#: digest cover it too)
+SKIP_ATTRS = {"software", "source", "input_hash", "scene_digest"}
 #: global attributes that hold file paths: compared by file name only
 PATH_ATTRS = {"tree_files", "canopy_raster"}
 
