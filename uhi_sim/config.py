@@ -548,7 +548,8 @@ def _format_error(err: dict[str, Any], source: str) -> str:
         choices = re.findall(r"'([^']*)'", str((err.get("ctx") or {}).get("expected", "")))
         hint = difflib.get_close_matches(err["input"], choices, n=1)
         if hint:
-            return f"{source}: {where}: unknown value {err['input']!r} (did you mean {hint[0]!r}?); valid: {', '.join(choices)}"
+            text = err.get("msg", "invalid value")
+            return f"{source}: {where}: {text} (got {err['input']!r}; did you mean {hint[0]!r}?)"
     text = err.get("msg", "invalid value").removeprefix("Value error, ")
     text = re.sub(r"a valid dictionary or instance of \w+", "a mapping of keys ({key: value, ...})", text)
     text = text.replace("Input is not a valid path for <class 'pathlib.Path'>", "Input should be a file path (text)")
