@@ -384,16 +384,35 @@ def test_gl_device_index_is_checked_and_named(tmp_path: Path):
 # issue 24: memory follows the valid cells; a scene that would not fit is refused in one line
 
 
-def _sparse_dsm(path: Path, n: int = 20000, valid: int = 200) -> Path:
+def _sparse_dsm(path: Path, n: int = 20000, valid: int = 200, at: int = 9000, block=None) -> Path:
     """An n x n GeoTIFF (256 x 256 tiles, deflate, only the tiles with data stored) whose valid cells
-    are one ``valid`` x ``valid`` block with a building: about 50 KB on disk."""
+    are one ``valid`` x ``valid`` block at row and column ``at`` (default: with a building): about
+    50 KB on disk."""
     with rasterio.open(path, "w", driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:32632",
                        transform=from_origin(X0, Y0, 1.0, 1.0), nodata=-9999.0, tiled=True, blockxsize=256,
                        blockysize=256, compress="deflate", sparse_ok=True) as dst:
         h = np.full((valid, valid), 500.0, np.float32)
         h[50:60, 20:150] = 512.0
-        dst.write(h, 1, window=Window(9000, 9000, valid, valid))
+        dst.write(h if block is None else np.asarray(block, np.float32), 1, window=Window(at, at, valid, valid))
     return path
+
+
+def test_a_canopy_raster_on_the_grid_of_a_cropped_dsm_file_is_read_over_the_same_window(tmp_path):
+    small_project(tmp_path, configurations=2)
+    _sparse_dsm(tmp_path / "dsm.tif", n=5000, at=3000)
+    canopy = np.zeros((200, 200))
+    canopy[100:104, 100:103] = 8.0  # 12 canopy cells
+    _sparse_dsm(tmp_path / "cdsm.tif", n=5000, at=3000, block=canopy)
+    cfg = yaml.safe_load((tmp_path / "run.yaml").read_text())
+    cfg["configurations"][1] = {"name": "c1", "cdsm": "cdsm.tif"}
+    write_config(tmp_path / "run.yaml", cfg)
+    scene = prepare(load_config(tmp_path / "run.yaml"))
+    assert scene.dsm.shape == (200, 200) and scene.dsm.window == (3000, 3000, 5000, 5000)
+    top = scene.trees["c1"].merged
+    z_top = top.vertices[top.faces[top.normals[:, 2] > 0.5]][:, :, 2]
+    assert np.allclose(z_top, 508.0)  # 500 m ground + 8 m canopy: the same cells
+    cx = top.vertices[:, 0]
+    assert cx.min() == X0 + 3100 and cx.max() == X0 + 3103
 
 
 def test_a_sparse_20000_square_dsm_validates_in_seconds_from_its_valid_cells(tmp_path):
