@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from uhi_sim.scene.dsm import Dsm
+from uhi_sim.errors import InputFileError
+from uhi_sim.scene.dsm import TREE_HEIGHT_MAX, Dsm
 from uhi_sim.scene.mesh import TREE, TriangleMesh, empty_mesh
 from uhi_sim.scene.rasters import read_on_grid
 
@@ -30,7 +31,9 @@ MATERIAL = "canopy"
 def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key: str = "cdsm") -> np.ndarray:
     """Vegetation height [m] above ground, (rows, cols) float64 on the DSM's grid; 0 where none.
 
-    Nodata (the Gothenburg CDSM's -3.4e38), non-finite and negative values mean no vegetation.
+    Nodata (the Gothenburg CDSM's -3.4e38), non-finite and negative values mean no vegetation. On a
+    DSM cropped to its valid cells (:attr:`~uhi_sim.scene.dsm.Dsm.window`), a raster on the grid of
+    the DSM's whole file is read over the same window.
 
     Raises
     ------
@@ -39,6 +42,12 @@ def read_canopy_height(path: str | Path, dsm: Dsm, band: int | None = None, key:
     """
     h = read_on_grid(path, dsm, band, key, "canopy raster")
     h[~np.isfinite(h) | (h < 0) | (np.abs(h) > 1e30)] = 0.0
+    tall = h > TREE_HEIGHT_MAX
+    if tall.any():
+        r, c = (int(v[0]) for v in np.nonzero(tall))
+        raise InputFileError(f"{path}: {int(tall.sum())} cells have canopy heights over {TREE_HEIGHT_MAX:g} m (e.g. "
+                             f"{h[r, c]:g} at row {r}, column {c}); a canopy raster holds vegetation heights [m] above "
+                             f"the ground, not elevations (key '{key}')")
     return h
 
 

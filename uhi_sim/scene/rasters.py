@@ -8,6 +8,8 @@ import numpy as np
 import rasterio
 from rasterio.crs import CRS
 from rasterio.errors import RasterioError
+from rasterio.transform import Affine
+from rasterio.windows import Window
 
 from uhi_sim.errors import InputFileError
 from uhi_sim.scene.dsm import Dsm
@@ -37,7 +39,13 @@ def read_on_grid(path: str | Path, dsm: Dsm, band: int | None, key: str, what: s
             t = src.transform
             shape = (src.height, src.width)
             crs = src.crs
-            masked = src.read(band, masked=True)
+            win = None
+            if dsm.window is not None and shape == dsm.window[2:]:  # on the grid of the DSM's whole file
+                r0, c0 = dsm.window[:2]
+                win = Window(c0, r0, dsm.shape[1], dsm.shape[0])
+                t = t * Affine.translation(c0, r0)
+                shape = dsm.shape
+            masked = src.read(band, masked=True, window=win)
     except InputFileError:
         raise
     except (RasterioError, OSError, ValueError) as exc:
