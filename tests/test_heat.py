@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
-from scenes import config, write_epw, write_raster
+from scenes import box_faces, config, write_epw, write_obj, write_raster
 
 from uhi_sim import demo
 from uhi_sim.config import parse_config
@@ -157,3 +157,16 @@ def test_unknown_land_cover_codes_are_named_with_their_cells(tmp_path, weather):
     other = write_raster(tmp_path / "small.tif", np.ones((5, 6)), dtype="uint8", nodata=None)
     with pytest.raises(InputFileError, match=r"small.tif: the land-cover raster is 5 x 6 cells, the DSM 6 x 6"):
         prepare(thermal_config(tmp_path, dsm, weather, landcover=str(other)))
+
+
+def test_thermal_results_rank_coolest_first(tmp_path, weather):
+    dsm = write_raster(tmp_path / "flat.tif", np.full((24, 24), 10.0))
+    crown = write_obj(tmp_path / "crown.obj", [("leaves", box_faces(1004, 1020, 1980, 1996, 14, 18))])
+    cfg = thermal_config(tmp_path, dsm, weather, configurations=[{"name": "baseline"},
+                                                                 {"name": "shade", "obj": [str(crown)]}])
+    run(cfg, echo=lambda *_: None, warn=lambda *_: None)
+    table = pd.read_csv(tmp_path / "out" / "ranking.csv")
+    assert list(table.columns)[-2:] == ["mean_surface_temperature_C", "delta_surface_temperature_K"]
+    assert list(table["name"]) == ["shade", "baseline"]  # the shaded ground is cooler
+    assert table["delta_surface_temperature_K"].iloc[0] < -0.5
+    assert table["delta_surface_temperature_K"].iloc[1] == 0.0

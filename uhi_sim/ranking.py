@@ -1,7 +1,9 @@
 """Scenario metrics and ranking from the NetCDF files of a run.
 
-Ranked by mean direct irradiation over valid cells, lowest (most shade) first. When a configuration
-named ``baseline`` exists, each row also gives the change against it. Only results of one scene are
+Ranked by mean direct irradiation over valid cells, lowest (most shade) first; results of the thermal
+effects by mean surface temperature, coolest first (columns ``mean_surface_temperature_C`` and
+``delta_surface_temperature_K`` after the others). When a configuration named ``baseline`` exists,
+each row also gives the change against it. Only results of one scene are
 ranked together (the ``scene_digest`` attribute, :mod:`uhi_sim.provenance`), and only intact ones (the
 data checksum, :func:`uhi_sim.runfolder.damage`).
 """
@@ -38,6 +40,11 @@ COMPARABLE = ("period_start", "period_end", "period_step", "period", "sun_positi
               "sun_bin_deg")
 #: the attribute that records the scene a result was computed on (:func:`uhi_sim.provenance.scene_hash`)
 SCENE_DIGEST = "scene_digest"
+#: with the thermal effects, results are ranked by the cells' mean surface temperature (coolest first)
+HEAT_VARIABLE = "surface_temperature_mean"
+HEAT_COLUMN = "mean_surface_temperature_C"
+HEAT_DELTA = "delta_surface_temperature_K"
+HEAT_COLUMNS = [HEAT_COLUMN, HEAT_DELTA]
 
 
 def metrics(path: Path, signature: dict | None = None, areas: dict[str, np.ndarray] | None = None) -> dict:
@@ -66,6 +73,8 @@ def _read(path: Path):
             values = {col: ds[var].values.astype(np.float64) if var in ds else None
                       for var, col in (("sun_hours", "mean_sun_hours_h"),
                                        ("direct_irradiation", "mean_direct_irradiation_Wh_m2"))}
+            if HEAT_VARIABLE in ds:  # the thermal effects: ranked by heat
+                values[HEAT_COLUMN] = ds[HEAT_VARIABLE].values.astype(np.float64)
             grid = Grid.of_result(ds) if {"x", "y"} <= set(ds.coords) else None
             return str(name), values, _signature(ds), grid
     except (OSError, KeyError, ValueError, IndexError, RuntimeError) as exc:  # RuntimeError: NetCDF: HDF error
@@ -149,13 +158,16 @@ def _show(v, key: str = "") -> str:
 
 
 def rank_table(rows: list[dict]) -> pd.DataFrame:
-    """Rank configuration metrics (lowest mean direct irradiation first; equal means share a rank,
-    as 1, 2, 2, 4, listed by name; no value ranks last)."""
+    """Rank configuration metrics (lowest mean direct irradiation first, or with the thermal effects
+    lowest mean surface temperature first; equal means share a rank, as 1, 2, 2, 4, listed by name;
+    no value ranks last)."""
     df = pd.DataFrame(rows).drop(columns=["areas", "area_cells"], errors="ignore")
     if df.empty:
         return pd.DataFrame(columns=COLUMNS)
-    df = df.sort_values(["mean_direct_irradiation_Wh_m2", "name"], kind="stable").reset_index(drop=True)
-    rank = df["mean_direct_irradiation_Wh_m2"].rank(method="min", na_option="bottom")
+    heat = HEAT_COLUMN in df and df[HEAT_COLUMN].notna().any()
+    key = HEAT_COLUMN if heat else "mean_direct_irradiation_Wh_m2"
+    df = df.sort_values([key, "name"], kind="stable").reset_index(drop=True)
+    rank = df[key].rank(method="min", na_option="bottom")
     df.insert(0, "rank", rank.astype(np.int64).to_numpy())
     base = df[df["name"] == BASELINE]
     if len(base):
@@ -165,10 +177,12 @@ def rank_table(rows: list[dict]) -> pd.DataFrame:
         with np.errstate(divide="ignore", invalid="ignore"):
             df["delta_direct_irradiation_pct"] = (100.0 * df["delta_direct_irradiation_Wh_m2"]
                                                   / b["mean_direct_irradiation_Wh_m2"])
+        if heat:
+            df[HEAT_DELTA] = df[HEAT_COLUMN] - b[HEAT_COLUMN]
     else:
-        for c in COLUMNS[4:]:
+        for c in COLUMNS[4:] + (HEAT_COLUMNS[1:] if heat else []):
             df[c] = np.nan
-    return df[COLUMNS]
+    return df[COLUMNS + (HEAT_COLUMNS if heat else [])]
 
 
 def area_tables(rows: list[dict]) -> dict[str, pd.DataFrame]:
@@ -307,9 +321,10 @@ def format_table(df: pd.DataFrame) -> str:
     shown = df.rename(columns={
         "mean_sun_hours_h": "sun hours [h]", "mean_direct_irradiation_Wh_m2": "direct [Wh m-2]",
         "delta_sun_hours_h": "d sun hours [h]", "delta_direct_irradiation_Wh_m2": "d direct [Wh m-2]",
-        "delta_direct_irradiation_pct": "d direct [%]"})
+        "delta_direct_irradiation_pct": "d direct [%]", HEAT_COLUMN: "surface [degC]", HEAT_DELTA: "d surface [K]"})
     if df["delta_sun_hours_h"].isna().all():
-        shown = shown.drop(columns=["d sun hours [h]", "d direct [Wh m-2]", "d direct [%]"])
+        shown = shown.drop(columns=["d sun hours [h]", "d direct [Wh m-2]", "d direct [%]", "d surface [K]"],
+                           errors="ignore")
     return shown.to_string(index=False, float_format=lambda v: f"{v:,.2f}")
 
 
