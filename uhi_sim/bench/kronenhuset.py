@@ -127,7 +127,7 @@ def _merged(base: dict, overlay: dict) -> dict:
 
 
 def simulate_variants(data: Path, out: Path, directions: int = 145, variants: dict = VARIANTS, echo=print) -> dict:
-    """{variant: point series (DataFrame indexed by interval start, UTC)} of the courtyard day.
+    """({variant: point series (DataFrame indexed by interval start, UTC)}, the GL renderer) of the courtyard day.
 
     The renders and the view factors are computed once (the run's own stages: prepare, plan, passes,
     :func:`uhi_sim.heat.heat_geometry`); each variant re-reads its thermal inputs
@@ -147,6 +147,7 @@ def simulate_variants(data: Path, out: Path, directions: int = 145, variants: di
         tau = period_transmissivity(scene.sun.times, len(scene.sun), cfg.transmissivity_for(conf))
         forcing = with_configuration(scene.heat, step_bin, tau)
         geo = heat_geometry(gl, scene.heat, scene.dsm, scene.terrain, forcing, scene.canopy_columns(conf), directions)
+        renderer = gl.describe()
     echo(f"renders and view factors done ({geo.seconds:.0f} s for the view factors, "
          f"{geo.operator_bytes / 2**20:.0f} MiB)")
     series = {}
@@ -165,7 +166,7 @@ def simulate_variants(data: Path, out: Path, directions: int = 145, variants: di
         series[name] = pd.DataFrame({"Kdown": p.kdown[:, 0], "Kup": p.kup[:, 0], "Ldown": p.ldown[:, 0],
                                      "Lup": p.lup[:, 0], "Tsurf": p.surface_temperature[:, 0],
                                      "sunlit": p.sunlit[:, 0]}, index=pd.DatetimeIndex(start, name="start"))
-    return series
+    return series, renderer
 
 
 def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench kronenhuset",
@@ -176,7 +177,7 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     check_data(data)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    series = simulate_variants(data, out, directions, echo=echo)
+    series, renderer = simulate_variants(data, out, directions, echo=echo)
     wall = time.perf_counter() - t0
     meas = measured(data)
     err = {name: errors(m, meas) for name, m in series.items()}
@@ -203,9 +204,10 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     _figure(table, e, out / "kronenhuset.png")
     results = {"errors": err, "goals_met": goals, "solweig_published": SOLWEIG_PUBLISHED, "wall_s": wall,
                "hourly": {str(h): {c: float(v) for c, v in row.items()} for h, row in table[cols].iterrows()}}
-    write_result(out / "kronenhuset.json", "kronenhuset", command,
+    write_result(out / "kronenhuset.json", "kronenhuset",
                  {"sky_directions": directions, "pixel_size_m": 0.5, "period": "2005-10-07 (UTC+1), 1 h steps",
-                  "variants": {k: str(v) for k, v in VARIANTS.items()}}, results)
+                  "variants": {k: str(v) for k, v in VARIANTS.items()}}, results, gl_renderer=renderer,
+                 command=command)
     return results
 
 
