@@ -11,7 +11,7 @@ from scenes import box_faces, config, write_epw, write_obj, write_raster
 
 from uhi_sim import demo
 from uhi_sim.config import parse_config
-from uhi_sim.errors import InputFileError
+from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.prepare import prepare
 from uhi_sim.run import run
 from uhi_sim.sun import solar_position
@@ -170,3 +170,14 @@ def test_thermal_results_rank_coolest_first(tmp_path, weather):
     assert list(table["name"]) == ["shade", "baseline"]  # the shaded ground is cooler
     assert table["delta_surface_temperature_K"].iloc[0] < -0.5
     assert table["delta_surface_temperature_K"].iloc[1] == 0.0
+
+
+def test_memory_estimate_counts_the_thermal_march(tmp_path, weather, monkeypatch):
+    dsm = write_raster(tmp_path / "flat.tif", np.full((60, 60), 10.0))
+    plain = config(tmp_path, dsm, [{"name": "bare"}], site=SITE, period=PERIOD,
+                   irradiance={"model": "weather", "file": str(weather)})
+    # 3,600 cells: 7.2 MB of DSM, 14.4 MB more for the march (and 2.4 B per cell and sun render)
+    monkeypatch.setenv("UHI_SIM_MEMORY_LIMIT", str(400 * 2**20 + 12 * 2**20))
+    prepare(parse_config(plain))  # fits without the thermal effects
+    with pytest.raises(ConfigError, match=r"thermal march: 3,600 cells, 32 sun renders kept"):
+        prepare(thermal_config(tmp_path, dsm, weather))

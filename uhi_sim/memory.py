@@ -43,6 +43,14 @@ INSTANCED_FACE_BYTES = 18
 #: [B] per pixel of the largest render target (index map, depth, read-back copies)
 PIXEL_BYTES = 32
 
+#: [B] per valid DSM cell, with a thermal effect: its ~2.4 balance faces (TOP and WALL; Kronenhuset:
+#: 127,419 faces on 52,182 cells) x (conduction state 88 B + coefficients 209 B + a step's temporaries
+#: 390 B, :mod:`uhi_sim.thermal.balance`; view factors ~440 B, twice while their columns are cut to
+#: the balance faces, :mod:`uhi_sim.thermal.exchange`): from the parts, not measured as a whole
+THERMAL_CELL_BYTES = 4000
+#: [B] per valid DSM cell and sun render kept for the thermal march (1 byte per face and bin)
+THERMAL_BIN_CELL_BYTES = 2.4
+
 #: environment variable: the most memory a run may plan for, in bytes or with a unit (``16G``, ``800M``)
 LIMIT_ENV = "UHI_SIM_MEMORY_LIMIT"
 
@@ -72,7 +80,7 @@ class MemoryEstimate:
 
 
 def estimate_peak(valid_cells: int, merged_faces: int, instanced_faces: int, view_pixels: float,
-                  instanced: bool) -> MemoryEstimate:
+                  instanced: bool, thermal_bins: int | None = None) -> MemoryEstimate:
     """Estimate a run's peak memory from what drives it (see the module docstring for the constants).
 
     Parameters
@@ -88,6 +96,9 @@ def estimate_peak(valid_cells: int, merged_faces: int, instanced_faces: int, vie
         Pixels of the largest render target (at most ``render.max_tile`` squared: larger views are tiled).
     instanced : bool
         ``render.strategy: instanced`` (tree positions drawn as instances, never merged).
+    thermal_bins : int, optional
+        With a thermal effect: the sun renders whose lit fractions the march keeps (at most the steps
+        with the sun up).
     """
     est = MemoryEstimate()
     est.parts[f"DSM: {valid_cells:,} valid cells"] = valid_cells * CELL_BYTES
@@ -100,6 +111,9 @@ def estimate_peak(valid_cells: int, merged_faces: int, instanced_faces: int, vie
         if not instanced:
             est.trees_merged = instanced_faces
     est.parts[f"views: {view_pixels:,.0f} px per render target"] = int(view_pixels * PIXEL_BYTES)
+    if thermal_bins is not None:
+        est.parts[f"thermal march: {valid_cells:,} cells, {thermal_bins:,} sun renders kept"] = int(
+            valid_cells * (THERMAL_CELL_BYTES + THERMAL_BIN_CELL_BYTES * thermal_bins))
     return est
 
 
