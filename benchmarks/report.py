@@ -30,7 +30,7 @@ from uhi_sim.bench.results import read_result
 DOCS = {"throughput": "performance", "buffers": "performance", "frame": "performance", "workers": "performance",
         "season_run": "performance",
         "accuracy": "accuracy", "sky_directions": "accuracy", "gothenburg": "accuracy",
-        "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy"}
+        "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy", "spinup": "accuracy"}
 TITLES = {"performance": "Performance", "accuracy": "Accuracy"}
 BLOCK = re.compile(r"(<!-- BEGIN results:(?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- END results:(?P=name) -->)",
                    re.DOTALL)
@@ -270,8 +270,28 @@ def solweig_kronenhuset(doc: dict) -> str:
     return "\n\n".join(parts)
 
 
+def spinup(doc: dict) -> str:
+    r, p = doc["results"], doc["parameters"]
+    rows = []
+    for row in r["rows"]:
+        nxt = (f"{row['mean_vs_next_K']:+.3f} ({row['mean_vs_next_face']}) / {row['max_vs_next_K']:+.3f} "
+               f"({row['max_vs_next_face']})" if "mean_vs_next_K" in row else "")
+        rows.append([row["spinup_days"], nxt, f"{row['mean_vs_longer_K']:.3f} / {row['max_vs_longer_K']:.3f}",
+                     f"{row['march_s']:.1f}"])
+    chosen = r["chosen"]
+    verdict = (f"the smallest length within {p['tolerance_K']:g} K of every longer one: **{chosen} days**" if chosen
+               is not None else f"no length measured is within {p['tolerance_K']:g} K of every longer one")
+    return (f"Spin-up days against the period's surface temperatures: `{p['config']}`, configuration "
+            f"{p['configuration']} ({p['faces']:,} balance faces), {p['period']}. Per length: the largest change "
+            "of any face's period-mean / period-max surface temperature going to the next longer length (signed, "
+            "and the face's kind and material), and the largest against any longer length; "
+            f"{verdict}.\n\n"
+            + _table(["spin-up [days]", "mean / max vs the next longer [K]", "mean / max vs any longer [K]",
+                      "march [s]"], rows))
+
+
 TABLES = {f.__name__: f for f in (throughput, buffers, frame, workers, season_run, accuracy, sky_directions,
-                                  gothenburg, canopy_gothenburg, solweig_kronenhuset)}
+                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, spinup)}
 
 
 def blocks(results: Path = RESULTS) -> dict[str, dict[str, str]]:
