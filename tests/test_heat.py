@@ -16,6 +16,7 @@ from uhi_sim.prepare import prepare
 from uhi_sim.run import run
 from uhi_sim.sun import solar_position
 from uhi_sim.thermal import balance
+from uhi_sim.thermal.march import SPINUP_RESETS
 
 SITE = {"latitude": 51.5, "longitude": -0.13, "altitude": 20.0}
 PERIOD = {"start": "2026-06-15T00:00:00Z", "end": "2026-06-17T00:00:00Z", "step": "1h"}
@@ -50,12 +51,17 @@ def column_alone(scene, face: int) -> np.ndarray:
     surf = balance.surfaces(h.materials, h.material_index[i:i + 1])
     first = f.start < f.start[0] + np.timedelta64(1, "D")
     state = balance.initial_state(surf, float(np.nanmean(f.ta[first])))
-    out = []
+    out, day = [], []
     for t in range(len(f)):
         absorbed = (1 - surf.albedo) * (f.dni[t] * max(f.sun[t][2], 0.0) + f.dhi[t])
         state, fl = balance.step(state, surf, absorbed, f.l_sky[t], f.ta[t], f.wind[t], f.hours[t] * 3600)
         if f.recorded[t]:
             out.append(fl.surface_temperature[0])
+            continue
+        day.append(fl.surface_temperature[0])
+        if len(day) == 24 and (t + 1) // 24 <= SPINUP_RESETS:  # the accelerated spin-up: the column at the day's mean
+            state[:] = np.mean(day) + balance.KELVIN
+            day = []
     return np.array(out)
 
 

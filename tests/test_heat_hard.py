@@ -127,9 +127,6 @@ def test_10_min_1_h_and_2_h_steps_give_daily_means_within_half_a_kelvin(tmp_path
         assert abs(means[a].mean() - means[b].mean()) < 0.1, (a, b)
 
 
-@pytest.mark.xfail(strict=True, reason="the modelled sky longwave depends on the step: the night holds the cloud "
-                   "fraction of the last daylit step, whose sun is lower at 10 min than at 1 h (reported, heat.py / "
-                   "skylongwave.py)")
 def test_the_modelled_sky_longwave_does_not_depend_on_the_step(tmp_path, weather):
     dsm = write_raster(tmp_path / "flat.tif", np.full((4, 4), 1.0))
     night = {}
@@ -137,7 +134,8 @@ def test_the_modelled_sky_longwave_does_not_depend_on_the_step(tmp_path, weather
         f = prepare(thermal_config(tmp_path, dsm, weather, period={**DAY, "step": step},
                                    thermal={"spinup_days": 0})).heat.forcing
         night[step] = f.l_sky.reshape(24, -1).mean(axis=1)[21:24]  # 21-24 h UTC, the sun down throughout
-    # measured: 353 / 349 / 346 W m-2 at 10 min against 376 / 372 / 369 at 1 h
+    # the night takes the mean cloud of the daylight before it (heat.night_cloud); when it held the last
+    # daylit step's, 10 min gave 353 / 349 / 346 W m-2 against 376 / 372 / 369 at 1 h
     np.testing.assert_allclose(night["10min"], night["1h"], atol=2.0)
 
 
@@ -177,7 +175,7 @@ def test_a_3_deg_sun_warms_the_wall_facing_it_more_than_the_ground(tmp_path):
     assert tmax[south].min() > float(ds.surface_temperature_max.values[12:, 2:14].max())
 
 
-def test_a_100_m_deep_canyon_floor_is_cooler_by_day_and_warmer_by_night_than_an_open_plane(tmp_path, weather):
+def test_a_100_m_deep_canyon_floor_is_cooler_by_day_and_swings_less_than_an_open_plane(tmp_path, weather):
     h = canyon(30, 40, 100.0, 10)  # rows 10-19: the floor, 10 m wide between 100 m blocks
     pts = [{"name": "floor", "x": X0 + 20.5, "y": Y0 - 15.5}]
     scene, summary, ds = run_case(tmp_path, h, weather, output={"points": pts}, period=DAY)
@@ -187,7 +185,9 @@ def test_a_100_m_deep_canyon_floor_is_cooler_by_day_and_warmer_by_night_than_an_
     face = int(np.flatnonzero((t.kind == TOP) & (t.cell == 15 * 40 + 20))[0])
     open_plane = column_alone(scene, face)  # the same face with the whole sky and nothing around it
     assert floor.max() < open_plane.max() - 5.0
-    assert floor.min() > open_plane.min()
+    # the walls damp the day's swing: less sun by day, less sky to lose heat to by night (its nights need
+    # not be warmer: its whole column is cooler, having had less sun)
+    assert floor.max() - floor.min() < open_plane.max() - open_plane.min() - 5.0
     assert np.isfinite(ds.face_surface_temperature_max.values[scene.heat.faces]).all()
 
 

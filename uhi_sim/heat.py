@@ -40,6 +40,11 @@ from uhi_sim.thermal.march import Exchange, Forcing, PointSensors, march
 DAY = pd.Timedelta(days=1)
 #: sun positions per step for the points' sun visibility (10 min apart at a 1 h step)
 SUB_STEPS = 6
+#: [deg] the cloud fraction from the shortwave is taken only while the sun is at least this high
+#: (below it the clearness index is unreliable: Crawford & Duchon 1999 note its growing error at low
+#: sun); the night, and the low sun around it, take the mean of the daylight before, weighted by the
+#: sun's elevation sine, so the night's value does not depend on the step length
+CLOUD_MIN_ELEVATION = 10.0
 
 
 @dataclass(frozen=True)
@@ -74,6 +79,26 @@ class HeatSetup:
     points: Points | None
     spinup_days: int
     repeated_days: int
+
+
+def night_cloud(cloud: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(T,) float64 [1]: a cloud fraction series with its gaps (NaN: the sun too low to tell) filled by
+    the ``weight``-weighted mean of the run of values before each gap (the last daylight's), 0 before
+    the first (a series that starts at night starts clear, as SOLWEIG's)."""
+    c = np.asarray(cloud, np.float64)
+    out = c.copy()
+    ok = np.isfinite(c)
+    held, total, w_sum = 0.0, 0.0, 0.0
+    for t in range(len(c)):  # over time steps (a few thousand), not faces
+        if ok[t]:
+            total += c[t] * weight[t]
+            w_sum += weight[t]
+        else:
+            if w_sum > 0:
+                held = total / w_sum
+                total, w_sum = 0.0, 0.0
+            out[t] = held
+    return out
 
 
 def balance_faces(terrain: TriangleMesh) -> np.ndarray:
@@ -141,7 +166,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
     tod = ((spin_starts - period_start) % DAY) // step if k else np.zeros(0, np.int64)
     source = np.concatenate([np.where(np.asarray(tod) < n_period, np.asarray(tod), -1),
                              np.arange(n_period)]).astype(np.int64)
-    q = ("ta", "rh", "wind", "ldown", "pressure")
+    q = ("ta", "rh", "wind", "ldown", "pressure", "dhi")
     means = met_io.met_step_means(weather, all_starts, step, q)
     period = slice(k, k + n_period)
     missing = ~(np.isfinite(means["ta"][period]) & np.isfinite(means["rh"][period]))
@@ -164,7 +189,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
                          f"period; {repeated} spin-up day(s) repeat the period's first day")
         if (~usable).any():
             notes.append(f"thermal spin-up: the period is shorter than a day; {int((~usable).sum())} spin-up steps "
-                         "at other times of day have no direct sun")
+                         "at other times of day have no direct sun (no render of them), only the file's diffuse")
     if not np.isfinite(means["wind"]).all():
         notes.append(f"{weather.path}: wind speed missing at {int((~np.isfinite(means['wind'])).sum())} steps; "
                      f"convection uses {balance.DEFAULT_WIND:g} m s-1 there (FAO-56's default)")
@@ -173,7 +198,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
     up = sun.up[geo] & have
     sunvec = sun.directions(site.grid_north_offset)[geo]
     dni = np.where(up, sun.dni[geo], 0.0)
-    dhi = np.where(have, sun.dhi[geo], 0.0)
+    dhi = np.where(have, sun.dhi[geo], np.nan_to_num(means["dhi"]))
     ghi = dni * np.clip(sunvec[:, 2], 0.0, None) + dhi
     ta, rh = means["ta"], means["rh"]
     l_sky = means["ldown"]
@@ -184,6 +209,11 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
                                                      means["pressure"], site.latitude)
         else:
             clf = skylongwave.hold_through_night(skylongwave.cloud_fraction(ghi, clear_sky_ghi(site, all_starts + step / 2)))
+        # by day, each step's own; through the night, the mean of the daylight before it (not the last
+        # step's, which depends on where the step before sunset falls): docs/method.md
+        elevation = 90.0 - zenith
+        clf = night_cloud(np.where(elevation >= CLOUD_MIN_ELEVATION, clf, np.nan),
+                          np.sin(np.radians(np.clip(elevation, 0.0, 90.0))))
         model = skylongwave.sky_longwave(ta, rh, sky_model, clf)
         gaps = ~np.isfinite(l_sky)
         l_sky = np.where(gaps, model, l_sky)
@@ -312,7 +342,7 @@ def _balance_exchange(op: exchange.ViewOperator, faces: np.ndarray, anisotropic:
     """The march's view factors: ``op``'s columns restricted to the balance faces (skirt columns are
     empty); ``anisotropic``: the sky's longwave by Martin & Berdahl (1984), else isotropic."""
     return Exchange(op.sky, op.canopy, op.outside, op.faces.tocsc()[:, faces].tocsr(),
-                    op.sky_deficit if anisotropic else None)
+                    op.sky_deficit if anisotropic else None, op.canopy_above)
 
 
 @dataclass

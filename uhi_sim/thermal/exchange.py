@@ -117,6 +117,9 @@ class ViewOperator:
     #: direction (:func:`sky_deficit`), normalised so that an open horizontal receiver has 1; a
     #: receiver's sky longwave is ``sky * sigma Ta^4 - sky_deficit * (sigma Ta^4 - L_sky)``
     sky_deficit: np.ndarray | None = None
+    #: (n,) float64 [1]: the part of ``canopy`` seen by rays going down (crown tops, in the sun's light);
+    #: the rest, seen by rays going up or level, is crowns' undersides and shaded sides
+    canopy_above: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -162,7 +165,9 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
     k = len(dirs)
     m = len(origins)
     n_use = np.where((np.abs(normals) > 0).any(axis=1, keepdims=True), normals, _UP)
-    sums = np.zeros((4, m))  # sky, canopy, outside, sky weighted by its longwave deficit (before normalising)
+    # sky, canopy, outside, sky weighted by its longwave deficit, canopy seen from above (before normalising)
+    sums = np.zeros((5, m))
+    down = dirs[:, 2] < 0  # rays going down: a crown hit from above
     deficit = sky_deficit(dirs, moments)
     total = np.zeros(m)
     blocks = []
@@ -182,6 +187,8 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
             sums[i, a:b] = np.bincount(row[sel], weights=w[sel], minlength=nb)
         sky = kind == SKY
         sums[3, a:b] = np.bincount(row[sky], weights=(w * np.tile(deficit, nb))[sky], minlength=nb)
+        top = (kind == CANOPY) & np.tile(down, nb)
+        sums[4, a:b] = np.bincount(row[top], weights=w[top], minlength=nb)
         on = (kind == DSM) & (face >= 0) & (w > 0)
         blocks.append(sp.coo_matrix((w[on], (row[on], face[on])), shape=(nb, n_columns)).tocsr())
     scale = np.zeros(m)
@@ -191,7 +198,7 @@ def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, nor
     faces.sum_duplicates()
     faces.indices = faces.indices.astype(np.int32, copy=False)
     return ViewOperator(sums[0] * scale, sums[1] * scale, sums[2] * scale, faces.tocsr(), np.asarray(rows, np.int64),
-                        sums[3] * scale)
+                        sums[3] * scale, sums[4] * scale)
 
 
 def face_origins(mesh: TriangleMesh, faces: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:

@@ -9,8 +9,9 @@ face ``f`` (all [W m-2] per m2 of the face):
 * direct ``S_f = DNI_t max(0, n_f . s_t) lit_f(bin_t)`` (the step's own cosine, its bin's lit
   fraction), diffuse ``D_f = DHI_t SVF_f`` (isotropic sky, canopy opaque);
 * reflected (the first bounce): every DSM face ``g`` leaves ``J_g = albedo_g (S_g + D_g)``
-  (Lambertian), the canopy ``LEAF_ALBEDO x GHI_t``, the ground outside the DSM
-  ``OUTSIDE_ALBEDO x GHI_t``, and ``R_f = sum_g F_fg J_g + F_f,canopy J_canopy + F_f,outside J_outside``;
+  (Lambertian), a crown's top ``LEAF_ALBEDO x GHI_t`` and its underside what the ground reflects up to
+  it, ``LEAF_ALBEDO x OUTSIDE_ALBEDO x GHI_t``, the ground outside the DSM ``OUTSIDE_ALBEDO x GHI_t``:
+  ``R_f = sum_g F_fg J_g + F_f,top J_top + F_f,under J_under + F_f,outside J_outside``;
 * incoming longwave ``L_f = S_f + F_f,canopy eps_leaf sigma Ta^4 + F_f,outside eps_out sigma Ta^4 +
   sum_g F_fg Lout_g``: the canopy and the ground outside the DSM are at the air temperature, every
   face ``g`` at its own (``Lout = eps sigma Ts^4 + (1 - eps) L_in``). The sky's part ``S_f`` is
@@ -51,6 +52,11 @@ OUTSIDE_EMISSIVITY = 0.95
 #: balance solves per step: the predictor with the previous step's outgoing longwave of the faces
 #: seen, and a corrector with what the predictor gave
 EXCHANGE_PASSES = 2
+#: spin-up days after which every face's column is set to its mean surface temperature of that day
+#: (an accelerated spin-up: in a periodic state a column with a zero-flux foot has a uniform mean
+#: temperature equal to its surface's mean, so the slow deep layers start there instead of creeping
+#: toward it over weeks; roofs and walls relax to their indoor side within a day)
+SPINUP_RESETS = 2
 
 
 @dataclass(frozen=True)
@@ -130,6 +136,17 @@ class Exchange:
     outside: np.ndarray
     faces: object
     sky_deficit: np.ndarray | None = None
+    canopy_above: np.ndarray | None = None
+
+    def reflected(self, radiosity: np.ndarray, ghi: float) -> np.ndarray:
+        """(n,) float64 [W m-2]: shortwave reflected onto each receiver by the faces seen (their
+        ``radiosity``), the crowns and the ground outside the DSM. A crown's top, seen from above, is in
+        the sun's light (``LEAF_ALBEDO GHI``); its underside and shaded sides get what the ground below
+        reflects (``LEAF_ALBEDO OUTSIDE_ALBEDO GHI``)."""
+        top = self.canopy if self.canopy_above is None else self.canopy_above
+        under = self.canopy - top
+        return (self.faces @ radiosity + LEAF_ALBEDO * ghi * (top + OUTSIDE_ALBEDO * under)
+                + OUTSIDE_ALBEDO * ghi * self.outside)
 
     def incoming(self, per_face: np.ndarray, sky: float, canopy: float, outside: float) -> np.ndarray:
         """(n,) float64: ``faces @ per_face + sky * F_sky + canopy * F_canopy + outside * F_outside``."""
@@ -202,7 +219,8 @@ class PointSensors:
 
 def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf: np.ndarray, lit: np.ndarray,
           lit_faces: np.ndarray, exchange: Exchange, daily: bool = False, points: PointSensors | None = None,
-          start_temperature: float | None = None, lit_scale: float = 255.0) -> MarchResult:
+          start_temperature: float | None = None, lit_scale: float = 255.0,
+          spinup_resets: int = SPINUP_RESETS) -> MarchResult:
     """Step every balance face through ``forcing`` (see the module docstring).
 
     Parameters
@@ -226,6 +244,9 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
     start_temperature : float, optional
         [degC] every node's temperature before the first step; default: the mean air temperature of
         the first day of steps.
+    spinup_resets : int
+        After each of the first ``spinup_resets`` whole spin-up days, every node of a face is set to
+        that day's mean surface temperature of the face (:data:`SPINUP_RESETS`); 0: none.
 
     Returns
     -------
@@ -263,6 +284,11 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
     direct = np.empty(n)
     max_res = 0.0
     k_rec = 0
+    # the accelerated spin-up: the spin-up day of each step, and the steps that end one of the first days
+    spin_day = ((forcing.start - forcing.start[0]) // np.timedelta64(1, "D")).astype(np.int64)
+    reset_after = {t for t in range(T - 1) if not rec[t] and spin_day[t + 1] != spin_day[t]
+                   and spin_day[t] < spinup_resets}
+    day_ts, day_h = np.zeros(n), 0.0
     for t in range(T):
         dt = float(forcing.hours[t]) * 3600.0
         ta = float(forcing.ta[t])
@@ -278,8 +304,7 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         k_in = direct + forcing.dhi[t] * svf
         ghi = float(forcing.ghi[t])
         radiosity = albedo * k_in
-        j_canopy, j_out = LEAF_ALBEDO * ghi, OUTSIDE_ALBEDO * ghi
-        reflected = exchange.incoming(radiosity, 0.0, j_canopy, j_out)
+        reflected = exchange.reflected(radiosity, ghi)
         absorbed = (1.0 - albedo) * (k_in + reflected)
         l_canopy, l_out_ground = LEAF_EMISSIVITY * ta_k4, OUTSIDE_EMISSIVITY * ta_k4
         l_sky = float(forcing.l_sky[t])
@@ -291,6 +316,11 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         ts = fl.surface_temperature
         max_res = max(max_res, float(np.abs(fl.residual).max()) if n else 0.0)
         if not rec[t]:
+            day_ts += ts * forcing.hours[t]
+            day_h += float(forcing.hours[t])
+            if t in reset_after:
+                state[:] = (day_ts / day_h + kelvin)[None, :]
+                day_ts[:], day_h = 0.0, 0.0
             continue
         h = float(forcing.hours[t])
         acc["surface_temperature_mean"] += ts * h
@@ -306,8 +336,8 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
             days["longwave_out_daily_mean"][d] += lout * h
             np.maximum(days["surface_temperature_daily_max"][d], ts, out=days["surface_temperature_daily_max"][d])
         if pts is not None:
-            _points_step(points, pts, k_rec, t, forcing, radiosity, lout, ts, j_canopy, j_out, l_sky, ta_k4,
-                         l_canopy, l_out_ground)
+            _points_step(points, pts, k_rec, t, forcing, radiosity, lout, ts, ghi, l_sky, ta_k4, l_canopy,
+                         l_out_ground)
         k_rec += 1
     out = {k: v / total_h for k, v in acc.items() if k != "reflected_irradiation"}
     out["reflected_irradiation"] = acc["reflected_irradiation"]
@@ -320,7 +350,7 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
 
 
 def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing: Forcing, radiosity, lout, ts,
-                 j_canopy, j_out, l_sky, black, l_canopy, l_out_ground) -> None:
+                 ghi, l_sky, black, l_canopy, l_out_ground) -> None:
     """Fill row ``k`` of the point series from step ``t``."""
     tau = forcing.point_tau[t]
     beam_h = points.sun_open[t] + tau * points.sun_canopy[t]  # [1] horizontal beam relative to DNI
@@ -330,8 +360,8 @@ def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing
     up, down = points.up, points.down
     dhi = float(forcing.dhi[t])
     pts.sunlit[k] = sunlit
-    pts.kdown[k] = dni * beam_h + up.incoming(radiosity, dhi, j_canopy, j_out)
-    pts.kup[k] = down.incoming(radiosity, dhi, j_canopy, j_out)
+    pts.kdown[k] = dni * beam_h + up.sky * dhi + up.reflected(radiosity, ghi)
+    pts.kup[k] = down.sky * dhi + down.reflected(radiosity, ghi)
     pts.ldown[k] = up.longwave(lout, l_sky, black, l_canopy, l_out_ground)
     pts.lup[k] = down.longwave(lout, l_sky, black, l_canopy, l_out_ground)
     pts.surface_temperature[k] = [float(np.mean(ts[g])) if len(g) else np.nan for g in points.ground]
