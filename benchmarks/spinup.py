@@ -5,8 +5,8 @@ month, 2026-06-15 to -18 at 1 h), baseline configuration only, is marched with
 ``thermal.spinup_days`` = 0, 1, 2, 3, 5, 7, 10 (quick: 0, 1, 2, 3, 5). One prepared scene and one
 set of renders (the sun views and the sky view factors) serve every length; each length gets its
 own forcing (:func:`uhi_sim.prepare.thermal_inputs`, i.e. :func:`uhi_sim.heat.setup_heat` with that
-``spinup_days``) and its own :func:`uhi_sim.heat.configuration_heat`, the pipeline's own call (the
-view factors are traced again each time: deterministic, the same rays).
+``spinup_days``) and its own march (:func:`uhi_sim.heat.march_geometry`) over the one geometry's view
+factors (:func:`uhi_sim.heat.heat_geometry`), the pipeline's own two steps.
 
 Per length: the largest change of any balance face's period-mean and period-max surface temperature
 [K] against the next longer length and against every longer one. The chosen default is the smallest
@@ -28,7 +28,7 @@ import pandas as pd
 
 from benchmarks._common import REPO, out_option, quick_option, record
 from uhi_sim.config import duration_text, load_config
-from uhi_sim.heat import configuration_heat, period_transmissivity
+from uhi_sim.heat import heat_geometry, march_geometry, period_transmissivity, with_configuration
 from uhi_sim.met import read_met
 from uhi_sim.passes import execute
 from uhi_sim.plan import make_plan, subdata_capacity
@@ -67,15 +67,19 @@ def march_lengths(cfg, lengths) -> tuple[dict[int, dict[str, np.ndarray]], dict]
 
     with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity) as gl:
         def on_ready(name: str, faces: dict, result) -> None:
+            geo = None
             for n in lengths:
                 setup = thermal_inputs(with_spinup(cfg, n), scene.dsm, scene.terrain, scene.site, scene.sun, records,
                                        [])
-                heat = configuration_heat(gl, setup, scene.dsm, scene.terrain, scene.trees[name], result, step_bin,
-                                          tau, scene.canopy_columns(conf), cfg.sky.directions,
-                                          anisotropic_sky=cfg.longwave.sky_distribution == "anisotropic")
-                out[n] = {v: heat.faces[v][setup.faces] for v in VARIABLES}
-                info["march_s"][n], info["exchange_s"][n] = heat.march_s, heat.exchange_s
-                info["max_residual"][n] = heat.max_residual
+                forcing = with_configuration(setup, step_bin, tau)
+                if geo is None:  # the view factors: one geometry, every length
+                    geo = heat_geometry(gl, setup, scene.dsm, scene.terrain, forcing, scene.canopy_columns(conf),
+                                        cfg.sky.directions, cfg.longwave.sky_distribution == "anisotropic")
+                t0 = time.perf_counter()
+                res = march_geometry(setup, geo, forcing, scene.terrain, result)
+                out[n] = {v: res.variables[v] for v in VARIABLES}
+                info["march_s"][n], info["exchange_s"][n] = time.perf_counter() - t0, geo.seconds
+                info["max_residual"][n] = res.max_residual
                 info.setdefault("faces", setup.faces)
                 info.setdefault("kind", np.where(scene.terrain.kind[setup.faces] == TOP, "top", "wall"))
                 info.setdefault("material", np.array([setup.materials[i].name for i in setup.material_index]))
