@@ -20,6 +20,7 @@ from uhi_sim.thermal.balance import (
     step,
     surfaces,
 )
+from uhi_sim.thermal.conduction import eliminate
 from uhi_sim.thermal.materials import DEFAULT_MATERIALS, face_materials, override_materials
 
 DAY = 86400.0
@@ -217,3 +218,20 @@ def test_materials_with_fewer_layers_share_the_column_with_their_depth_and_heat(
     soil = table[6]
     np.testing.assert_allclose(col.conductance[:, 1], soil.conductivity / np.array([0.05, 0.15] + [0.1] * 8))
     np.testing.assert_allclose(col.capacity.sum(axis=0), [table[1].heat_capacity * 1.0, soil.heat_capacity * 1.0])
+
+
+def test_a_shared_elimination_gives_the_step_bit_for_bit():
+    """The march solves a step twice (predictor, corrector) over one elimination of the conduction:
+    reusing it changes no bit of the new state or the fluxes, also after the first call."""
+    faces = _faces()
+    state = initial_state(faces, 15.0) + np.linspace(0.0, 4.0, faces.column.n_nodes)[:, None]
+    k, l_in, ta, u = _mean_forcing(12 * 3600.0, 3600.0)
+    e = eliminate(faces.column, state, 3600.0)
+    for l_pass in (l_in, l_in + 25.0):  # two passes, different incoming longwave
+        a, fa = step(state, faces, (1 - faces.albedo) * k, l_pass, ta, u, 3600.0)
+        b, fb = step(state, faces, (1 - faces.albedo) * k, l_pass, ta, u, 3600.0, elimination=e)
+        assert np.array_equal(a, b)
+        for name in fa.__dataclass_fields__:
+            assert np.array_equal(getattr(fa, name), getattr(fb, name))
+    assert not np.array_equal(a, state)  # the step did move the state
+

@@ -195,7 +195,7 @@ class StepFluxes:
 
 
 def step(state: np.ndarray, surfaces: Surfaces, absorbed_sw, l_in, ta_c, wind, dt_s: float,
-         tol: float = 1e-9, max_iter: int = 50) -> tuple[np.ndarray, StepFluxes]:
+         tol: float = 1e-9, max_iter: int = 50, elimination: tuple | None = None) -> tuple[np.ndarray, StepFluxes]:
     """Advance every face's surface energy balance and conduction by one implicit step.
 
     Parameters
@@ -216,6 +216,10 @@ def step(state: np.ndarray, surfaces: Surfaces, absorbed_sw, l_in, ta_c, wind, d
     tol : float
         Newton stops when every face's balance closes to ``tol`` [W m-2].
     max_iter : int
+    elimination : tuple, optional
+        ``eliminate(surfaces.column, state, dt_s)`` (:func:`.conduction.eliminate`), computed once by a
+        caller that solves the same step more than once (it depends on the state and the step only,
+        not on the fluxes); default: computed here.
 
     Returns
     -------
@@ -231,7 +235,7 @@ def step(state: np.ndarray, surfaces: Surfaces, absorbed_sw, l_in, ta_c, wind, d
     ta = np.broadcast_to(np.asarray(ta_c, np.float64) + KELVIN, (n,))
     h = np.broadcast_to(convection_coefficient(wind), (n,))
 
-    alpha, beta, a0, r0 = eliminate(col, state, dt_s)
+    alpha, beta, a0, r0 = eliminate(col, state, dt_s) if elimination is None else elimination
     source = k_abs + eps * l_in + h * ta + r0              # the terms of f that do not depend on Ts
     slope = h + a0
     es = eps * SIGMA

@@ -23,7 +23,9 @@ face ``f`` (all [W m-2] per m2 of the face):
 
 The faces' own outgoing longwave enters each other's ``L_in``; a step is solved with the previous
 step's ``Lout`` and then once more with the ``Lout`` it gave (:data:`EXCHANGE_PASSES` = 2: a
-predictor and a corrector), which takes the lag of one step out of the exchange.
+predictor and a corrector), which takes the lag of one step out of the exchange. The conduction's
+Thomas elimination depends on the state and the step only, so both passes share one
+(:func:`uhi_sim.thermal.conduction.eliminate`).
 
 Points (people's radiometers at ``output.height``) read the same quantities through their own view
 factors: an upward-facing sensor (``point_kdown``, ``point_ldown``: the sun through the point's own
@@ -38,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uhi_sim.thermal import balance
+from uhi_sim.thermal.conduction import eliminate
 
 #: [1] shortwave albedo of tree canopy (Oke 1987, *Boundary Layer Climates*, table 1.1: deciduous
 #: trees 0.15-0.18; the lower end)
@@ -283,9 +286,10 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         absorbed = (1.0 - albedo) * (k_in + reflected)
         l_canopy, l_out_ground = LEAF_EMISSIVITY * ta_k4, OUTSIDE_EMISSIVITY * ta_k4
         l_sky = float(forcing.l_sky[t])
+        elim = eliminate(surfaces.column, state, dt)  # the conduction's part, the same in every pass
         for _ in range(EXCHANGE_PASSES):
             l_in = exchange.longwave(lout, l_sky, ta_k4, l_canopy, l_out_ground)
-            new_state, fl = balance.step(state, surfaces, absorbed, l_in, ta, forcing.wind[t], dt)
+            new_state, fl = balance.step(state, surfaces, absorbed, l_in, ta, forcing.wind[t], dt, elimination=elim)
             lout = fl.longwave_out
         state = new_state
         ts = fl.surface_temperature
