@@ -24,7 +24,7 @@ test-all: setup
 
 # every benchmark at its quick preset (a few minutes on 2 cores), then the docs' tables from the
 # result files (benchmarks/results/, docs/performance.md, docs/accuracy.md)
-BENCHES := throughput buffers frame workers sky_directions gothenburg canopy_gothenburg
+BENCHES := throughput buffers frame workers thermal sky_directions gothenburg canopy_gothenburg
 bench: setup
 	for b in $(BENCHES); do $(BIN)/python -m benchmarks.$$b --quick || exit 1; done
 	$(BIN)/uhi-sim bench accuracy --quick

@@ -28,7 +28,7 @@ from uhi_sim.bench.results import read_result
 
 #: the document each result's block goes to, and that document's title when it has to be created
 DOCS = {"throughput": "performance", "buffers": "performance", "frame": "performance", "workers": "performance",
-        "season_run": "performance",
+        "season_run": "performance", "thermal": "performance", "thermal_full": "performance",
         "accuracy": "accuracy", "sky_directions": "accuracy", "gothenburg": "accuracy",
         "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy"}
 TITLES = {"performance": "Performance", "accuracy": "Accuracy"}
@@ -270,8 +270,73 @@ def solweig_kronenhuset(doc: dict) -> str:
     return "\n\n".join(parts)
 
 
+def thermal(doc: dict) -> str:
+    r, p = doc["results"], doc["parameters"]
+    sc, s, m = r["scale"], r["season"], r["memory_per_face"]
+    intro = (f"Scene: the {p['cells']} x {p['cells']} m crop of the bench city (`benchmarks.throughput`'s 1000 x 1000 m "
+             f"at 1 m, 10,000 instanced trees per km2); a clear June day at {r['latitude']:g} N, hourly. Render step: render, count "
+             f"and per-face sums at {r['pixel_size']:g} m pixels, median over {p['suns']} sun positions; march step: "
+             f"`march()` over {r['march_steps']} steps (reflected and longwave exchange, the balance with predictor "
+             f"and corrector) divided by the steps, on {sc['march_on']} ({sc['march_faces']:,} balance faces).")
+    rows = [["render step (crop)", f"{sc['render_faces']:,}", _ms(r["render_step_s"]), ""],
+            ["thermal march step", f"{sc['march_faces']:,}", _ms(r["march_step_s"]),
+             f"**{r['ratio_march_over_render']:.2f}**"]]
+    if "full_city_render" in r:
+        rows.append(["render step, full city (measured)", f"{r['full_city_render']['faces']:,}",
+                     _ms(r["full_city_render"]["render_step_s"]), ""])
+    rows.append([f"thermal march step, full city (linear in faces from {sc['march_faces']:,})",
+                 f"{r['full_city_faces']:,}", _ms(s["march_step_full_s"]),
+                 f"**{s['ratio_full_city']:.2f}**" + ("" if s["render_measured_on_full_city"] else
+                                                      " (render scaled from the crop)")])
+    steps = _table(["per time step", "faces", "[ms]", "march / render"], rows, "lrrr")
+    parts = r["march_parts_s"]
+    labels = {"matvec": "sparse products (reflected + 2 x longwave)", "thomas": "Thomas elimination + substitution",
+              "newton": "Newton iteration + the step's fluxes", "other": "the march's loop (direct, diffuse, sums)"}
+    prof = _table(["march step, by part (cProfile)", "[ms]", "share"],
+                  [[labels[k], _ms(parts[k]), f"{100 * parts[k] / parts['total']:.0f}%"] for k in labels]
+                  + [["total (profiled)", _ms(parts["total"]), ""]], "lrr")
+    it = r["newton_iterations"]
+    vf_rows = []
+    full = r["view_factors_full_city"]
+    for v in r["view_factors"]:
+        ext = full.get(str(v["directions"]), {})
+        vf_rows.append([f"{v['cells']} x {v['cells']}", f"{v['directions']}", f"{v['faces']:,}", f"{v['rays'] / 1e6:.1f}",
+                        f"{v['seconds']:.1f}", f"{v['rays_per_s'] / 1e6:.2f}", f"{v['operator_bytes_per_face']:.0f}",
+                        f"{v['nnz_per_face']:.1f}",
+                        f"{v['sky_mae']:.4f} / {v['surfaces_mae']:.4f}" if "sky_mae" in v else "",
+                        f"{ext['seconds'] / 60:.1f}" if ext.get("from_cells") == v["cells"] else ""])
+    vf = _table(["crop [m]", "sky.directions", "faces", "rays [M]", "build [s]", "M rays/s", "B per face",
+                 "surfaces seen per face", "MAE vs 145: sky view / to surfaces", "full city [min] (linear in faces)"],
+                vf_rows, "lrrrrrrrrr")
+    mem = _table(["memory per balance face", "[B]"], [
+        ["view operator (`ViewOperator.nbytes`, 145 directions)", f"{m['view_operator']:.0f}"],
+        ["the march's copy (columns of the balance faces)", f"{m['march_exchange']:.0f}"],
+        [f"static surfaces (`Surfaces.nbytes`, {m['layers']} layers)", f"{m['surfaces']:.0f}"],
+        ["state (node temperatures, float64)", f"{m['state']:.0f}"],
+        ["lit fractions, per sun bin (uint8)", f"{m['lit_per_bin']:.0f}"],
+        ["the march's peak over 2 steps (tracemalloc; state, accumulators, a step's temporaries)",
+         f"{m['march_peak']:.0f}"]], "lr")
+    season = _table(["sun views", "renders", "shortwave [min]", "+ sky views [min]", "+ view factors [min]",
+                     "+ march [min]", "with thermal [min]", f"{s['configs']} configurations: shortwave -> with thermal [h]"], [
+        ["every sun-up hour" if x["sun_bin_deg"] == 0 else f"`render.sun_bin: {x['sun_bin_deg']:g}`",
+         f"{x['renders']:,} + {x['sky_renders']} sky", f"{x['shortwave_min_per_config']:.0f}",
+         f"{x['sky_min_per_config']:.0f}", f"{x['view_factors_min_per_config']:.0f}", f"{x['march_min_per_config']:.0f}",
+         f"{x['with_thermal_min_per_config']:.0f}", f"{x['shortwave_min'] / 60:.1f} -> {x['with_thermal_min'] / 60:.1f}"]
+        for x in s["rows"]])
+    return "\n\n".join([
+        intro, steps, prof + f"\n\nNewton iterations to close every face's balance to 1e-6 W m-2: {it['noon']} at noon, "
+        f"{it['midnight']} at midnight (the march iterates to 1e-9).", "Once per geometry, the face view factors (GL "
+        "compute-shader rays, the whole sphere's quadrature of `sky.directions` x 2, only the directions a face "
+        "faces):", vf, mem,
+        f"A season with the thermal effects on the full city (92 days hourly at 51.5 N, {s['spinup_days']} spin-up "
+        f"days: {s['march_steps']:,} march steps), per configuration, configuration-major, **projected** from the "
+        f"per-step times above ({'render measured on the full city' if s['render_measured_on_full_city'] else 'render scaled from the crop'}; "
+        "march and view factors linear in faces):", season])
+
+
 TABLES = {f.__name__: f for f in (throughput, buffers, frame, workers, season_run, accuracy, sky_directions,
-                                  gothenburg, canopy_gothenburg, solweig_kronenhuset)}
+                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, thermal)}
+TABLES["thermal_full"] = thermal  # the full preset's result, the same table
 
 
 def blocks(results: Path = RESULTS) -> dict[str, dict[str, str]]:
