@@ -273,22 +273,25 @@ def solweig_kronenhuset(doc: dict) -> str:
 def thermal(doc: dict) -> str:
     r, p = doc["results"], doc["parameters"]
     sc, s, m = r["scale"], r["season"], r["memory_per_face"]
-    intro = (f"Scene: the {p['cells']} x {p['cells']} m crop of the bench city (`benchmarks.throughput`'s 1000 x 1000 m "
+    intro = (f"Scene: the north-west {p['cells']} x {p['cells']} m crop of the bench city (`benchmarks.throughput`'s 1000 x 1000 m "
              f"at 1 m, 10,000 instanced trees per km2); a clear June day at {r['latitude']:g} N, hourly. Render step: render, count "
              f"and per-face sums at {r['pixel_size']:g} m pixels, median over {p['suns']} sun positions; march step: "
              f"`march()` over {r['march_steps']} steps (reflected and longwave exchange, the balance with predictor "
              f"and corrector) divided by the steps, on {sc['march_on']} ({sc['march_faces']:,} balance faces).")
-    rows = [["render step (crop)", f"{sc['render_faces']:,}", _ms(r["render_step_s"]), ""],
-            ["thermal march step", f"{sc['march_faces']:,}", _ms(r["march_step_s"]),
-             f"**{r['ratio_march_over_render']:.2f}**"]]
+    same = sc["march_copies"] == 1  # the march on the render's scene: their ratio side by side
+    crop = f"{p['cells']} x {p['cells']} crop"
+    rows = [[f"render step, the {crop}", f"{sc['render_faces']:,}", _ms(r["render_step_s"]), ""],
+            [f"thermal march step, {sc['march_on'] if not same else 'the ' + crop}", f"{sc['march_faces']:,}",
+             _ms(r["march_step_s"]), f"**{r['ratio_march_over_render']:.2f}**" if same else ""]]
     if "full_city_render" in r:
-        rows.append(["render step, full city (measured)", f"{r['full_city_render']['faces']:,}",
+        rows.append(["render step, the full city (measured)", f"{r['full_city_render']['faces']:,}",
                      _ms(r["full_city_render"]["render_step_s"]), ""])
-    rows.append([f"thermal march step, full city (linear in faces from {sc['march_faces']:,})",
+    rows.append([f"thermal march step, the full city (linear in faces from {sc['march_faces']:,})",
                  f"{r['full_city_faces']:,}", _ms(s["march_step_full_s"]),
                  f"**{s['ratio_full_city']:.2f}**" + ("" if s["render_measured_on_full_city"] else
-                                                      " (render scaled from the crop)")])
-    steps = _table(["per time step", "faces", "[ms]", "march / render"], rows, "lrrr")
+                                                      " (against the crop's render scaled in faces: an overstatement)")])
+    steps = _table(["per time step (render: DSM and tree faces; march: balance faces)", "faces", "[ms]",
+                    "march / render"], rows, "lrrr")
     parts = r["march_parts_s"]
     labels = {"matvec": "sparse products (reflected + 2 x longwave)", "thomas": "Thomas elimination + substitution",
               "newton": "Newton iteration + the step's fluxes", "other": "the march's loop (direct, diffuse, sums)"}

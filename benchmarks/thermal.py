@@ -75,15 +75,14 @@ MAX_TILE = 8192
 #: the season: 92 days (1 June - 31 August) hourly, the default ``thermal.spinup_days`` before it
 SEASON_DAYS, SPINUP_DAYS = 92, 3
 SKY_DIRECTIONS = 145
-PRESETS = {"quick": {"cells": 300, "vf_cells": (300,), "directions": (145, 64, 32), "suns": 4, "steps": 48,
+PRESETS = {"quick": {"cells": 300, "vf_cells": (300,), "directions": (145, 32), "suns": 4, "steps": 48,
                      "march_copies": 1, "full_render": False},
            # the direction counts on the smallest crop, 145 on the others
            "full": {"cells": 500, "vf_cells": (250, 500), "directions": (145, 64, 32), "suns": 6, "steps": 48,
                     "march_copies": 4, "full_render": True}}
-#: the march's functions that the profile splits its step into (module file, function name)
-PARTS = {"matvec": (("march.py", "incoming"), ("march.py", "longwave")),
-         "thomas": (("conduction.py", "eliminate"), ("conduction.py", "substitute")),
-         "balance": (("balance.py", "step"),)}
+#: the functions the profile of the march step reads (module file, function name)
+PROFILED = {"incoming": "march.py", "longwave": "march.py", "eliminate": "conduction.py",
+            "substitute": "conduction.py", "step": "balance.py", "march": "march.py"}
 
 
 def bench_city(cells: int):
@@ -167,26 +166,25 @@ def copies(ex: Exchange, surfaces: balance.Surfaces, normals, svf, lit, k: int):
 def march_profile(args: tuple, steps: int) -> dict[str, float]:
     """[s] per step of the march's parts (cProfile, cumulative): ``matvec`` (the sparse products of the
     reflected and longwave exchange), ``thomas`` (the conduction's elimination and substitution),
-    ``newton`` (the rest of :func:`uhi_sim.thermal.balance.step`: the Newton iteration and the step's
-    fluxes), ``other`` (the march's own loop: direct and diffuse, sums), ``total``."""
+    ``newton`` (:func:`uhi_sim.thermal.balance.step` without them: the Newton iteration and the step's
+    fluxes), ``other`` (the march's own loop: direct and diffuse, the sums), ``total``."""
     forcing = args[0]
     prof = cProfile.Profile()
     prof.enable()
     march(_first(forcing, steps), *args[1:])
     prof.disable()
     stats = pstats.Stats(prof).stats
-    cum: dict[str, float] = {}
-    total = 0.0
-    for (file, _, func), (_, _, _, ct, _) in stats.items():
-        if func == "march" and file.endswith("march.py"):
-            total = ct
-        for part, keys in PARTS.items():
-            if any(file.endswith(f) and func == fn for f, fn in keys):
-                cum[part] = cum.get(part, 0.0) + ct
-    out = {"matvec": cum.get("matvec", 0.0), "thomas": cum.get("thomas", 0.0),
-           "newton": cum.get("balance", 0.0) - cum.get("thomas", 0.0)}
-    out["other"] = total - sum(out.values())
-    out["total"] = total
+    cum = dict.fromkeys(PROFILED, 0.0)
+    in_step = 0.0  # the Thomas parts called from inside balance.step (the elimination is the march's own)
+    for (file, _, func), (_, _, _, ct, callers) in stats.items():
+        if PROFILED.get(func) and file.endswith(PROFILED[func]):
+            cum[func] += ct
+            if func in ("eliminate", "substitute"):
+                in_step += sum(c[3] for (f, _, fn), c in callers.items() if fn == "step" and f.endswith("balance.py"))
+    out = {"matvec": cum["incoming"] + cum["longwave"], "thomas": cum["eliminate"] + cum["substitute"],
+           "newton": cum["step"] - in_step}
+    out["other"] = cum["march"] - sum(out.values())
+    out["total"] = cum["march"]
     return {k: v / steps for k, v in out.items()}
 
 
@@ -376,11 +374,10 @@ def _steps_side_by_side(main, suns: int, steps: int, march_copies: int, echo, ro
     per_face = {"view_operator": op.nbytes / len(faces), "march_exchange": _csr_bytes(ex) / len(faces),
                 "surfaces": surf_k.nbytes / n, "state": state.nbytes / n, "lit_per_bin": 1.0,
                 "march_peak": peak / n, "layers": surf_k.column.n_nodes - 1}
-    ratio = march_step / render_step
+    ratio = march_step / render_step if march_copies == 1 else None  # only on the same scene
     on = f"{march_copies} copies of the {dsm.shape[0]} x {dsm.shape[0]} crop" if march_copies > 1 else "the crop"
     echo(f"  march step ({n:,} faces, {on}; reflected + longwave exchange + balance, predictor and corrector): "
-         f"{1e3 * march_step:.0f} ms = {ratio:.2f} x the render step; max residual "
-         f"{result.max_residual:.1e} W m-2")
+         f"{1e3 * march_step:.0f} ms" + (f" = {ratio:.2f} x the render step" if ratio else "") + f"; max residual {result.max_residual:.1e} W m-2")
     echo("  march step by part [ms]: " + ", ".join(f"{k} {1e3 * v:.0f}" for k, v in prof.items())
          + f"; Newton iterations to 1e-6 W m-2: noon {iters['noon']}, midnight {iters['midnight']}")
     echo("  memory per face [B]: " + ", ".join(f"{k} {v:.0f}" for k, v in per_face.items()))
@@ -471,7 +468,7 @@ def plot(res: dict, path: Path) -> None:
         left += v
     ax0.set_yticks([0, 1], ["sun-view render", "thermal march"])
     ax0.set_xlabel("time per step [ms]")
-    ax0.set_title(f"per step (ratio {res['ratio_march_over_render']:.2f})")
+    ax0.set_title(f"per step, the bench's scene ({res['scale']['march_on']})")
     ax0.legend(fontsize=7)
     largest = min(r["cells"] for r in res["view_factors"])  # the crop with every direction count
     vf = [r for r in res["view_factors"] if r["cells"] == largest]
@@ -493,7 +490,7 @@ def plot(res: dict, path: Path) -> None:
 
 
 @click.command("thermal")
-@quick_option("a 300 x 300 m crop of the bench city: view factors at 145/64/32 directions, render and march "
+@quick_option("a 300 x 300 m crop of the bench city: view factors at 145 and 32 directions, render and march "
               "per step side by side (about 3 minutes)")
 @click.option("--cells", type=int, help="[m] side of the crop the render and march steps run on (quick 300, full 500).")
 @click.option("--vf-cells", help="[m] sides of the crops the view factors are built on, comma-separated "
