@@ -427,8 +427,8 @@ def _season(res: dict, configs: int) -> dict:
 def summary_lines(res: dict) -> list[str]:
     sc, m = res["scale"], res["memory_per_face"]
     lines = [f"per step on {sc['render_faces']:,} faces (render) / {sc['march_faces']:,} balance faces (march, "
-             f"{sc['march_on']}): render {1e3 * res['render_step_s']:.0f} ms, march {1e3 * res['march_step_s']:.0f} ms, "
-             f"ratio {res['ratio_march_over_render']:.2f} (goal: <= 1)"]
+             f"{sc['march_on']}): render {1e3 * res['render_step_s']:.0f} ms, march {1e3 * res['march_step_s']:.0f} ms"
+             + (f", ratio {res['ratio_march_over_render']:.2f} (goal: <= 1)" if sc["march_copies"] == 1 else "")]
     for k, v in res["view_factors_full_city"].items():
         lines.append(f"view factors on the full city ({res['full_city_faces']:,} faces), {k} directions: "
                      f"{v['seconds'] / 60:.1f} min (extrapolated from {v['from_cells']} x {v['from_cells']})")
