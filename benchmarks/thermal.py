@@ -466,9 +466,13 @@ def plot(res: dict, path: Path) -> None:
         v = 1e3 * max(parts[k], 0.0)
         ax0.barh(1, v, left=left, color=c, label=f"march: {k}")
         left += v
-    ax0.set_yticks([0, 1], ["sun-view render", "thermal march"])
+    labels = [f"render, {res['cells']} x {res['cells']} crop", f"march, {res['scale']['march_on']}"]
+    if "full_city_render" in res:  # the march on copies is the full city's size: its render beside it
+        ax0.barh(2, 1e3 * res["full_city_render"]["render_step_s"], color="tab:cyan", label="render step, full city")
+        labels.append("render, full city")
+    ax0.set_yticks(range(len(labels)), labels, fontsize=8)
     ax0.set_xlabel("time per step [ms]")
-    ax0.set_title(f"per step, the bench's scene ({res['scale']['march_on']})")
+    ax0.set_title("per time step")
     ax0.legend(fontsize=7)
     largest = min(r["cells"] for r in res["view_factors"])  # the crop with every direction count
     vf = [r for r in res["view_factors"] if r["cells"] == largest]
