@@ -495,11 +495,11 @@ class MaterialOverride(_Model):
 class Thermal(_Model):
     """The surfaces' energy balance (effects reflected, longwave, surface_temperature)."""
 
-    spinup_days: int = Field(default=45, ge=0, le=60, description="days simulated before the period so that the "
-                             "materials' temperatures forget their start; default measured on the thermal demo: a "
-                             "longer one changes no face by more than 0.1 K (python -m benchmarks.spinup, "
-                             "docs/accuracy.md); where the weather file does not reach back, the period's first day "
-                             "is repeated")
+    spinup_days: int = Field(default=3, ge=0, le=60, description="days simulated before the period so that the "
+                             "materials' temperatures forget their start (accelerated: see docs/method.md); default "
+                             "measured on the thermal demo: no longer one changes any face by more than 0.1 K "
+                             "(python -m benchmarks.spinup, docs/accuracy.md); where the weather file does not reach "
+                             "back, the period's first day is repeated")
     parameters: Path | None = Field(default=None, description="SOLWEIG's parameters JSON (UMEP "
                                     "parametersforsolweig.json): albedo, emissivity and heat properties per land-cover "
                                     "class and for the walls; default: the built-in table (SOLWEIG's values)")
