@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
+import scipy.sparse as sp
 
 from uhi_sim import met as met_io
 from uhi_sim import skylongwave
@@ -341,8 +342,14 @@ def canopy_columns(dsm: Dsm, trees, cdsm_height: np.ndarray | None, trunk_fracti
 def _balance_exchange(op: exchange.ViewOperator, faces: np.ndarray, anisotropic: bool = True) -> Exchange:
     """The march's view factors: ``op``'s columns restricted to the balance faces (skirt columns are
     empty); ``anisotropic``: the sky's longwave by Martin & Berdahl (1984), else isotropic."""
-    return Exchange(op.sky, op.canopy, op.outside, op.faces.tocsc()[:, faces].tocsr(),
-                    op.sky_deficit if anisotropic else None, op.canopy_above)
+    f = op.faces
+    column = np.full(f.shape[1], -1, np.int64)
+    column[faces] = np.arange(len(faces))
+    index = column[f.indices]  # the view factors' data and row pointers shared, only the columns renumbered
+    if (index < 0).any():
+        raise ValueError("a view factor to a face without a balance (a skirt)")
+    matrix = sp.csr_matrix((f.data, index.astype(np.int32), f.indptr), shape=(f.shape[0], len(faces)))
+    return Exchange(op.sky, op.canopy, op.outside, matrix, op.sky_deficit if anisotropic else None, op.canopy_above)
 
 
 @dataclass

@@ -44,9 +44,9 @@ INSTANCED_FACE_BYTES = 18
 PIXEL_BYTES = 32
 
 #: [B] per valid DSM cell, with a thermal effect: its ~2.4 balance faces (TOP and WALL; Kronenhuset:
-#: 127,419 faces on 52,182 cells) x (conduction state 88 B + coefficients 209 B + a step's temporaries
-#: 390 B, :mod:`uhi_sim.thermal.balance`; view factors ~440 B, twice while their columns are cut to
-#: the balance faces, :mod:`uhi_sim.thermal.exchange`): from the parts, not measured as a whole
+#: 127,419 faces on 52,182 cells) x (view factors 327 B at 145 directions plus the march's column
+#: indices ~100 B, coefficients 209 B, state 88 B, the march's peak of temporaries 736 B; measured by
+#: ``python -m benchmarks.thermal``, docs/performance.md) = ~3.5 kB, rounded up
 THERMAL_CELL_BYTES = 4000
 #: [B] per valid DSM cell and sun render kept for the thermal march (1 byte per face and bin)
 THERMAL_BIN_CELL_BYTES = 2.4
