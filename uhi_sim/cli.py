@@ -7,7 +7,9 @@ Every :class:`~uhi_sim.errors.UhiSimError` becomes one line on stderr and exit s
 from __future__ import annotations
 
 import functools
+import signal
 import sys
+import threading
 import warnings
 from pathlib import Path
 
@@ -31,28 +33,50 @@ def _fail(message: str) -> None:
     sys.exit(2)
 
 
+#: set by Ctrl-C: an error that follows it (a write interrupted inside the NetCDF library) is the interrupt
+_INTERRUPTED = threading.Event()
+
+
+def _on_sigint(signum, frame) -> None:
+    _INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
+def _interrupted() -> None:
+    click.echo("\nuhi-sim: interrupted; finished configurations are kept, `uhi-sim run CONFIG --resume` "
+               "computes the rest", err=True)
+    sys.exit(130)
+
+
 def reports_errors(fn):
     """Turn package errors into one line and exit status 2; an I/O error part-way through (disk full,
     permissions) into one line naming the file and the reason, exit status 1; Ctrl-C: one line, exit
-    status 130."""
+    status 130 (also when it breaks a write that then fails: the error is the interrupt's)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, _on_sigint) if main else None
         try:
             return fn(*args, **kwargs)
-        except WriteError as exc:  # part-way through: what is finished is kept
-            click.echo(f"uhi-sim: error: {' '.join(str(exc).split())}", err=True)
-            sys.exit(1)
-        except UhiSimError as exc:
-            _fail(" ".join(str(exc).split("\n")))
-        except OSError as exc:  # an I/O error no stage named (a full disk while drawing the maps, ...)
-            where = f"{exc.filename}: " if exc.filename else ""
-            click.echo(f"uhi-sim: error: {where}{exc.strerror or exc}", err=True)
-            sys.exit(1)
         except KeyboardInterrupt:
-            click.echo("\nuhi-sim: interrupted; finished configurations are kept, `uhi-sim run CONFIG --resume` "
-                       "computes the rest", err=True)
-            sys.exit(130)
+            _interrupted()
+        except (UhiSimError, OSError, RuntimeError) as exc:
+            if _INTERRUPTED.is_set():
+                _interrupted()
+            if isinstance(exc, WriteError):  # part-way through: what is finished is kept
+                click.echo(f"uhi-sim: error: {' '.join(str(exc).split())}", err=True)
+                sys.exit(1)
+            if isinstance(exc, UhiSimError):
+                _fail(" ".join(str(exc).split("\n")))
+            if isinstance(exc, OSError):  # an I/O error no stage named (a full disk while drawing the maps, ...)
+                where = f"{exc.filename}: " if exc.filename else ""
+                click.echo(f"uhi-sim: error: {where}{exc.strerror or exc}", err=True)
+                sys.exit(1)
+            raise
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
 
     return wrapper
 
@@ -221,8 +245,9 @@ def bench_accuracy(quick: bool, out: Path) -> None:
 
 
 @bench.command("kronenhuset")
-@click.option("--data", type=click.Path(path_type=Path), default=Path("../shared/real-data/gothenburg-kronenhuset"),
-              show_default=True, help="The Kronenhuset folder (SOLWEIG's validation data, GPL-3.0, not shipped).")
+@click.option("--data", type=click.Path(path_type=Path), required=True,
+              help="The Kronenhuset folder: SOLWEIG's validation data (GPL-3.0, not shipped), e.g. UMEP-dev/umep-rust's "
+                   "demos/data/Goteborg_SWEREF99_1200 and tests/validation/kronenhuset.")
 @click.option("--directions", type=click.IntRange(4, 4096), default=145, show_default=True,
               help="Sky directions (the sky view factor and the view factors between surfaces).")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("outputs/bench/kronenhuset"), show_default=True)

@@ -213,7 +213,8 @@ def write_epw(path: str | Path, records, latitude: float, longitude: float, tz_h
     ----------
     records : iterable of (year, month, day, hour, dni, dhi) or (..., dni, dhi, ghi, ta, rh, wind)
         ``hour`` 1..24 ends the record's hour, local standard time; dni, dhi, ghi [W m-2] hourly means;
-        ta [degC] dry bulb, rh [%], wind [m s-1] (without them: 20 degC, 50 %, 2 m s-1, ghi = dhi).
+        ta [degC] dry bulb, rh [%], wind [m s-1]. Without them: 20 degC, 50 %, 2 m s-1, ghi = dhi and a
+        horizontal infrared of 350 W m-2; with them the infrared field is missing (9999).
     latitude, longitude : float
         [deg] of the station.
     tz_hours : float
@@ -227,7 +228,7 @@ def write_epw(path: str | Path, records, latitude: float, longitude: float, tz_h
         g = math.log(max(rh, 1e-3) / 100.0) + 17.625 * ta / (243.04 + ta)
         dew = 243.04 * g / (17.625 - g) if len(rec) > 6 else 10.0
         fields = [y, m, d, h, 60, "?9?9?9?9E0?9?9?9?9?9?9?9?9?9?9?9?9?9?9?9*9*9?9?9?9", f"{ta:.1f}", f"{dew:.1f}",
-                  f"{rh:.0f}", 101325, 0, 0, 9999, f"{ghi:.1f}", f"{dni:.1f}", f"{dhi:.1f}", 0, 0, 0, 0, 180,
+                  f"{rh:.0f}", 101325, 0, 0, 9999 if len(rec) > 6 else 350, f"{ghi:.1f}", f"{dni:.1f}", f"{dhi:.1f}", 0, 0, 0, 0, 180,
                   f"{wind:.1f}", 5, 5, 20.0, 77777, 9, 999999999, 10, 0.1, 0, 88, 0.2, 0, 0]
         lines.append(",".join(str(f) for f in fields))
     path = Path(path)
