@@ -63,7 +63,7 @@ def march_lengths(cfg, lengths) -> tuple[dict[int, dict[str, np.ndarray]], dict]
     info = {"march_s": {}, "exchange_s": {}, "max_residual": {}}
     rcfg = cfg.render
     capacity = subdata_capacity(cfg, scene, list(plan.recipes)) if strategy_class(rcfg.strategy).needs_capacity else None
-    settings = RenderSettings.from_render(rcfg, all_faces=False)
+    settings = RenderSettings.from_render(rcfg, all_faces=False, walls=True)
 
     with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity) as gl:
         def on_ready(name: str, faces: dict, result) -> None:

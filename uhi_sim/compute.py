@@ -84,7 +84,7 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
     rcfg = config.render
     capacity = (subdata_capacity(config, scene, list(plan.recipes))
                 if strategy_class(rcfg.strategy).needs_capacity else None)
-    settings = RenderSettings.from_render(rcfg, all_faces=config.output.faces)
+    settings = RenderSettings.from_render(rcfg, all_faces=config.output.faces, walls=scene.heat is not None)
     with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity, profile=profile) as gl:
         out.renderer = gl.describe()
         try:

@@ -111,7 +111,7 @@ def calibrate(scene: Scene, plan: Plan, samples: int = 3) -> Calibration | None:
     capacity = None
     if views and strategy_class(cfg.strategy).needs_capacity:
         capacity = subdata_capacity(scene.config, scene, [c.name for c in scene.config.configurations])
-    settings = RenderSettings.from_render(cfg, all_faces=scene.config.output.faces)
+    settings = RenderSettings.from_render(cfg, all_faces=scene.config.output.faces, walls=scene.heat is not None)
     with SunViewEngine(scene.terrain, scene.origin, settings, cfg.strategy, capacity) as gl:
         upload = gl.static_upload_s
         run_geometry(gl, scene, probe, probe.geometries[TERRAIN])  # warm-up (shader compile)

@@ -140,7 +140,7 @@ def simulate_variants(data: Path, out: Path, directions: int = 145, variants: di
     conf = cfg.configurations[0]
     got = {}
     records = read_met(cfg.irradiance.file, cfg.irradiance.timezone)
-    with SunViewEngine(scene.terrain, scene.origin, RenderSettings.from_render(cfg.render, all_faces=False)) as gl:
+    with SunViewEngine(scene.terrain, scene.origin, RenderSettings.from_render(cfg.render, all_faces=False, walls=True)) as gl:
         execute(plan, gl, scene, lambda name, variables, result: got.setdefault("result", result))
         step_bin = np.full(len(scene.sun), -1, np.int64)
         step_bin[plan.rendered] = plan.bins.index

@@ -29,7 +29,7 @@ from uhi_sim.render.context import create_context, describe
 from uhi_sim.render.projection import GRID_ANGLE
 from uhi_sim.render.store import BufferStats, GeometryStore, strategy_class
 from uhi_sim.render.sunview import FrameCounts, PhaseTimes, SunViewRenderer
-from uhi_sim.scene.mesh import TOP, TriangleMesh
+from uhi_sim.scene.mesh import TOP, WALL, TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.thermal.raytrace import HeightField, RayTracer
 
@@ -69,15 +69,17 @@ class RenderSettings:
     probe_below: int = 1
 
     @classmethod
-    def from_render(cls, render, all_faces: bool = True) -> "RenderSettings":
+    def from_render(cls, render, all_faces: bool = True, walls: bool = False) -> "RenderSettings":
         """A run's ``render`` settings (:class:`uhi_sim.config.Render`).
 
         ``all_faces`` False refines only the DSM's top faces (the ones cell values come from: a run
         without ``output.faces``); trees, walls and skirts then only occlude, at the normal pixel size,
-        and the trees' faces are not counted at all (``count_trees``).
+        and the trees' faces are not counted at all (``count_trees``). ``walls``: the walls are refined
+        too (the thermal effects: every wall carries an energy balance).
         """
+        kinds = None if all_faces else ((TOP, WALL) if walls else (TOP,))
         return cls(render.pixel_size, render.max_tile, refine=render.refine, refine_below=render.refine_below,
-                   refine_kinds=None if all_faces else (TOP,), count_trees=all_faces)
+                   refine_kinds=kinds, count_trees=all_faces)
 
 
 class SunViewEngine:
