@@ -169,8 +169,11 @@ def test_thermal_results_rank_coolest_first(tmp_path, weather):
     dsm = write_raster(tmp_path / "flat.tif", np.full((24, 24), 10.0))
     crown = write_obj(tmp_path / "crown.obj", [("leaves", box_faces(1004, 1020, 1980, 1996, 14, 18))])
     cfg = thermal_config(tmp_path, dsm, weather, configurations=[{"name": "baseline"},
-                                                                 {"name": "shade", "obj": [str(crown)]}])
+                                                                 {"name": "shade", "obj": [str(crown)]}],
+                         output={"maps": True})
     run(cfg, echo=lambda *_: None, warn=lambda *_: None)
+    # the pictures: the shortwave maps, the ranking and the surface temperatures
+    assert all((tmp_path / "out" / f).read_bytes()[:4] == b"\x89PNG" for f in ("maps.png", "ranking.png", "heat_maps.png"))
     table = pd.read_csv(tmp_path / "out" / "ranking.csv")
     assert list(table.columns)[-2:] == ["mean_surface_temperature_C", "delta_surface_temperature_K"]
     assert list(table["name"]) == ["shade", "baseline"]  # the shaded ground is cooler

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from uhi_sim.config import RunConfig, duration_text
+from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.render.projection import image_size
 from uhi_sim.runfolder import MANIFEST_NAME, foreign_files
@@ -57,10 +58,15 @@ def check_input_files(config: RunConfig) -> None:
 
 def result_names(config: RunConfig) -> list[str]:
     """The files a run writes into its results folder: ``<name>.nc`` per configuration, the rankings
-    (``ranking.csv``, ``ranking_<area>.csv``) and, with ``output.maps``, ``maps.png`` and ``ranking.png``."""
+    (``ranking.csv``, ``ranking_<area>.csv``) and, with ``output.maps``, ``maps.png`` and ``ranking.png``
+    (and ``heat_maps.png`` with the thermal effects)."""
     names = [f"{c.name}.nc" for c in config.configurations]
     names += ["ranking.csv", *(f"ranking_{a}.csv" for a in config.ranking.areas)]
-    return names + (["maps.png", "ranking.png"] if config.output.maps else [])
+    if not config.output.maps:
+        return names
+    heat = {"surface_temperature_mean", "surface_temperature_max"} <= set(
+        resolve_effects(config.effects, config.output.variables).variables)
+    return names + ["maps.png", "ranking.png"] + (["heat_maps.png"] if heat else [])
 
 
 def check_output_dir(config: RunConfig) -> None:

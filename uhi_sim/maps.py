@@ -1,5 +1,6 @@
-"""PNG pictures of a run: each configuration's maps and their change against the baseline (``maps.png``),
-and the ranking's changes, over the whole grid and per area of interest (``ranking.png``)."""
+"""PNG pictures of a run: each configuration's maps and their change against the baseline (``maps.png``;
+with the thermal effects also ``heat_maps.png``), and the ranking's changes, over the whole grid and per
+area of interest (``ranking.png``)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,59 @@ import xarray as xr
 from matplotlib.figure import Figure
 
 from uhi_sim.ranking import BASELINE, result_files
+
+
+def plot_heat(folder: Path, out: Path | None = None, names: list[str] | None = None,
+              areas: dict[str, np.ndarray] | None = None) -> Path:
+    """Write ``folder/heat_maps.png``: one column per configuration (mean and highest surface temperature
+    [degC], and the mean's change against the baseline [K]), the areas outlined on the bottom row."""
+    folder = Path(folder)
+    out = out or folder / "heat_maps.png"
+    files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
+    data = []
+    for p in files:
+        with xr.open_dataset(p) as ds:
+            data.append((ds.attrs.get("configuration", p.stem), ds["surface_temperature_mean"].values,
+                         ds["surface_temperature_max"].values, ds["x"].values, ds["y"].values))
+    base = next((d for d in data if d[0] == BASELINE), None)
+    rows = 3 if base is not None else 2
+    n = len(data)
+    fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)
+    axes = fig.subplots(rows, n, squeeze=False)
+    lo = min(np.nanmin(d[1]) for d in data)
+    hi = max(np.nanmax(d[2]) for d in data)
+    deltas = [d[1] - base[1] for d in data] if base is not None else []
+    dmax = max((np.nanmax(np.abs(x)) for x in deltas), default=1.0) or 1.0
+    for j, (name, tmean, tmax, x, y) in enumerate(data):
+        ext = (x[0] - (x[1] - x[0]) / 2, x[-1] + (x[1] - x[0]) / 2, y[-1] - (y[0] - y[1]) / 2, y[0] + (y[0] - y[1]) / 2) \
+            if len(x) > 1 and len(y) > 1 else None
+        im0 = axes[0, j].imshow(tmean, cmap="inferno", vmin=lo, vmax=hi, extent=ext)
+        axes[0, j].set_title(f"{name}: mean surface [degC]", fontsize=9)
+        im1 = axes[1, j].imshow(tmax, cmap="inferno", vmin=lo, vmax=hi, extent=ext)
+        axes[1, j].set_title(f"{name}: highest surface [degC]", fontsize=9)
+        if base is not None:
+            im2 = axes[2, j].imshow(deltas[j], cmap="RdBu_r", vmin=-dmax, vmax=dmax, extent=ext)
+            axes[2, j].set_title(f"{name} - baseline, mean [K]", fontsize=9)
+        for ax in axes[:, j]:
+            ax.tick_params(labelsize=6)
+        _outline(axes[-1, j], areas, tmean.shape, x, y)
+    fig.colorbar(im0, ax=axes[0, :].tolist(), shrink=0.8)
+    fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
+    if base is not None:
+        fig.colorbar(im2, ax=axes[2, :].tolist(), shrink=0.8)
+    fig.savefig(out, dpi=110)
+    return out
+
+
+def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: np.ndarray) -> None:
+    """Outline and name the areas of interest (cell boundaries) on ``ax``."""
+    for a, mask in (areas or {}).items():
+        if mask.shape != shape or len(x) < 2 or len(y) < 2:
+            continue
+        ax.contour(x, y, mask.astype(np.float32), levels=[0.5], colors="k", linewidths=0.7)
+        r, c = np.nonzero(mask)
+        ax.text(float(np.mean(x[c])), float(np.mean(y[r])), a, fontsize=7, ha="center", va="center",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
 
 
 def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None,
@@ -49,14 +103,7 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
             axes[2, j].set_title(f"{name} - baseline [kWh m-2]", fontsize=9)
         for ax in axes[:, j]:
             ax.tick_params(labelsize=6)
-        for a, mask in (areas or {}).items():
-            if mask.shape != sh.shape or len(x) < 2 or len(y) < 2:
-                continue
-            ax = axes[-1, j]
-            ax.contour(x, y, mask.astype(np.float32), levels=[0.5], colors="k", linewidths=0.7)
-            r, c = np.nonzero(mask)
-            ax.text(float(np.mean(x[c])), float(np.mean(y[r])), a, fontsize=7, ha="center", va="center",
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
+        _outline(axes[-1, j], areas, sh.shape, x, y)
     fig.colorbar(im0, ax=axes[0, :].tolist(), shrink=0.8)
     fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
     if base is not None:

@@ -24,7 +24,7 @@ from uhi_sim.checks import result_names
 from uhi_sim.compute import compute
 from uhi_sim.config import RunConfig
 from uhi_sim.errors import UhiSimWarning
-from uhi_sim.maps import plot_ranking, plot_run
+from uhi_sim.maps import plot_heat, plot_ranking, plot_run
 from uhi_sim.passes import PassCounts
 from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import Scene, prepare
@@ -225,6 +225,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(scene.effects.variables):
             plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
             plot_ranking(out_dir, table, by_area)
+        if config.output.maps and {"surface_temperature_mean", "surface_temperature_max"} <= set(scene.effects.variables):
+            plot_heat(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
         record(out_dir, result_names(config))
         start = {"workers start": pool_s} if client is not None else {}
         summary.phases = {"prepare": scene.prepare_s, **start, **summary.phases,

@@ -210,12 +210,12 @@ def remove_temporaries(folder: Path) -> list[str]:
 
 
 #: the run products besides the results: they describe a complete run
-PRODUCTS = ("ranking.csv", "maps.png", "ranking.png")
+PRODUCTS = ("ranking.csv", "maps.png", "ranking.png", "heat_maps.png")
 
 
 def remove_run_products(folder: Path) -> list[str]:
     """Delete the ranking and maps of the folder that uhi-sim wrote (``ranking.csv``, ``ranking_<area>.csv``,
-    ``maps.png``, ``ranking.png``: those the manifest lists, or an earlier uhi-sim's): they describe a
+    ``maps.png``, ``ranking.png``, ``heat_maps.png``: those the manifest lists, or an earlier uhi-sim's): they describe a
     complete run, and a run that computes anything makes them anew. Returns the names removed."""
     folder = Path(folder)
     found = sorted(p.name for p in folder.iterdir() if p.name in PRODUCTS
