@@ -283,6 +283,7 @@ def merge(parts: list[Computed]) -> Computed:
         out.renders += p.renders
         out.tiles += p.tiles
         out.names += p.names
+        out.heat.update(p.heat)  # per configuration: each is computed by one worker
         for k, v in p.phases.items():
             out.phases[k] = out.phases.get(k, 0.0) + v
         for k, v in vars(p.passes).items():
