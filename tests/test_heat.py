@@ -7,9 +7,12 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
+import yaml
+from click.testing import CliRunner
 from scenes import box_faces, config, write_epw, write_obj, write_raster
 
 from uhi_sim import demo
+from uhi_sim.cli import cli
 from uhi_sim.config import parse_config
 from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.prepare import prepare
@@ -190,3 +193,17 @@ def test_memory_estimate_counts_the_thermal_march(tmp_path, weather, monkeypatch
     prepare(parse_config(plain))  # fits without the thermal effects
     with pytest.raises(ConfigError, match=r"thermal march: 3,600 cells, 32 sun renders kept"):
         prepare(thermal_config(tmp_path, dsm, weather))
+
+
+def test_plan_estimates_the_thermal_effects_too(tmp_path, weather):
+    dsm = write_raster(tmp_path / "flat.tif", np.full((16, 16), 10.0))
+    data = config(tmp_path, dsm, [{"name": "bare"}], site=SITE, period=PERIOD,
+                  irradiance={"model": "weather", "file": str(weather)}, effects=["surface_temperature"],
+                  sky={"directions": 32})
+    path = tmp_path / "heat.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = CliRunner().invoke(cli, ["plan", str(path)])
+    assert res.exit_code == 0, res.output
+    assert "thermal: per configuration, view factors of the" in res.output
+    line = next(s for s in res.output.splitlines() if "+ the thermal effects: about" in s)
+    assert "s of view factors and" in line and "faces traced and stepped now" in line

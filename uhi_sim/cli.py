@@ -193,6 +193,11 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
                  + (f", plus {cal.pilot_upload_s:.1f} s of uploads" if cal.pilot_upload_s >= 0.05 else ""))
     click.echo(f"estimated time: {est:.1f} s for {p.n_renders} renders (calibration: {cal.samples} DSM-only renders on "
                f"{cal.renderer}: {1000 * cal.fixed:.1f} ms + {1e9 * cal.per_pixel:.1f} ms per Mpx per render{pilot})")
+    if cal.thermal_sample:
+        n = len(cfg.configurations)
+        click.echo(f"  + the thermal effects: about {n * (cal.thermal_vf_s + cal.thermal_march_s):.0f} s "
+                   f"({cal.thermal_vf_s:.1f} s of view factors and {cal.thermal_march_s:.1f} s of march per "
+                   f"configuration, from {cal.thermal_sample} faces traced and stepped now)")
 
 
 def _area_option(values: tuple[str, ...]) -> dict[str, Path]:

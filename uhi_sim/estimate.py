@@ -16,6 +16,7 @@ from uhi_sim.render.projection import image_size
 from uhi_sim.render.store import strategy_class
 from uhi_sim.scene.mesh import empty_mesh
 from uhi_sim.scene.treeset import TreeSet
+from uhi_sim.thermal import balance, exchange, raytrace
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,10 @@ class Calibration:
     pilot_views: int = 0
     pilot_factor: float = 1.0
     pilot_upload_s: float = 0.0
+    #: [s] the thermal effects per configuration: view factors, march (:func:`thermal_pilot`); 0 without
+    thermal_vf_s: float = 0.0
+    thermal_march_s: float = 0.0
+    thermal_sample: int = 0
 
     def estimate(self, plan: Plan, pixel_size: float) -> float:
         """[s] estimated render time of the whole plan, uploads included: the DSM-only fit over every
@@ -118,6 +123,7 @@ def calibrate(scene: Scene, plan: Plan, samples: int = 3) -> Calibration | None:
         timings: list[float] = []
         run_geometry(gl, scene, probe, probe.geometries[TERRAIN], timings=timings)
         pilot = _pilot(gl, scene, _directions_plan(plan, plan.sun_views[views], geoms)) if views else None
+        thermal = thermal_pilot(gl, scene) if scene.heat is not None else None
         name = gl.describe()
     x, y = px[pick], np.array(timings)
     if len(pick) > 1 and np.ptp(x) > 0:
@@ -129,12 +135,44 @@ def calibrate(scene: Scene, plan: Plan, samples: int = 3) -> Calibration | None:
     tree_faces = max((g.trees.n_faces for g in plan.geometries.values()), default=0)
     per_upload = upload * tree_faces / max(scene.terrain.n_faces, 1)
     a = max(float(a), 0.0)
+    heat = {}
+    if thermal is not None:
+        heat = dict(zip(("thermal_vf_s", "thermal_march_s", "thermal_sample"), thermal))
     if pilot is None:
-        return Calibration(a, float(b), per_upload, name, len(pick))
+        return Calibration(a, float(b), per_upload, name, len(pick), **heat)
     pilot_s, upload_s = pilot
     model = len(geoms) * float(np.sum(a + b * sun_px[views]))
     return Calibration(a, float(b), per_upload, name, len(pick), pilot_s, len(views),
-                       pilot_s / max(model, 1e-12), upload_s)
+                       pilot_s / max(model, 1e-12), upload_s, **heat)
+
+
+#: a march step is about two balance solves (the predictor and the corrector share one elimination)
+#: plus the exchange's matrix products (a quarter of a step): ``python -m benchmarks.thermal``'s
+#: profile, docs/performance.md
+MARCH_STEP_PER_BALANCE = 2.0
+
+
+def thermal_pilot(gl: SunViewEngine, scene: Scene, sample: int = 2000) -> tuple[float, float, int]:
+    """([s] view factors, [s] march) per configuration of the thermal effects, from ``sample`` balance
+    faces: their rays traced now against the DSM (crowns add little), and a balance step of them timed."""
+    h = scene.heat
+    idx = np.unique(np.linspace(0, len(h.faces) - 1, min(sample, len(h.faces))).astype(np.int64))
+    faces = h.faces[idx]
+    hf = raytrace.HeightField.from_dsm(scene.dsm, None)
+    n_dirs = scene.config.sky.directions
+    with gl.ray_tracer(hf) as tracer:
+        exchange.build_face_operator(tracer, scene.terrain, hf, n_dirs, faces[:16])  # warm-up: the shader compiles
+        t0 = time.perf_counter()
+        exchange.build_face_operator(tracer, scene.terrain, hf, n_dirs, faces)
+        vf = (time.perf_counter() - t0) / len(faces)
+    surfaces = balance.surfaces(h.materials, h.material_index[idx])
+    state = balance.initial_state(surfaces, 15.0)
+    t0 = time.perf_counter()
+    for _ in range(3):
+        balance.step(state, surfaces, np.full(len(idx), 300.0), np.full(len(idx), 350.0), 15.0, 2.0, 3600.0)
+    step = (time.perf_counter() - t0) / 3 / len(idx)
+    n = len(h.faces)
+    return vf * n, step * n * len(h.forcing) * MARCH_STEP_PER_BALANCE, len(idx)
 
 
 def _pilot(gl: SunViewEngine, scene: Scene, pilot: Plan) -> tuple[float, float]:
