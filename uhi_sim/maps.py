@@ -17,40 +17,67 @@ def plot_heat(folder: Path, out: Path | None = None, names: list[str] | None = N
               areas: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``folder/heat_maps.png``: one column per configuration (mean and highest surface temperature
     [degC], and the mean's change against the baseline [K]), the areas outlined on the bottom row."""
+    return _plot_maps(folder, out or Path(folder) / "heat_maps.png", names, areas,
+                      [("surface_temperature_mean", 1.0, "mean surface [degC]", "inferno"),
+                       ("surface_temperature_max", 1.0, "highest surface [degC]", "inferno")],
+                      delta=(0, "baseline, mean [K]"), shared_range=True)
+
+
+def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None,
+             areas: dict[str, np.ndarray] | None = None) -> Path:
+    """Write ``folder/maps.png``: one column per configuration (sun hours, direct, change vs baseline).
+
+    ``names`` picks the configurations (default: every result file in the folder). ``areas``: name ->
+    (rows, cols) bool masks of the areas of interest, outlined (on cell boundaries) and named on the
+    bottom row.
+    """
+    return _plot_maps(folder, out or Path(folder) / "maps.png", names, areas,
+                      [("sun_hours", 1.0, "sun hours [h]", "inferno"),
+                       ("direct_irradiation", 1000.0, "direct [kWh m-2]", "magma")],
+                      delta=(1, "baseline [kWh m-2]"), shared_range=False)
+
+
+def _plot_maps(folder: Path, out: Path, names: list[str] | None, areas: dict[str, np.ndarray] | None,
+               panels: list[tuple[str, float, str, str]], delta: tuple[int, str], shared_range: bool) -> Path:
+    """One column per configuration: a row per panel ``(variable, divisor, label, colormap)``, then, with a
+    baseline, the change of panel ``delta[0]`` against it (``delta[1]``: its label), the areas outlined
+    on the bottom row. ``shared_range``: both panels from the first's lowest to the second's highest
+    value; else each from 0 to its own highest."""
     folder = Path(folder)
-    out = out or folder / "heat_maps.png"
     files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
     data = []
     for p in files:
         with xr.open_dataset(p) as ds:
-            data.append((ds.attrs.get("configuration", p.stem), ds["surface_temperature_mean"].values,
-                         ds["surface_temperature_max"].values, ds["x"].values, ds["y"].values))
+            data.append((ds.attrs.get("configuration", p.stem), *(ds[v].values / k for v, k, _, _ in panels),
+                         ds["x"].values, ds["y"].values))
     base = next((d for d in data if d[0] == BASELINE), None)
     rows = 3 if base is not None else 2
     n = len(data)
-    fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)
+    fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)  # no pyplot: no GUI backend, no global state
     axes = fig.subplots(rows, n, squeeze=False)
-    lo = min(np.nanmin(d[1]) for d in data)
-    hi = max(np.nanmax(d[2]) for d in data)
-    deltas = [d[1] - base[1] for d in data] if base is not None else []
+    if shared_range:
+        lo, hi = min(np.nanmin(d[1]) for d in data), max(np.nanmax(d[2]) for d in data)
+        limits = [(lo, hi), (lo, hi)]
+    else:
+        limits = [(0, max(np.nanmax(d[i]) for d in data) or 1.0) for i in (1, 2)]
+    k = delta[0] + 1
+    deltas = [d[k] - base[k] for d in data] if base is not None else []
     dmax = max((np.nanmax(np.abs(x)) for x in deltas), default=1.0) or 1.0
-    for j, (name, tmean, tmax, x, y) in enumerate(data):
+    for j, (name, first, second, x, y) in enumerate(data):
         ext = (x[0] - (x[1] - x[0]) / 2, x[-1] + (x[1] - x[0]) / 2, y[-1] - (y[0] - y[1]) / 2, y[0] + (y[0] - y[1]) / 2) \
             if len(x) > 1 and len(y) > 1 else None
-        im0 = axes[0, j].imshow(tmean, cmap="inferno", vmin=lo, vmax=hi, extent=ext)
-        axes[0, j].set_title(f"{name}: mean surface [degC]", fontsize=9)
-        im1 = axes[1, j].imshow(tmax, cmap="inferno", vmin=lo, vmax=hi, extent=ext)
-        axes[1, j].set_title(f"{name}: highest surface [degC]", fontsize=9)
+        images = []
+        for i, (values, (_, _, label, cmap), (vmin, vmax)) in enumerate(zip((first, second), panels, limits)):
+            images.append(axes[i, j].imshow(values, cmap=cmap, vmin=vmin, vmax=vmax, extent=ext))
+            axes[i, j].set_title(f"{name}: {label}", fontsize=9)
         if base is not None:
-            im2 = axes[2, j].imshow(deltas[j], cmap="RdBu_r", vmin=-dmax, vmax=dmax, extent=ext)
-            axes[2, j].set_title(f"{name} - baseline, mean [K]", fontsize=9)
+            images.append(axes[2, j].imshow(deltas[j], cmap="RdBu_r", vmin=-dmax, vmax=dmax, extent=ext))
+            axes[2, j].set_title(f"{name} - {delta[1]}", fontsize=9)
         for ax in axes[:, j]:
             ax.tick_params(labelsize=6)
-        _outline(axes[-1, j], areas, tmean.shape, x, y)
-    fig.colorbar(im0, ax=axes[0, :].tolist(), shrink=0.8)
-    fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
-    if base is not None:
-        fig.colorbar(im2, ax=axes[2, :].tolist(), shrink=0.8)
+        _outline(axes[-1, j], areas, first.shape, x, y)
+    for i, im in enumerate(images):
+        fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.8)
     fig.savefig(out, dpi=110)
     return out
 
@@ -64,52 +91,6 @@ def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: n
         r, c = np.nonzero(mask)
         ax.text(float(np.mean(x[c])), float(np.mean(y[r])), a, fontsize=7, ha="center", va="center",
                 bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
-
-
-def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None,
-             areas: dict[str, np.ndarray] | None = None) -> Path:
-    """Write ``folder/maps.png``: one column per configuration (sun hours, direct, change vs baseline).
-
-    ``names`` picks the configurations (default: every result file in the folder). ``areas``: name ->
-    (rows, cols) bool masks of the areas of interest, outlined (on cell boundaries) and named on the
-    bottom row.
-    """
-    folder = Path(folder)
-    out = out or folder / "maps.png"
-    files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
-    data = []
-    for p in files:
-        with xr.open_dataset(p) as ds:
-            data.append((ds.attrs.get("configuration", p.stem), ds["sun_hours"].values,
-                         ds["direct_irradiation"].values / 1000.0, ds["x"].values, ds["y"].values))
-    base = next((d for d in data if d[0] == BASELINE), None)
-    rows = 3 if base is not None else 2
-    n = len(data)
-    fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)  # no pyplot: no GUI backend, no global state
-    axes = fig.subplots(rows, n, squeeze=False)
-    sh_max = max(np.nanmax(d[1]) for d in data) or 1.0
-    di_max = max(np.nanmax(d[2]) for d in data) or 1.0
-    deltas = [d[2] - base[2] for d in data] if base is not None else []
-    dmax = max((np.nanmax(np.abs(x)) for x in deltas), default=1.0) or 1.0
-    for j, (name, sh, di, x, y) in enumerate(data):
-        ext = (x[0] - (x[1] - x[0]) / 2, x[-1] + (x[1] - x[0]) / 2, y[-1] - (y[0] - y[1]) / 2, y[0] + (y[0] - y[1]) / 2) \
-            if len(x) > 1 and len(y) > 1 else None
-        im0 = axes[0, j].imshow(sh, cmap="inferno", vmin=0, vmax=sh_max, extent=ext)
-        axes[0, j].set_title(f"{name}: sun hours [h]", fontsize=9)
-        im1 = axes[1, j].imshow(di, cmap="magma", vmin=0, vmax=di_max, extent=ext)
-        axes[1, j].set_title(f"{name}: direct [kWh m-2]", fontsize=9)
-        if base is not None:
-            im2 = axes[2, j].imshow(deltas[j], cmap="RdBu_r", vmin=-dmax, vmax=dmax, extent=ext)
-            axes[2, j].set_title(f"{name} - baseline [kWh m-2]", fontsize=9)
-        for ax in axes[:, j]:
-            ax.tick_params(labelsize=6)
-        _outline(axes[-1, j], areas, sh.shape, x, y)
-    fig.colorbar(im0, ax=axes[0, :].tolist(), shrink=0.8)
-    fig.colorbar(im1, ax=axes[1, :].tolist(), shrink=0.8)
-    if base is not None:
-        fig.colorbar(im2, ax=axes[2, :].tolist(), shrink=0.8)
-    fig.savefig(out, dpi=110)
-    return out
 
 
 def plot_ranking(folder: Path, table, areas: dict | None = None, out: Path | None = None) -> Path | None:
