@@ -423,6 +423,13 @@ class Sky(_Model):
                             "equal-solid-angle cells in equal-elevation bands, like SOLWEIG's patches")
 
 
+def _one_of(name: str, choices, what: str) -> str:
+    """``name`` if it is one of ``choices`` (a registry of named models), else the error listing them."""
+    if name not in choices:
+        raise ValueError(f"unknown {what} {name!r}; choose one of {', '.join(choices)}")
+    return name
+
+
 class Irradiance(_Model):
     """Where the sun's and the sky's radiation (and, for the thermal effects, the air) come from."""
 
@@ -443,9 +450,7 @@ class Irradiance(_Model):
     @field_validator("decomposition")
     @classmethod
     def _known_decomposition(cls, v: str) -> str:
-        if v not in DECOMPOSITIONS:
-            raise ValueError(f"unknown decomposition model {v!r}; choose one of {', '.join(DECOMPOSITIONS)}")
-        return v
+        return _one_of(v, DECOMPOSITIONS, "decomposition model")
 
     @model_validator(mode="after")
     def _file_for_weather(self) -> "Irradiance":
@@ -466,14 +471,13 @@ class Longwave(_Model):
         "horizon (Martin & Berdahl 1984, SOLWEIG's anisotropic sky) or the same from every direction")
     cloud: Literal["solweig", "crawford_duchon"] = Field(
         default="solweig", description="cloud fraction from the shortwave: SOLWEIG's clearness index (Lindberg et al. "
-        "2008) or Crawford & Duchon (1999) against pvlib's clear sky; the last daytime value holds through the night")
+        "2008) or Crawford & Duchon (1999) against pvlib's clear sky, while the sun is at least 10 deg high; the night "
+        "takes the mean of the daylight before it")
 
     @field_validator("sky_model")
     @classmethod
     def _known_model(cls, v: str) -> str:
-        if v not in SKY_MODELS:
-            raise ValueError(f"unknown sky longwave model {v!r}; choose one of {', '.join(SKY_MODELS)}")
-        return v
+        return _one_of(v, SKY_MODELS, "sky longwave model")
 
 
 class MaterialOverride(_Model):
