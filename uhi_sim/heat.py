@@ -209,7 +209,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
             clf = skylongwave.solweig_cloud_fraction(ghi, zenith, all_starts.day_of_year.to_numpy(), ta, rh,
                                                      means["pressure"], site.latitude)
         else:
-            clf = skylongwave.hold_through_night(skylongwave.cloud_fraction(ghi, clear_sky_ghi(site, all_starts + step / 2)))
+            clf = skylongwave.cloud_fraction(ghi, clear_sky_ghi(site, all_starts + step / 2))  # NaN at night
         # by day, each step's own; through the night, the mean of the daylight before it (not the last
         # step's, which depends on where the step before sunset falls): docs/method.md
         elevation = 90.0 - zenith
@@ -222,14 +222,16 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
                      f"{len(l_sky)} steps (the weather file has none there)")
     recorded = np.arange(k + n_period) >= k
     day = np.where(recorded, ((all_starts - period_start) // DAY).to_numpy(), -1).astype(np.int64)
-    # the sun within each step, for the points (S instants per step; the faces' renders use the middle)
-    sub = SUB_STEPS
-    utc = starts.tz_convert("UTC").tz_localize(None)
-    inst = pd.DatetimeIndex(np.concatenate([(utc + (j + 0.5) * step / sub).to_numpy()[:, None]
-                                            for j in range(sub)], axis=1).ravel()).tz_localize("UTC")
-    az, el = solar_position(inst, site.latitude, site.longitude, site.altitude)
-    sub_sun = sun_vectors(az + site.grid_north_offset, el).reshape(n_period, sub, 3)[geo]
-    sub_sun[~have] = 0.0
+    # the sun within each step, for the points only (S instants per step; the faces' renders use the middle)
+    sub_sun = np.zeros((k + n_period, 0, 3))
+    if points is not None:
+        sub = SUB_STEPS
+        utc = starts.tz_convert("UTC").tz_localize(None)
+        inst = pd.DatetimeIndex(np.concatenate([(utc + (j + 0.5) * step / sub).to_numpy()[:, None]
+                                                for j in range(sub)], axis=1).ravel()).tz_localize("UTC")
+        az, el = solar_position(inst, site.latitude, site.longitude, site.altitude)
+        sub_sun = sun_vectors(az + site.grid_north_offset, el).reshape(n_period, sub, 3)[geo]
+        sub_sun[~have] = 0.0
     forcing = Forcing(start=all_starts.tz_convert("UTC").tz_localize(None).to_numpy(),
                       hours=np.full(k + n_period, step / pd.Timedelta(hours=1)), sun=sunvec, dni=dni, dhi=dhi, ghi=ghi,
                       l_sky=l_sky, ta=ta, wind=means["wind"], lit_row=np.full(k + n_period, -1, np.int64),
@@ -255,9 +257,9 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
 
 def _code_of(name_or_code, table: dict) -> int:
     """The land-cover code of ``thermal.default_material`` (a code or a material name)."""
-    for code, m in table.items():
-        if str(code) == str(name_or_code) or m.name == str(name_or_code):
-            return int(code)
+    codes = mat.codes_named(table, name_or_code)
+    if codes:
+        return int(codes[0])
     known = ", ".join(f"{m.name} ({c})" for c, m in sorted(table.items()))
     raise InputFileError(f"thermal.default_material: unknown material {name_or_code!r}; choose among {known}")
 

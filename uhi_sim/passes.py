@@ -98,7 +98,9 @@ class _Sums:
         self.plan = plan
         self._single = plan.bins.exact
         n_dsm = scene.terrain.n_faces
-        keep = geometry.sun and bool(plan.effects.effects & THERMAL)
+        # only a configuration's whole geometry is marched (not the opaque part transmission renders)
+        keep = (geometry.sun and bool(plan.effects.effects & THERMAL)
+                and any(r.whole == geometry.key for r in plan.recipes.values()))
         self.lit_bins = np.zeros((len(plan.sun_views), n_dsm), np.uint8) if keep else None
 
     def add(self, kind: str, k: int, c, direction: np.ndarray) -> None:

@@ -92,7 +92,8 @@ class Forcing:
         [1] canopy transmissivity of the beam at the step (points under a crown).
     sub_sun : (T, S, 3) float64
         The sun at ``S`` instants spread evenly over each step (the middles of ``S`` equal parts): a
-        point's sun visibility is their mean, so a step half in a wall's shadow gives half the beam.
+        point's sun visibility is their mean, so a step half in a wall's shadow gives half the beam
+        (``S`` = 0 without points).
     """
 
     start: np.ndarray

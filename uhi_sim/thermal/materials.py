@@ -295,6 +295,12 @@ OVERRIDABLE = ("albedo", "emissivity", "conductivity", "heat_capacity", "depth",
                "inner_temperature")
 
 
+def codes_named(table: Mapping[int, Material], key) -> list[int]:
+    """The land-cover codes of ``table`` that ``key`` names: a code (``1``, ``"1"``) or a material name
+    (``Material.name``, shared by every code that has it)."""
+    return [c for c, m in table.items() if m.name == str(key) or str(c) == str(key)]
+
+
 def override_materials(table: Mapping[int, Material], overrides: Mapping[str, Mapping],
                        source: str = "thermal.materials") -> dict[int, Material]:
     """A copy of ``table`` with fields of some materials replaced.
@@ -317,7 +323,7 @@ def override_materials(table: Mapping[int, Material], overrides: Mapping[str, Ma
     """
     out = dict(table)
     for key, changes in overrides.items():
-        codes = [c for c, m in table.items() if m.name == str(key) or str(c) == str(key)]
+        codes = codes_named(table, key)
         if not codes:
             known = ", ".join(f"{m.name} ({c})" for c, m in sorted(table.items()))
             raise ConfigError(f"{source}.{key}: unknown material; choose among {known}")
