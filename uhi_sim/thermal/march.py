@@ -152,10 +152,6 @@ class Exchange:
         return (self.faces @ radiosity + LEAF_ALBEDO * ghi * (top + OUTSIDE_ALBEDO * under)
                 + OUTSIDE_ALBEDO * ghi * self.outside)
 
-    def incoming(self, per_face: np.ndarray, sky: float, canopy: float, outside: float) -> np.ndarray:
-        """(n,) float64: ``faces @ per_face + sky * F_sky + canopy * F_canopy + outside * F_outside``."""
-        return self.faces @ per_face + sky * self.sky + canopy * self.canopy + outside * self.outside
-
     def sky_longwave(self, l_sky: float, black: float) -> np.ndarray:
         """(n,) float64 [W m-2]: the sky's longwave on each receiver, ``l_sky`` the sky's on an open
         horizontal plane and ``black`` = ``sigma Ta^4``: ``F_sky black - D (black - l_sky)`` with ``D`` the
