@@ -41,10 +41,11 @@ from uhi_sim.thermal.march import Exchange, Forcing, PointSensors, march
 DAY = pd.Timedelta(days=1)
 #: sun positions per step for the points' sun visibility (10 min apart at a 1 h step)
 SUB_STEPS = 6
-#: [deg] the cloud fraction from the shortwave is taken only while the sun is at least this high
-#: (below it the clearness index is unreliable: Crawford & Duchon 1999 note its growing error at low
-#: sun); the night, and the low sun around it, take the mean of the daylight before, weighted by the
-#: sun's elevation sine, so the night's value does not depend on the step length
+#: [deg] the cloud fraction from the shortwave is taken only while the sun is at least this high (a
+#: documented default, not fitted: below it the ratio of measured to clear-sky irradiance divides by a
+#: small number and the air mass models are at their weakest); the night, and the low sun around it,
+#: take the mean of the daylight before, weighted by the sun's elevation sine, so the night's value
+#: does not depend on the step length
 CLOUD_MIN_ELEVATION = 10.0
 
 
