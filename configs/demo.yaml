@@ -30,8 +30,9 @@ render:
 output:
   dir: ../outputs/demo
 
-# Besides the mean over every cell, rank the configurations over areas of interest (GeoJSON polygons
-# or a mask raster on the DSM's grid): ranking_street.csv, ranking_park.csv.
+# Besides the mean over every cell, rank the configurations over areas of interest (polygons in any
+# vector file in its own CRS, a path or {path: plan.gpkg, layer: park}, or a mask raster
+# on the DSM's grid): ranking_street.csv, ranking_park.csv.
 ranking:
   areas:
     street: ../data/demo/street_area.geojson   # the east-west street canyon

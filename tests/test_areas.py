@@ -10,13 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyogrio.raw
 import pytest
+import shapely
 import xarray as xr
 import yaml
+from _builders import X0, Y0, cli, dsm_file, one_error_line, small_project, write_config
 from rasterio.crs import CRS
 from rasterio.warp import transform
 
-from _builders import X0, Y0, cli, dsm_file, one_error_line, small_project, write_config
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import load_config
 from uhi_sim.errors import ConfigError, InputFileError
@@ -104,16 +106,16 @@ def test_a_mask_raster_on_the_dsm_grid(grid, tmp_path):
 
 @pytest.mark.parametrize("make, match", [
     (lambda d: _geojson(d / "p.geojson", geometry_type="Point"),
-     r"p\.geojson: feature 1 of the area ranking\.areas\.a is a 'Point', not a Polygon or MultiPolygon"),
+     r"p\.geojson: feature 1 of layer 'p' \(the area ranking\.areas\.a\) is a 'Point', not a Polygon or MultiPolygon"),
     (lambda d: (d / "e.geojson").write_text('{"type": "FeatureCollection", "features": []}') and d / "e.geojson",
      r"e\.geojson: the area ranking\.areas\.a has no polygon"),
     (lambda d: (d / "j.geojson").write_text("{not json") and d / "j.geojson",
-     r"j\.geojson: cannot read the area ranking\.areas\.a \("),
+     r"j\.geojson: cannot read the area ranking\.areas\.a as a vector file \(not recognized as being in a "
+     r"supported file format\.\)$"),
     (lambda d: (d / "t.tif").write_text("not a raster") and d / "t.tif",
-     r"t\.tif: cannot read the area ranking\.areas\.a as GeoJSON or a raster"),
+     r"t\.tif: cannot read the area ranking\.areas\.a as a raster or a vector file"),
     (lambda d: (d / "streets.gpkg").write_bytes(b"SQLite format 3\x00") and d / "streets.gpkg",
-     r"streets\.gpkg: the area ranking\.areas\.a is a \.gpkg vector file; give it as GeoJSON \(ogr2ogr -f "
-     r"GeoJSON streets\.geojson streets\.gpkg"),
+     r"streets\.gpkg: cannot read the area ranking\.areas\.a as a vector file \(not recognized"),
     (lambda d: _geojson(d / "far.geojson", crs=UTM, member=False).write_text(
         (d / "far.geojson").read_text().replace("6900", "6700")) and d / "far.geojson",
      r"far\.geojson: the area ranking\.areas\.a covers no cell centre of the DSM \(x 690000\.0\.\.690040\.0, "
@@ -181,6 +183,21 @@ def test_each_area_is_ranked_by_its_own_cells_and_the_results_stay_the_same(tmp_
     assert "area 'yard', 84 cells:" in r.stdout
     assert (out / "ranking_yard.csv").read_bytes() == yard_csv
     assert (out / "ranking.csv").read_bytes() == whole
+
+    # ... and so does the same yard as a layer of a two-layer GeoPackage in WGS84, named as QGIS does
+    plan = tmp_path / "p" / "plan.gpkg"
+    trees = shapely.points(_ring([(X0 + 1, Y0 - 1), (X0 + 3, Y0 - 1)], "EPSG:4326")[:2])
+    yard = shapely.Polygon(_ring(RECT, "EPSG:4326"), [_ring(HOLE, "EPSG:4326")])
+    for layer, geoms, kind in (("trees", trees, "Point"), ("yard", [yard], "Polygon")):
+        pyogrio.raw.write(plan, geometry=shapely.to_wkb(geoms), field_data=[], fields=[], geometry_type=kind,
+                          crs="EPSG:4326", layer=layer, append=layer != "trees")
+    r = cli("rank", str(out), "--area", f"yard={plan}|layername=yard")
+    assert r.returncode == 0, r.stderr
+    assert (out / "ranking_yard.csv").read_bytes() == yard_csv
+    r = cli("rank", str(out), "--area", f"yard={plan}")
+    assert r.returncode == 2
+    assert one_error_line(r.stderr).endswith(f"plan.gpkg: 2 layers (trees, yard); say which holds the area --area "
+                                             f"yard with --area yard='{plan}|layername=yard'")
 
     # without --area, `rank` rewrites ranking.csv alone and says which area ranking it left as it was
     r = cli("rank", str(out))

@@ -19,8 +19,8 @@ from uhi_sim.config import parse_config
 from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.prepare import prepare
 from uhi_sim.run import run
-from uhi_sim.scene.geojson import LONLAT
 from uhi_sim.scene.instances import read_positions
+from uhi_sim.scene.vector import LONLAT
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 DEMO = REPO / "data" / "demo"
@@ -75,7 +75,7 @@ def _config(d: pathlib.Path, trees: dict[str, dict], out: pathlib.Path) -> dict:
 def test_read_positions_reports_the_crs_the_file_gives(files):
     cols, crs = read_positions(files / "rfc7946.geojson")
     assert crs == LONLAT and cols["x"].min() > -1 and cols["y"].min() > 51
-    assert read_positions(files / "mercator.geojson")[1] == "urn:ogc:def:crs:EPSG::3857"
+    assert read_positions(files / "mercator.geojson")[1] == "EPSG:3857"  # the 'crs' member, as GDAL names it
     cols, crs = read_positions(files / "lonlat.csv")
     assert crs == LONLAT
     np.testing.assert_array_equal(cols["x"], pd.read_csv(files / "lonlat.csv")["lon"])
@@ -145,17 +145,22 @@ def test_xy_in_degrees_without_the_key_names_the_key(files, tmp_path):
         prepare(parse_config(data, base_dir=files))
 
 
-@pytest.mark.parametrize("crs_member, match", [
-    ({"type": "link", "properties": {"href": "x.prj"}}, r"bad\.geojson: cannot read tree positions \('crs' member"),
-    ({"type": "name", "properties": {"name": "EPSG:nope"}}, r"bad\.geojson: unknown CRS 'EPSG:nope' of the tree"),
+@pytest.mark.parametrize("crs_member", [
+    {"type": "link", "properties": {"href": "x.prj"}},
+    {"type": "name", "properties": {"name": "EPSG:nope"}},
 ])
-def test_bad_crs_members_name_the_file(files, tmp_path, crs_member, match):
-    doc = json.loads((files / "mercator.geojson").read_text())
+def test_crs_members_gdal_cannot_read_count_as_none(files, tmp_path, crs_member):
+    """GDAL reads a GeoJSON whose 'crs' member names no CRS as RFC 7946 WGS84 (as QGIS does): its projected
+    coordinates are then read in the DSM's CRS, with the note that says how to name the CRS."""
+    doc = json.loads((files / "projected.geojson").read_text())
     doc["crs"] = crs_member
     (tmp_path / "bad.geojson").write_text(json.dumps(doc))
-    data = _config(files, {"bad": {"positions": str(tmp_path / "bad.geojson")}}, tmp_path / "out")
-    with pytest.raises(InputFileError, match=match):
-        prepare(parse_config(data, base_dir=files))
+    notes = []
+    cols, crs = read_positions(tmp_path / "bad.geojson", warn=notes.append)
+    assert crs is None
+    np.testing.assert_array_equal(cols["x"], _park().x)
+    assert len(notes) == 1 and notes[0].startswith("bad.geojson: no 'crs' member and coordinates that are not "
+                                                   "longitude/latitude") and "GDAL cannot read" in notes[0]
 
 
 def test_an_unknown_trees_crs_key_is_a_config_error(files, tmp_path):

@@ -1,9 +1,9 @@
 """Areas of interest on the results grid (config key ``ranking.areas``, ``uhi-sim rank --area``).
 
 A planner rarely asks which scenario shades the whole tile best, roofs included; more often it is
-the streets, a square or a school yard. An area is given as polygons (GeoJSON; its CRS as
-:mod:`uhi_sim.scene.geojson` reads it) or as a mask raster on the DSM's grid (non-zero cells are
-inside). It becomes a (rows, cols) bool mask: a cell is inside when its centre is inside a polygon
+the streets, a square or a school yard. An area is given as polygons (any vector file GDAL reads,
+one layer of it, in its own CRS: :mod:`uhi_sim.scene.vector`) or as a mask raster on the DSM's grid
+(non-zero cells are inside). It becomes a (rows, cols) bool mask: a cell is inside when its centre is inside a polygon
 (GDAL's rasterisation rule, ``all_touched=False``), so an area follows cell boundaries the way the
 NetCDF's cells do.
 """
@@ -16,19 +16,18 @@ from pathlib import Path
 
 import numpy as np
 import rasterio
+import shapely
+from pyproj.exceptions import CRSError, ProjError
 from rasterio.crs import CRS
 from rasterio.errors import RasterioIOError
 from rasterio.features import geometry_mask
 from rasterio.transform import from_origin
-from rasterio.warp import transform_geom
 
 from uhi_sim.errors import InputFileError
-from uhi_sim.scene.geojson import coordinates_crs, is_geojson, parse_crs, read_features
+from uhi_sim.scene.vector import OGR_ERRORS, VECTOR_SUFFIXES, coordinates_crs, layer_names, read_layer, transformer
 
-#: GeoJSON geometry types an area may have
+#: geometry types an area may have
 AREA_TYPES = ("Polygon", "MultiPolygon")
-#: vector formats GDAL reads but uhi-sim does not (no OGR binding among its dependencies)
-VECTOR_SUFFIXES = (".shp", ".gpkg", ".kml", ".kmz", ".gml", ".fgb", ".sqlite", ".tab", ".mif", ".dxf")
 
 
 @dataclass(frozen=True)
@@ -68,10 +67,15 @@ class Grid:
         return from_origin(self.x0, self.y0, self.cell_size, self.cell_size)
 
 
-def area_mask(path: Path, grid: Grid, key: str, warn: Callable[[str], None] | None = None) -> np.ndarray:
-    """(rows, cols) bool: the cells of ``grid`` inside the area in ``path`` (GeoJSON or a raster).
+def area_mask(path: Path, grid: Grid, key: str, warn: Callable[[str], None] | None = None,
+              layer: str | None = None) -> np.ndarray:
+    """(rows, cols) bool: the cells of ``grid`` inside the area in ``path`` (polygons in a vector file, or
+    a mask raster).
 
-    ``key`` names the area in messages (``ranking.areas.streets``).
+    ``key`` names the area in messages (``ranking.areas.streets``); ``layer``: the layer of a vector file
+    with several. A file is read as a vector file when its name ends in one of
+    :data:`~uhi_sim.scene.vector.VECTOR_SUFFIXES`, else as a raster, else (GDAL reads no raster in it)
+    as a vector file.
 
     Raises
     ------
@@ -82,11 +86,10 @@ def area_mask(path: Path, grid: Grid, key: str, warn: Callable[[str], None] | No
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{key}: file not found: {path}")
-    if path.suffix.lower() in VECTOR_SUFFIXES:
-        raise InputFileError(f"{path}: the area {key} is a {path.suffix} vector file; give it as GeoJSON "
-                             f"(ogr2ogr -f GeoJSON {path.stem}.geojson {path.name}, or QGIS: Export > Save "
-                             "Features As > GeoJSON) or as a mask raster on the DSM's grid")
-    mask = _polygons_mask(path, grid, key, warn) if is_geojson(path) else _raster_mask(path, grid, key)
+    if path.suffix.lower() in VECTOR_SUFFIXES or layer is not None or _vector_only(path):
+        mask = _polygons_mask(path, layer, grid, key, warn)
+    else:
+        mask = _raster_mask(path, grid, key)
     if not mask.any():
         raise InputFileError(f"{path}: the area {key} covers no cell centre of the DSM (x {grid.x0:.1f}.."
                              f"{grid.x0 + grid.shape[1] * grid.cell_size:.1f}, y "
@@ -94,50 +97,46 @@ def area_mask(path: Path, grid: Grid, key: str, warn: Callable[[str], None] | No
     return mask
 
 
-def _polygons_mask(path: Path, grid: Grid, key: str, warn) -> np.ndarray:
+def _vector_only(path: Path) -> bool:
+    """GDAL reads ``path`` as a vector file and not as a raster."""
     try:
-        feats, named = read_features(path)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: cannot read the area {key} ({exc})") from None
-    geoms = []
-    for i, f in enumerate(feats):
-        g = f.get("geometry")
-        if not isinstance(g, dict) or g.get("type") not in AREA_TYPES:
-            what = f"is a {g.get('type')!r}" if isinstance(g, dict) else "has no geometry"
-            raise InputFileError(f"{path}: feature {i + 1} of the area {key} {what}, not a Polygon or MultiPolygon")
-        geoms.append(g)
-    if not geoms:
-        raise InputFileError(f"{path}: the area {key} has no polygon")
+        with rasterio.Env(), rasterio.open(path):
+            return False
+    except (RasterioIOError, OSError):
+        pass
     try:
-        pts = np.array([p[:2] for g in geoms for p in _points(g["coordinates"])], np.float64)
-    except (TypeError, ValueError, IndexError):
-        raise InputFileError(f"{path}: the area {key} has malformed polygon coordinates") from None
-    if pts.size == 0 or not np.isfinite(pts).all():
-        raise InputFileError(f"{path}: the area {key} has empty or non-finite polygon coordinates")
-    crs = coordinates_crs(named, pts[:, 0], pts[:, 1], path, warn)
+        return bool(layer_names(path))
+    except OGR_ERRORS:
+        return False
+
+
+def _polygons_mask(path: Path, layer: str | None, grid: Grid, key: str, warn) -> np.ndarray:
+    what = f"the area {key}"
+    vec = read_layer(path, layer, AREA_TYPES, what, key, warn)
+    if not len(vec):
+        raise InputFileError(f"{path}: {what} has no polygon (layer {vec.name!r})")
+    geoms = list(vec.geometries)
+    pts = shapely.get_coordinates(geoms)
+    if not np.isfinite(pts).all():
+        raise InputFileError(f"{path}: {what} has non-finite polygon coordinates")
+    crs = coordinates_crs(vec, pts[:, 0], pts[:, 1], warn)
+    if crs is not None:
+        if grid.crs_wkt is None:
+            raise InputFileError(f"{path}: {what} is in {crs}, but the DSM has no CRS to move it into; give its "
+                                 "coordinates in the DSM's grid")
+        try:
+            move = transformer(crs, grid.crs_wkt)
+        except (CRSError, ProjError) as exc:
+            raise InputFileError(f"{path}: cannot place {what} on the DSM's grid ({exc}); check its CRS") from None
+        if move is not None:
+            geoms = list(shapely.transform(geoms, lambda xy: np.column_stack(move.transform(xy[:, 0], xy[:, 1]))))
+            if not np.isfinite(shapely.get_coordinates(geoms)).all():
+                raise InputFileError(f"{path}: {what} cannot be moved from {crs} into the DSM's CRS; check its CRS")
     try:
         with rasterio.Env():  # GDAL's errors as exceptions only, not also on stderr
-            if crs is not None:
-                if grid.crs_wkt is None:
-                    raise InputFileError(f"{path}: the area {key} is in {crs}, but the DSM has no CRS to move it "
-                                         "into; give its coordinates in the DSM's grid")
-                src, dst = parse_crs(crs), CRS.from_wkt(grid.crs_wkt)
-                if src != dst:
-                    geoms = [transform_geom(src, dst, g) for g in geoms]
             return geometry_mask(geoms, out_shape=grid.shape, transform=grid.affine, invert=True)
-    except InputFileError:
-        raise
-    except Exception as exc:  # PROJ's and GDAL's errors (rasterio._err.CPLE_*) have no public class
-        raise InputFileError(f"{path}: cannot place the area {key} on the DSM's grid ({exc}); check its CRS") from None
-
-
-def _points(coords):
-    """Every position of a Polygon's or MultiPolygon's nested coordinate lists."""
-    if coords and isinstance(coords[0], (int, float)):
-        yield coords
-        return
-    for c in coords:
-        yield from _points(c)
+    except Exception as exc:  # GDAL's errors (rasterio._err.CPLE_*) have no public class
+        raise InputFileError(f"{path}: cannot place {what} on the DSM's grid ({exc}); check its CRS") from None
 
 
 def _raster_mask(path: Path, grid: Grid, key: str) -> np.ndarray:
@@ -146,7 +145,7 @@ def _raster_mask(path: Path, grid: Grid, key: str) -> np.ndarray:
             data = src.read(1, masked=True)
             t, crs = src.transform, src.crs
     except (RasterioIOError, OSError) as exc:
-        raise InputFileError(f"{path}: cannot read the area {key} as GeoJSON or a raster ({exc})") from None
+        raise InputFileError(f"{path}: cannot read the area {key} as a raster or a vector file ({exc})") from None
     same = (data.shape == grid.shape and np.allclose([t.a, t.b, t.c, t.d, t.e, t.f],
                                                      [grid.cell_size, 0, grid.x0, 0, -grid.cell_size, grid.y0],
                                                      rtol=0, atol=1e-6 * grid.cell_size))

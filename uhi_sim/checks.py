@@ -39,9 +39,9 @@ def input_files(config: RunConfig) -> list[tuple[str, Path]]:
         if c.cdsm is not None:
             items.append((f"configurations[{i}].cdsm", c.cdsm.path))
         if c.trees is not None:
-            items += [(f"configurations[{i}].trees.positions", c.trees.positions),
+            items += [(f"configurations[{i}].trees.positions", c.trees.positions.path),
                       (f"configurations[{i}].trees.model", c.trees.model)]
-    items += [(f"ranking.areas.{name}", Path(p)) for name, p in config.ranking.areas.items()]
+    items += [(f"ranking.areas.{name}", f.path) for name, f in config.ranking.areas.items()]
     return items
 
 

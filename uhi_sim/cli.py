@@ -17,7 +17,7 @@ import click
 
 from uhi_sim import __version__
 from uhi_sim.bench import accuracy, kronenhuset
-from uhi_sim.config import Configuration, load_config
+from uhi_sim.config import Configuration, VectorFile, load_config
 from uhi_sim.errors import ConfigError, UhiSimError, WriteError
 from uhi_sim.estimate import calibrate
 from uhi_sim.plan import make_plan, plan_views, run_warnings
@@ -25,6 +25,7 @@ from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
 from uhi_sim.render.context import check_gl
 from uhi_sim.run import run as run_all
+from uhi_sim.scene.vector import LAYER_SEPARATOR, split_layer
 from uhi_sim.workers import Workers, parse_devices, shard_renders
 
 
@@ -200,25 +201,28 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
                    f"configuration, from {cal.thermal_sample} faces traced and stepped now)")
 
 
-def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
+def _area_option(values: tuple[str, ...]) -> dict[str, VectorFile]:
     out = {}
     for v in values:
         name, sep, path = v.partition("=")
-        if not sep or not name or not path:
-            raise ConfigError(f"--area {v!r}: give NAME=FILE (a GeoJSON of polygons or a mask raster on the grid)")
+        path, layer = split_layer(path)
+        if not sep or not name or not path or layer == "":
+            raise ConfigError(f"--area {v!r}: give NAME=FILE (polygons in a vector file, or a mask raster on the "
+                              f"grid) or NAME='FILE{LAYER_SEPARATOR}LAYER' (one layer of a vector file)")
         try:
             Configuration._safe(name)  # the rule of ranking.areas' names: the name is part of a file name
         except ValueError as exc:
             raise ConfigError(f"--area {v!r}: {exc}") from None
-        out[name] = Path(path)
+        out[name] = VectorFile(path=Path(path), layer=layer)
     return out
 
 
 @cli.command()
 @click.argument("folder", type=click.Path(path_type=Path))
 @click.option("--area", "areas", multiple=True, metavar="NAME=FILE",
-              help="Also rank over an area of interest (GeoJSON polygons or a mask raster on the results' grid); "
-                   "writes FOLDER/ranking_NAME.csv. Repeatable.")
+              help="Also rank over an area of interest (polygons in a vector file, in its own CRS, or a mask raster "
+                   "on the results' grid; one layer of a file with several: NAME='FILE|layername=LAYER', as QGIS "
+                   "names a layer's source); writes FOLDER/ranking_NAME.csv. Repeatable.")
 @click.option("--keep-matching", is_flag=True,
               help="Rank the results of the scene most files share (on a tie, the newest file's) and leave out, "
                    "with a warning each, files computed on another scene (DSM, site, period, effects, settings); "

@@ -26,14 +26,14 @@ from pydantic import (
     field_validator,
     model_validator,
 )
-from rasterio.errors import CRSError
+from pyproj.exceptions import CRSError
 
 from uhi_sim.decomposition import MODELS as DECOMPOSITIONS
 from uhi_sim.effects import THERMAL
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError
 from uhi_sim.render.store import STRATEGIES, strategy_class
-from uhi_sim.scene.geojson import parse_crs
+from uhi_sim.scene.vector import parse_crs
 from uhi_sim.skylongwave import SKY_MODELS
 
 #: Configuration names become file names: letters, digits, '.', '_' and '-', not starting with '.'.
@@ -233,18 +233,39 @@ class CanopyRaster(_Model):
                                   description="[1] trunk zone (open below the canopy) as a share of the height (SOLWEIG/UMEP default)")
 
 
+class VectorFile(_Model):
+    """A vector file and the layer of it to read: a path, or this mapping (like ``dsm``'s band)."""
+
+    path: Path = Field(description="the file (the formats of the key above); a vector file (GeoJSON, GeoPackage, "
+                       "Shapefile, FlatGeobuf, any format GDAL reads) is read in its own CRS")
+    layer: str | None = Field(default=None, min_length=1,
+                              description="the layer to read from a file with several (a GeoPackage's table); "
+                              "required there")
+
+
+def _path_or_mapping(v: Any) -> Any:
+    """A plain path stands for ``{path: ...}`` (keys ``dsm``, ``cdsm`` and the vector files)."""
+    return {"path": v} if isinstance(v, (str, Path)) else v
+
+
 class TreePositions(_Model):
     """Trees given as positions plus one model (drawn with instancing by ``render.strategy: instanced``)."""
 
-    positions: Path = Field(description="CSV (columns x, y [m] or lon, lat [deg]; optional z [m], default the DSM "
-                            "under the trunk; height [m] or scale; rotation [deg] counter-clockwise about +z) or "
-                            "GeoJSON points with the same properties (as QGIS exports them)")
+    positions: VectorFile = Field(
+        description="CSV (.csv, .txt: columns x, y [m] or lon, lat [deg]; optional z [m], default the DSM under the "
+        "trunk; height [m] or scale; rotation [deg] counter-clockwise about +z) or a vector file of points (GeoJSON, "
+        "GeoPackage, Shapefile, FlatGeobuf) with the same attributes: a path, or {path, layer}")
     model: Path = Field(description="one Wavefront OBJ tree model drawn at every position, scaled by height / model height; "
                         "its pivot is the centre of its lowest vertices")
     up: Literal["y", "z"] = Field(default="y", description="the model's up axis")
     crs: str | None = Field(default=None, description="CRS of the positions' x, y (e.g. 'EPSG:4326', x = longitude); "
-                            "default: the DSM's for CSV x, y, WGS84 for CSV lon, lat, a GeoJSON's 'crs' member "
-                            "or else WGS84 (RFC 7946)")
+                            "default: the DSM's for CSV x, y, WGS84 for CSV lon, lat, a vector file's own CRS "
+                            "(a GeoJSON without a 'crs' member: WGS84, RFC 7946)")
+
+    @field_validator("positions", mode="before")
+    @classmethod
+    def _positions_str(cls, v: Any) -> Any:
+        return _path_or_mapping(v)
 
     @field_validator("crs")
     @classmethod
@@ -277,7 +298,7 @@ class Configuration(_Model):
     @field_validator("cdsm", mode="before")
     @classmethod
     def _cdsm_str(cls, v: Any) -> Any:
-        return {"path": v} if isinstance(v, (str, Path)) else v
+        return _path_or_mapping(v)
 
     @field_validator("name")
     @classmethod
@@ -371,11 +392,17 @@ class Output(_Model):
     maps: bool = Field(default=True, description="write PNG maps (maps.png) and the ranking as bars (ranking.png)")
     variables: list[VariableName] | None = Field(
         default=None, description="write only these variables (they also turn on the effects they need)")
-    points: Path | list[PointSpec] | None = Field(
-        default=None, description="thermal effects: time series at these points (a GeoJSON of Point features with a "
-        "'name' property, or a list of {name, x, y} in the DSM's CRS), written into each configuration's NetCDF")
+    points: VectorFile | list[PointSpec] | None = Field(
+        default=None, description="thermal effects: time series at these points (a vector file of points with a "
+        "'name' attribute: a path, or {path, layer}; or a list of {name, x, y} in the DSM's CRS), written into each "
+        "configuration's NetCDF")
     height: float = Field(default=1.1, gt=0, le=100, description="[m] height of the points above the ground under them")
     daily: bool = Field(default=False, description="thermal effects: also write daily means and maxima (dimension day)")
+
+    @field_validator("points", mode="before")
+    @classmethod
+    def _points_str(cls, v: Any) -> Any:
+        return _path_or_mapping(v)
 
     @field_validator("points")
     @classmethod
@@ -401,15 +428,20 @@ class PointSpec(_Model):
 class Ranking(_Model):
     """What the ranking compares, besides the mean over every valid cell."""
 
-    areas: dict[str, Path] = Field(
+    areas: dict[str, VectorFile] = Field(
         default_factory=dict,
         description="named areas of interest, each ranked on its own (ranking_<name>.csv) and outlined on the maps: "
-        "GeoJSON polygons (holes kept; in its 'crs' member's CRS, else WGS84) or a mask raster on the DSM's grid "
-        "(non-zero = inside); a cell is inside when its centre is; areas change no result file")
+        "polygons in a vector file (holes kept; in its own CRS; a path, or {path, layer}) or a mask raster on the "
+        "DSM's grid (non-zero = inside); a cell is inside when its centre is; areas change no result file")
+
+    @field_validator("areas", mode="before")
+    @classmethod
+    def _areas_str(cls, v: Any) -> Any:
+        return {k: _path_or_mapping(f) for k, f in v.items()} if isinstance(v, dict) else v
 
     @field_validator("areas")
     @classmethod
-    def _safe_names(cls, v: dict[str, Path]) -> dict[str, Path]:
+    def _safe_names(cls, v: dict[str, VectorFile]) -> dict[str, VectorFile]:
         for name in v:
             Configuration._safe(name)  # the name is part of a file name
         return v
@@ -563,7 +595,7 @@ class RunConfig(_Model):
     @field_validator("dsm", mode="before")
     @classmethod
     def _dsm_str(cls, v: Any) -> Any:
-        return {"path": v} if isinstance(v, (str, Path)) else v
+        return _path_or_mapping(v)
 
     @model_validator(mode="after")
     def _checks(self) -> "RunConfig":
@@ -684,6 +716,10 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
             return os.path.normpath(q if q.is_absolute() else (base / q))
         return p
 
+    def res_file(v: Any) -> Any:
+        """A path, or the ``path`` of a ``{path, ...}`` mapping, resolved."""
+        return {**v, "path": res(v["path"])} if isinstance(v, dict) and "path" in v else res(v)
+
     dsm = data.get("dsm")
     if isinstance(dsm, str):
         data["dsm"] = res(dsm)
@@ -703,7 +739,8 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
                 cdsm["path"] = res(cdsm["path"])
             trees = conf.get("trees")
             if isinstance(trees, dict):
-                conf["trees"] = {k: (res(v) if k in ("positions", "model") else v) for k, v in trees.items()}
+                conf["trees"] = {k: (res(v) if k == "model" else res_file(v) if k == "positions" else v)
+                                 for k, v in trees.items()}
     rnd = data.get("render")
     if isinstance(rnd, dict) and isinstance(rnd.get("capacity"), str):
         rnd = data["render"] = dict(rnd)
@@ -720,11 +757,11 @@ def _resolve_paths(data: dict[str, Any], base: Path) -> None:
     th = data.get("thermal")
     if isinstance(th, dict) and isinstance(th.get("parameters"), str):
         data["thermal"] = {**th, "parameters": res(th["parameters"])}
-    if isinstance(out, dict) and isinstance(out.get("points"), str):
-        out["points"] = res(out["points"])
+    if isinstance(out, dict) and "points" in out:
+        out["points"] = res_file(out["points"])
     rk = data.get("ranking")
     if isinstance(rk, dict) and isinstance(rk.get("areas"), dict):
-        data["ranking"] = {**rk, "areas": {k: (res(v) if isinstance(v, str) else v) for k, v in rk["areas"].items()}}
+        data["ranking"] = {**rk, "areas": {k: res_file(v) for k, v in rk["areas"].items()}}
 
 
 def parse_config(data: Any, base_dir: Path = Path("."), source: str = "<config>") -> RunConfig:

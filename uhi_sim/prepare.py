@@ -17,7 +17,7 @@ import numpy as np
 
 from uhi_sim import checks
 from uhi_sim.areas import Grid, area_mask
-from uhi_sim.config import RunConfig
+from uhi_sim.config import RunConfig, VectorFile
 from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError
@@ -173,10 +173,12 @@ def prepare(config: RunConfig) -> Scene:
             key = (str(c.trees.model), c.trees.up)
             if key not in models:
                 models[key] = read_tree_model(c.trees.model, c.trees.up)
-            cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
-            check_tree_heights(models[key], cols, c.trees.positions)
-            cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
-            inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
+            src = c.trees.positions
+            cols, crs = read_positions(src.path, crs=c.trees.crs, warn=notes.append, layer=src.layer,
+                                       key=f"configurations[{i}].trees.positions")
+            check_tree_heights(models[key], cols, src.path)
+            cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, src.path)
+            inst = place_instances(models[key], cols, ground=_ground(dsm, src.path))
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
         trees[c.name] = TreeSet(mesh, inst, origin)
     # before anything large is built (the DSM's mesh, merged trees): does the run fit in memory?
@@ -281,11 +283,11 @@ def sun_path(config: RunConfig, site: SiteInfo, weather: WeatherFile | None = No
 def area_masks(config: RunConfig, dsm: Dsm, warn) -> dict[str, np.ndarray]:
     """name -> (rows, cols) bool: the DSM cells of each ``ranking.areas`` entry."""
     out = {}
-    for name, path in config.ranking.areas.items():
+    for name, src in config.ranking.areas.items():
         key = f"ranking.areas.{name}"
-        mask = area_mask(path, Grid.of_dsm(dsm), key, warn)
+        mask = area_mask(src.path, Grid.of_dsm(dsm), key, warn, layer=src.layer)
         if not (mask & dsm.valid).any():
-            raise InputFileError(f"{path}: the area {key} covers only nodata cells of the DSM")
+            raise InputFileError(f"{src.path}: the area {key} covers only nodata cells of the DSM")
         out[name] = mask
     return out
 
@@ -320,7 +322,10 @@ def thermal_inputs(config: RunConfig, dsm: Dsm, terrain: TriangleMesh, site: Sit
     table = override_materials(table, {k: v.model_dump(exclude_none=True) for k, v in th.materials.items()})
     points = None
     if config.output.points is not None:
-        points = read_points(config.output.points, dsm, config.output.height, dem, landcover, warn=notes.append)
+        spec = config.output.points
+        vec = isinstance(spec, VectorFile)
+        points = read_points(spec.path if vec else spec, dsm, config.output.height, dem, landcover,
+                             warn=notes.append, layer=spec.layer if vec else None)
     return setup_heat(dsm=dsm, terrain=terrain, site=site, sun=sun, weather=records, step=config.period.step,
                       period_start=config.period.start, spinup_days=th.spinup_days, table=table,
                       landcover=landcover, landcover_source=str(config.landcover or "thermal.default_material"),

@@ -19,7 +19,7 @@ from pathlib import Path
 import xarray as xr
 
 from uhi_sim import __version__
-from uhi_sim.config import Configuration, RunConfig
+from uhi_sim.config import Configuration, RunConfig, VectorFile
 from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.runfolder import damage
 from uhi_sim.scene.obj import material_libraries
@@ -63,8 +63,10 @@ def scene_hash(config: RunConfig, fx: EffectSet) -> "hashlib._Hash":
         if thermal["thermal"].pop("parameters", None) is not None:
             _file_digest(config.thermal.parameters, common)
         points = config.output.points
-        if isinstance(points, Path):
-            _file_digest(points, common)
+        if isinstance(points, VectorFile):
+            _file_digest(points.path, common)
+            if points.layer is not None:
+                thermal["points_layer"] = points.layer
         elif points is not None:
             thermal["points"] = [p.model_dump(mode="json") for p in points]
         thermal.update(height=config.output.height, daily=config.output.daily)
@@ -94,7 +96,7 @@ def input_hashes(config: RunConfig, fx: EffectSet, scene: "hashlib._Hash | None"
     out, keys = {}, {}
     for c in config.configurations:
         g = hashlib.sha256()
-        paths = list(c.obj) + ([c.trees.positions, c.trees.model] if c.trees is not None else [])
+        paths = list(c.obj) + ([c.trees.positions.path, c.trees.model] if c.trees is not None else [])
         for p in paths:
             fh = hashlib.sha256()
             _file_digest(p, fh)
@@ -111,6 +113,8 @@ def input_hashes(config: RunConfig, fx: EffectSet, scene: "hashlib._Hash | None"
             g.update(f"trees up={c.trees.up}".encode())
             if c.trees.crs is not None:
                 g.update(f"crs={c.trees.crs}".encode())
+            if c.trees.positions.layer is not None:
+                g.update(f"layer={c.trees.positions.layer}".encode())
         keys[c.name] = g.hexdigest()
         h = common.copy()
         h.update(g.digest())

@@ -19,6 +19,7 @@ import pandas as pd
 import xarray as xr
 
 from uhi_sim.areas import Grid, area_mask
+from uhi_sim.config import VectorFile
 from uhi_sim.errors import InputFileError, OutputError
 from uhi_sim.runfolder import MANIFEST_NAME, claim, damage, foreign_files, forget, record, run_lock, write_text_atomic
 
@@ -239,10 +240,11 @@ def raise_foreign(folder: Path, name: str) -> None:
                       f"{MANIFEST_NAME}) would be replaced; move it, or choose another folder")
 
 
-def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None = None,
+def rank_folder(folder: Path, write: bool = True, areas: dict[str, VectorFile] | None = None,
                 warn=None, keep_matching: bool = False) -> tuple[pd.DataFrame, dict[str, pd.DataFrame]]:
     """Rank every result in ``folder``, over every valid cell and over each area of ``areas`` (name ->
-    GeoJSON or mask raster, :func:`uhi_sim.areas.area_mask` on the results' grid); writes
+    polygons in a vector file, its layer, or a mask raster: :func:`uhi_sim.areas.area_mask` on the
+    results' grid); writes
     ``folder/ranking.csv`` and ``folder/ranking_<area>.csv`` when ``write``, holding the folder's run
     lock (:func:`uhi_sim.runfolder.run_lock`). ``warn`` gets one-line notes.
 
@@ -285,7 +287,7 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
                 first = (p, sig)
                 if areas and grid is None:
                     raise InputFileError(f"{p}: not a uhi-sim result (no x, y grid to place the areas on)")
-                masks = {a: area_mask(f, grid, f"--area {a}", warn) for a, f in (areas or {}).items()}
+                masks = {a: area_mask(f.path, grid, f"--area {a}", warn, layer=f.layer) for a, f in (areas or {}).items()}
             check_comparable(folder, [first, (p, sig)])  # the same grid, among other things, before the areas
             rows.append(_row(p, name, values, masks))
         df, by_area = rank_table(rows), area_tables(rows)

@@ -1,4 +1,4 @@
-"""Instanced trees: one OBJ tree model placed at many positions (CSV or GeoJSON points).
+"""Instanced trees: one OBJ tree model placed at many positions (CSV, or points in a vector file).
 
 A configuration may give its trees as positions plus one model (:class:`TreeInstances`): drawn with
 instancing, or expanded into a merged mesh, bit-identically.
@@ -12,16 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import rasterio
-from rasterio.crs import CRS
-from rasterio.errors import CRSError
-from rasterio.warp import transform
+from pyproj.exceptions import CRSError, ProjError
 
 from uhi_sim.errors import InputFileError
 from uhi_sim.scene.dsm import HEIGHT_RANGE, TREE_HEIGHT_MAX
-from uhi_sim.scene.geojson import LONLAT, coordinates_crs, is_geojson, not_lonlat, parse_crs, read_features
 from uhi_sim.scene.mesh import TriangleMesh
 from uhi_sim.scene.obj import read_obj
+from uhi_sim.scene.vector import LONLAT, coordinates_crs, not_lonlat, parse_crs, point_xyz, read_layer, transformer
 
 
 @dataclass(frozen=True)
@@ -179,20 +176,34 @@ class TreeInstances:
                             np.tile(m.material, self.n), list(m.material_names))
 
 
-def read_positions(path: str | Path, crs: str | None = None,
-                   warn: Callable[[str], None] | None = None) -> tuple[dict[str, np.ndarray], str | None]:
-    """Tree positions from a CSV (columns x, y, optional z, height or scale, rotation) or GeoJSON points.
+#: file name endings of tree position files read as CSV; any other file is a vector file (GDAL)
+CSV_SUFFIXES = (".csv", ".txt")
+#: the columns a tree positions file may give besides x, y
+TREE_COLUMNS = ("z", "height", "scale", "rotation")
+
+
+def read_positions(path: str | Path, crs: str | None = None, warn: Callable[[str], None] | None = None,
+                   layer: str | None = None, key: str = "trees.positions"
+                   ) -> tuple[dict[str, np.ndarray], str | None]:
+    """Tree positions from a CSV (columns x, y, optional z, height or scale, rotation) or the points of
+    a vector file.
 
     Parameters
     ----------
     path : str or Path
-        CSV with columns ``x, y`` (or ``lon, lat`` / ``longitude, latitude`` [deg], WGS84), optional
-        ``z`` [m], ``height`` [m] or ``scale``, ``rotation`` [deg]; or GeoJSON Point features,
-        ``[x, y(, z)]`` coordinates, ``height``/``scale``/``rotation``/``z`` properties.
+        CSV (``.csv``, ``.txt``) with columns ``x, y`` (or ``lon, lat`` / ``longitude, latitude`` [deg],
+        WGS84), optional ``z`` [m], ``height`` [m] or ``scale``, ``rotation`` [deg]; or any vector file
+        GDAL reads (GeoJSON, GeoPackage, Shapefile, FlatGeobuf) of Point features, ``x, y(, z)``
+        coordinates, ``height``/``scale``/``rotation``/``z`` attributes (a ``z`` attribute over the
+        point's own z).
     crs : str, optional
         The CRS of the positions (config key ``trees.crs``), over what the file says.
     warn : callable, optional
-        Called with a one-line note (a GeoJSON read in the DSM's CRS against RFC 7946).
+        Called with a one-line note (a GeoJSON read in the DSM's CRS against RFC 7946, GDAL's warnings).
+    layer : str, optional
+        The layer of a vector file with several.
+    key : str
+        The config key of the file, for messages.
 
     Returns
     -------
@@ -202,57 +213,45 @@ def read_positions(path: str | Path, crs: str | None = None,
     crs : str or None
         The CRS of ``x``, ``y`` (:func:`positions_in_dsm_crs` moves them to the DSM's); None: already
         the DSM's. Without ``crs``: CSV ``x, y`` are in the DSM's CRS, ``lon, lat`` are :data:`LONLAT`;
-        GeoJSON follows its ``crs`` member, else RFC 7946 (:data:`LONLAT`), except that coordinates
-        which cannot be longitude/latitude are read in the DSM's CRS, with a note.
+        a vector file's own CRS (:func:`uhi_sim.scene.vector.coordinates_crs`: a GeoJSON without a
+        ``crs`` member is RFC 7946's :data:`LONLAT`, except that coordinates which cannot be
+        longitude/latitude are read in the DSM's CRS, with a note).
 
     Raises
     ------
     InputFileError
-        Missing or malformed file, missing x/y, non-finite values.
+        Missing or malformed file, a feature that is not a point, missing x/y, non-finite values.
     """
     path = Path(path)
     if not path.is_file():
         raise InputFileError(f"{path}: tree positions file not found")
-    cols: dict[str, np.ndarray] = {}
-    geojson = is_geojson(path)
-    file_crs = None
-    try:
-        if geojson:
-            feats, file_crs = read_features(path)
-            rows = []
-            for f in feats:
-                g = f.get("geometry") or {}
-                if g.get("type") != "Point":
-                    raise ValueError(f"feature geometry {g.get('type')!r} is not a Point")
-                xyz = list(g["coordinates"]) + [np.nan]
-                props = f.get("properties") or {}
-                rows.append({"x": xyz[0], "y": xyz[1], "z": props.get("z", xyz[2]),
-                             **{k: props[k] for k in ("height", "scale", "rotation") if k in props}})
-            frame = pd.DataFrame(rows)
+    is_csv = path.suffix.lower() in CSV_SUFFIXES
+    if is_csv:
+        if layer is not None:
+            raise InputFileError(f"{path}: {key}: a CSV file has no layers; leave 'layer' out")
+        frame, file_crs = _csv_positions(path)
+        empty = "a header and no rows"
+    else:
+        vec = read_layer(path, layer, ("Point",), "the tree positions", key, warn)
+        xyz = point_xyz(vec.geometries)
+        frame = pd.DataFrame({"x": xyz[:, 0], "y": xyz[:, 1],
+                              **{c: vec.attributes[c] for c in TREE_COLUMNS if c in vec.attributes}})
+        if "z" in frame.columns:  # a z attribute where given, else the point's own z
+            null = pd.isna(frame["z"]).to_numpy()
+            frame["z"] = frame["z"].astype(object)
+            frame.loc[null, "z"] = xyz[null, 2]
         else:
-            frame = pd.read_csv(path)
-    except (ValueError, KeyError, TypeError, IndexError, UnicodeDecodeError, pd.errors.ParserError) as exc:
-        raise InputFileError(f"{path}: cannot read tree positions ({exc})") from None
-    frame.columns = [str(c).strip().lower() for c in frame.columns]
+            frame["z"] = xyz[:, 2]
+        empty = f"no Point features in layer {vec.name!r}"
     if not len(frame):
-        raise InputFileError(f"{path}: no trees in the tree positions file ({'no Point features' if geojson else 'a header and no rows'}); "
+        raise InputFileError(f"{path}: no trees in the tree positions file ({empty}); "
                              "add trees, or drop the configuration's 'trees' key for a configuration without them")
-    both = [pair for pair in (("lon", "lat"), ("longitude", "latitude")) if set(pair) <= set(frame.columns)]
-    if not geojson and {"x", "y"} <= set(frame.columns) and both:
-        raise InputFileError(f"{path}: the tree positions have both x, y and {', '.join(both[0])} columns; keep one "
-                             "pair (x, y in the DSM's CRS or trees.crs; lon, lat in WGS84)")
-    if not geojson and not {"x", "y"} <= set(frame.columns):
-        for lon, lat in (("lon", "lat"), ("longitude", "latitude")):
-            if {lon, lat} <= set(frame.columns):
-                frame = frame.drop(columns=[c for c in ("x", "y") if c in frame.columns])
-                frame = frame.rename(columns={lon: "x", lat: "y"})
-                file_crs = LONLAT
-                break
     missing = [c for c in ("x", "y") if c not in frame.columns]
     if missing:
         raise InputFileError(f"{path}: tree positions need columns x and y (missing {', '.join(missing)}) "
                              "or lon and lat; optional: z, height or scale, rotation")
-    for c in ("x", "y", "z", "height", "scale", "rotation"):
+    cols: dict[str, np.ndarray] = {}
+    for c in ("x", "y", *TREE_COLUMNS):
         if c in frame.columns:
             try:
                 vals = frame[c].to_numpy(dtype=np.float64)
@@ -270,14 +269,33 @@ def read_positions(path: str | Path, crs: str | None = None,
             raise InputFileError(f"{path}: column {c!r} must be > 0")
     if crs is not None:
         return cols, crs
-    if geojson:
-        return cols, coordinates_crs(file_crs, cols["x"], cols["y"], path, warn, hint="trees.crs or a 'crs' member")
+    if not is_csv:
+        return cols, coordinates_crs(vec, cols["x"], cols["y"], warn, hint="trees.crs or a 'crs' member")
     return cols, file_crs
+
+
+def _csv_positions(path: Path) -> tuple[pd.DataFrame, str | None]:
+    """The CSV's columns (names lower-cased; ``lon, lat`` renamed ``x, y``) and the CRS the columns say
+    (:data:`LONLAT` for ``lon, lat``, else None)."""
+    try:
+        frame = pd.read_csv(path)
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise InputFileError(f"{path}: cannot read tree positions ({exc})") from None
+    frame.columns = [str(c).strip().lower() for c in frame.columns]
+    both = [pair for pair in (("lon", "lat"), ("longitude", "latitude")) if set(pair) <= set(frame.columns)]
+    if {"x", "y"} <= set(frame.columns) and both:
+        raise InputFileError(f"{path}: the tree positions have both x, y and {', '.join(both[0])} columns; keep one "
+                             "pair (x, y in the DSM's CRS or trees.crs; lon, lat in WGS84)")
+    if not {"x", "y"} <= set(frame.columns) and both:
+        lon, lat = both[0]
+        frame = frame.drop(columns=[c for c in ("x", "y") if c in frame.columns])
+        return frame.rename(columns={lon: "x", lat: "y"}), LONLAT
+    return frame, None
 
 
 def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_wkt: str | None,
                          source: Path) -> dict[str, np.ndarray]:
-    """``cols`` with ``x``, ``y`` moved from ``crs`` into the DSM's CRS [m] (None: already there).
+    """``cols`` with ``x``, ``y`` moved from ``crs`` into the DSM's CRS [m] (None: already there), with pyproj.
 
     Heights (``z``, ``height``) and rotations are kept as given.
 
@@ -290,13 +308,12 @@ def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_w
         return cols
     try:
         src = parse_crs(crs)
-    except (CRSError, ValueError) as exc:
+    except CRSError as exc:
         raise InputFileError(f"{source}: unknown CRS {crs!r} of the tree positions ({exc})") from None
     if dsm_crs_wkt is None:
         raise InputFileError(f"{source}: the tree positions are in {crs}, but the DSM has no CRS to move them "
                              "into; give x, y in the DSM's grid")
-    dst = CRS.from_wkt(dsm_crs_wkt)
-    if src == dst or not len(cols["x"]):
+    if not len(cols["x"]):
         return cols
     if src.is_geographic:
         bad = np.flatnonzero(not_lonlat(cols["x"], cols["y"]))
@@ -304,11 +321,13 @@ def positions_in_dsm_crs(cols: dict[str, np.ndarray], crs: str | None, dsm_crs_w
             b = int(bad[0])
             raise InputFileError(f"{source}: {len(bad)} tree position(s) are not longitude/latitude in {crs} "
                                  f"(first: tree {b + 1} at x={cols['x'][b]:.2f}, y={cols['y'][b]:.2f}); check their "
-                                 "CRS (key trees.crs, or the GeoJSON's 'crs' member)")
+                                 "CRS (key trees.crs, or the file's own CRS)")
     try:
-        with rasterio.Env():
-            x, y = transform(src, dst, cols["x"].tolist(), cols["y"].tolist())
-    except Exception as exc:  # PROJ's errors (rasterio._err.CPLE_*) have no public class
+        move = transformer(crs, dsm_crs_wkt)
+        if move is None:
+            return cols
+        x, y = move.transform(cols["x"], cols["y"])
+    except (CRSError, ProjError) as exc:
         raise InputFileError(f"{source}: the tree positions cannot be moved from {crs} into the DSM's CRS "
                              f"({exc}); check their CRS (key trees.crs)") from None
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)

@@ -1,7 +1,8 @@
 """Points in the air where the thermal effects write time series (config key ``output.points``).
 
-A point is given by name and ``x, y`` in the DSM's CRS (a list in the YAML), or as GeoJSON Point
-features with a ``name`` property (moved into the DSM's CRS when the file names another one). Its
+A point is given by name and ``x, y`` in the DSM's CRS (a list in the YAML), or as the Point
+features of a vector file (GeoJSON, GeoPackage, Shapefile, FlatGeobuf) with a ``name`` attribute,
+moved into the DSM's CRS from the file's own (:mod:`uhi_sim.scene.vector`). Its
 height is ``output.height`` above the ground of the cell under it: the DEM's height where a DEM is
 given, else the DSM's (the DSM is the ground wherever there is no building).
 """
@@ -13,13 +14,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rasterio
-from rasterio.crs import CRS
-from rasterio.warp import transform as transform_xy
+from pyproj.exceptions import CRSError, ProjError
 
 from uhi_sim.errors import InputFileError
 from uhi_sim.scene.dsm import Dsm
-from uhi_sim.scene.geojson import coordinates_crs, parse_crs, read_features
+from uhi_sim.scene.vector import coordinates_crs, point_xyz, read_layer, transformer
 
 #: UMEP land-cover code of buildings: a point there stands on a roof
 BUILDING = 2
@@ -57,13 +56,13 @@ class Points:
 
 def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray | None = None,
                 landcover: np.ndarray | None = None, key: str = "output.points",
-                warn: Callable[[str], None] | None = None) -> Points:
+                warn: Callable[[str], None] | None = None, layer: str | None = None) -> Points:
     """The points of ``output.points`` on the DSM's grid.
 
     Parameters
     ----------
     spec : Path or sequence of objects with ``name``, ``x``, ``y``
-        A GeoJSON file of Point features (property ``name``), or the YAML list.
+        A vector file of Point features (attribute ``name``), or the YAML list.
     dsm : Dsm
     height : float
         [m] above the ground (``output.height``).
@@ -71,14 +70,16 @@ def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray 
         Ground heights [m] (config key ``dem``).
     landcover : (rows, cols) int, optional
         UMEP land-cover codes; a point on code 2 (buildings) is an error.
+    layer : str, optional
+        The layer of a vector file with several.
 
     Raises
     ------
     InputFileError
-        A point outside the DSM, on nodata or on a building, naming it.
+        A point outside the DSM, on nodata or on a building, naming it; a feature that is not a point.
     """
     if isinstance(spec, (str, Path)):
-        names, x, y = _read_geojson(Path(spec), dsm, key, warn)
+        names, x, y = _read_file(Path(spec), layer, dsm, key, warn)
         where = str(spec)
     else:
         names = [p.name for p in spec]
@@ -109,40 +110,31 @@ def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray 
     return Points(tuple(names), xyz, row, col, ground, float(height))
 
 
-def _read_geojson(path: Path, dsm: Dsm, key: str, warn) -> tuple[list[str], np.ndarray, np.ndarray]:
-    try:
-        feats, named = read_features(path)
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: cannot read {key} ({exc})") from None
-    names, xy = [], []
-    for i, f in enumerate(feats):
-        g = f.get("geometry")
-        if not isinstance(g, dict) or g.get("type") != "Point":
-            what = f"is a {g.get('type')!r}" if isinstance(g, dict) else "has no geometry"
-            raise InputFileError(f"{path}: feature {i + 1} of {key} {what}, not a Point")
-        name = (f.get("properties") or {}).get("name")
+def _read_file(path: Path, layer: str | None, dsm: Dsm, key: str, warn) -> tuple[list[str], np.ndarray, np.ndarray]:
+    what = key
+    vec = read_layer(path, layer, ("Point",), what, key, warn)
+    raw = vec.attributes.get("name")
+    names = []
+    for i in range(len(vec)):
+        name = raw[i] if raw is not None else None
         if not isinstance(name, str) or not name:
-            raise InputFileError(f"{path}: feature {i + 1} of {key} has no 'name' property")
-        c = g.get("coordinates")
-        try:
-            xy.append((float(c[0]), float(c[1])))
-        except (TypeError, ValueError, IndexError):
-            raise InputFileError(f"{path}: feature {i + 1} ({name!r}) of {key} has malformed coordinates") from None
+            raise InputFileError(f"{vec.feature(i, what)} has no 'name' attribute")
         names.append(name)
     if not names:
-        raise InputFileError(f"{path}: {key} has no point")
+        raise InputFileError(f"{path}: {key} has no point (layer {vec.name!r})")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputFileError(f"{path}: duplicate point name {dup[0]!r} in {key}")
-    a = np.array(xy, np.float64)
-    x, y = a[:, 0], a[:, 1]
-    crs = coordinates_crs(named, x, y, path, warn)
+    xyz = point_xyz(vec.geometries)
+    x, y = xyz[:, 0], xyz[:, 1]
+    crs = coordinates_crs(vec, x, y, warn)
     if crs is not None:
         if dsm.crs_wkt is None:
             raise InputFileError(f"{path}: {key} is in {crs}, but the DSM has no CRS to move it into")
-        with rasterio.Env():
-            src, dst = parse_crs(crs), CRS.from_wkt(dsm.crs_wkt)
-            if src != dst:
-                xs, ys = transform_xy(src, dst, list(x), list(y))
-                x, y = np.array(xs), np.array(ys)
+        try:
+            move = transformer(crs, dsm.crs_wkt)
+            if move is not None:
+                x, y = (np.asarray(a, np.float64) for a in move.transform(x, y))
+        except (CRSError, ProjError) as exc:
+            raise InputFileError(f"{path}: {key} cannot be moved from {crs} into the DSM's CRS ({exc})") from None
     return names, x, y
