@@ -19,7 +19,9 @@ import yaml
 from _builders import REPO, X0, Y0, one_error_line, small_project, snapshot, write_config
 from click.testing import CliRunner
 from pyproj import CRS, Transformer
+from scenes import write_epw
 
+from uhi_sim import demo
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import PointSpec, parse_config
@@ -179,6 +181,24 @@ def test_output_points_from_a_geopackage_in_wgs84_are_the_yaml_points(tmp_path):
         read_points(tmp_path / "people.gpkg", dsm, 1.1)
 
 
+def test_the_configured_layer_of_output_points_is_the_one_read(tmp_path):
+    """``output.points: {path, layer}`` reaches the reader: the layer 'far' (a point 1 km east of the
+    DSM), not the file's first layer, is placed and refused."""
+    small_project(tmp_path, configurations=1)
+    _write(tmp_path / "people.gpkg", shapely.points(_to("EPSG:4326", TREES)), "EPSG:4326", layer="people",
+           name=np.array(["a", "b", "c"], dtype=object))
+    _write(tmp_path / "people.gpkg", shapely.points(_to("EPSG:4326", TREES + [1000.0, 0.0])[:1]), "EPSG:4326",
+           layer="far", append=True, name=np.array(["far"], dtype=object))
+    weather = write_epw(tmp_path / "w.epw", demo.design_weather(), lat=48.15, lon=11.55, tz=1.0)
+    cfg = yaml.safe_load((tmp_path / "run.yaml").read_text())
+    cfg.update(irradiance={"model": "weather", "file": str(weather)}, effects=["surface_temperature"],
+               period={"start": "2026-06-15T00:00:00Z", "end": "2026-06-16T00:00:00Z", "step": "1h"})
+    cfg["output"]["points"] = {"path": "people.gpkg", "layer": "far"}
+    with pytest.raises(InputFileError, match=r"people\.gpkg: point 'far' at x=691005\.30, y=5336009\.40 is outside "
+                                             r"the DSM"):
+        prepare(parse_config(cfg, base_dir=tmp_path))
+
+
 def test_bad_vector_inputs_name_the_file_layer_and_feature(tmp_path):
     small_project(tmp_path, configurations=1)
     dsm = read_dsm(tmp_path / "dsm.tif")
@@ -193,8 +213,8 @@ def test_bad_vector_inputs_name_the_file_layer_and_feature(tmp_path):
         area_mask(tmp_path / "lines.gpkg", grid, "ranking.areas.a")
     _write(tmp_path / "multi.gpkg", [shapely.MultiPoint(TREES)], UTM)
     with pytest.raises(InputFileError, match=r"multi\.gpkg: feature 1 of layer 'multi' \(output\.points\) is a "
-                                             r"'MultiPoint' of 3 points; split it into single points \(QGIS: Vector > "
-                                             r"Geometry Tools > Multipart to Singleparts\), not a Point$"):
+                                             r"'MultiPoint' of 3 points, not a Point; split it into single points "
+                                             r"\(QGIS: Vector > Geometry Tools > Multipart to Singleparts\)$"):
         read_points(tmp_path / "multi.gpkg", dsm, 1.1)
     _write(tmp_path / "anon.fgb", shapely.points(TREES), UTM, label=np.array(["a", "b", "c"], dtype=object))
     with pytest.raises(InputFileError, match=r"anon\.fgb: feature 1 of layer 'anon' \(output\.points\) has no 'name' "
@@ -225,11 +245,19 @@ def test_the_cli_layer_form_is_qgis_s():
     assert split_layer("park.geojson") == ("park.geojson", None)
 
 
-def test_an_empty_layer_name_is_a_config_error(tmp_path):
+@pytest.mark.parametrize("section, value, match", [
+    ("ranking", {"areas": {"a": {"path": "x.gpkg", "layer": ""}}},
+     r"ranking\.areas\.a\.layer: String should have at least 1 character"),
+    ("output", {"points": {"path": "x.gpkg", "layr": "people"}},
+     r"unknown key 'output\.points\.layr' \(did you mean 'layer'\?\); valid keys here: path, layer$"),
+    ("output", {"points": [{"name": "p", "x": 1.0}]}, r"missing required key 'output\.points\[0\]\.y'$"),
+])
+def test_layer_keys_are_checked_like_any_key(tmp_path, section, value, match):
+    """Each member of ``output.points``' union (a file, a list) reports its own errors, named by key."""
     small_project(tmp_path, configurations=1)
     cfg = yaml.safe_load((tmp_path / "run.yaml").read_text())
-    cfg["ranking"] = {"areas": {"a": {"path": "x.gpkg", "layer": ""}}}
-    with pytest.raises(ConfigError, match=r"ranking\.areas\.a\.layer: String should have at least 1 character"):
+    cfg[section] = value
+    with pytest.raises(ConfigError, match=match):
         parse_config(cfg, base_dir=tmp_path)
 
 

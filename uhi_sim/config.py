@@ -12,15 +12,17 @@ import os
 import re
 from datetime import date
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import pandas as pd
 import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
     PrivateAttr,
+    Tag,
     ValidationError,
     ValidationInfo,
     field_validator,
@@ -375,6 +377,16 @@ class Render(_Model):
         return self
 
 
+#: the tags of a key that takes a vector file or a list (``output.points``): parts of pydantic's error
+#: locations that are no key (spaces: never a config key)
+_FILE, _LIST = "vector file", "list of points"
+
+
+def _file_or_list(v: Any) -> str:
+    """Which member of ``output.points``' union validates ``v``: only that one reports errors."""
+    return _LIST if isinstance(v, (list, tuple)) else _FILE
+
+
 class Output(_Model):
     """Where the results go and what they hold."""
 
@@ -392,7 +404,8 @@ class Output(_Model):
     maps: bool = Field(default=True, description="write PNG maps (maps.png) and the ranking as bars (ranking.png)")
     variables: list[VariableName] | None = Field(
         default=None, description="write only these variables (they also turn on the effects they need)")
-    points: VectorFile | list[PointSpec] | None = Field(
+    points: Annotated[Annotated[VectorFile, Tag(_FILE)] | Annotated[list[PointSpec], Tag(_LIST)],
+                      Discriminator(_file_or_list)] | None = Field(
         default=None, description="thermal effects: time series at these points (a vector file of points with a "
         "'name' attribute: a path, or {path, layer}; or a list of {name, x, y} in the DSM's CRS), written into each "
         "configuration's NetCDF")
@@ -679,7 +692,7 @@ def _first_model(ann: Any) -> type[BaseModel] | None:
 
 
 def _format_error(err: dict[str, Any], source: str) -> str:
-    loc = tuple(err.get("loc", ()))
+    loc = tuple(p for p in err.get("loc", ()) if p not in (_FILE, _LIST))
     where = _loc(loc)
     if err["type"] == "extra_forbidden":
         key = str(loc[-1])

@@ -33,11 +33,13 @@ _SCALARS = {str: "text", int: "int", float: "float", bool: "bool", Path: "path",
 
 
 def _strip_none(ann: Any) -> tuple[Any, bool]:
-    """The annotation without ``None``, and whether ``None`` was allowed."""
+    """The annotation without ``None`` (and without ``Annotated``'s metadata), and whether ``None`` was allowed."""
     if typing.get_origin(ann) in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(ann) if a is not type(None)]
         if len(args) < len(typing.get_args(ann)):
-            return (args[0] if len(args) == 1 else typing.Union[tuple(args)]), True
+            return _strip_none(args[0] if len(args) == 1 else typing.Union[tuple(args)])[0], True
+    if typing.get_origin(ann) is typing.Annotated:
+        return _strip_none(typing.get_args(ann)[0])
     return ann, False
 
 

@@ -46,6 +46,10 @@ GEOJSON_DRIVERS = ("GeoJSON", "GeoJSONSeq")
 #: the EPSG codes GDAL gives a GeoJSON without a 'crs' member (2D and 3D WGS84)
 WGS84 = (4326, 4979)
 
+#: shapely's geometry type names, by its type id (:func:`shapely.get_type_id`)
+GEOMETRY_TYPES = ("Point", "LineString", "LinearRing", "Polygon", "MultiPoint", "MultiLineString", "MultiPolygon",
+                  "GeometryCollection")
+
 #: the CLI's form of a layer in a file argument, as QGIS writes a layer's source: ``plan.gpkg|layername=trees``
 LAYER_SEPARATOR = "|layername="
 
@@ -84,25 +88,29 @@ class Layer:
         return f"{self.path}: feature {i + 1} of layer {self.name!r} ({what})"
 
     def check_types(self, allowed: tuple[str, ...], what: str) -> None:
-        """Every feature has a geometry of one of the ``allowed`` types (shapely's names: 'Point', 'Polygon').
+        """Every feature has a non-empty geometry of one of the ``allowed`` types (shapely's names:
+        'Point', 'Polygon').
 
         Raises
         ------
         InputFileError
             Naming the file, the layer, the first other feature and its type.
         """
-        for i, g in enumerate(self.geometries):
-            if g is None:
-                raise InputFileError(f"{self.feature(i, what)} has no geometry")
-            kind = g.geom_type
-            if kind not in allowed:
-                hint = ""
-                if kind == "MultiPoint" and "Point" in allowed:
-                    hint = (f" of {len(g.geoms)} points; split it into single points (QGIS: Vector > Geometry "
-                            "Tools > Multipart to Singleparts)")
-                raise InputFileError(f"{self.feature(i, what)} is a {kind!r}{hint}, not a {' or '.join(allowed)}")
-            if g.is_empty:
-                raise InputFileError(f"{self.feature(i, what)} is an empty {kind}")
+        g = self.geometries
+        kinds = np.asarray(shapely.get_type_id(g))  # -1: no geometry
+        ok = np.isin(kinds, [GEOMETRY_TYPES.index(k) for k in allowed]) & ~shapely.is_empty(g)
+        if ok.all():
+            return
+        i = int(np.flatnonzero(~ok)[0])
+        if g[i] is None:
+            raise InputFileError(f"{self.feature(i, what)} has no geometry")
+        kind = g[i].geom_type
+        if kind in allowed:
+            raise InputFileError(f"{self.feature(i, what)} is an empty {kind}")
+        multi = kind == "MultiPoint" and "Point" in allowed
+        parts = f" of {len(g[i].geoms)} points" if multi else ""
+        hint = "; split it into single points (QGIS: Vector > Geometry Tools > Multipart to Singleparts)" if multi else ""
+        raise InputFileError(f"{self.feature(i, what)} is a {kind!r}{parts}, not a {' or '.join(allowed)}{hint}")
 
 
 def split_layer(text: str) -> tuple[str, str | None]:
@@ -173,7 +181,7 @@ def read_layer(path: str | Path, layer: str | None, allowed: tuple[str, ...], wh
             warnings.simplefilter("always", RuntimeWarning)
             meta, _, wkb, values = pyogrio.raw.read(path, layer=name)
             driver = pyogrio.read_info(path, layer=name)["driver"]
-        geoms = np.array([None if g is None else shapely.from_wkb(g) for g in wkb], dtype=object)
+        geoms = np.asarray(shapely.from_wkb(wkb), dtype=object)  # None where a feature has no geometry
     except OGR_ERRORS as exc:
         raise InputFileError(f"{path}: cannot read layer {name!r} ({what}): {_one_line(exc, path)}") from None
     except GEOSException as exc:
