@@ -235,7 +235,7 @@ def test_equal_means_share_a_rank_and_no_value_ranks_last():
     assert df["delta_direct_irradiation_Wh_m2"].tolist()[:4] == [-4.0, -2.0, -2.0, 0.0]
 
 
-def test_the_ranking_picture_has_a_panel_per_area_and_needs_a_baseline(tmp_path):
+def test_the_ranking_picture_has_a_panel_per_area_and_needs_a_value(tmp_path):
     import matplotlib.image
 
     from uhi_sim.maps import plot_ranking
@@ -251,6 +251,7 @@ def test_the_ranking_picture_has_a_panel_per_area_and_needs_a_baseline(tmp_path)
     one = plot_ranking(tmp_path, whole, out=tmp_path / "one.png")
     w2, w1 = matplotlib.image.imread(out).shape[1], matplotlib.image.imread(one).shape[1]
     assert w2 > 1.6 * w1  # a second panel
-    assert plot_ranking(tmp_path, table({"park": -3.0, "street": -1.5}), out=tmp_path / "none.png") is None
-    assert plot_ranking(tmp_path, table({"baseline": 0.0}), out=tmp_path / "alone.png") is None
-    assert not (tmp_path / "none.png").exists() and not (tmp_path / "alone.png").exists()
+    assert plot_ranking(tmp_path, table({"park": -3.0, "street": -1.5}), out=tmp_path / "values.png") is not None
+    nothing = whole.assign(mean_sun_hours_h=float("nan"), mean_direct_irradiation_Wh_m2=float("nan"))
+    assert plot_ranking(tmp_path, nothing, out=tmp_path / "none.png") is None  # a run without effect direct
+    assert not (tmp_path / "none.png").exists()

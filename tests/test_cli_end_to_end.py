@@ -68,7 +68,8 @@ def test_run_writes_netcdf_on_the_dsm_grid_and_a_ranking(project: Path):
     assert p.returncode == 0, p.stderr
     out = project / "out"
     assert sorted(f.name for f in out.iterdir() if not f.name.startswith(".")) == [
-        "baseline.nc", "maps.png", "one-tree.nc", "ranking.csv", "ranking.png", "same-tree.nc"]
+        "baseline.nc", "maps.png", "one-tree.nc", "ranking.csv", "ranking.png", "report.html", "run.json",
+        "same-tree.nc"]
     m = re.search(r"sun positions: 12 \((\d+) with the sun up\), renders: (\d+)", p.stdout)
     assert m, p.stdout
     up, renders = int(m[1]), int(m[2])

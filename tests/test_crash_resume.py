@@ -399,7 +399,7 @@ def test_a_run_removes_and_replaces_only_what_it_wrote(tmp_path):
         (out / name).write_text(text)
     _run(cfg)
     listed = runfolder.read_manifest(out)
-    assert sorted(listed) == ["c0.nc", "c1.nc", "ranking.csv"]
+    assert sorted(listed) == ["c0.nc", "c1.nc", "ranking.csv", "report.html", "run.json"]
     for name, entry in listed.items():  # what the run wrote, with its size and sha256
         data = (out / name).read_bytes()
         assert entry == {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}

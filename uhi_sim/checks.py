@@ -58,10 +58,10 @@ def check_input_files(config: RunConfig) -> None:
 
 def result_names(config: RunConfig) -> list[str]:
     """The files a run writes into its results folder: ``<name>.nc`` per configuration, the rankings
-    (``ranking.csv``, ``ranking_<area>.csv``) and, with ``output.maps``, ``maps.png`` and ``ranking.png``
+    (``ranking.csv``, ``ranking_<area>.csv``), the run record and report (``run.json``, ``report.html``) and, with ``output.maps``, ``maps.png`` and ``ranking.png``
     (and ``heat_maps.png`` with the thermal effects)."""
     names = [f"{c.name}.nc" for c in config.configurations]
-    names += ["ranking.csv", *(f"ranking_{a}.csv" for a in config.ranking.areas)]
+    names += ["ranking.csv", *(f"ranking_{a}.csv" for a in config.ranking.areas), "run.json", "report.html"]
     if not config.output.maps:
         return names
     heat = {"surface_temperature_mean", "surface_temperature_max"} <= set(

@@ -1,4 +1,4 @@
-"""The ``uhi-sim`` command: run | validate | rank | bench.
+"""The ``uhi-sim`` command: run | validate | plan | rank | report | bench.
 
 Every :class:`~uhi_sim.errors.UhiSimError` becomes one line on stderr and exit status 2, no traceback
 (an I/O error part-way through a run, :class:`~uhi_sim.errors.WriteError`: exit status 1).
@@ -24,6 +24,7 @@ from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
 from uhi_sim.render.context import check_gl
+from uhi_sim.report import write_report
 from uhi_sim.run import run as run_all
 from uhi_sim.workers import Workers, parse_devices, shard_renders
 
@@ -228,6 +229,15 @@ def rank(folder: Path, areas: tuple[str, ...], keep_matching: bool) -> None:
     """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
     table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn, keep_matching=keep_matching)
     click.echo(format_rankings(table, by_area))
+
+
+@cli.command()
+@click.argument("folder", type=click.Path(path_type=Path))
+@reports_errors
+def report(folder: Path) -> None:
+    """Write FOLDER/report.html again: one self-contained page with the rankings, charts, maps, settings,
+    inputs with their hashes, warnings and timing of the run in FOLDER."""
+    click.echo(f"report: {write_report(folder)}")
 
 
 @cli.group()

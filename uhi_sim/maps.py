@@ -1,89 +1,296 @@
-"""PNG pictures of a run: each configuration's maps and their change against the baseline (``maps.png``;
-with the thermal effects also ``heat_maps.png``), and the ranking's changes, over the whole grid and per
-area of interest (``ranking.png``)."""
+"""PNG pictures of a run that a person reads without help.
+
+``maps.png`` (and, with the thermal effects, ``heat_maps.png``): one column per configuration, a row
+per variable (sun hours, direct irradiation, and the sky view factor and global irradiation when they
+were computed), then each configuration's change against the baseline; the period and its time zone
+in the title, offsets from the grid's south-west corner on the axes (m, or km from 2 km across), a
+scale bar and a north arrow (true north: the grid's meridian convergence, ``grid_north_offset_deg``,
+turns it) on every map, the areas of interest outlined.
+
+``ranking.png``: a bar chart per metric (one row each) and per region (the whole grid, each area),
+the configurations in the order of the whole-grid ranking, the baseline marked. The charts are drawn
+from a *long* table, one row per configuration and metric with the columns ``name``, ``metric``,
+``unit`` and ``value`` (:func:`metric_rows` makes one from a ranking table), so any set of metrics
+draws the same way.
+
+Figures are :class:`matplotlib.figure.Figure` without pyplot: no GUI backend, no global state.
+"""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import xarray as xr
+from matplotlib import ticker
 from matplotlib.figure import Figure
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+from rasterio.crs import CRS
 
-from uhi_sim.ranking import BASELINE, result_files
+from uhi_sim.ranking import BASELINE, HEAT_COLUMN, result_files
+
+#: resolution of the written pictures [dots per inch]
+DPI = 110
 
 
-def plot_heat(folder: Path, out: Path | None = None, names: list[str] | None = None,
-              areas: dict[str, np.ndarray] | None = None) -> Path:
-    """Write ``folder/heat_maps.png``: one column per configuration (mean and highest surface temperature
-    [degC], and the mean's change against the baseline [K]), the areas outlined on the bottom row."""
-    return _plot_maps(folder, out or Path(folder) / "heat_maps.png", names, areas,
-                      [("surface_temperature_mean", 1.0, "mean surface [degC]", "inferno"),
-                       ("surface_temperature_max", 1.0, "highest surface [degC]", "inferno")],
-                      delta=(0, "baseline, mean [K]"), shared_range=True)
+@dataclass(frozen=True)
+class Panel:
+    """One row of maps: ``variable`` of the result files, shown divided by ``divisor`` in ``unit``.
+
+    ``limits``: a fixed colour range; else from 0 (``from_zero``) or the lowest value to the highest,
+    over every configuration and every row of the same ``group`` (rows of one group share a range).
+    """
+
+    variable: str
+    label: str
+    unit: str
+    divisor: float = 1.0
+    cmap: str = "inferno"
+    limits: tuple[float, float] | None = None
+    from_zero: bool = True
+    group: str = ""
+
+
+RUN_PANELS = (
+    Panel("sun_hours", "sun hours", "h"),
+    Panel("direct_irradiation", "direct irradiation", "kWh m-2", 1000.0, "magma"),
+    Panel("sky_view_factor", "sky view factor", "1", cmap="cividis", limits=(0.0, 1.0)),
+    Panel("global_irradiation", "global irradiation", "kWh m-2", 1000.0, "magma"),
+)
+HEAT_PANELS = (
+    Panel("surface_temperature_mean", "mean surface temperature", "degC", from_zero=False, group="T"),
+    Panel("surface_temperature_max", "highest surface temperature", "degC", from_zero=False, group="T"),
+)
 
 
 def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = None,
-             areas: dict[str, np.ndarray] | None = None) -> Path:
-    """Write ``folder/maps.png``: one column per configuration (sun hours, direct, change vs baseline).
+             areas: dict[str, np.ndarray] | None = None, timezone: str | None = None) -> Path:
+    """Write ``folder/maps.png``: one column per configuration, a row per :data:`RUN_PANELS` variable
+    the results hold, then the change in direct irradiation against the baseline [kWh m-2].
 
     ``names`` picks the configurations (default: every result file in the folder). ``areas``: name ->
     (rows, cols) bool masks of the areas of interest, outlined (on cell boundaries) and named on the
-    bottom row.
+    bottom row. ``timezone``: the IANA zone the title shows the period in (``period.timezone``; UTC).
     """
-    return _plot_maps(folder, out or Path(folder) / "maps.png", names, areas,
-                      [("sun_hours", 1.0, "sun hours [h]", "inferno"),
-                       ("direct_irradiation", 1000.0, "direct [kWh m-2]", "magma")],
-                      delta=(1, "baseline [kWh m-2]"), shared_range=False)
-
-
-def _plot_maps(folder: Path, out: Path, names: list[str] | None, areas: dict[str, np.ndarray] | None,
-               panels: list[tuple[str, float, str, str]], delta: tuple[int, str], shared_range: bool) -> Path:
-    """One column per configuration: a row per panel ``(variable, divisor, label, colormap)``, then, with a
-    baseline, the change of panel ``delta[0]`` against it (``delta[1]``: its label), the areas outlined
-    on the bottom row. ``shared_range``: both panels from the first's lowest to the second's highest
-    value; else each from 0 to its own highest."""
-    folder = Path(folder)
-    files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
-    data = []
-    for p in files:
-        with xr.open_dataset(p) as ds:
-            data.append((ds.attrs.get("configuration", p.stem), *(ds[v].values / k for v, k, _, _ in panels),
-                         ds["x"].values, ds["y"].values))
-    base = next((d for d in data if d[0] == BASELINE), None)
-    rows = 3 if base is not None else 2
-    n = len(data)
-    fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)  # no pyplot: no GUI backend, no global state
-    axes = fig.subplots(rows, n, squeeze=False)
-    if shared_range:
-        lo, hi = min(np.nanmin(d[1]) for d in data), max(np.nanmax(d[2]) for d in data)
-        limits = [(lo, hi), (lo, hi)]
-    else:
-        limits = [(0, max(np.nanmax(d[i]) for d in data) or 1.0) for i in (1, 2)]
-    k = delta[0] + 1
-    deltas = [d[k] - base[k] for d in data] if base is not None else []
-    dmax = max((np.nanmax(np.abs(x)) for x in deltas), default=1.0) or 1.0
-    for j, (name, first, second, x, y) in enumerate(data):
-        ext = (x[0] - (x[1] - x[0]) / 2, x[-1] + (x[1] - x[0]) / 2, y[-1] - (y[0] - y[1]) / 2, y[0] + (y[0] - y[1]) / 2) \
-            if len(x) > 1 and len(y) > 1 else None
-        images = []
-        for i, (values, (_, _, label, cmap), (vmin, vmax)) in enumerate(zip((first, second), panels, limits)):
-            images.append(axes[i, j].imshow(values, cmap=cmap, vmin=vmin, vmax=vmax, extent=ext))
-            axes[i, j].set_title(f"{name}: {label}", fontsize=9)
-        if base is not None:
-            images.append(axes[2, j].imshow(deltas[j], cmap="RdBu_r", vmin=-dmax, vmax=dmax, extent=ext))
-            axes[2, j].set_title(f"{name} - {delta[1]}", fontsize=9)
-        for ax in axes[:, j]:
-            ax.tick_params(labelsize=6)
-        _outline(axes[-1, j], areas, first.shape, x, y)
-    for i, im in enumerate(images):
-        fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.8)
-    fig.savefig(out, dpi=110)
+    fig = map_figure(read_maps(folder, names, RUN_PANELS), RUN_PANELS, RUN_PANELS[1], areas, timezone=timezone)
+    out = out or Path(folder) / "maps.png"
+    fig.savefig(out, dpi=DPI)
     return out
 
 
+def plot_heat(folder: Path, out: Path | None = None, names: list[str] | None = None,
+              areas: dict[str, np.ndarray] | None = None, timezone: str | None = None) -> Path:
+    """Write ``folder/heat_maps.png``: as :func:`plot_run` for the mean and highest surface temperature
+    [degC] (one colour range for both) and the mean's change against the baseline [K]."""
+    fig = map_figure(read_maps(folder, names, HEAT_PANELS), HEAT_PANELS, HEAT_PANELS[0], areas, delta_unit="K",
+                     timezone=timezone)
+    out = out or Path(folder) / "heat_maps.png"
+    fig.savefig(out, dpi=DPI)
+    return out
+
+
+@dataclass
+class MapData:
+    """One result file's maps: ``values``: variable -> (rows, cols) float64 in the panel's unit; ``x``,
+    ``y``: cell centres [m] (``y`` decreasing); ``attrs``: the file's global attributes; ``crs_wkt``."""
+
+    name: str
+    values: dict[str, np.ndarray]
+    x: np.ndarray
+    y: np.ndarray
+    attrs: dict
+    crs_wkt: str | None
+
+
+def read_maps(folder: Path, names: list[str] | None, panels) -> list[MapData]:
+    """The maps of ``panels`` in the result files of ``folder`` (``names``: those configurations, in this
+    order; default: every result file)."""
+    folder = Path(folder)
+    files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
+    out = []
+    for p in files:
+        with xr.open_dataset(p) as ds:
+            values = {pn.variable: ds[pn.variable].values.astype(np.float64) / pn.divisor
+                      for pn in panels if pn.variable in ds}
+            wkt = ds["spatial_ref"].attrs.get("crs_wkt") if "spatial_ref" in ds.variables else None
+            out.append(MapData(str(ds.attrs.get("configuration", p.stem)), values, ds["x"].values.astype(np.float64),
+                               ds["y"].values.astype(np.float64), dict(ds.attrs), wkt))
+    return out
+
+
+def period_text(attrs: dict, timezone: str | None = None) -> str:
+    """The period of a result's attributes (``period_start``, ``period_end`` in UTC, ``period_step``) as
+    a person reads it, in the IANA zone ``timezone`` (the run's ``period.timezone``; default UTC):
+    ``15 Jun 2026 00:00 to 22 Jun 2026 00:00 UTC, 1 h steps``; design-sun runs: ``N design-sun
+    positions``."""
+    if "period_start" not in attrs:
+        n = attrs.get("sun_positions")
+        return f"{n} design-sun positions" if n is not None else "design-sun positions"
+    tz = timezone or "UTC"
+    start, end = (pd.Timestamp(attrs[k]).tz_convert(tz) for k in ("period_start", "period_end"))
+
+    def show(t: pd.Timestamp) -> str:
+        zone = t.strftime("%Z")
+        return t.strftime("%d %b %Y %H:%M") + (f" {zone}" if zone and zone != tz else "")
+
+    step = pd.Timedelta(attrs.get("period_step", "0s"))
+    hours = step / pd.Timedelta(hours=1)
+    steps = f"{hours:g} h steps" if hours >= 1 else f"{step / pd.Timedelta(minutes=1):g} min steps"
+    return f"{show(start)} to {show(end)} {tz}, {steps}"
+
+
+def _crs_name(wkt: str | None) -> str:
+    if not wkt:
+        return "no CRS"
+    crs = CRS.from_wkt(wkt)
+    epsg = crs.to_epsg()
+    return f"EPSG:{epsg}" if epsg else (crs.to_dict().get("proj") or "custom CRS")
+
+
+def nice_length(span: float) -> float:
+    """The 1, 2 or 5 x 10^k length nearest below a fifth of ``span`` [m]: a scale bar's length."""
+    target = max(span / 5.0, 1e-9)
+    k = math.floor(math.log10(target))
+    return max(m * 10.0 ** k for m in (1, 2, 5) if m * 10.0 ** k <= target)
+
+
+def map_figure(data: list[MapData], panels, delta_panel: Panel, areas: dict[str, np.ndarray] | None = None,
+               delta_unit: str | None = None, timezone: str | None = None) -> Figure:
+    """The maps of ``data`` (a column each), a row per panel some result holds, then (with a
+    configuration named ``baseline`` and another one) each other configuration's change of
+    ``delta_panel`` against it, in ``delta_unit`` (default: the panel's); the baseline's place on that
+    row explains the row instead of showing a map of zeros. ``timezone``: see :func:`period_text`."""
+    panels = [pn for pn in panels if any(pn.variable in d.values for d in data)]
+    base = next((d for d in data if d.name == BASELINE), None)
+    deltas = base is not None and len(data) > 1 and delta_panel.variable in base.values
+    rows, n = len(panels) + (1 if deltas else 0), len(data)
+    fig = Figure(figsize=(3.3 * n + 1.3, 3.1 * rows + 0.5), layout="constrained")
+    axes = fig.subplots(rows, n, squeeze=False, sharex=True, sharey=True)
+    first = data[0]
+    x, y = first.x, first.y
+    dx = abs(x[1] - x[0]) if len(x) > 1 else 1.0
+    dy = abs(y[0] - y[1]) if len(y) > 1 else 1.0
+    x0, y0 = x.min() - dx / 2, y.min() - dy / 2  # the grid's south-west corner [m]
+    span = max(x.max() + dx / 2 - x0, y.max() + dy / 2 - y0)
+    km = span >= 2000.0
+    f = 1000.0 if km else 1.0
+    ext = ((x.min() - dx / 2 - x0) / f, (x.max() + dx / 2 - x0) / f, (y.min() - dy / 2 - y0) / f,
+           (y.max() + dy / 2 - y0) / f)
+    xs, ys = (x - x0) / f, (y - y0) / f  # cell centres as plotted
+    north = float(first.attrs.get("grid_north_offset_deg", 0.0) or 0.0)
+    length = nice_length(span)
+
+    def draw(ax, values, cmap, lo, hi, title):
+        im = ax.imshow(values, cmap=cmap, vmin=lo, vmax=hi, extent=ext, interpolation="nearest")
+        ax.set_title(title, fontsize=9)
+        _scale_bar(ax, length, f)
+        _north_arrow(ax, north)
+        return im
+
+    images = []
+    for i, pn in enumerate(panels):
+        group = [q for q in panels if pn.group and q.group == pn.group] or [pn]
+        vals = [d.values[q.variable] for d in data for q in group if q.variable in d.values]
+        if pn.limits is not None:
+            lo, hi = pn.limits
+        else:
+            lo = 0.0 if pn.from_zero else min(float(np.nanmin(v)) for v in vals)
+            hi = max(float(np.nanmax(v)) for v in vals)
+            hi = hi if hi > lo else lo + 1.0
+        im = None
+        for j, d in enumerate(data):
+            if pn.variable not in d.values:
+                axes[i, j].set_axis_off()
+                continue
+            im = draw(axes[i, j], d.values[pn.variable], pn.cmap, lo, hi, f"{d.name}: {pn.label}")
+        images.append((im, i, f"{pn.label} [{pn.unit}]"))
+    if deltas:
+        r = rows - 1
+        change = {d.name: d.values[delta_panel.variable] - base.values[delta_panel.variable]
+                  for d in data if d is not base and delta_panel.variable in d.values}
+        dmax = max((float(np.nanmax(np.abs(v))) for v in change.values()), default=0.0) or 1.0
+        unit = delta_unit or delta_panel.unit
+        im = None
+        for j, d in enumerate(data):
+            ax = axes[r, j]
+            if d.name not in change:
+                ax.set_axis_off()
+                if d is base:
+                    ax.text(0.5, 0.5, f"this row:\neach configuration's\n{delta_panel.label}\nminus the baseline's"
+                            f"\n[{unit}]\n\nblue: less, red: more", ha="center", va="center", fontsize=9,
+                            transform=ax.transAxes, color="0.25")
+                continue
+            im = draw(ax, change[d.name], "RdBu_r", -dmax, dmax, f"{d.name} - baseline: {delta_panel.label}")
+            _outline(ax, areas, d.values[delta_panel.variable].shape, xs, ys)
+        images.append((im, r, f"change [{unit}]"))
+    else:
+        for j, d in enumerate(data):
+            if panels and panels[-1].variable in d.values:
+                _outline(axes[rows - 1, j], areas, d.values[panels[-1].variable].shape, xs, ys)
+    for im, i, label in images:
+        if im is not None:
+            cb = fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.85, pad=0.01)
+            cb.set_label(label, fontsize=8)
+            cb.ax.tick_params(labelsize=7)
+    unit = "km" if km else "m"
+    for ax in axes.flat:
+        ax.xaxis.set_major_locator(ticker.MaxNLocator(4, steps=[1, 2, 2.5, 5, 10]))
+        ax.yaxis.set_major_locator(ticker.MaxNLocator(4, steps=[1, 2, 2.5, 5, 10]))
+        ax.tick_params(labelsize=7)
+    _outer_labels(axes, unit)
+    fig.suptitle(f"run {first.attrs.get('run', '')!r}: {period_text(first.attrs, timezone)}\n"
+                 f"axes: {unit} east and north of the grid's south-west corner ({x0:,.0f} E, {y0:,.0f} N, "
+                 f"{_crs_name(first.crs_wkt)}); N: true north", fontsize=10)
+    return fig
+
+
+def _outer_labels(axes: np.ndarray, unit: str) -> None:
+    """Tick labels and axis names only on each column's lowest and each row's leftmost visible map."""
+    rows, cols = axes.shape
+    visible = np.array([[ax.axison for ax in row] for row in axes])
+    for i in range(rows):
+        for j in range(cols):
+            ax = axes[i, j]
+            if not visible[i, j]:
+                continue
+            bottom = not visible[i + 1:, j].any()
+            left = not visible[i, :j].any()
+            ax.tick_params(labelbottom=bottom, labelleft=left)
+            if bottom:
+                ax.set_xlabel(f"east [{unit}]", fontsize=8)
+            if left:
+                ax.set_ylabel(f"north [{unit}]", fontsize=8)
+
+
+def _scale_bar(ax, length: float, f: float) -> None:
+    """A scale bar of ``length`` [m] in the map's lower left (``f``: metres per plotted unit)."""
+    label = f"{length / 1000:g} km" if length >= 1000 else f"{length:g} m"
+    bar = AnchoredSizeBar(ax.transData, length / f, label, "lower left", pad=0.3, borderpad=0.4, sep=2,
+                          frameon=True, size_vertical=0, fontproperties={"size": 7})
+    bar.patch.set(alpha=0.75, edgecolor="none")
+    bar.set_gid("scale bar")
+    ax.add_artist(bar)
+
+
+def _north_arrow(ax, grid_north_offset: float) -> None:
+    """An arrow to true north in the map's upper right: ``grid_north_offset`` [deg] is true north's
+    bearing clockwise from the grid's y axis (:func:`uhi_sim.sun.grid_north_offset`)."""
+    a = math.radians(grid_north_offset)
+    cx, cy, r = 0.92, 0.83, 0.09
+    tip = (cx + r * math.sin(a), cy + r * math.cos(a))
+    tail = (cx - r * math.sin(a), cy - r * math.cos(a))
+    ax.annotate("", xy=tip, xytext=tail, xycoords="axes fraction",
+                arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.2, "mutation_scale": 9}, gid="north arrow")
+    ax.text(tip[0], tip[1] + 0.015, "N", transform=ax.transAxes, ha="center", va="bottom", fontsize=8,
+            fontweight="bold", bbox={"boxstyle": "circle,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.75})
+
+
 def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: np.ndarray) -> None:
-    """Outline and name the areas of interest (cell boundaries) on ``ax``."""
+    """Outline and name the areas of interest (cell boundaries) on ``ax`` (``x``, ``y``: cell centres as
+    plotted)."""
     for a, mask in (areas or {}).items():
         if mask.shape != shape or len(x) < 2 or len(y) < 2:
             continue
@@ -93,35 +300,118 @@ def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: n
                 bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
 
 
-def plot_ranking(folder: Path, table, areas: dict | None = None, out: Path | None = None) -> Path | None:
-    """Write ``folder/ranking.png``: each configuration's change in mean direct irradiation against the
-    baseline [%], one panel for every valid cell and one per area of interest (``areas``: name -> the
-    area's ranking table), configurations in the order of the whole-grid ranking. Nothing (None)
-    without a baseline or without another configuration."""
-    panels = [("every valid cell", table)] + [(f"area {a!r}", df) for a, df in (areas or {}).items()]
-    if table["delta_direct_irradiation_pct"].isna().all():
+# ----------------------------------------------------------------------------------------------
+# the ranking charts
+
+#: ranking-table column -> (metric, unit) of today's ranking (:mod:`uhi_sim.ranking`); a table may name
+#: others in ``table.attrs["metrics"]`` (column -> (metric, unit))
+METRIC_COLUMNS = {
+    "mean_direct_irradiation_Wh_m2": ("mean direct irradiation", "Wh m-2"),
+    "mean_sun_hours_h": ("mean sun hours", "h"),
+    HEAT_COLUMN: ("mean surface temperature", "degC"),
+}
+#: units on an interval scale: a change of them is shown absolute, never as a percentage
+INTERVAL_UNITS = ("degC", "K")
+
+
+def metric_rows(table: pd.DataFrame) -> pd.DataFrame:
+    """The long form of a ranking table: one row per configuration and metric, columns ``name``,
+    ``metric``, ``unit`` and ``value``, configurations in the table's order. The metric columns are
+    ``table.attrs["metrics"]`` (column -> (metric, unit)) when it is set, else those of
+    :data:`METRIC_COLUMNS` the table has (all NaN: left out)."""
+    known = table.attrs.get("metrics") or METRIC_COLUMNS
+    parts = []
+    for col, (metric, unit) in known.items():
+        if col in table and table[col].notna().any():
+            parts.append(pd.DataFrame({"name": table["name"].to_numpy(), "metric": metric, "unit": unit,
+                                       "value": table[col].to_numpy(dtype=np.float64)}))
+    if not parts:
+        return pd.DataFrame(columns=["name", "metric", "unit", "value"])
+    return pd.concat(parts, ignore_index=True)
+
+
+def plot_ranking(folder: Path, table: pd.DataFrame, areas: dict[str, pd.DataFrame] | None = None,
+                 out: Path | None = None) -> Path | None:
+    """Write ``folder/ranking.png``: :func:`ranking_figure` of the ranking over every valid cell and of
+    each area's (``areas``: name -> the area's ranking table). Nothing (None) without a metric value."""
+    regions = {"every valid cell": metric_rows(table)}
+    regions.update({f"area {a!r}": metric_rows(df) for a, df in (areas or {}).items()})
+    if regions["every valid cell"].empty:
         return None
     out = out or Path(folder) / "ranking.png"
-    names = [n for n in table["name"] if n != BASELINE]  # in the order of the whole-grid ranking
-    if not names:
-        return None
-    fig = Figure(figsize=(3.2 * len(panels) + 1.2, 0.32 * len(names) + 1.4), constrained_layout=True)
-    axes = fig.subplots(1, len(panels), sharey=True, squeeze=False)
-    for ax, (title, df) in zip(axes[0], panels):
-        d = df.set_index("name")["delta_direct_irradiation_pct"].reindex(names)
-        y = np.arange(len(names))
-        ax.barh(y, d.fillna(0).to_numpy(), color=["#2166ac" if v < 0 else "#b2182b" for v in d.fillna(0)])
-        for yi, v in zip(y, d):
-            if np.isfinite(v):
-                ax.annotate(f"{v:+.1f}", (v, yi), xytext=(-3 if v < 0 else 3, 0), textcoords="offset points",
-                            ha="right" if v < 0 else "left", va="center", fontsize=7)
-        ax.axvline(0, color="k", linewidth=0.6)
-        lo = min(0.0, float(np.nanmin(d.to_numpy()))) if d.notna().any() else 0.0
-        ax.set_xlim(1.25 * lo - 1.0, max(1.0, 0.25 * abs(lo)))
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("direct vs baseline [%]", fontsize=8)
-        ax.tick_params(labelsize=7)
-    axes[0, 0].set_yticks(np.arange(len(names)), names)
-    axes[0, 0].invert_yaxis()
-    fig.savefig(out, dpi=110)
+    ranking_figure(regions).savefig(out, dpi=DPI)
     return out
+
+
+def ranking_figure(regions: dict[str, pd.DataFrame]) -> Figure:
+    """A row of bar charts per metric and a column per region (``regions``: title -> long table,
+    :func:`metric_rows`; the first region's order of configurations and metrics is kept for all).
+
+    With a configuration named ``baseline``: each bar is the change against the baseline, in the
+    metric's unit, labelled with it (and in %, but for temperatures); the baseline is the zero line,
+    its row marked and labelled with its value. Without: the values, from zero."""
+    first = next(iter(regions.values()))
+    metrics = list(dict.fromkeys(first["metric"]))
+    names = list(dict.fromkeys(first["name"]))
+    fig = Figure(figsize=(3.6 * len(regions) + 1.6, len(metrics) * (0.3 * len(names) + 1.3) + 0.3),
+                 layout="constrained")
+    axes = fig.subplots(len(metrics), len(regions), squeeze=False, sharey=True)
+    y = np.arange(len(names))
+    for i, metric in enumerate(metrics):
+        for j, (title, df) in enumerate(regions.items()):
+            ax = axes[i, j]
+            d = df[df["metric"] == metric].set_index("name")
+            unit = str(d["unit"].iloc[0]) if len(d) else str(first[first["metric"] == metric]["unit"].iloc[0])
+            _metric_bars(ax, d["value"].reindex(names), unit, metric)
+            ax.set_title(f"{metric}: {title}", fontsize=9)
+    axes[0, 0].set_yticks(y, names)
+    for ax in axes[:, 0]:
+        for lab in ax.get_yticklabels():
+            if lab.get_text() == BASELINE:
+                lab.set_fontweight("bold")
+    axes[0, 0].invert_yaxis()
+    return fig
+
+
+def _metric_bars(ax, values: pd.Series, unit: str, metric: str) -> None:
+    names = list(values.index)
+    y = np.arange(len(names))
+    v = values.to_numpy(dtype=np.float64)
+    base = float(values[BASELINE]) if BASELINE in values.index and np.isfinite(values[BASELINE]) else None
+    shown = v - base if base is not None else v
+    colors = ["0.6" if n == BASELINE else ("#2166ac" if s < 0 else "#b2182b") for n, s in zip(names, shown)]
+    ax.barh(y, np.nan_to_num(shown), color=colors, height=0.6)
+    ax.axvline(0, color="k", linewidth=0.8)
+    finite = shown[np.isfinite(shown)]
+    lo, hi = (min(0.0, finite.min()), max(0.0, finite.max())) if finite.size else (0.0, 0.0)
+    zero_left = lo == 0 and hi > 0  # labels of zero-length bars on the side without bars
+    for yi, n, s in zip(y, names, shown):
+        if not np.isfinite(s):
+            text = "no value"
+        elif n == BASELINE and base is not None:
+            text = f"baseline: {base:,.{_decimals(base)}f} {unit}"
+        elif base is not None and s == 0:
+            text = "no change"
+        elif base is not None:
+            text = f"{s:+,.{_decimals(s)}f}"
+            if unit not in INTERVAL_UNITS and base != 0:
+                text += f" ({100 * s / base:+.1f} %)"
+        else:
+            text = f"{s:,.{_decimals(s)}f}"
+        if n == BASELINE and base is not None:  # its value over the row's empty side
+            left = lo < 0
+        else:
+            left = s < 0 or (not (np.isfinite(s) and s) and zero_left)
+        ax.annotate(text, (np.nan_to_num(s), yi), xytext=(-3 if left else 3, 0), textcoords="offset points",
+                    ha="right" if left else "left", va="center", fontsize=7)
+    width = (hi - lo) or abs(base or 1.0) * 0.05 or 1.0
+    ax.set_xlim(lo - 0.6 * width, hi + 0.6 * width)  # room for the labels on both sides
+    ax.set_xlabel(f"{'change against the baseline' if base is not None else metric} [{unit}]", fontsize=8)
+    ax.xaxis.set_major_locator(ticker.MaxNLocator(4))
+    ax.xaxis.set_major_formatter(ticker.StrMethodFormatter("{x:,g}"))
+    ax.tick_params(labelsize=7)
+
+
+def _decimals(v: float) -> int:
+    a = abs(v)
+    return 0 if a >= 100 or a == 0 else (1 if a >= 10 else 2)

@@ -3,9 +3,10 @@
 ``run(config)``: :func:`~uhi_sim.prepare.prepare` (read and check the inputs), :func:`~uhi_sim.plan.plan_views`
 and :func:`~uhi_sim.plan.make_plan` (the renders), a GL check, the results folder's lock
 (:mod:`uhi_sim.runfolder`), which results to keep (:mod:`uhi_sim.provenance`), then
-:func:`~uhi_sim.compute.compute` (or :mod:`uhi_sim.workers` over several processes), and the ranking
-and maps. Nothing is written before every check passed; each configuration's NetCDF is written as
-soon as it is done, so a crash loses only the configurations in progress.
+:func:`~uhi_sim.compute.compute` (or :mod:`uhi_sim.workers` over several processes), the ranking
+and maps, then the run record and ``report.html`` (:mod:`uhi_sim.report`). Nothing is written before
+every check passed; each configuration's NetCDF is written as soon as it is done, so a crash loses
+only the configurations in progress.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from uhi_sim.prepare import Scene, prepare
 from uhi_sim.provenance import plan_resume
 from uhi_sim.ranking import area_tables, format_rankings, metrics, raise_foreign, rank_table, write_rankings
 from uhi_sim.render.context import check_gl
+from uhi_sim.report import write_run_report
 from uhi_sim.runfolder import claim, foreign_files, record, remove_run_products, remove_temporaries, run_lock
 from uhi_sim.workers import Workers, compute_distributed, shards
 
@@ -222,15 +224,18 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
         t0 = time.perf_counter()
         table, by_area = rank_folder_for(out_dir, config, scene.areas)
         write_rankings(out_dir, table, by_area, prune=True)
+        tz = config.period.timezone if config.period is not None else None
         if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(scene.effects.variables):
-            plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
+            plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas, timezone=tz)
             plot_ranking(out_dir, table, by_area)
         if config.output.maps and {"surface_temperature_mean", "surface_temperature_max"} <= set(scene.effects.variables):
-            plot_heat(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
-        record(out_dir, result_names(config))
+            plot_heat(out_dir, names=[c.name for c in config.configurations], areas=scene.areas, timezone=tz)
         start = {"workers start": pool_s} if client is not None else {}
         summary.phases = {"prepare": scene.prepare_s, **start, **summary.phases,
                           "ranking+maps": time.perf_counter() - t0}
+        summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
+        write_run_report(out_dir, config, summary, {a: df.attrs.get("cells") for a, df in by_area.items()})
+        record(out_dir, result_names(config))
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
     echo(format_rankings(table, by_area))
     return summary

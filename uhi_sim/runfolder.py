@@ -128,7 +128,8 @@ def claim(folder: Path, names: list[str]) -> None:
         _write_manifest(folder, {**files, **new})
 
 
-def _sha256(path: Path) -> str:
+def sha256_file(path: Path) -> str:
+    """The sha256 hex digest of a file's bytes."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -143,7 +144,7 @@ def record(folder: Path, names: list[str]) -> None:
     for n in names:
         p = Path(folder) / n
         if p.is_file():
-            files[n] = {"size": p.stat().st_size, "sha256": _sha256(p)}
+            files[n] = {"size": p.stat().st_size, "sha256": sha256_file(p)}
         else:
             files.pop(n, None)
     _write_manifest(folder, files)
@@ -210,12 +211,12 @@ def remove_temporaries(folder: Path) -> list[str]:
 
 
 #: the run products besides the results: they describe a complete run
-PRODUCTS = ("ranking.csv", "maps.png", "ranking.png", "heat_maps.png")
+PRODUCTS = ("ranking.csv", "maps.png", "ranking.png", "heat_maps.png", "run.json", "report.html")
 
 
 def remove_run_products(folder: Path) -> list[str]:
     """Delete the ranking and maps of the folder that uhi-sim wrote (``ranking.csv``, ``ranking_<area>.csv``,
-    ``maps.png``, ``ranking.png``, ``heat_maps.png``: those the manifest lists, or an earlier uhi-sim's): they describe a
+    ``maps.png``, ``ranking.png``, ``heat_maps.png``, ``run.json``, ``report.html``: those the manifest lists, or an earlier uhi-sim's): they describe a
     complete run, and a run that computes anything makes them anew. Returns the names removed."""
     folder = Path(folder)
     found = sorted(p.name for p in folder.iterdir() if p.name in PRODUCTS
