@@ -362,6 +362,20 @@ def test_each_result_carries_a_checksum_of_its_data_that_a_changed_value_fails(t
     assert runfolder.damage(target) is None  # the same bytes again: the same checksum
 
 
+def test_the_checksum_of_text_variables_is_of_their_text(tmp_path):
+    """Point names are variable-length strings: the checksum covers their text (not the addresses of
+    the objects that hold them), so a result with points reads back intact and a renamed point fails."""
+    target = tmp_path / "p.nc"
+    ds = _dataset(1.0).assign_coords(point_name=("point", np.array(["gate", "bench"], dtype=object)))
+    output.write_atomic(ds, target)
+    check = [sys.executable, "-c", f"from uhi_sim.runfolder import damage; print(damage({str(target)!r}))"]
+    assert subprocess.run(check, capture_output=True, text=True, env=cli_env()).stdout.strip() == "None"  # another process
+    assert runfolder.damage(target) is None
+    with netCDF4.Dataset(target, "r+") as nc:
+        nc.variables["point_name"][1] = "tree"
+    assert runfolder.damage(target) == "its data do not match the checksum it records (data_checksum)"
+
+
 def test_a_damaged_result_is_recomputed_by_resume_and_refused_by_rank(tmp_path):
     cfg = small_project(tmp_path, configurations=3)
     out = tmp_path / "out"

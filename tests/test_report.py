@@ -158,6 +158,14 @@ def test_a_table_names_its_own_metrics_and_temperatures_change_in_kelvin_not_per
     assert long["metric"].unique().tolist() == ["mean surface temperature"]
     fig = ranking_chart({"every valid cell": long})
     assert [x.get_text() for x in fig.axes[0].texts] == ["-0.50", "baseline: 31.0 degC"]
+    assert fig.axes[0].get_xlabel() == "change against the baseline [K]"
+    # with the thermal effects the surface temperature ranks, and comes first
+    heat = rank_table([{"name": n, "mean_sun_hours_h": 5.0, "mean_direct_irradiation_Wh_m2": 9.0,
+                        "mean_surface_temperature_C": t} for n, t in (("baseline", 30.0), ("a", 29.996))])
+    assert metric_rows(heat)["metric"].unique().tolist() == ["mean surface temperature", "mean direct irradiation",
+                                                            "mean sun hours"]
+    fig = ranking_chart({"every valid cell": metric_rows(heat)})
+    assert fig.axes[0].texts[0].get_text() == "-0.0040"  # a small change is not shown as -0.00
     # without a baseline: the values, from zero
     fig = ranking_chart({"every valid cell": metric_rows(_table({"a": 120.0, "b": 80.0}))})
     assert [p.get_width() for p in fig.axes[0].patches] == pytest.approx([80.0, 120.0])

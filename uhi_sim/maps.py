@@ -306,12 +306,13 @@ def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: n
 #: ranking-table column -> (metric, unit) of today's ranking (:mod:`uhi_sim.ranking`); a table may name
 #: others in ``table.attrs["metrics"]`` (column -> (metric, unit))
 METRIC_COLUMNS = {
+    HEAT_COLUMN: ("mean surface temperature", "degC"),  # first: with the thermal effects, what ranks
     "mean_direct_irradiation_Wh_m2": ("mean direct irradiation", "Wh m-2"),
     "mean_sun_hours_h": ("mean sun hours", "h"),
-    HEAT_COLUMN: ("mean surface temperature", "degC"),
 }
-#: units on an interval scale: a change of them is shown absolute, never as a percentage
-INTERVAL_UNITS = ("degC", "K")
+#: units on an interval scale: a change of them is shown absolute, never as a percentage; unit -> the
+#: unit of a change
+INTERVAL_UNITS = {"degC": "K", "K": "K"}
 
 
 def metric_rows(table: pd.DataFrame) -> pd.DataFrame:
@@ -406,12 +407,19 @@ def _metric_bars(ax, values: pd.Series, unit: str, metric: str) -> None:
                     ha="right" if left else "left", va="center", fontsize=7)
     width = (hi - lo) or abs(base or 1.0) * 0.05 or 1.0
     ax.set_xlim(lo - 0.6 * width, hi + 0.6 * width)  # room for the labels on both sides
-    ax.set_xlabel(f"{'change against the baseline' if base is not None else metric} [{unit}]", fontsize=8)
+    change_unit = INTERVAL_UNITS.get(unit, unit)
+    ax.set_xlabel(f"change against the baseline [{change_unit}]" if base is not None else f"{metric} [{unit}]",
+                  fontsize=8)
     ax.xaxis.set_major_locator(ticker.MaxNLocator(4))
     ax.xaxis.set_major_formatter(ticker.StrMethodFormatter("{x:,g}"))
     ax.tick_params(labelsize=7)
 
 
 def _decimals(v: float) -> int:
+    """Decimals that show ``v`` to about three significant digits (two below 1, at most four)."""
     a = abs(v)
-    return 0 if a >= 100 or a == 0 else (1 if a >= 10 else 2)
+    if a >= 100 or a == 0:
+        return 0
+    if a >= 1:
+        return 1 if a >= 10 else 2
+    return min(4, 1 - math.floor(math.log10(a)))

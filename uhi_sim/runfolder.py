@@ -243,6 +243,9 @@ def data_checksum(nc: netCDF4.Dataset) -> str:
         var.set_auto_maskandscale(False)
         values = np.ascontiguousarray(var[...])
         h.update(json.dumps([name, str(values.dtype), list(values.shape)]).encode())
+        if values.dtype == object:  # variable-length strings (point names): their text, not object addresses
+            h.update(json.dumps([str(v) for v in values.ravel()]).encode())
+            continue
         h.update(values.tobytes())
     return h.hexdigest()
 
