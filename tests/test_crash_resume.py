@@ -362,6 +362,20 @@ def test_each_result_carries_a_checksum_of_its_data_that_a_changed_value_fails(t
     assert runfolder.damage(target) is None  # the same bytes again: the same checksum
 
 
+def test_the_checksum_of_text_variables_is_of_their_text(tmp_path):
+    """Point names are variable-length strings: the checksum covers their text (not the addresses of
+    the objects that hold them), so a result with points reads back intact and a renamed point fails."""
+    target = tmp_path / "p.nc"
+    ds = _dataset(1.0).assign_coords(point_name=("point", np.array(["gate", "bench"], dtype=object)))
+    output.write_atomic(ds, target)
+    check = [sys.executable, "-c", f"from uhi_sim.runfolder import damage; print(damage({str(target)!r}))"]
+    assert subprocess.run(check, capture_output=True, text=True, env=cli_env()).stdout.strip() == "None"  # another process
+    assert runfolder.damage(target) is None
+    with netCDF4.Dataset(target, "r+") as nc:
+        nc.variables["point_name"][1] = "tree"
+    assert runfolder.damage(target) == "its data do not match the checksum it records (data_checksum)"
+
+
 def test_a_damaged_result_is_recomputed_by_resume_and_refused_by_rank(tmp_path):
     cfg = small_project(tmp_path, configurations=3)
     out = tmp_path / "out"
@@ -399,7 +413,7 @@ def test_a_run_removes_and_replaces_only_what_it_wrote(tmp_path):
         (out / name).write_text(text)
     _run(cfg)
     listed = runfolder.read_manifest(out)
-    assert sorted(listed) == ["c0.nc", "c1.nc", "ranking.csv"]
+    assert sorted(listed) == ["c0.nc", "c1.nc", "ranking.csv", "report.html", "run.json"]
     for name, entry in listed.items():  # what the run wrote, with its size and sha256
         data = (out / name).read_bytes()
         assert entry == {"size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
