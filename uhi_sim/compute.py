@@ -78,7 +78,7 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
             faces = {k: faces[k] if k in faces else heat.faces[k] for k in scene.effects.variables}
             out.heat[name] = {"exchange_s": heat.exchange_s, "march_s": heat.march_s,
                               "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual}
-        ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins, heat)
+        ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins, heat, plan.hot_window_hours)
         write_atomic(ds, config.output_dir / f"{name}.nc")
 
     rcfg = config.render

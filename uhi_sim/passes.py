@@ -93,7 +93,8 @@ class _Sums:
         self.geometry = geometry
         _take_arrays(self, scene, geometry.trees if trees_counted else None, work)
         n = len(self.normals)
-        self.beam = BeamSums.zeros(n, geometry.beam_weights) if geometry.sun else None
+        hot = plan.steps.hot_hours is not None
+        self.beam = BeamSums.zeros(n, geometry.beam_weights, hot) if geometry.sun else None
         self.sky = SkySums.zeros(self.normals) if geometry.sky else None
         self.plan = plan
         self._single = plan.bins.exact
@@ -125,7 +126,7 @@ class _Sums:
             steps = plan.steps
             self.beam.add_bin(lit, cos, self.normals, direction, plan.sun_directions[i], steps.sunshine_hours[i],
                               steps.beam_wh[i], {key: w[i] for key, w in self.geometry.beam_weights.items()},
-                              scratch)
+                              scratch, None if steps.hot_hours is None else steps.hot_hours[i])
         else:
             self.normals.dot(plan.sky_moments[k], scratch)
             self.sky.add(lit, cos, scratch)
@@ -134,7 +135,8 @@ class _Sums:
         """Add sun step ``i`` (an index into the sun path) with its per-face lit fraction and n.s."""
         steps = self.plan.steps
         self.beam.add(lit, cos, float(steps.sunshine_hours[i]), float(steps.beam_wh[i]),
-                      {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, self.scratch, self.work)
+                      {key: float(w[i]) for key, w in self.geometry.beam_weights.items()}, self.scratch, self.work,
+                      0.0 if steps.hot_hours is None else float(steps.hot_hours[i]))
 
     def result(self) -> GeometryResult:
         return GeometryResult(self.beam, self.sky.svf() if self.sky is not None else None, self.lit_bins)

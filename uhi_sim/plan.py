@@ -44,7 +44,7 @@ from uhi_sim.prepare import Scene
 from uhi_sim.render.projection import image_size
 from uhi_sim.scene.mesh import TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
-from uhi_sim.sun import SunBins, SunPath, bin_sun_directions
+from uhi_sim.sun import SunBins, SunPath, bin_sun_directions, window_share
 
 #: key of the DSM-only geometry
 TERRAIN = "terrain"
@@ -174,6 +174,13 @@ class Plan:
             raise ValueError(f"bins: {len(self.bins.index)} steps binned, {len(self.rendered)} rendered")
 
     @property
+    def hot_window_hours(self) -> float | None:
+        """[h] the sunshine hours of the period inside the hot-hours window (``ranking.hot_hours``):
+        ``sum_t hot_hours[t]``; None without a window (design-sun positions, no ``direct``)."""
+        hot = self.steps.hot_hours
+        return None if hot is None else float(hot.sum())
+
+    @property
     def sun_views(self) -> np.ndarray:
         """(n_bins, 3) float64: the direction of each sun render (grid frame), in render order."""
         return self.bins.directions
@@ -230,7 +237,7 @@ class Plan:
         out: dict[str, np.ndarray] = {}
         fx = self.effects
         if "direct" in fx:
-            out.update(direct_effect.variables(whole.beam))
+            out.update(direct_effect.variables(whole.beam, self.hot_window_hours))
             if "transmission" in fx:
                 if opaque is not None and r.tau_key is not None:
                     t = transmission_effect.through_canopy(whole.beam.direct[r.tau_key],
@@ -352,7 +359,9 @@ def plan_views(scene: Scene) -> Views:
     n = len(sun)
     if "direct" in fx:
         weather = config.irradiance.model == "weather"
-        steps = beam_steps(sun, config.irradiance.sunshine_threshold if weather else None)
+        hot = None if sun.times is None else window_share(sun.times, sun.hours, scene.site.longitude,
+                                                          *config.ranking.hot_hours)
+        steps = beam_steps(sun, config.irradiance.sunshine_threshold if weather else None, hot)
     else:
         steps = BeamSteps(np.zeros(n, bool), np.zeros(n), np.zeros(n))
     if "sky" in fx:

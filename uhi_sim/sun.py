@@ -169,6 +169,57 @@ def solar_position(times: pd.DatetimeIndex, latitude: float, longitude: float, a
     return pos["azimuth"].to_numpy(np.float64), pos["apparent_elevation"].to_numpy(np.float64)
 
 
+def solar_hour(times: pd.DatetimeIndex, longitude: float) -> np.ndarray:
+    """(n,) float64 [h] in [0, 24): local apparent solar time of ``times`` (12 h = the sun on the meridian).
+
+    ``12 + H / 15`` for pvlib's hour angle ``H`` [deg] (:func:`pvlib.solarposition.hour_angle`: the UTC
+    clock time, the longitude at 4 min per degree and the equation of time of Spencer 1971,
+    :func:`pvlib.solarposition.equation_of_time_spencer71`, within about 30 s of the exact one).
+    ``longitude`` [deg] east positive.
+    """
+    times = pd.DatetimeIndex(times)
+    eot = pvlib.solarposition.equation_of_time_spencer71(times.day_of_year.to_numpy())
+    angle = np.asarray(pvlib.solarposition.hour_angle(times, longitude, eot), dtype=np.float64)
+    return np.mod(12.0 + angle / 15.0, 24.0)
+
+
+def window_share(times: pd.DatetimeIndex, hours: np.ndarray, longitude: float, start_h: float,
+                 end_h: float) -> np.ndarray:
+    """(n,) float64 in [0, 1]: the share of each step's interval that lies in a daily window of local
+    apparent solar time (``ranking.hot_hours``).
+
+    Parameters
+    ----------
+    times : (n,) DatetimeIndex, UTC
+        The steps' midpoints (:attr:`SunPath.times`).
+    hours : (n,) float64
+        [h] each step's duration; its interval is ``[mid - hours/2, mid + hours/2)``.
+    longitude : float
+        [deg] east positive.
+    start_h, end_h : float
+        [h] the window ``[start_h, end_h)`` of solar time, ``0 <= start_h < end_h <= 24``.
+
+    Notes
+    -----
+    The interval is placed in solar time by its midpoint's :func:`solar_hour` (the equation of time
+    changes by under 30 s a day). With ``W(x)`` the hours of window in ``[0, x)`` on the solar-time
+    axis (24 h periodic), the share is ``(W(b) - W(a)) / hours`` for the interval ``[a, b)``.
+    """
+    hours = np.asarray(hours, dtype=np.float64)
+    mid = solar_hour(times, longitude)
+    a, b = mid - hours / 2, mid + hours / 2
+    length = end_h - start_h
+
+    def covered(x: np.ndarray) -> np.ndarray:  # W(x), any real x
+        days = np.floor(x / 24.0)
+        rest = x - 24.0 * days
+        return days * length + np.clip(rest - start_h, 0.0, length)
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = np.where(hours > 0, (covered(b) - covered(a)) / np.where(hours > 0, hours, 1.0), 0.0)
+    return np.clip(share, 0.0, 1.0)
+
+
 def solar_path(start, end, step, site: SiteInfo) -> SunPath:
     """pvlib sun positions and Ineichen clear-sky irradiance at the midpoints of the steps of
     [start, end) (:func:`interval_midpoints`; ``step`` a Timedelta or str)."""

@@ -34,7 +34,7 @@ THERMAL: frozenset[str] = frozenset({"reflected", "longwave", "surface_temperatu
 
 #: effect -> the per-cell variables it writes (units and CF names in :data:`uhi_sim.output.VARIABLES`)
 EFFECT_VARIABLES: dict[str, tuple[str, ...]] = {
-    "direct": ("sun_hours", "direct_irradiation"),  # = uhi_sim.effects.direct.VARIABLES
+    "direct": ("sun_hours", "direct_irradiation", "hot_hours_shaded"),  # = uhi_sim.effects.direct.VARIABLES
     "transmission": ("transmitted_irradiation",),
     "sky": ("sky_view_factor", "diffuse_irradiation"),
     "global": ("global_irradiation",),

@@ -5,7 +5,11 @@ Per face and rendered sun step ``t`` (lit fraction ``f``, incidence cosine ``n.s
 * ``sun_hours += f * sunshine_hours[t]`` [h], where ``sunshine_hours`` is the step's duration, except
   with a weather file, where only steps with DNI >= ``irradiance.sunshine_threshold`` (WMO: 120
   W m-2) count as sunshine;
-* ``direct_irradiation += f * max(0, n.s) * DNI[t] * hours[t]`` [Wh m-2] per m2 of the face.
+* ``direct_irradiation += f * max(0, n.s) * DNI[t] * hours[t]`` [Wh m-2] per m2 of the face;
+* with a hot-hours window (``ranking.hot_hours``, local apparent solar time, a period only):
+  ``hot_sun += f * hot_hours[t]``, where ``hot_hours[t]`` is the part of the step's sunshine hours in
+  the window (:func:`uhi_sim.sun.window_share`), and ``hot_hours_shaded = sum_t hot_hours[t] - hot_sun``
+  [h]: the window's sunshine hours the face spends in shade.
 
 A step is rendered when the sun is up and, with a weather file, when it has any beam (DNI > 0):
 night steps and overcast steps cost nothing.
@@ -22,7 +26,7 @@ from uhi_sim.sun import SunPath
 
 NAME = "direct"
 #: the per-cell variables of this effect
-VARIABLES = ("sun_hours", "direct_irradiation")
+VARIABLES = ("sun_hours", "direct_irradiation", "hot_hours_shaded")
 #: key of the plain (unweighted) beam sum in :class:`BeamSums`
 BEAM = "beam"
 
@@ -39,11 +43,15 @@ class BeamSteps:
         [h] added to ``sun_hours`` per unit lit fraction.
     beam_wh : (n,) float64
         [Wh m-2] DNI x duration: added to the direct sums per unit lit fraction and unit ``n.s``.
+    hot_hours : (n,) float64 or None
+        [h] the part of ``sunshine_hours`` inside the hot-hours window (``ranking.hot_hours``); None
+        without a window (design-sun positions).
     """
 
     render: np.ndarray
     sunshine_hours: np.ndarray
     beam_wh: np.ndarray
+    hot_hours: np.ndarray | None = None
 
     @property
     def indices(self) -> np.ndarray:
@@ -51,7 +59,8 @@ class BeamSteps:
         return np.flatnonzero(self.render)
 
 
-def beam_steps(sun: SunPath, sunshine_threshold: float | None = None) -> BeamSteps:
+def beam_steps(sun: SunPath, sunshine_threshold: float | None = None,
+               hot_share: np.ndarray | None = None) -> BeamSteps:
     """The rendered steps and their weights for a sun path.
 
     Parameters
@@ -61,11 +70,15 @@ def beam_steps(sun: SunPath, sunshine_threshold: float | None = None) -> BeamSte
         [W m-2] measured irradiance (a weather file's): only steps with some beam are rendered, and a
         step counts as sunshine where its DNI reaches this (WMO: 120 W m-2). None (clear sky): every
         step with the sun up is rendered and counts as sunshine.
+    hot_share : (n,) float64, optional
+        [1] share of each step in the hot-hours window (:func:`uhi_sim.sun.window_share`).
     """
     weather = sunshine_threshold is not None
     render = sun.up & (sun.dni > 0) if weather else sun.up.copy()
     sunshine = sun.hours * ((sun.dni >= sunshine_threshold) if weather else 1.0)
-    return BeamSteps(render, np.where(render, sunshine, 0.0), np.where(render, sun.dni * sun.hours, 0.0))
+    sunshine = np.where(render, sunshine, 0.0)
+    hot = None if hot_share is None else sunshine * np.asarray(hot_share, dtype=np.float64)
+    return BeamSteps(render, sunshine, np.where(render, sun.dni * sun.hours, 0.0), hot)
 
 
 @dataclass
@@ -79,17 +92,21 @@ class BeamSums:
     direct : dict of str -> (n,) float64
         [Wh m-2] ``sum_t f * max(0, n.s) * beam_wh[t] * w[t]`` for each named step weighting ``w``
         (:data:`BEAM`: ``w = 1``; transmission adds one per transmissivity series).
+    hot_sun : (n,) float64 or None
+        [h] ``sum_t f * hot_hours[t]``: sunlit hours inside the hot-hours window (None: no window).
     """
 
     sun_hours: np.ndarray
     direct: dict[str, np.ndarray]
+    hot_sun: np.ndarray | None = None
 
     @classmethod
-    def zeros(cls, n: int, keys) -> "BeamSums":
-        return cls(np.zeros(n), {k: np.zeros(n) for k in keys})
+    def zeros(cls, n: int, keys, hot: bool = False) -> "BeamSums":
+        return cls(np.zeros(n), {k: np.zeros(n) for k in keys}, np.zeros(n) if hot else None)
 
     def add(self, lit: np.ndarray, cos_incidence: np.ndarray, sunshine_hours: float, beam_wh: float,
-            weights: dict[str, float], scratch: np.ndarray, work: np.ndarray | None = None) -> None:
+            weights: dict[str, float], scratch: np.ndarray, work: np.ndarray | None = None,
+            hot_hours: float = 0.0) -> None:
         """Add one step.
 
         Parameters
@@ -104,10 +121,15 @@ class BeamSums:
             The step's weight per key of ``direct``.
         scratch, work : (n,) float64
             Work arrays (``work`` optional: without it one array is allocated per call).
+        hot_hours : float
+            [h] the step's sunshine hours inside the hot-hours window (added to ``hot_sun``).
         """
         work = np.empty_like(scratch) if work is None else work
         np.multiply(lit, sunshine_hours, out=work)
         self.sun_hours += work
+        if self.hot_sun is not None and hot_hours:
+            np.multiply(lit, hot_hours, out=work)
+            self.hot_sun += work
         np.maximum(cos_incidence, 0.0, out=scratch)
         scratch *= lit
         for key, arr in self.direct.items():
@@ -118,7 +140,7 @@ class BeamSums:
 
     def add_bin(self, lit: np.ndarray, cos_rep: np.ndarray, normals: np.ndarray, representative: np.ndarray,
                 directions: np.ndarray, sunshine_hours: np.ndarray, beam_wh: np.ndarray,
-                weights: dict[str, np.ndarray], scratch: np.ndarray) -> None:
+                weights: dict[str, np.ndarray], scratch: np.ndarray, hot_hours: np.ndarray | None = None) -> None:
         """Add the ``m`` steps of one sun-direction bin, all sharing one render's lit fractions.
 
         The same sums as :meth:`add` once per step with ``lit * (n.s_i > 0)`` and the step's own
@@ -144,12 +166,19 @@ class BeamSums:
         weights : dict of str -> (m,) float64
             Per-step weighting of each key of ``direct``.
         scratch : (n,) float64
+        hot_hours : (m,) float64, optional
+            [h] per step, inside the hot-hours window (added to ``hot_sun`` like the sun hours).
         """
         directions = np.asarray(directions, dtype=np.float64)
         normals = FaceNormals.of(normals)
         hours = float(np.sum(sunshine_hours))
         np.multiply(lit, hours, out=scratch)
         self.sun_hours += scratch
+        hot = None if self.hot_sun is None or hot_hours is None else np.asarray(hot_hours, dtype=np.float64)
+        hot_total = float(hot.sum()) if hot is not None else 0.0
+        if hot_total:
+            np.multiply(lit, hot_total, out=scratch)
+            self.hot_sun += scratch
         vectors = {}
         for key, arr in self.direct.items():
             wb = beam_wh * weights[key]
@@ -170,12 +199,19 @@ class BeamSums:
         c = ng @ directions.T  # (k, m)
         lg = lit[g]
         self.sun_hours[g] += lg * ((c > 0.0) @ sunshine_hours - hours)
+        if hot_total:
+            self.hot_sun[g] += lg * ((c > 0.0) @ hot - hot_total)
         cp = np.maximum(c, 0.0)
         for key, arr in self.direct.items():
             wb, vec = vectors[key]
             arr[g] += lg * (cp @ wb - np.maximum(ng @ vec, 0.0))
 
 
-def variables(full: BeamSums) -> dict[str, np.ndarray]:
-    """Per-face ``sun_hours`` [h] and ``direct_irradiation`` [Wh m-2] (trees opaque)."""
-    return {"sun_hours": full.sun_hours, "direct_irradiation": full.direct[BEAM]}
+def variables(full: BeamSums, hot_window_hours: float | None = None) -> dict[str, np.ndarray]:
+    """Per-face ``sun_hours`` [h] and ``direct_irradiation`` [Wh m-2] (trees opaque); with a hot-hours
+    window (``full.hot_sun`` and ``hot_window_hours`` [h], the window's sunshine hours over the period,
+    ``sum_t hot_hours[t]``) also ``hot_hours_shaded`` [h], the part of them in shade."""
+    out = {"sun_hours": full.sun_hours, "direct_irradiation": full.direct[BEAM]}
+    if full.hot_sun is not None and hot_window_hours is not None:
+        out["hot_hours_shaded"] = np.maximum(hot_window_hours - full.hot_sun, 0.0)
+    return out
