@@ -17,9 +17,11 @@ import click
 
 from uhi_sim import __version__
 from uhi_sim.bench import accuracy, kronenhuset
-from uhi_sim.config import Configuration, load_config
+from uhi_sim.config import RESERVED_REGIONS, Configuration, load_config
 from uhi_sim.errors import ConfigError, UhiSimError, WriteError
 from uhi_sim.estimate import calibrate
+from uhi_sim.metrics import get as metric_named
+from uhi_sim.metrics import help_text as metrics_help
 from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
@@ -210,11 +212,14 @@ def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
             Configuration._safe(name)  # the rule of ranking.areas' names: the name is part of a file name
         except ValueError as exc:
             raise ConfigError(f"--area {v!r}: {exc}") from None
+        if name in RESERVED_REGIONS:
+            raise ConfigError(f"--area {v!r}: {name!r} is a built-in region ({', '.join(RESERVED_REGIONS)}); name the "
+                              "area otherwise")
         out[name] = Path(path)
     return out
 
 
-@cli.command()
+@cli.command(epilog="\b\nMetrics (each also as NAME_change, NAME_change_pct, NAME_per_tree):\n" + metrics_help())
 @click.argument("folder", type=click.Path(path_type=Path))
 @click.option("--area", "areas", multiple=True, metavar="NAME=FILE",
               help="Also rank over an area of interest (GeoJSON polygons or a mask raster on the results' grid); "
@@ -223,10 +228,21 @@ def _area_option(values: tuple[str, ...]) -> dict[str, Path]:
               help="Rank the results of the scene most files share (on a tie, the newest file's) and leave out, "
                    "with a warning each, files computed on another scene (DSM, site, period, effects, settings); "
                    "without it such a folder is refused.")
+@click.option("--metric", default=None, metavar="NAME",
+              help="Rank by this metric (listed below; default: surface_temperature_mean for results of the thermal "
+                   "effects, else direct_mean), or its change form NAME_change, NAME_change_pct or NAME_per_tree.")
 @reports_errors
-def rank(folder: Path, areas: tuple[str, ...], keep_matching: bool) -> None:
-    """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
-    table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn, keep_matching=keep_matching)
+def rank(folder: Path, areas: tuple[str, ...], keep_matching: bool, metric: str | None) -> None:
+    """Rank the configurations whose results (*.nc) are in FOLDER, over every valid cell (FOLDER/ranking.csv),
+    the ground when the results hold it (ranking_ground.csv, config key dem) and each --area
+    (ranking_NAME.csv), without re-running anything."""
+    if metric is not None:
+        try:
+            metric_named(metric)
+        except KeyError as exc:
+            raise ConfigError(f"--metric: {exc.args[0]}") from None
+    table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn, keep_matching=keep_matching,
+                                 metric=metric)
     click.echo(format_rankings(table, by_area))
 
 

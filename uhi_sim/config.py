@@ -32,6 +32,8 @@ from uhi_sim.decomposition import MODELS as DECOMPOSITIONS
 from uhi_sim.effects import THERMAL
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError
+from uhi_sim.metrics import GROUND_TOLERANCE, HOT_HOURS
+from uhi_sim.metrics import get as metric_named
 from uhi_sim.render.store import STRATEGIES, strategy_class
 from uhi_sim.scene.geojson import parse_crs
 from uhi_sim.skylongwave import SKY_MODELS
@@ -194,10 +196,12 @@ class DesignSun(_Model):
     positions: list[SunPosition] = Field(min_length=1, description="the design-sun positions, each rendered once")
 
 
+#: region names of the ranking that ranking.areas may not take (ranking.csv, ranking_ground.csv)
+RESERVED_REGIONS = ("all", "ground")
 #: the physical effects a run can simulate (see :mod:`uhi_sim.effects`)
 EffectName = Literal["direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature"]
 #: the per-cell result variables (see :data:`uhi_sim.output.VARIABLES`)
-VariableName = Literal["sun_hours", "direct_irradiation", "transmitted_irradiation", "sky_view_factor",
+VariableName = Literal["sun_hours", "direct_irradiation", "hot_hours_shaded", "transmitted_irradiation", "sky_view_factor",
                        "diffuse_irradiation", "global_irradiation", "reflected_irradiation", "longwave_in_mean",
                        "longwave_out_mean", "surface_temperature_mean", "surface_temperature_max"]
 
@@ -273,6 +277,10 @@ class Configuration(_Model):
         default=None, description="this configuration's own canopy transmissivity")
     trees: TreePositions | None = Field(default=None, description="trees as positions plus one model (combines "
                                         "with obj)")
+    tree_count: int | None = Field(default=None, ge=0, le=100_000_000, description="its number of trees (the "
+                                   "per-tree metrics divide by it); default: one per position of 'trees' plus one "
+                                   "per object ('o' line) of each OBJ file, or one for a file without; a canopy "
+                                   "raster counts none")
 
     @field_validator("cdsm", mode="before")
     @classmethod
@@ -407,11 +415,45 @@ class Ranking(_Model):
         "GeoJSON polygons (holes kept; in its 'crs' member's CRS, else WGS84) or a mask raster on the DSM's grid "
         "(non-zero = inside); a cell is inside when its centre is; areas change no result file")
 
+    metric: str | None = Field(
+        default=None, description="what the configurations are ranked by (uhi-sim rank --help lists the metrics); "
+        "default: surface_temperature_mean with the thermal effects, else direct_mean; every region (all cells, "
+        "ground, each area) is ranked by it")
+    hot_hours: tuple[float, float] = Field(
+        default=HOT_HOURS, description="[h] [start, end) of the daily hot hours in local apparent solar time (12 = "
+        "solar noon): the window of the result variable hot_hours_shaded and the metric hot_shade_area")
+    ground_tolerance: float = Field(
+        default=GROUND_TOLERANCE, gt=0, le=100, description="[m] with a dem, the region 'ground' (ranking_ground.csv) "
+        "is the cells whose DSM is within this of the DEM: kerbs, steps, grass and the two surveys' noise stay, "
+        "cars, walls, crowns and roofs do not (SOLWEIG's building mask: 2)")
+
     @field_validator("areas")
     @classmethod
     def _safe_names(cls, v: dict[str, Path]) -> dict[str, Path]:
         for name in v:
             Configuration._safe(name)  # the name is part of a file name
+            if name in RESERVED_REGIONS:
+                raise ValueError(f"{name!r} is the name of a built-in region ({', '.join(RESERVED_REGIONS)}); "
+                                 "name the area otherwise")
+        return v
+
+    @field_validator("metric")
+    @classmethod
+    def _known_metric(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                metric_named(v)
+            except KeyError as exc:
+                raise ValueError(exc.args[0]) from None
+        return v
+
+    @field_validator("hot_hours")
+    @classmethod
+    def _window(cls, v: tuple[float, float]) -> tuple[float, float]:
+        start, end = v
+        if not (0 <= start < end <= 24):
+            raise ValueError(f"give [start, end] hours of solar time with 0 <= start < end <= 24 (got [{start:g}, "
+                             f"{end:g}])")
         return v
 
 
@@ -578,6 +620,13 @@ class RunConfig(_Model):
                                  "names must be unique")
             seen[key] = c.name
         fx = resolve_effects(self.effects, self.output.variables)
+        if self.ranking.metric is not None:  # before any render: a metric of variables the run writes
+            written = set(fx.variables) - ({"hot_hours_shaded"} if self.period is None else set())
+            missing = [v for v in metric_named(self.ranking.metric).needs if v not in written]
+            if missing:
+                raise ValueError(f"ranking.metric: {self.ranking.metric!r} needs the variable {missing[0]!r}, which "
+                                 "this run does not write (see effects, output.variables"
+                                 + (", and a period for the hot hours)" if missing[0] == "hot_hours_shaded" else ")"))
         thermal = [e for e in fx.asked + fx.ordered if e in THERMAL]  # what was asked for first
         if thermal and self.irradiance.model != "weather":
             raise ValueError(f"irradiance.model: the thermal effect {thermal[0]!r} needs air temperature and humidity: "

@@ -34,6 +34,9 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
     "direct_irradiation": (
         "Wh m-2", "direct (beam) irradiation per m2 of the cell's own (inclined) top surface",
         "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air"),
+    "hot_hours_shaded": (
+        "h", "sunshine hours of the daily hot-hours window (attribute window) during which the cell's top surface "
+        "is in shade", None),
     "transmitted_irradiation": (
         "Wh m-2", "part of direct_irradiation that reached the cell's top surface through tree canopy", None),
     "sky_view_factor": (
@@ -62,6 +65,7 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
 FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sun_hours": ("h", "hours of direct sun per face"),
     "face_direct_irradiation": ("Wh m-2", "direct irradiation per m2 of the face"),
+    "face_hot_hours_shaded": ("h", "sunshine hours of the hot-hours window in shade, per face"),
     "face_transmitted_irradiation": ("Wh m-2", "direct irradiation through tree canopy per m2 of the face"),
     "face_sky_view_factor": ("1", "sky view factor of the face (open horizontal surface = 1)"),
     "face_diffuse_irradiation": ("Wh m-2", "isotropic diffuse irradiation per m2 of the face"),
@@ -187,19 +191,32 @@ def write_atomic(ds: xr.Dataset, path: Path) -> Path:
 
 
 def result_dataset(scene: Scene, conf: Configuration, faces: dict | FaceAccumulator, trees: TreeSet,
-                   bins: SunBins | None = None, heat=None) -> xr.Dataset:
+                   bins: SunBins | None = None, heat=None, hot_window_hours: float | None = None) -> xr.Dataset:
     """The NetCDF dataset of one configuration.
 
     ``faces``: dict of variable name -> (n_faces,) float64 per-face values (or a FaceAccumulator: sun
     hours and direct irradiation). ``bins``: the run's :class:`~uhi_sim.sun.SunBins` (recorded in the
     attributes when ``render.sun_bin`` is on). ``heat``: the thermal effects' daily values and point
     series (:class:`~uhi_sim.heat.ConfigurationHeat`), whose per-face variables are in ``faces``.
+    ``hot_window_hours`` [h]: the sunshine hours of the hot-hours window (:attr:`uhi_sim.plan.Plan.hot_window_hours`),
+    recorded with ``hot_hours_shaded``. With a DEM, the ranking's region ``ground`` (``scene.ground``) is
+    written as the flag variable ``ground``.
     """
     if isinstance(faces, FaceAccumulator):
         faces = {"sun_hours": faces.sun_hours, "direct_irradiation": faces.direct}
     shape = scene.dsm.shape
     cells = {k: cell_values(scene.terrain, v, shape) for k, v in faces.items()}
     ds = grid_dataset(scene.dsm, cells, result_attrs(scene, conf, bins))
+    if "hot_hours_shaded" in ds:
+        start, end = scene.config.ranking.hot_hours
+        ds["hot_hours_shaded"].attrs.update(
+            window=f"[{start:g} h, {end:g} h) local apparent solar time (ranking.hot_hours)", window_start_h=start,
+            window_end_h=end, window_sunshine_hours=float(hot_window_hours) if hot_window_hours is not None else np.nan)
+    if scene.ground is not None:
+        ds["ground"] = (("y", "x"), scene.ground.astype(np.int8), {
+            "long_name": "the ranking's region ground: cells whose DSM is within ground_tolerance_m of the DEM",
+            "flag_values": np.array([0, 1], dtype=np.int8), "flag_meanings": "not_ground ground",
+            "grid_mapping": "spatial_ref", "ground_tolerance_m": scene.config.ranking.ground_tolerance})
     if scene.config.output.faces:
         allm = TriangleMesh.concatenate([scene.terrain, trees.mesh]) if trees.n_faces else scene.terrain
         ds = add_faces(ds, {f"face_{k}": v for k, v in faces.items()}, allm.centroids, allm.kind, KIND_NAMES)
@@ -285,6 +302,7 @@ def result_attrs(scene: Scene, conf: Configuration, bins: SunBins | None = None)
         "run": cfg.name,
         "configuration": conf.name,
         "tree_files": ", ".join(str(p) for p in conf.obj) or "(none)",
+        "tree_count": int(scene.tree_counts.get(conf.name, 0)),
         "site_latitude_deg": scene.site.latitude,
         "site_longitude_deg": scene.site.longitude,
         "site_altitude_m": scene.site.altitude,

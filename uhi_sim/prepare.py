@@ -24,6 +24,7 @@ from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.heat import HeatSetup, canopy_columns, setup_heat
 from uhi_sim.memory import LIMIT_ENV, available_memory, estimate_peak, refusal
 from uhi_sim.met import MetRecords, is_umep, read_met
+from uhi_sim.metrics import ground_cells
 from uhi_sim.provenance import input_hashes, scene_hash
 from uhi_sim.scene.canopy import canopy_from_raster, read_canopy_height
 from uhi_sim.scene.dsm import Dsm, read_dsm
@@ -35,7 +36,7 @@ from uhi_sim.scene.instances import (
     read_tree_model,
 )
 from uhi_sim.scene.mesh import TriangleMesh, dsm_to_mesh
-from uhi_sim.scene.obj import load_configuration
+from uhi_sim.scene.obj import count_objects, load_configuration
 from uhi_sim.scene.points import read_points
 from uhi_sim.scene.rasters import read_on_grid
 from uhi_sim.scene.treeset import TreeSet
@@ -94,6 +95,11 @@ class Scene:
     scene_digest: str = ""
     #: the thermal effects' inputs (:func:`uhi_sim.heat.setup_heat`); None without a thermal effect
     heat: HeatSetup | None = None
+    #: (rows, cols) bool: the ranking's region ``ground`` (:func:`uhi_sim.metrics.ground_cells`; config keys
+    #: ``dem``, ``ranking.ground_tolerance``); None without a DEM
+    ground: np.ndarray | None = None
+    #: name -> each configuration's number of trees (:func:`tree_count`; the result attribute ``tree_count``)
+    tree_counts: dict[str, int] = field(default_factory=dict)
 
     def canopy_columns(self, conf) -> tuple[np.ndarray, np.ndarray] | None:
         """(bottom, top) [m] of configuration ``conf``'s crowns on the DSM grid (the thermal effects' rays)."""
@@ -202,8 +208,14 @@ def prepare(config: RunConfig) -> Scene:
                      "surface_temperature); none is on, so no point is written")
     common = scene_hash(config, effects)
     hashes, keys = input_hashes(config, effects, common.copy())
+    ground = None
+    if config.dem is not None:
+        dem = read_on_grid(config.dem, dsm, None, "dem", "DEM")
+        ground = ground_cells(dsm.heights, dem, config.ranking.ground_tolerance) & dsm.valid
+    counts = {c.name: tree_count(c, trees[c.name]) for c in config.configurations}
     scene = Scene(config, dsm, terrain, site, sun, trees, origin, hashes, keys, effects,
-                  list(dict.fromkeys(notes)), areas=areas, scene_digest=common.hexdigest(), heat=heat)
+                  list(dict.fromkeys(notes)), areas=areas, scene_digest=common.hexdigest(), heat=heat, ground=ground,
+                  tree_counts=counts)
     scene.prepare_s = time.perf_counter() - t_start
     return scene
 
@@ -276,6 +288,15 @@ def sun_path(config: RunConfig, site: SiteInfo, weather: WeatherFile | None = No
     pos = config.sun.positions
     return design_path([s.azimuth for s in pos], [s.elevation for s in pos], [s.dni for s in pos],
                        [s.dhi for s in pos], [s.hours for s in pos])
+
+
+def tree_count(conf, trees: TreeSet) -> int:
+    """A configuration's number of trees: its ``tree_count`` key, else one per position of its ``trees``
+    plus :func:`~uhi_sim.scene.obj.count_objects` of each OBJ file (a canopy raster counts none)."""
+    if conf.tree_count is not None:
+        return int(conf.tree_count)
+    positions = trees.instances.n if trees.instances is not None else 0
+    return positions + sum(count_objects(p) for p in conf.obj)
 
 
 def area_masks(config: RunConfig, dsm: Dsm, warn) -> dict[str, np.ndarray]:

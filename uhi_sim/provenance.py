@@ -69,6 +69,12 @@ def scene_hash(config: RunConfig, fx: EffectSet) -> "hashlib._Hash":
             thermal["points"] = [p.model_dump(mode="json") for p in points]
         thermal.update(height=config.output.height, daily=config.output.daily)
         settings.update(thermal)
+    if config.dem is not None:  # the ranking's region 'ground' is written into every result
+        if not fx.effects & THERMAL:
+            _file_digest(config.dem, common)
+        settings["ground_tolerance"] = config.ranking.ground_tolerance
+    if "direct" in fx and config.period is not None:  # the window of hot_hours_shaded
+        settings["hot_hours"] = list(config.ranking.hot_hours)
     for key in ("strategy", "order", "share_static", "capacity"):  # how, not what: every choice gives the same values
         settings.get("render", {}).pop(key, None)
     if not config.render.sun_bin:  # off: the values (and so the hash) of a config without the key
@@ -116,6 +122,8 @@ def input_hashes(config: RunConfig, fx: EffectSet, scene: "hashlib._Hash | None"
         h.update(g.digest())
         if "transmission" in fx:
             h.update(config.transmissivity_for(c).model_dump_json().encode())
+        if c.tree_count is not None:  # the attribute tree_count
+            h.update(f"tree_count={c.tree_count}".encode())
         out[c.name] = h.hexdigest()
     return out, keys
 

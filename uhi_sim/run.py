@@ -237,7 +237,9 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
 
 
 def rank_folder_for(out_dir: Path, config: RunConfig, areas: dict[str, np.ndarray] | None = None):
-    """Rank exactly this run's configurations (other .nc files in the folder are left out), over every
-    valid cell and over each area of interest: (table, {area: table})."""
-    rows = [metrics(out_dir / f"{c.name}.nc", areas=areas) for c in config.configurations]
-    return rank_table(rows), area_tables(rows)
+    """Rank exactly this run's configurations (other .nc files in the folder are left out) by
+    ``ranking.metric``, over every valid cell, the ground (with a ``dem``) and each area of interest:
+    (table, {region: table})."""
+    m = config.ranking.metric
+    rows = [metrics(out_dir / f"{c.name}.nc", areas=areas, metric=m) for c in config.configurations]
+    return rank_table(rows, m), area_tables(rows, m)

@@ -84,6 +84,14 @@ def _obj_text(path: Path) -> str:
         raise InputFileError(f"{path}:{line}: not UTF-8 text (byte {exc.start}); is it an OBJ file?") from None
 
 
+def count_objects(path: str | Path) -> int:
+    """The number of objects (``o`` lines) an OBJ file names; 1 for a file without any (its faces are
+    one object). The demo's and most exported tree plans hold one object per tree."""
+    text = _obj_text(Path(path))
+    n = sum(1 for line in text.splitlines() if line.split(maxsplit=1)[:1] == ["o"])
+    return max(n, 1)
+
+
 def material_libraries(path: str | Path) -> list[Path]:
     """The ``mtllib`` files an OBJ names that exist next to it (PyWavefront's reading: the rest of
     the line is one file name). For hashing; no other check."""
