@@ -20,14 +20,25 @@ import pytest
 import rasterio
 import xarray as xr
 import yaml
+from _builders import (
+    REPO,
+    X0,
+    Y0,
+    box_obj_text,
+    cli,
+    cli_command,
+    cli_env,
+    one_error_line,
+    small_project,
+    snapshot,
+    write_config,
+)
 from click.testing import CliRunner
 
-from _builders import (REPO, X0, Y0, box_obj_text, cli, cli_command, cli_env, one_error_line, small_project,
-                       snapshot, write_config)
-from uhi_sim import output, prepare, provenance, ranking, runfolder
-from uhi_sim.effects import resolve
+from uhi_sim import output, prepare, provenance, runfolder
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config, parse_config
+from uhi_sim.effects import resolve
 
 N_CONF = 6
 #: 5 days at 1 h: 80 sun positions with the sun up per configuration (about 0.4 s each on llvmpipe)
@@ -170,7 +181,9 @@ def test_ctrl_c_says_what_is_kept_and_the_ranking_waits_for_a_complete_run(heavy
     out = heavy / "interrupted"
     out.mkdir()
     # an earlier uhi-sim's ranking (before manifests: recognised by its header)
-    (out / "ranking.csv").write_text(",".join(ranking.COLUMNS) + "\n1,from-an-older-run,1,1,,,\n")
+    (out / "ranking.csv").write_text("rank,name,mean_sun_hours_h,mean_direct_irradiation_Wh_m2,delta_sun_hours_h,"
+                                     "delta_direct_irradiation_Wh_m2,delta_direct_irradiation_pct\n"
+                                     "1,from-an-older-run,1,1,,,\n")
     proc = _start(heavy / "int.yaml")
     try:
         _wait_for(lambda: any(out.glob("*.nc")), proc, "the first configuration was written")

@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import re
-
 import shutil
 
 import numpy as np
 import pytest
 import xarray as xr
 from click.testing import CliRunner
-
 from scenes import X0, Y0, box_faces, config, write_obj, write_raster
+
 from uhi_sim.cli import cli
 from uhi_sim.config import parse_config
 from uhi_sim.effects import resolve
 from uhi_sim.errors import ConfigError
+from uhi_sim.plan import TERRAIN, make_plan
 from uhi_sim.prepare import prepare
 from uhi_sim.run import run
-from uhi_sim.plan import TERRAIN, make_plan
 
 DAY = {"start": "2026-03-20T00:00:00Z", "end": "2026-03-21T00:00:00Z", "step": "1h"}  # equator: 12 h of sun
 
@@ -94,7 +93,8 @@ def test_effect_not_asked_makes_no_renders_and_writes_no_variable(block):
     _, summary = _run(tmp / "d", dsm, confs)
     assert summary.passes.sky_renders == 0 and summary.renders == 2 * 12
     with xr.open_dataset(tmp / "d" / "out" / "trees.nc") as ds:
-        assert sorted(v for v in ds.data_vars if v != "spatial_ref") == ["direct_irradiation", "sun_hours"]
+        assert sorted(v for v in ds.data_vars if v != "spatial_ref") == ["direct_irradiation", "hot_hours_shaded",
+                                                                          "sun_hours"]
     _, summary = _run(tmp / "s", dsm, confs, effects=["sky"], sky={"directions": 16})
     assert summary.passes.sun_renders == 0 and summary.renders == 2 * 16
     with xr.open_dataset(tmp / "s" / "out" / "trees.nc") as ds:
@@ -116,7 +116,7 @@ def test_resolve_effects(block):
         cfg = parse_config(config(tmp, dsm, [{"name": "a"}], **extra))
         return resolve(cfg.effects, cfg.output.variables)
 
-    assert fx().ordered == ("direct",) and fx().variables == ("sun_hours", "direct_irradiation")
+    assert fx().ordered == ("direct",) and fx().variables == ("sun_hours", "direct_irradiation", "hot_hours_shaded")
     assert fx(effects=["global"]).ordered == ("direct", "sky", "global")
     assert fx(effects=["transmission"]).ordered == ("direct", "transmission")
     assert fx(effects=["sky", "transmission"]).ordered == ("transmission", "sky")
