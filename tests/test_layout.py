@@ -112,7 +112,8 @@ def test_culled_trees_render_the_same_sun_as_two_sided_ones(ctx):
 @settings(max_examples=40, deadline=None)
 @given(st.integers(1, 12), st.floats(0.2, 6.0), st.integers(0, 2**31 - 1))
 def test_bin_sums_equal_step_by_step_sums(m, spread_deg, seed):
-    """BeamSums.add_bin == BeamSums.add per step with the bin's lit fraction and each step's own n.s."""
+    """BeamSums.add_bin == BeamSums.add per step with the bin's lit fraction and each step's own n.s
+    (the hot-hours sun too, each step with its own share of the window)."""
     from uhi_sim.effects.direct import BeamSums
     from uhi_sim.sun import sun_vectors
 
@@ -128,12 +129,14 @@ def test_bin_sums_equal_step_by_step_sums(m, spread_deg, seed):
     lit = np.where(cos_rep > 0, rng.uniform(0, 1, n), 0.0)
     hours, beam = rng.uniform(0.5, 1, m), rng.uniform(100, 900, m)
     weights = {"beam": np.ones(m), "tau": rng.uniform(0, 1, m)}
-    a, b = BeamSums.zeros(n, weights), BeamSums.zeros(n, weights)
+    hot = hours * rng.choice([0.0, 0.4, 1.0], m)
+    a, b = BeamSums.zeros(n, weights, hot=True), BeamSums.zeros(n, weights, hot=True)
     scratch = np.empty(n)
-    a.add_bin(lit, cos_rep, normals, rep, dirs, hours, beam, weights, scratch)
+    a.add_bin(lit, cos_rep, normals, rep, dirs, hours, beam, weights, scratch, hot)
     for i in range(m):
         c = normals @ dirs[i]
-        b.add(lit * (c > 0), c, hours[i], beam[i], {k: w[i] for k, w in weights.items()}, scratch)
+        b.add(lit * (c > 0), c, hours[i], beam[i], {k: w[i] for k, w in weights.items()}, scratch, hot_hours=hot[i])
     np.testing.assert_allclose(a.sun_hours, b.sun_hours, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(a.hot_sun, b.hot_sun, rtol=1e-12, atol=1e-9)
     for k in weights:
         np.testing.assert_allclose(a.direct[k], b.direct[k], rtol=1e-12, atol=1e-7)
