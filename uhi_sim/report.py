@@ -154,7 +154,7 @@ pre { background: #f6f6f6; border: 1px solid #ddd; padding: 0.8em; white-space: 
 figure { margin: 1em 0 2em; } figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 figcaption { color: #444; font-size: 0.92em; margin-top: 0.3em; }
 .warn { background: #fff6e0; border-left: 4px solid #e0a000; padding: 0.4em 0.8em; margin: 0.3em 0; }
-.none { color: #555; font-style: italic; } nav a { margin-right: 1em; }
+.none { color: #555; font-style: italic; } nav a { margin-right: 1em; } .scroll { overflow-x: auto; }
 """
 
 
@@ -179,11 +179,23 @@ def _num(v) -> str:
     return f"{f:,.{digits}f}"
 
 
+#: the columns a ranking table shows when it names its metric (the CSV keeps every column)
+METRIC_TABLE = ("rank", "name", "value", "change", "change_pct", "trees", "per_tree")
+
+
 def _table(df: pd.DataFrame, best: bool = True) -> str:
-    """A ranking table: headings from :data:`HEADINGS`, the baseline's row marked, the first-ranked
-    row(s) bold."""
+    """A ranking table: headings from :data:`HEADINGS` (a table that names its metric: the columns of
+    :data:`METRIC_TABLE`, headed with the metric and its unit), the baseline's row marked, the
+    first-ranked row(s) bold."""
+    headings = dict(HEADINGS)
+    if "metric" in df and len(df):
+        metric, unit = str(df["metric"].iloc[0]), str(df["unit"].iloc[0])
+        change_unit = "K" if unit == "degC" else unit
+        headings.update(value=f"{metric} [{unit}]", change=f"change [{change_unit}]", change_pct="change [%]",
+                        trees="trees", per_tree=f"change per tree [{change_unit}]")
+        df = df[[c for c in METRIC_TABLE if c in df]]
     cols = list(df.columns)
-    head = "".join(f"<th>{_e(HEADINGS.get(c, c))}</th>" for c in cols)
+    head = "".join(f"<th>{_e(headings.get(c, c))}</th>" for c in cols)
     rows = []
     for i in range(len(df)):
         r = {c: df[c].iloc[i] for c in cols}  # by column: each keeps its dtype
@@ -191,7 +203,8 @@ def _table(df: pd.DataFrame, best: bool = True) -> str:
         cells = "".join(f"<td>{_e(r[c])}</td>" if c == "name" else f'<td class="num">{_num(r[c])}</td>'
                         for c in cols)
         rows.append(f'<tr class="{cls}">{cells}</tr>' if cls else f"<tr>{cells}</tr>")
-    return f'<table class="ranking"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
+    return (f'<div class="scroll"><table class="ranking"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}'
+            "</tbody></table></div>")
 
 
 def _kv_table(rows: list[tuple[str, str]], cls: str = "") -> str:
@@ -227,6 +240,11 @@ def _headline(table: pd.DataFrame, region: str) -> str | None:
     top = table.iloc[0]
     if top["name"] == BASELINE:
         return f"{region}: no configuration ranks above the baseline."
+    if "metric" in table and pd.notna(top.get("change")):
+        unit = "K" if top["unit"] == "degC" else top["unit"]
+        pct = f" ({top['change_pct']:+.1f} %)" if unit != "K" and pd.notna(top.get("change_pct")) else ""
+        return (f"{region}: {top['name']} ranks first by {top['metric']}, {top['change']:+.4g} {unit}{pct} against "
+                "the baseline.")
     for col, what, unit in (("delta_surface_temperature_K", "mean surface temperature", "K"),
                             ("delta_direct_irradiation_pct", "direct irradiation", "%")):
         if col in table and pd.notna(top.get(col)):
@@ -249,6 +267,7 @@ def report_html(folder: Path) -> str:
     if areas is None:
         areas = [p.stem[len("ranking_"):] for p in sorted(folder.glob("ranking_*.csv"))]
     area_tables = {a: _read_csv(area_file(folder, a)) for a in areas}
+    ground = _read_csv(area_file(folder, "ground")) if area_file(folder, "ground").is_file() else None
     cells = rec.get("area_cells", {})
     tz = ((rec.get("settings") or {}).get("period") or {}).get("timezone")
     period = period_text(first, tz) if first else "unknown (no readable result)"
@@ -268,17 +287,21 @@ def report_html(folder: Path) -> str:
                    "of the run are not known; rankings, pictures and result attributes are shown.</p>")
 
     out.append('<h2 id="ranking">Ranking</h2>')
-    heads = [_headline(table, "Over every valid cell")] + [_headline(df, f"In area {a!r}")
-                                                           for a, df in area_tables.items()]
+    heads = ([_headline(table, "Over every valid cell"), _headline(ground, "On the ground")]
+             + [_headline(df, f"In area {a!r}") for a, df in area_tables.items()])
     heads = [h for h in heads if h]
     if heads:
         out.append("<ul>" + "".join(f"<li>{_e(h)}</li>" for h in heads) + "</ul>")
-    out.append("<p>Means over the valid cells; changes against the configuration named baseline. Equal means "
-               "share a rank.</p>")
+    out.append("<p>Each table: the ranked metric over the region's cells, its change against the configuration "
+               "named baseline, and that change per tree added. Equal values share a rank; every column is in the "
+               "CSV file.</p>")
     if table is None:
         out.append('<p class="none">No ranking.csv in this folder.</p>')
     else:
         out.append('<h3>Every valid cell <small>(ranking.csv)</small></h3>' + _table(table))
+    if ground is not None:
+        out.append('<h3>Ground <small>(ranking_ground.csv: cells within ranking.ground_tolerance of the DEM)'
+                   '</small></h3>' + _table(ground))
     for a, df in area_tables.items():
         n = cells.get(a)
         count = f", {n:,} valid cells" if isinstance(n, int) else ""
