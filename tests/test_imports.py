@@ -9,7 +9,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "uhi_sim"
 
 #: dependencies that are not installed with uhi-sim itself (pyproject's extras): imported where used
-OPTIONAL = {"dask", "distributed", "embreex", "pyinstrument", "solweig"}
+OPTIONAL = {"dask", "distributed", "embreex", "pyinstrument", "pythermalcomfort", "solweig"}
 
 
 def _module_name(path: Path) -> str:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uhi_sim.effects import PERSON_VARIABLES
 from uhi_sim.heat import configuration_heat, period_transmissivity
 from uhi_sim.output import result_dataset, write_atomic
 from uhi_sim.passes import PassCounts, execute
@@ -74,10 +75,13 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
             heat = configuration_heat(gl, scene.heat, scene.dsm, scene.terrain, scene.trees[name], result, step_bin,
                                       period_transmissivity(scene.sun.times, len(scene.sun), config.transmissivity_for(conf)),
                                       scene.canopy_columns(conf), config.sky.directions, daily=config.output.daily,
-                                      anisotropic_sky=config.longwave.sky_distribution == "anisotropic")
-            faces = {k: faces[k] if k in faces else heat.faces[k] for k in scene.effects.variables}
+                                      anisotropic_sky=config.longwave.sky_distribution == "anisotropic",
+                                      bin_directions=plan.bins.directions)
+            faces = {k: faces[k] if k in faces else heat.faces[k] for k in scene.effects.variables
+                     if k not in PERSON_VARIABLES}  # the person's are per ground cell (heat.cells)
             out.heat[name] = {"exchange_s": heat.exchange_s, "march_s": heat.march_s,
-                              "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual}
+                              "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual,
+                              "person_bytes": heat.person_bytes, "utci_invalid": heat.utci_invalid}
         ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins, heat)
         write_atomic(ds, config.output_dir / f"{name}.nc")
 

@@ -8,6 +8,7 @@ config file's folder.
 from __future__ import annotations
 
 import difflib
+import importlib.util
 import os
 import re
 from datetime import date
@@ -195,11 +196,13 @@ class DesignSun(_Model):
 
 
 #: the physical effects a run can simulate (see :mod:`uhi_sim.effects`)
-EffectName = Literal["direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature"]
+EffectName = Literal["direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature", "tmrt",
+                     "utci"]
 #: the per-cell result variables (see :data:`uhi_sim.output.VARIABLES`)
 VariableName = Literal["sun_hours", "direct_irradiation", "transmitted_irradiation", "sky_view_factor",
                        "diffuse_irradiation", "global_irradiation", "reflected_irradiation", "longwave_in_mean",
-                       "longwave_out_mean", "surface_temperature_mean", "surface_temperature_max"]
+                       "longwave_out_mean", "surface_temperature_mean", "surface_temperature_max", "tmrt_mean",
+                       "tmrt_max", "utci_mean", "utci_max", "heat_stress_hours"]
 
 
 class Transmissivity(_Model):
@@ -585,6 +588,9 @@ class RunConfig(_Model):
         if thermal and self.period is None:
             raise ValueError(f"period: the thermal effect {thermal[0]!r} steps temperatures through time and needs a "
                              "'period' (design-sun positions have no time order)")
+        if "utci" in fx.effects and importlib.util.find_spec("pythermalcomfort") is None:
+            raise ValueError("effects: 'utci' needs the package pythermalcomfort: pip install 'uhi-sim[heat]' (or drop "
+                             "'utci', and the utci variables, for Tmrt alone)")
         if self.irradiance.model == "weather" and self.period is None:
             raise ValueError("irradiance.model: 'weather' needs a 'period' "
                              "(design-sun positions carry their own dni/dhi)")

@@ -19,7 +19,7 @@ the same time of day (the run's notes say so).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -32,11 +32,11 @@ from uhi_sim.errors import InputFileError
 from uhi_sim.scene.canopy import MATERIAL as CANOPY_MATERIAL
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import TOP, WALL, TriangleMesh
-from uhi_sim.scene.points import BUILDING, Points
+from uhi_sim.scene.points import BUILDING, Points, ground_cells
 from uhi_sim.sun import SiteInfo, SunPath, clear_sky_ghi, solar_position, sun_vectors
-from uhi_sim.thermal import balance, exchange, raytrace
+from uhi_sim.thermal import balance, exchange, person, raytrace
 from uhi_sim.thermal import materials as mat
-from uhi_sim.thermal.march import Exchange, Forcing, PointSensors, march
+from uhi_sim.thermal.march import SUN_CANOPY, SUN_OPEN, Exchange, Forcing, PersonGrid, PointSensors, march
 
 DAY = pd.Timedelta(days=1)
 #: sun positions per step for the points' sun visibility (10 min apart at a 1 h step)
@@ -81,6 +81,43 @@ class HeatSetup:
     points: Points | None
     spinup_days: int
     repeated_days: int
+    #: effect ``tmrt``: the people at ``output.height`` above every ground cell (None without it)
+    persons: "Persons | None" = None
+    #: effect ``utci``
+    utci: bool = False
+
+    @property
+    def tmrt(self) -> bool:
+        """Effect ``tmrt`` (points get their lateral sensors and Tmrt, the ground cells a person each)."""
+        return self.persons is not None
+
+
+@dataclass(frozen=True)
+class Persons:
+    """A standing person above every ground cell (:func:`uhi_sim.scene.points.ground_cells`).
+
+    Attributes
+    ----------
+    cells : (m,) int64
+        Linear cell index (row * cols + col) of each ground cell, ascending.
+    xyz : (m, 3) float64
+        [m] the person's point: the cell's centre, ``height`` above its ground.
+    height : float
+        [m] ``output.height``.
+    """
+
+    cells: np.ndarray
+    xyz: np.ndarray
+    height: float
+
+    @classmethod
+    def on_ground(cls, dsm: Dsm, height: float, dem: np.ndarray | None = None,
+                  landcover: np.ndarray | None = None) -> "Persons":
+        ground, z = ground_cells(dsm, dem, landcover)
+        cells = np.flatnonzero(ground.ravel())
+        r, c = np.divmod(cells, dsm.shape[1])
+        xyz = np.column_stack([dsm.x[c], dsm.y[r], z.ravel()[cells] + height])
+        return cls(cells.astype(np.int64), xyz, float(height))
 
 
 def night_cloud(cloud: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -141,7 +178,8 @@ def face_codes(terrain: TriangleMesh, faces: np.ndarray, landcover: np.ndarray |
 def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath, weather: met_io.MetRecords,
                step: pd.Timedelta, period_start: pd.Timestamp, spinup_days: int, table: dict,
                landcover: np.ndarray | None, landcover_source: str, default_material, sky_model: str,
-               cloud: str, points: Points | None, notes: list[str]) -> HeatSetup:
+               cloud: str, points: Points | None, notes: list[str], persons: Persons | None = None,
+               utci: bool = False) -> HeatSetup:
     """The thermal effects' inputs (see :class:`HeatSetup`); appends what a user should know to ``notes``.
 
     Parameters
@@ -157,6 +195,10 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
     sky_model, cloud : str
         The sky longwave model where the file has none, and the cloud rule (``solweig`` or
         ``crawford_duchon``).
+    persons : Persons, optional
+        Effect ``tmrt``: a person above every ground cell.
+    utci : bool
+        Effect ``utci`` (at the persons and the points).
     """
     n_period = len(sun)
     starts = pd.DatetimeIndex(sun.times) - step / 2
@@ -236,7 +278,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
     forcing = Forcing(start=all_starts.tz_convert("UTC").tz_localize(None).to_numpy(),
                       hours=np.full(k + n_period, step / pd.Timedelta(hours=1)), sun=sunvec, dni=dni, dhi=dhi, ghi=ghi,
                       l_sky=l_sky, ta=ta, wind=means["wind"], lit_row=np.full(k + n_period, -1, np.int64),
-                      recorded=recorded, day=day, point_tau=np.ones(k + n_period), sub_sun=sub_sun)
+                      recorded=recorded, day=day, point_tau=np.ones(k + n_period), sub_sun=sub_sun, rh=rh)
     faces = balance_faces(terrain)
     if landcover is None:
         notes.append(f"thermal: no 'landcover' raster; every ground and roof face is material "
@@ -253,7 +295,8 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
         cells = rc
     index, materials = mat.face_materials(codes, table, cells, source=landcover_source)
     surfaces = balance.surfaces(materials, index)
-    return HeatSetup(forcing, source, faces, surfaces, materials, index, points, spinup_days, repeated)
+    return HeatSetup(forcing, source, faces, surfaces, materials, index, points, spinup_days, repeated, persons,
+                     bool(utci))
 
 
 def _code_of(name_or_code, table: dict) -> int:
@@ -308,6 +351,13 @@ class ConfigurationHeat:
         [B] the view factors' memory.
     max_residual : float
         [W m-2] the largest balance residual of any face and step.
+    cells : dict of str -> (rows, cols) or (4, rows, cols) float64
+        Effect ``tmrt`` (and ``utci``): the person grid's variables on the DSM grid, NaN off the ground.
+    cells_daily : dict of str -> (days, rows, cols) or (days, 4, rows, cols) float32
+    utci_invalid : int
+        Cell steps (and point steps) whose UTCI was NaN for inputs outside its validity.
+    person_bytes : int
+        [B] the person grid's operator and sun codes.
     """
 
     faces: dict
@@ -317,6 +367,10 @@ class ConfigurationHeat:
     march_s: float
     operator_bytes: int
     max_residual: float
+    cells: dict = field(default_factory=dict)
+    cells_daily: dict = field(default_factory=dict)
+    utci_invalid: int = 0
+    person_bytes: int = 0
 
 
 def canopy_columns(dsm: Dsm, trees, cdsm_height: np.ndarray | None, trunk_fraction: float,
@@ -375,12 +429,20 @@ class HeatGeometry:
     sensors: PointSensors | None
     operator_bytes: int
     seconds: float
+    #: effect ``tmrt``: the person grid (None without it)
+    persons: PersonGrid | None = None
+    #: [s] of ``seconds``: the person grid's rays (its sphere and its sun)
+    person_s: float = 0.0
 
 
 def heat_geometry(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, forcing: Forcing, columns,
-                  n_directions: int, anisotropic_sky: bool = True) -> HeatGeometry:
+                  n_directions: int, anisotropic_sky: bool = True,
+                  bin_directions: np.ndarray | None = None) -> HeatGeometry:
     """The view factors of the balance faces and of the points, for one geometry (rays traced in ``gl``'s
-    context; ``columns`` the crowns, :func:`canopy_columns`; ``n_directions``: ``sky.directions``)."""
+    context; ``columns`` the crowns, :func:`canopy_columns`; ``n_directions``: ``sky.directions``).
+
+    ``bin_directions`` (n_bins, 3): the sun bins' directions (rows of :attr:`Forcing.lit_row`), where the
+    person grid's sun is traced (effect ``tmrt``)."""
     t0 = time.perf_counter()
     hf = raytrace.HeightField.from_dsm(dsm, columns)
     faces = setup.faces
@@ -393,19 +455,62 @@ def heat_geometry(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, forcing
         up, down = exchange.build_sensor_operators(tracer, terrain, hf, pts.xyz, n_directions)
         T, sub = forcing.sub_sun.shape[:2]
         vis = exchange.sun_visibility(tracer, pts.xyz, forcing.sub_sun.reshape(-1, 3))
-        sin_el = np.clip(forcing.sub_sun[:, :, 2], 0.0, None)[:, :, None]  # (T, S, 1)
-        seen = vis.open.reshape(T, sub, -1) * sin_el
         crown = vis.through_canopy.reshape(T, sub, -1)
-        sun_open = np.where(crown, 0.0, seen).mean(axis=1)
-        sun_canopy = np.where(crown, seen, 0.0).mean(axis=1)
+
+        def beam(share):  # (T, S, 1) -> the step means in the open and through a crown
+            seen = vis.open.reshape(T, sub, -1) * share
+            return np.where(crown, 0.0, seen).mean(axis=1), np.where(crown, seen, 0.0).mean(axis=1)
+
+        sun_open, sun_canopy = beam(np.clip(forcing.sub_sun[:, :, 2], 0.0, None)[:, :, None])
         ground = []
         for r, c in zip(pts.row, pts.col):
             cell = int(r) * dsm.shape[1] + int(c)
             ground.append(np.flatnonzero((terrain.kind[faces] == TOP) & (terrain.cell[faces] == cell)))
+        lateral, cyl = None, (None, None)
+        if setup.tmrt:
+            lateral = tuple(_balance_exchange(exchange.build_point_operator(tracer, terrain, hf, pts.xyz, n_directions,
+                                                                            n), faces, anisotropic_sky)
+                            for n in person.NORMALS[2:])
+            ss = forcing.sub_sun
+            up_sun = ss[:, :, 2] > 0
+            cyl = beam((np.hypot(ss[:, :, 0], ss[:, :, 1]) * up_sun)[:, :, None])
+            side = [beam((np.clip(ss @ n, 0.0, None) * up_sun)[:, :, None]) for n in person.NORMALS[2:]]
+            side = (np.stack([a for a, _ in side]), np.stack([b for _, b in side]))
+        else:
+            side = (None, None)
         sensors = PointSensors(_balance_exchange(up, faces, anisotropic_sky),
-                               _balance_exchange(down, faces, anisotropic_sky), sun_open, sun_canopy, ground)
+                               _balance_exchange(down, faces, anisotropic_sky), sun_open, sun_canopy, ground,
+                               lateral, cyl[0], cyl[1], setup.utci, side[0], side[1])
+    grid, t_person = None, 0.0
+    if setup.tmrt:
+        t1 = time.perf_counter()
+        grid = person_grid(tracer, terrain, hf, setup, n_directions, anisotropic_sky, bin_directions)
+        t_person = time.perf_counter() - t1
     tracer.release()
-    return HeatGeometry(ex, sensors, op.nbytes, time.perf_counter() - t0)
+    return HeatGeometry(ex, sensors, op.nbytes, time.perf_counter() - t0, grid, t_person)
+
+
+#: person-sun rays per trace call (bins x persons), to bound the hits' memory
+_SUN_RAYS = 1 << 22
+
+
+def person_grid(tracer, terrain: TriangleMesh, hf, setup: HeatSetup, n_directions: int, anisotropic_sky: bool,
+                bin_directions: np.ndarray | None) -> PersonGrid:
+    """The person grid of one geometry: each person's sphere traced once into the six hemispheres'
+    weighted operator (:func:`uhi_sim.thermal.exchange.build_combined_operator`, its face weights
+    stored float32), and the sun seen from each person in each sun bin."""
+    xyz = setup.persons.xyz
+    op = exchange.build_combined_operator(tracer, terrain, hf, xyz, n_directions, person.NORMALS, person.WEIGHTS)
+    ex = _balance_exchange(op, setup.faces, anisotropic_sky)
+    f = ex.faces
+    ex = replace(ex, faces=sp.csr_matrix((f.data.astype(np.float32), f.indices, f.indptr), shape=f.shape))
+    dirs = np.zeros((0, 3)) if bin_directions is None else np.asarray(bin_directions, np.float64).reshape(-1, 3)
+    sun = np.zeros((len(dirs), len(xyz)), np.uint8)
+    per = max(1, _SUN_RAYS // max(len(dirs), 1))
+    for a in range(0, len(xyz), per):
+        vis = exchange.sun_visibility(tracer, xyz[a:a + per], dirs)
+        sun[:, a:a + per] = np.where(vis.through_canopy, SUN_CANOPY, np.where(vis.open > 0, SUN_OPEN, 0))
+    return PersonGrid(ex, sun, setup.utci)
 
 
 def march_geometry(setup: HeatSetup, geometry: HeatGeometry, forcing: Forcing, terrain: TriangleMesh, result,
@@ -416,12 +521,12 @@ def march_geometry(setup: HeatSetup, geometry: HeatGeometry, forcing: Forcing, t
     svf = result.svf[faces] if result.svf is not None else np.ones(len(faces))
     lit = result.lit if result.lit is not None else np.zeros((1, terrain.n_faces), np.uint8)
     return march(forcing, surfaces or setup.surfaces, terrain.normals[faces], svf, lit, faces, geometry.exchange,
-                 daily=daily, points=geometry.sensors)
+                 daily=daily, points=geometry.sensors, persons=geometry.persons)
 
 
 def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, trees, result, step_bin: np.ndarray,
                        tau: np.ndarray, columns, n_directions: int, daily: bool = False,
-                       anisotropic_sky: bool = True) -> ConfigurationHeat:
+                       anisotropic_sky: bool = True, bin_directions: np.ndarray | None = None) -> ConfigurationHeat:
     """The thermal march of one configuration: :func:`heat_geometry`, then :func:`march_geometry`.
 
     Parameters
@@ -443,9 +548,11 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
         ``sky.directions``: the hemisphere quadrature of the view factors.
     anisotropic_sky : bool
         ``longwave.sky_distribution: anisotropic`` (Martin & Berdahl 1984), else isotropic.
+    bin_directions : (n_bins, 3) float64, optional
+        The sun bins' directions (the rows of ``result.lit``): where the person grid's sun is traced.
     """
     forcing = with_configuration(setup, step_bin, tau)
-    geo = heat_geometry(gl, setup, dsm, terrain, forcing, columns, n_directions, anisotropic_sky)
+    geo = heat_geometry(gl, setup, dsm, terrain, forcing, columns, n_directions, anisotropic_sky, bin_directions)
     t1 = time.perf_counter()
     out = march_geometry(setup, geo, forcing, terrain, result, daily)
     t2 = time.perf_counter()
@@ -467,4 +574,19 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
         a = np.full((values.shape[0], n_all), np.nan, np.float32)
         a[:, faces] = values
         days[name] = a
-    return ConfigurationHeat(per_face, days, out.points, geo.seconds, t2 - t1, geo.operator_bytes, out.max_residual)
+    cells, cells_daily = {}, {}
+    if setup.persons is not None:
+        cells = {k: person_cells(setup.persons.cells, v, dsm.shape) for k, v in out.person.items()}
+        cells_daily = {k: person_cells(setup.persons.cells, v, dsm.shape).astype(np.float32)
+                       for k, v in out.person_daily.items()}
+    return ConfigurationHeat(per_face, days, out.points, geo.seconds, t2 - t1, geo.operator_bytes, out.max_residual,
+                             cells, cells_daily, out.utci_invalid + out.utci_invalid_points,
+                             geo.persons.nbytes if geo.persons is not None else 0)
+
+
+def person_cells(cells: np.ndarray, values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(..., rows, cols) float64: the person grid's ``values`` (..., m) on the DSM grid, NaN off the ground."""
+    v = np.asarray(values, np.float64)
+    out = np.full(v.shape[:-1] + (shape[0] * shape[1],), np.nan)
+    out[..., cells] = v
+    return out.reshape(v.shape[:-1] + tuple(shape))

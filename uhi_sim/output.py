@@ -27,6 +27,7 @@ from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
 from uhi_sim.scene.treeset import TreeSet
 from uhi_sim.sun import SunBins
+from uhi_sim.thermal import person
 
 #: variable name -> (units, long_name, CF standard_name or None)
 VARIABLES: dict[str, tuple[str, str, str | None]] = {
@@ -58,6 +59,15 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
         "degC", "mean temperature of the cell's top surface over the period", "surface_temperature"),
     "surface_temperature_max": (
         "degC", "highest temperature of the cell's top surface over the period's steps", "surface_temperature"),
+    "tmrt_mean": ("degC", "mean radiant temperature of a standing person at output.height above the ground, mean over "
+                  "the period (NaN off the ground: roofs, nodata)", None),
+    "tmrt_max": ("degC", "highest mean radiant temperature of a standing person at output.height over the period's "
+                 "steps", None),
+    "utci_mean": ("degC", "Universal Thermal Climate Index at output.height, mean over the period's steps where it is "
+                  "defined", None),
+    "utci_max": ("degC", "highest Universal Thermal Climate Index at output.height over the period's steps", None),
+    "heat_stress_hours": ("h", "hours with the Universal Thermal Climate Index above the category's threshold "
+                          "(moderate 26, strong 32, very strong 38, extreme 46 degC)", None),
 }
 FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sun_hours": ("h", "hours of direct sun per face"),
@@ -214,6 +224,12 @@ DAILY_VARIABLES: dict[str, tuple[str, str]] = {
     "surface_temperature_daily_max": ("degC", "daily highest temperature of the cell's top surface"),
     "longwave_in_daily_mean": ("W m-2", "daily mean incoming longwave on the cell's top surface"),
     "longwave_out_daily_mean": ("W m-2", "daily mean longwave leaving the cell's top surface"),
+    "tmrt_daily_mean": ("degC", "daily mean radiant temperature of a standing person at output.height"),
+    "tmrt_daily_max": ("degC", "daily highest mean radiant temperature of a standing person at output.height"),
+    "utci_daily_mean": ("degC", "daily mean Universal Thermal Climate Index at output.height (steps where defined)"),
+    "utci_daily_max": ("degC", "daily highest Universal Thermal Climate Index at output.height"),
+    "heat_stress_hours_daily": ("h", "hours of the day with the Universal Thermal Climate Index above the category's "
+                                "threshold"),
 }
 #: point variable -> (units, long_name)
 POINT_VARIABLES: dict[str, tuple[str, str]] = {
@@ -227,19 +243,44 @@ POINT_VARIABLES: dict[str, tuple[str, str]] = {
                      "through a crown: its transmissivity)"),
     "point_surface_temperature": ("degC", "modelled temperature of the ground surface under the point"),
     "point_air_temperature": ("degC", "air temperature (weather file) at the step"),
+    "point_tmrt": ("degC", "mean radiant temperature of a standing person at the point (six directions, the beam on "
+                   "a vertical cylinder)"),
+    "point_utci": ("degC", "Universal Thermal Climate Index at the point (NaN outside its validity)"),
+    **{f"point_{b}{d}": ("W m-2", f"{what} received by a vertical sensor at the point facing grid {way}"
+                         + (" (sun, sky, reflected: what a radiometer measures; the person's Tmrt takes the beam on "
+                            "its cylinder instead)" if b == "k" else " (sky, canopy, surfaces)"))
+       for b, what in (("k", "shortwave"), ("l", "longwave"))
+       for d, way in (("n", "north"), ("e", "east"), ("s", "south"), ("w", "west"))},
 }
 _POINT_FIELDS = {"point_kdown": "kdown", "point_kup": "kup", "point_ldown": "ldown", "point_lup": "lup",
                  "point_sunlit": "sunlit", "point_surface_temperature": "surface_temperature",
-                 "point_air_temperature": "air_temperature"}
+                 "point_air_temperature": "air_temperature", "point_tmrt": "tmrt", "point_utci": "utci",
+                 **{f"point_{b}{d}": f"{b}{d}" for b in "kl" for d in "nesw"}}
+#: the heat-stress categories of ``heat_stress_hours`` (:data:`uhi_sim.thermal.person.UTCI_CATEGORIES`)
+UTCI_CATEGORY = ("utci_category", "heat stress category (UTCI above the threshold utci_threshold)")
 
 
 def add_heat(ds: xr.Dataset, scene: Scene, heat) -> xr.Dataset:
-    """The thermal effects' daily values (dimension ``day``) and point series (``time``, ``point``)."""
+    """The thermal effects' daily values (dimension ``day``), point series (``time``, ``point``) and the
+    person grid's variables (``heat.cells``; ``heat_stress_hours`` on dimension ``utci_category``)."""
     ds = ds.copy()
     setup = scene.heat
     f = setup.forcing
     rec = f.recorded
-    if heat.daily:
+    cells = getattr(heat, "cells", {})
+    if any(v.ndim == 3 for v in cells.values()) or any(v.ndim == 4 for v in getattr(heat, "cells_daily", {}).values()):
+        ds = ds.assign_coords(
+            utci_category=("utci_category", np.array(person.UTCI_CATEGORIES, dtype=object),
+                           {"long_name": UTCI_CATEGORY[1]}),
+            utci_threshold=("utci_category", np.array(person.UTCI_THRESHOLDS),
+                            {"units": "degC", "long_name": "UTCI above which a category's hours are counted "
+                             "(Broede et al. 2012)"}))
+    for name, values in cells.items():
+        units, long_name, _ = VARIABLES[name]
+        dims = ("utci_category", "y", "x") if values.ndim == 3 else ("y", "x")
+        ds[name] = (dims, values.astype(np.float32), {"units": units, "long_name": long_name,
+                                                      "grid_mapping": "spatial_ref"})
+    if heat.daily or getattr(heat, "cells_daily", None):
         n_days = f.n_days
         day0 = pd.Timestamp(scene.config.period.start)
         days = pd.DatetimeIndex([day0 + pd.Timedelta(days=i) for i in range(n_days)]).tz_convert(None)
@@ -254,6 +295,11 @@ def add_heat(ds: xr.Dataset, scene: Scene, heat) -> xr.Dataset:
                         {"units": units, "long_name": long_name, "grid_mapping": "spatial_ref"})
             if scene.config.output.faces:
                 ds[f"face_{name}"] = (("day", "face"), values, {"units": units, "long_name": long_name + " (per face)"})
+        for name, values in getattr(heat, "cells_daily", {}).items():
+            units, long_name = DAILY_VARIABLES[name]
+            dims = ("day", "utci_category", "y", "x") if values.ndim == 4 else ("day", "y", "x")
+            ds[name] = (dims, values.astype(np.float32), {"units": units, "long_name": long_name,
+                                                          "grid_mapping": "spatial_ref"})
     if heat.points is not None:
         pts = setup.points
         start = pd.DatetimeIndex(f.start[rec])
@@ -272,6 +318,8 @@ def add_heat(ds: xr.Dataset, scene: Scene, heat) -> xr.Dataset:
                            {"long_name": "interval [start, end) of the step (UTC)"})
         for name, field_name in _POINT_FIELDS.items():
             units, long_name = POINT_VARIABLES[name]
+            if getattr(heat.points, field_name) is None:  # the person's only with effect tmrt (utci)
+                continue
             ds[name] = (("time", "point"), getattr(heat.points, field_name).astype(np.float32),
                         {"units": units, "long_name": long_name, "coordinates": "point_name point_x point_y point_z"})
     return ds

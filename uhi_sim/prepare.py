@@ -21,7 +21,7 @@ from uhi_sim.config import RunConfig
 from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.heat import HeatSetup, canopy_columns, setup_heat
+from uhi_sim.heat import HeatSetup, Persons, canopy_columns, setup_heat
 from uhi_sim.memory import LIMIT_ENV, available_memory, estimate_peak, refusal
 from uhi_sim.met import MetRecords, is_umep, read_met
 from uhi_sim.provenance import input_hashes, scene_hash
@@ -321,11 +321,19 @@ def thermal_inputs(config: RunConfig, dsm: Dsm, terrain: TriangleMesh, site: Sit
     points = None
     if config.output.points is not None:
         points = read_points(config.output.points, dsm, config.output.height, dem, landcover, warn=notes.append)
+    fx = resolve_effects(config.effects, config.output.variables)
+    persons = Persons.on_ground(dsm, config.output.height, dem, landcover) if "tmrt" in fx else None
+    if persons is not None:
+        notes.append(f"tmrt: a person {config.output.height:g} m above each of the {len(persons.cells):,} ground cells "
+                     f"(of {int(dsm.valid.sum()):,} valid cells; "
+                     + ("roofs from the land-cover raster)" if landcover is not None else
+                        "roofs where the DSM stands over 2 m above the DEM)" if dem is not None else
+                        "no land-cover raster or DEM: every cell is taken as ground, roofs too)"))
     return setup_heat(dsm=dsm, terrain=terrain, site=site, sun=sun, weather=records, step=config.period.step,
                       period_start=config.period.start, spinup_days=th.spinup_days, table=table,
                       landcover=landcover, landcover_source=str(config.landcover or "thermal.default_material"),
                       default_material=th.default_material, sky_model=config.longwave.sky_model,
-                      cloud=config.longwave.cloud, points=points, notes=notes)
+                      cloud=config.longwave.cloud, points=points, notes=notes, persons=persons, utci="utci" in fx)
 
 
 def weather_notes(weather: WeatherFile, site: SiteInfo) -> list[str]:

@@ -86,6 +86,13 @@ class RunSummary:
             h = self.heat.values()
             out.append(f"thermal: view factors {max(x['operator_bytes'] for x in h) / 2**20:.1f} MiB per geometry; "
                        f"largest balance residual {max(x['max_residual'] for x in h):.1e} W m-2")
+            if any(x.get("person_bytes") for x in h):
+                out.append(f"tmrt: the persons' view factors and sun {max(x['person_bytes'] for x in h) / 2**20:.1f} MiB "
+                           "per geometry")
+            bad = sum(x.get("utci_invalid", 0) for x in h)
+            if bad:
+                out.append(f"utci: {bad:,} cell and point steps outside UTCI's validity (Ta -50..50 degC, Tmrt - Ta "
+                           "-30..70 K, wind up to 17 m s-1, vapour pressure up to 5 kPa) are NaN")
         b = self.buffers
         if b and (b["strategy"], b["order"], b["share_static"]) != ("orphan", "configuration-major", False):
             out.append(f"buffers: strategy {b['strategy']}, order {b['order']}"

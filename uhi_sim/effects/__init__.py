@@ -10,11 +10,14 @@ effect                    what it adds                                          
 ``reflected``             shortwave reflected onto each face by the surfaces it sees       surface
 ``longwave``              longwave from the sky, the canopy and every surface it sees      surface
 ``surface_temperature``   each DSM face's energy balance and temperature through time      surface
+``tmrt``                  a standing person's mean radiant temperature at output.height    person
+``utci``                  the Universal Thermal Climate Index from Ta, RH, wind and Tmrt   person
 ========================  ==============================================================  =========
 
-The three thermal effects (module :mod:`uhi_sim.effects.surface`) are computed together in one
-time-ordered march per configuration (:mod:`uhi_sim.heat`); they need a weather file with air
-temperature and humidity (``irradiance.model: weather``).
+The thermal effects (:mod:`uhi_sim.heat`, the physics in :mod:`uhi_sim.thermal`; a person's
+radiation and UTCI in :mod:`uhi_sim.thermal.person`) are computed together in one time-ordered march
+per configuration; they need a weather file with air temperature and humidity (``irradiance.model:
+weather``). ``tmrt`` needs the surfaces' temperatures (the march), ``utci`` needs ``tmrt``.
 
 Effects are turned on by the config key ``effects`` (default ``[direct]``) and by the variables asked
 for in ``output.variables``; :func:`resolve` closes the set over what each effect needs.
@@ -27,10 +30,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 #: every effect, in the order a plan lists them
-EFFECTS: tuple[str, ...] = ("direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature")
+EFFECTS: tuple[str, ...] = ("direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature",
+                             "tmrt", "utci")
 
 #: the effects of the thermal march (:mod:`uhi_sim.heat`): they need air temperature and humidity
-THERMAL: frozenset[str] = frozenset({"reflected", "longwave", "surface_temperature"})
+THERMAL: frozenset[str] = frozenset({"reflected", "longwave", "surface_temperature", "tmrt", "utci"})
+
+#: the effects at a person's height (:mod:`uhi_sim.thermal.person`): per ground cell, not per face
+PERSON: frozenset[str] = frozenset({"tmrt", "utci"})
 
 #: effect -> the per-cell variables it writes (units and CF names in :data:`uhi_sim.output.VARIABLES`)
 EFFECT_VARIABLES: dict[str, tuple[str, ...]] = {
@@ -41,7 +48,12 @@ EFFECT_VARIABLES: dict[str, tuple[str, ...]] = {
     "reflected": ("reflected_irradiation",),
     "longwave": ("longwave_in_mean", "longwave_out_mean"),
     "surface_temperature": ("surface_temperature_mean", "surface_temperature_max"),
+    "tmrt": ("tmrt_mean", "tmrt_max"),
+    "utci": ("utci_mean", "utci_max", "heat_stress_hours"),
 }
+
+#: the variables written per ground cell at a person's height (not per face; NaN off the ground)
+PERSON_VARIABLES: frozenset[str] = frozenset(EFFECT_VARIABLES["tmrt"] + EFFECT_VARIABLES["utci"])
 
 #: variable -> effects it needs (the transmitted beam needs the beam)
 VARIABLE_NEEDS: dict[str, tuple[str, ...]] = {
@@ -57,6 +69,9 @@ REQUIRES: dict[str, tuple[str, ...]] = {
     # emission at each surface's own temperature, and the temperature from the full budget
     "longwave": ("surface_temperature",),
     "surface_temperature": ("direct", "sky", "reflected", "longwave"),
+    # a person receives what the surfaces at their temperatures send; UTCI needs the person's Tmrt
+    "tmrt": ("surface_temperature",),
+    "utci": ("tmrt",),
 }
 
 

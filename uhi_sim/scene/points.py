@@ -55,6 +55,35 @@ class Points:
         return len(self.names)
 
 
+def ground_cells(dsm: Dsm, dem: np.ndarray | None = None, landcover: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Where people walk: the DSM's valid cells that are not buildings, and the ground's height there.
+
+    A building is land-cover code :data:`BUILDING`; without a land-cover raster, a cell whose DSM stands
+    more than :data:`BUILDING_STEP` above the DEM; with neither, no cell is (the DSM is the ground).
+    Cells under a tree crown are ground (crowns are not in the DSM).
+
+    Returns
+    -------
+    ground : (rows, cols) bool
+    height : (rows, cols) float64
+        [m] the DEM's height where it is finite, else the DSM's; NaN off the ground.
+    """
+    h = dsm.heights
+    valid = np.isfinite(h)
+    demv = np.asarray(dem, np.float64) if dem is not None else None
+    if landcover is not None:
+        roof = np.asarray(landcover) == BUILDING
+    elif demv is not None:
+        with np.errstate(invalid="ignore"):
+            roof = np.isfinite(demv) & (h - demv > BUILDING_STEP)
+    else:
+        roof = np.zeros(h.shape, bool)
+    ground = valid & ~roof
+    z = np.where(np.isfinite(demv), demv, h) if demv is not None else h.astype(np.float64)
+    return ground, np.where(ground, z, np.nan)
+
+
 def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray | None = None,
                 landcover: np.ndarray | None = None, key: str = "output.points",
                 warn: Callable[[str], None] | None = None) -> Points:
@@ -90,6 +119,7 @@ def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray 
     row = np.floor((dsm.y0 - y) / cs).astype(np.int64)
     rows, cols = dsm.shape
     ground = np.zeros(len(names))
+    walk, walk_z = ground_cells(dsm, dem, landcover)
     for i, n in enumerate(names):
         if not (0 <= row[i] < rows and 0 <= col[i] < cols):
             raise InputFileError(f"{where}: point {n!r} at x={x[i]:.2f}, y={y[i]:.2f} is outside the DSM "
@@ -97,14 +127,10 @@ def read_points(spec: Path | Sequence, dsm: Dsm, height: float, dem: np.ndarray 
         h = dsm.heights[row[i], col[i]]
         if not np.isfinite(h):
             raise InputFileError(f"{where}: point {n!r} is on a nodata cell of the DSM (row {row[i]}, col {col[i]})")
-        on_roof = (landcover is not None and int(landcover[row[i], col[i]]) == BUILDING) or (
-            landcover is None and dem is not None and np.isfinite(dem[row[i], col[i]])
-            and h - dem[row[i], col[i]] > BUILDING_STEP)
-        if on_roof:
+        if not walk[row[i], col[i]]:
             raise InputFileError(f"{where}: point {n!r} (row {row[i]}, col {col[i]}) is on a building; points are "
                                  "where people walk")
-        g = dem[row[i], col[i]] if dem is not None and np.isfinite(dem[row[i], col[i]]) else h
-        ground[i] = g
+        ground[i] = walk_z[row[i], col[i]]
     xyz = np.column_stack([x, y, ground + height])
     return Points(tuple(names), xyz, row, col, ground, float(height))
 

@@ -158,22 +158,30 @@ def sky_deficit(directions: np.ndarray, moments: np.ndarray) -> np.ndarray:
     return g / (np.sum(w * g) / np.sum(w))
 
 
-def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, normals: np.ndarray,
-              ceilings: np.ndarray | float, n_directions: int, n_columns: int, rows: np.ndarray) -> ViewOperator:
-    """Trace every (receiver, direction) pair it faces and sum the weights per destination."""
+def _operator(tracer: RayTracer, lookup: DsmFaceLookup, origins: np.ndarray, normals: np.ndarray | None,
+              ceilings: np.ndarray | float, n_directions: int, n_columns: int, rows: np.ndarray,
+              weights: np.ndarray | None = None) -> ViewOperator:
+    """Trace every (receiver, direction) pair it faces and sum the weights per destination; with
+    ``weights`` (2 n_directions,) [1] instead of ``normals``, every direction with that weight."""
     dirs, moments = sphere_directions(n_directions)
     k = len(dirs)
     m = len(origins)
-    n_use = np.where((np.abs(normals) > 0).any(axis=1, keepdims=True), normals, _UP)
+    if weights is not None:
+        n_use = None
+    else:
+        n_use = np.where((np.abs(normals) > 0).any(axis=1, keepdims=True), normals, _UP)
     # sky, canopy, outside, sky weighted by its longwave deficit, canopy seen from above (before normalising)
     sums = np.zeros((5, m))
     down = dirs[:, 2] < 0  # rays going down: a crown hit from above
     deficit = sky_deficit(dirs, moments)
     total = np.zeros(m)
     blocks = []
-    for a, b, hits in tracer.trace_product(origins, dirs, ceilings, n_use, moments):
+    for a, b, hits in tracer.trace_product(origins, dirs, ceilings, n_use, None if n_use is None else moments):
         nb = b - a
-        w = np.maximum(normals_dot(n_use[a:b], moments), 0.0).ravel()
+        if n_use is None:
+            w = np.tile(np.asarray(weights, dtype=np.float64), nb)
+        else:
+            w = np.maximum(normals_dot(n_use[a:b], moments), 0.0).ravel()
         w[hits.kind == NONE] = 0.0
         row = np.repeat(np.arange(nb), k)
         total[a:b] = np.bincount(row, weights=w, minlength=nb)
@@ -257,6 +265,32 @@ def build_point_operator(tracer: RayTracer, mesh: TriangleMesh, heightfield: Hei
     nrm = np.tile(np.asarray(normal, dtype=np.float64), (len(p), 1))
     return _operator(tracer, DsmFaceLookup(mesh, heightfield), p, nrm, WHOLE_START, n_directions, mesh.n_faces,
                      np.full(len(p), -1, np.int64))
+
+
+def combined_weights(normals: np.ndarray, factors: np.ndarray, n_directions: int) -> np.ndarray:
+    """(2 n_directions,) float64 [1]: the weight of each sphere direction in ``sum_i factors_i F_i``, the
+    weighted sum of the view operators of flat sensors facing ``normals`` (s, 3) unit (each sensor's
+    direction weights normalised to 1, :func:`direction_weights`); sums to ``sum(factors)``."""
+    _, moments = sphere_directions(n_directions)
+    return np.asarray(factors, dtype=np.float64) @ direction_weights(np.asarray(normals, dtype=np.float64), moments)
+
+
+def build_combined_operator(tracer: RayTracer, mesh: TriangleMesh, heightfield: HeightField, points: np.ndarray,
+                            n_directions: int, normals: np.ndarray, factors: np.ndarray) -> ViewOperator:
+    """The weighted sum ``sum_i factors_i F_i`` of the view operators of flat sensors at ``points`` (p, 3)
+    [m] facing each of ``normals`` (s, 3), from one trace of each point's whole sphere: a person's six
+    hemispheres (:mod:`uhi_sim.thermal.person`) in one operator. Equal to summing the
+    :func:`build_point_operator` of each normal (the same rays, the same quadrature); rows sum to
+    ``sum(factors)``. ``rows`` is -1."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    w = combined_weights(normals, factors, n_directions)
+    op = _operator(tracer, DsmFaceLookup(mesh, heightfield), p, None, WHOLE_START, n_directions, mesh.n_faces,
+                   np.full(len(p), -1, np.int64), weights=w / w.sum())
+    total = float(w.sum())
+    for name in ("sky", "canopy", "outside", "sky_deficit", "canopy_above"):
+        setattr(op, name, getattr(op, name) * total)
+    op.faces = op.faces * total
+    return op
 
 
 def build_sensor_operators(tracer: RayTracer, mesh: TriangleMesh, heightfield: HeightField, points: np.ndarray,

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uhi_sim.thermal import balance
+from uhi_sim.thermal import balance, person
 from uhi_sim.thermal.conduction import eliminate
 
 #: [1] shortwave albedo of tree canopy (Oke 1987, *Boundary Layer Climates*, table 1.1: deciduous
@@ -110,6 +110,8 @@ class Forcing:
     day: np.ndarray
     point_tau: np.ndarray
     sub_sun: np.ndarray
+    #: (T,) float64 [%] relative humidity (effect ``utci``); None where nothing needs it
+    rh: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.hours)
@@ -142,15 +144,16 @@ class Exchange:
     sky_deficit: np.ndarray | None = None
     canopy_above: np.ndarray | None = None
 
-    def reflected(self, radiosity: np.ndarray, ghi: float) -> np.ndarray:
+    def reflected(self, radiosity: np.ndarray, ghi: float, seen: np.ndarray | None = None) -> np.ndarray:
         """(n,) float64 [W m-2]: shortwave reflected onto each receiver by the faces seen (their
         ``radiosity``), the crowns and the ground outside the DSM. A crown's top, seen from above, is in
         the sun's light (``LEAF_ALBEDO GHI``); its underside and shaded sides get what the ground below
-        reflects (``LEAF_ALBEDO OUTSIDE_ALBEDO GHI``)."""
+        reflects (``LEAF_ALBEDO OUTSIDE_ALBEDO GHI``). ``seen``: ``faces @ radiosity`` when the caller
+        has it already."""
         top = self.canopy if self.canopy_above is None else self.canopy_above
         under = self.canopy - top
-        return (self.faces @ radiosity + LEAF_ALBEDO * ghi * (top + OUTSIDE_ALBEDO * under)
-                + OUTSIDE_ALBEDO * ghi * self.outside)
+        seen = self.faces @ radiosity if seen is None else seen
+        return seen + LEAF_ALBEDO * ghi * (top + OUTSIDE_ALBEDO * under) + OUTSIDE_ALBEDO * ghi * self.outside
 
     def sky_longwave(self, l_sky: float, black: float) -> np.ndarray:
         """(n,) float64 [W m-2]: the sky's longwave on each receiver, ``l_sky`` the sky's on an open
@@ -159,15 +162,22 @@ class Exchange:
         d = self.sky if self.sky_deficit is None else self.sky_deficit
         return self.sky * black - d * (black - l_sky)
 
-    def longwave(self, lout: np.ndarray, l_sky: float, black: float, canopy: float, outside: float) -> np.ndarray:
+    def longwave(self, lout: np.ndarray, l_sky: float, black: float, canopy: float, outside: float,
+                 seen: np.ndarray | None = None) -> np.ndarray:
         """(n,) float64 [W m-2]: longwave arriving from the faces seen (their ``lout``), the sky, the canopy and
-        the ground outside the DSM."""
-        return self.faces @ lout + self.sky_longwave(l_sky, black) + canopy * self.canopy + outside * self.outside
+        the ground outside the DSM. ``seen``: ``faces @ lout`` when the caller has it already."""
+        seen = self.faces @ lout if seen is None else seen
+        return seen + self.sky_longwave(l_sky, black) + canopy * self.canopy + outside * self.outside
 
 
 @dataclass
 class PointSeries:
-    """Per recorded step and point, (T_rec, p) float64 [W m-2] and [degC] and [1]."""
+    """Per recorded step and point, (T_rec, p) float64 [W m-2] and [degC] and [1].
+
+    With effect ``tmrt`` also the lateral sensors' shortwave (with the beam on the sensor) and longwave ``kn``,
+    ``ke``, ``ks``, ``kw``, ``ln``, ``le``, ``ls``, ``lw`` (facing grid north, east, south, west),
+    ``tmrt`` [degC]; with ``utci`` also ``utci`` [degC] (NaN outside its validity); else None.
+    """
 
     kdown: np.ndarray
     kup: np.ndarray
@@ -176,6 +186,18 @@ class PointSeries:
     sunlit: np.ndarray
     surface_temperature: np.ndarray
     air_temperature: np.ndarray
+    kn: np.ndarray | None = None
+    ke: np.ndarray | None = None
+    ks: np.ndarray | None = None
+    kw: np.ndarray | None = None
+    ln: np.ndarray | None = None
+    le: np.ndarray | None = None
+    ls: np.ndarray | None = None
+    lw: np.ndarray | None = None
+    tmrt: np.ndarray | None = None
+    utci: np.ndarray | None = None
+    #: point steps whose UTCI inputs were outside its validity (NaN written)
+    utci_invalid: int = 0
 
 
 @dataclass
@@ -192,6 +214,14 @@ class MarchResult:
     points: PointSeries | None = None
     max_residual: float = 0.0
     steps: int = 0
+    #: the person grid's results (:class:`PersonGrid`): ``tmrt_mean``, ``tmrt_max`` (m,) [degC], with UTCI
+    #: ``utci_mean``, ``utci_max`` (m,) [degC] and ``heat_stress_hours`` (4, m) [h]; daily:
+    #: ``<name>_daily_mean`` / ``_daily_max`` (days, m) and ``heat_stress_hours_daily`` (days, 4, m)
+    person: dict[str, np.ndarray] = field(default_factory=dict)
+    person_daily: dict[str, np.ndarray] = field(default_factory=dict)
+    #: (cell or point) steps whose UTCI inputs were outside its validity (NaN written)
+    utci_invalid: int = 0
+    utci_invalid_points: int = 0
 
 
 @dataclass(frozen=True)
@@ -215,12 +245,63 @@ class PointSensors:
     sun_open: np.ndarray
     sun_canopy: np.ndarray
     ground: list
+    #: effect ``tmrt``: the sensors facing grid north, east, south and west (p rows each)
+    lateral: tuple | None = None
+    #: (T, p) float64 [1]: like ``sun_open`` / ``sun_canopy`` with ``cos elevation`` for ``sin``: the beam on
+    #: a standing cylinder's projected area relative to ``DNI`` (effect ``tmrt``)
+    cyl_open: np.ndarray | None = None
+    cyl_canopy: np.ndarray | None = None
+    utci: bool = False
+    #: (4, T, p) float64 [1]: the beam on the lateral sensors (``max(0, n . s)`` for ``sin``), in the open
+    #: and through a crown (effect ``tmrt``)
+    side_open: np.ndarray | None = None
+    side_canopy: np.ndarray | None = None
+
+
+#: :attr:`PersonGrid.sun` codes: the sun hidden, seen in the open, seen through a crown
+SUN_HIDDEN, SUN_OPEN, SUN_CANOPY = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class PersonGrid:
+    """A standing person at every ground cell (effect ``tmrt``, :mod:`uhi_sim.thermal.person`).
+
+    Attributes
+    ----------
+    exchange : Exchange
+        (m rows) the six hemispheres' view factors summed with the angular weights (``F_up`` up and
+        down, ``F_side`` each lateral: :func:`uhi_sim.thermal.exchange.build_combined_operator`); its
+        ``faces`` matrix float32 (4 B a weight, 4 B a column index: the operator's memory, half of float64).
+        A step's shortwave is ``exchange.sky DHI + exchange.reflected(...)`` plus the beam, its longwave
+        ``exchange.longwave(...)``: two sparse products, done as one over a (n, 2) float32 block.
+    sun : (n_bins, m) uint8
+        The sun seen from each person in each sun bin (:data:`SUN_HIDDEN`, :data:`SUN_OPEN`,
+        :data:`SUN_CANOPY`), traced at the bin's direction.
+    utci : bool
+        Also UTCI (effect ``utci``; needs :attr:`Forcing.rh`).
+    """
+
+    exchange: Exchange
+    sun: np.ndarray
+    utci: bool = False
+
+    @property
+    def n(self) -> int:
+        return int(self.sun.shape[1]) if self.sun.ndim == 2 else int(len(self.exchange.sky))
+
+    @property
+    def nbytes(self) -> int:
+        """[B] the operator's and the sun codes' memory."""
+        f = self.exchange.faces
+        vec = sum(v.nbytes for v in (self.exchange.sky, self.exchange.canopy, self.exchange.outside,
+                                     self.exchange.sky_deficit, self.exchange.canopy_above) if v is not None)
+        return int(f.data.nbytes + f.indices.nbytes + f.indptr.nbytes + vec + self.sun.nbytes)
 
 
 def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf: np.ndarray, lit: np.ndarray,
           lit_faces: np.ndarray, exchange: Exchange, daily: bool = False, points: PointSensors | None = None,
           start_temperature: float | None = None, lit_scale: float = 255.0,
-          spinup_resets: int = SPINUP_RESETS) -> MarchResult:
+          spinup_resets: int = SPINUP_RESETS, persons: PersonGrid | None = None) -> MarchResult:
     """Step every balance face through ``forcing`` (see the module docstring).
 
     Parameters
@@ -247,6 +328,9 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
     spinup_resets : int
         After each of the first ``spinup_resets`` whole spin-up days, every node of a face is set to
         that day's mean surface temperature of the face (:data:`SPINUP_RESETS`); 0: none.
+    persons : PersonGrid, optional
+        A person at each ground cell: Tmrt (and UTCI) per recorded step, summed into the period's
+        and each day's mean, maximum and heat-stress hours (:attr:`MarchResult.person`).
 
     Returns
     -------
@@ -280,6 +364,10 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
     if points is not None:
         p = points.up.sky.shape[0]
         pts = PointSeries(*(np.full((n_rec, p), np.nan) for _ in range(7)))
+        if points.lateral is not None:
+            for name in ("kn", "ke", "ks", "kw", "ln", "le", "ls", "lw", "tmrt") + (("utci",) if points.utci else ()):
+                setattr(pts, name, np.full((n_rec, p), np.nan))
+    acc_p = _PersonSums(persons, n_days, daily) if persons is not None else None
     cos = np.empty(n)
     direct = np.empty(n)
     max_res = 0.0
@@ -339,6 +427,8 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         if pts is not None:
             _points_step(points, pts, k_rec, t, forcing, radiosity, lout, ts, ghi, l_sky, ta_k4, l_canopy,
                          l_out_ground)
+        if acc_p is not None:
+            acc_p.add(t, d, forcing, radiosity, lout, ghi, l_sky, ta_k4, l_canopy, l_out_ground)
         k_rec += 1
     out = {k: v / total_h for k, v in acc.items() if k != "reflected_irradiation"}
     out["reflected_irradiation"] = acc["reflected_irradiation"]
@@ -347,7 +437,97 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         for k in ("surface_temperature_daily_mean", "longwave_in_daily_mean", "longwave_out_daily_mean"):
             days[k] = (days[k] / day_hours[:, None]).astype(np.float32)
         days["surface_temperature_daily_max"] = days["surface_temperature_daily_max"].astype(np.float32)
-    return MarchResult(out, days, pts, max_res, T)
+    res = MarchResult(out, days, pts, max_res, T)
+    if acc_p is not None:
+        res.person, res.person_daily = acc_p.results(total_h, day_hours)
+        res.utci_invalid = acc_p.invalid
+    if pts is not None:
+        res.utci_invalid_points = pts.utci_invalid
+    return res
+
+
+class _PersonSums:
+    """The person grid's sums over the recorded steps (:func:`march`)."""
+
+    def __init__(self, grid: PersonGrid, n_days: int, daily: bool):
+        m = grid.n
+        self.grid, self.daily = grid, daily
+        self.block = np.zeros((grid.exchange.faces.shape[1], 2), np.float32)
+        self.tmrt_sum, self.tmrt_max = np.zeros(m), np.full(m, -np.inf)
+        self.invalid = 0
+        if grid.utci:
+            self.utci_sum, self.utci_h, self.utci_max = np.zeros(m), np.zeros(m), np.full(m, -np.inf)
+            self.stress = np.zeros((len(person.UTCI_THRESHOLDS), m))
+        if daily:
+            self.d = {"tmrt_daily_mean": np.zeros((n_days, m)), "tmrt_daily_max": np.full((n_days, m), -np.inf)}
+            if grid.utci:
+                self.d.update(utci_daily_mean=np.zeros((n_days, m)), utci_daily_max=np.full((n_days, m), -np.inf),
+                              utci_daily_hours=np.zeros((n_days, m)),
+                              heat_stress_hours_daily=np.zeros((n_days, len(person.UTCI_THRESHOLDS), m)))
+
+    def add(self, t: int, d: int, forcing: Forcing, radiosity, lout, ghi, l_sky, black, l_canopy, l_outside) -> None:
+        g, ex = self.grid, self.grid.exchange
+        self.block[:, 0] = radiosity
+        self.block[:, 1] = lout
+        seen = ex.faces @ self.block  # (m, 2) float32: the one sparse product of the step
+        k = ex.sky * float(forcing.dhi[t]) + ex.reflected(None, ghi, seen=seen[:, 0])
+        row = int(forcing.lit_row[t])
+        dni = float(forcing.dni[t])
+        if 0 <= row < g.sun.shape[0] and dni > 0:
+            code = g.sun[row]
+            vis = (code == SUN_OPEN) + float(forcing.point_tau[t]) * (code == SUN_CANOPY)
+            s = forcing.sun[t]
+            k = k + dni * vis * (person.F_UP * max(float(s[2]), 0.0) + person.F_CYL * float(np.hypot(s[0], s[1])))
+        lw = ex.longwave(None, l_sky, black, l_canopy, l_outside, seen=seen[:, 1])
+        tmrt = person.mean_radiant_temperature(person.ABS_K * k + person.ABS_L * lw)
+        h = float(forcing.hours[t])
+        self.tmrt_sum += tmrt * h
+        np.maximum(self.tmrt_max, tmrt, out=self.tmrt_max)
+        if self.daily:
+            self.d["tmrt_daily_mean"][d] += tmrt * h
+            np.maximum(self.d["tmrt_daily_max"][d], tmrt, out=self.d["tmrt_daily_max"][d])
+        if g.utci:
+            u, bad = person.utci(float(forcing.ta[t]), tmrt, _wind(forcing.wind[t]), float(forcing.rh[t]))
+            self.invalid += int(bad.sum())
+            ok = np.isfinite(u)
+            uh = np.where(ok, u, 0.0) * h
+            self.utci_sum += uh
+            self.utci_h += ok * h
+            np.fmax(self.utci_max, u, out=self.utci_max)
+            levels = person.heat_stress_levels(u) * h
+            self.stress += levels
+            if self.daily:
+                self.d["utci_daily_mean"][d] += uh
+                self.d["utci_daily_hours"][d] += ok * h
+                np.fmax(self.d["utci_daily_max"][d], u, out=self.d["utci_daily_max"][d])
+                self.d["heat_stress_hours_daily"][d] += levels
+
+    def results(self, total_h: float, day_hours: np.ndarray) -> tuple[dict, dict]:
+        def finite(a):
+            return np.where(np.isfinite(a), a, np.nan)
+
+        out = {"tmrt_mean": self.tmrt_sum / total_h, "tmrt_max": finite(self.tmrt_max)}
+        days = {}
+        with np.errstate(invalid="ignore", divide="ignore"):
+            if self.grid.utci:
+                out.update(utci_mean=np.where(self.utci_h > 0, self.utci_sum / self.utci_h, np.nan),
+                           utci_max=finite(self.utci_max), heat_stress_hours=self.stress)
+            if self.daily:
+                d = self.d
+                days["tmrt_daily_mean"] = (d["tmrt_daily_mean"] / day_hours[:, None]).astype(np.float32)
+                days["tmrt_daily_max"] = finite(d["tmrt_daily_max"]).astype(np.float32)
+                if self.grid.utci:
+                    hrs = d["utci_daily_hours"]
+                    days["utci_daily_mean"] = np.where(hrs > 0, d["utci_daily_mean"] / hrs, np.nan).astype(np.float32)
+                    days["utci_daily_max"] = finite(d["utci_daily_max"]).astype(np.float32)
+                    days["heat_stress_hours_daily"] = d["heat_stress_hours_daily"].astype(np.float32)
+        return out, days
+
+
+def _wind(w) -> float:
+    """[m s-1] a step's 10 m wind (NaN: :data:`uhi_sim.thermal.balance.DEFAULT_WIND`)."""
+    w = float(w)
+    return w if np.isfinite(w) else balance.DEFAULT_WIND
 
 
 def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing: Forcing, radiosity, lout, ts,
@@ -367,3 +547,20 @@ def _points_step(points: PointSensors, pts: PointSeries, k: int, t: int, forcing
     pts.lup[k] = down.longwave(lout, l_sky, black, l_canopy, l_out_ground)
     pts.surface_temperature[k] = [float(np.mean(ts[g])) if len(g) else np.nan for g in points.ground]
     pts.air_temperature[k] = float(forcing.ta[t])
+    if points.lateral is None:
+        return
+    k_side, l_side = [], []
+    for i, (name, ex) in enumerate(zip(person.LATERAL, points.lateral)):
+        diffuse = ex.sky * dhi + ex.reflected(radiosity, ghi)  # the person's lateral shortwave: no beam
+        k_side.append(diffuse)
+        getattr(pts, "k" + name)[k] = diffuse + dni * (points.side_open[i, t] + tau * points.side_canopy[i, t])
+        l_side.append(ex.longwave(lout, l_sky, black, l_canopy, l_out_ground))
+        getattr(pts, "l" + name)[k] = l_side[-1]
+    beam = dni * (points.cyl_open[t] + tau * points.cyl_canopy[t])
+    s_str = person.absorbed(pts.kdown[k], pts.kup[k], np.array(k_side), pts.ldown[k], pts.lup[k], np.array(l_side),
+                            beam)
+    pts.tmrt[k] = person.mean_radiant_temperature(s_str)
+    if pts.utci is not None:
+        u, bad = person.utci(float(forcing.ta[t]), pts.tmrt[k], _wind(forcing.wind[t]), float(forcing.rh[t]))
+        pts.utci[k] = u
+        pts.utci_invalid += int(bad.sum())
