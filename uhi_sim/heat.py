@@ -507,7 +507,7 @@ def person_grid(tracer, terrain: TriangleMesh, hf, setup: HeatSetup, n_direction
     dirs = np.zeros((0, 3)) if bin_directions is None else np.asarray(bin_directions, np.float64).reshape(-1, 3)
     sun = np.zeros((len(dirs), len(xyz)), np.uint8)
     per = max(1, _SUN_RAYS // max(len(dirs), 1))
-    for a in range(0, len(xyz), per):
+    for a in range(0, len(xyz) if len(dirs) else 0, per):  # no sun bin (polar night): nothing to trace
         vis = exchange.sun_visibility(tracer, xyz[a:a + per], dirs)
         sun[:, a:a + per] = np.where(vis.through_canopy, SUN_CANOPY, np.where(vis.open > 0, SUN_OPEN, 0))
     return PersonGrid(ex, sun, setup.utci)

@@ -16,7 +16,18 @@ from uhi_sim.ranking import BASELINE, result_files
 def plot_heat(folder: Path, out: Path | None = None, names: list[str] | None = None,
               areas: dict[str, np.ndarray] | None = None) -> Path:
     """Write ``folder/heat_maps.png``: one column per configuration (mean and highest surface temperature
-    [degC], and the mean's change against the baseline [K]), the areas outlined on the bottom row."""
+    [degC], and the mean's change against the baseline [K]), the areas outlined on the bottom row. With
+    effect ``tmrt``: the mean Tmrt [degC] and, with ``utci``, the hours of strong heat stress (UTCI > 32
+    degC) [h] (else the highest Tmrt), the change of the mean Tmrt against the baseline [K]."""
+    files = [Path(folder) / f"{n}.nc" for n in names] if names else result_files(Path(folder))
+    with xr.open_dataset(files[0]) as ds:
+        have = set(ds.data_vars)
+    if "tmrt_mean" in have:
+        second = (("heat_stress_hours", "strong"), 1.0, "strong heat stress [h]", "magma") \
+            if "heat_stress_hours" in have else ("tmrt_max", 1.0, "highest Tmrt [degC]", "inferno")
+        return _plot_maps(folder, out or Path(folder) / "heat_maps.png", names, areas,
+                          [("tmrt_mean", 1.0, "mean Tmrt [degC]", "inferno"), second],
+                          delta=(0, "baseline, mean Tmrt [K]"), shared_range="own")
     return _plot_maps(folder, out or Path(folder) / "heat_maps.png", names, areas,
                       [("surface_temperature_mean", 1.0, "mean surface [degC]", "inferno"),
                        ("surface_temperature_max", 1.0, "highest surface [degC]", "inferno")],
@@ -38,24 +49,27 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
 
 
 def _plot_maps(folder: Path, out: Path, names: list[str] | None, areas: dict[str, np.ndarray] | None,
-               panels: list[tuple[str, float, str, str]], delta: tuple[int, str], shared_range: bool) -> Path:
-    """One column per configuration: a row per panel ``(variable, divisor, label, colormap)``, then, with a
-    baseline, the change of panel ``delta[0]`` against it (``delta[1]``: its label), the areas outlined
-    on the bottom row. ``shared_range``: both panels from the first's lowest to the second's highest
-    value; else each from 0 to its own highest."""
+               panels: list[tuple], delta: tuple[int, str], shared_range: bool | str) -> Path:
+    """One column per configuration: a row per panel ``(variable, divisor, label, colormap)`` (a variable
+    ``(name, category)``: that ``utci_category`` of it), then, with a baseline, the change of panel
+    ``delta[0]`` against it (``delta[1]``: its label), the areas outlined on the bottom row.
+    ``shared_range``: both panels from the first's lowest to the second's highest value; ``"own"``:
+    each from its own lowest to its own highest; else each from 0 to its own highest."""
     folder = Path(folder)
     files = [folder / f"{n}.nc" for n in names] if names else result_files(folder)
     data = []
     for p in files:
         with xr.open_dataset(p) as ds:
-            data.append((ds.attrs.get("configuration", p.stem), *(ds[v].values / k for v, k, _, _ in panels),
+            data.append((ds.attrs.get("configuration", p.stem), *(_panel(ds, v) / k for v, k, _, _ in panels),
                          ds["x"].values, ds["y"].values))
     base = next((d for d in data if d[0] == BASELINE), None)
     rows = 3 if base is not None else 2
     n = len(data)
     fig = Figure(figsize=(3.6 * n + 0.8, 3.3 * rows), constrained_layout=True)  # no pyplot: no GUI backend, no global state
     axes = fig.subplots(rows, n, squeeze=False)
-    if shared_range:
+    if shared_range == "own":
+        limits = [(min(np.nanmin(d[i]) for d in data), max(np.nanmax(d[i]) for d in data) or 1.0) for i in (1, 2)]
+    elif shared_range:
         lo, hi = min(np.nanmin(d[1]) for d in data), max(np.nanmax(d[2]) for d in data)
         limits = [(lo, hi), (lo, hi)]
     else:
@@ -80,6 +94,13 @@ def _plot_maps(folder: Path, out: Path, names: list[str] | None, areas: dict[str
         fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.8)
     fig.savefig(out, dpi=110)
     return out
+
+
+def _panel(ds: xr.Dataset, v) -> np.ndarray:
+    """(rows, cols) float64: variable ``v`` of ``ds``, or of ``v = (name, category)`` that utci_category."""
+    if isinstance(v, tuple):
+        return ds[v[0]].sel(utci_category=v[1]).values.astype(np.float64)
+    return ds[v].values.astype(np.float64)
 
 
 def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: np.ndarray) -> None:

@@ -12,8 +12,9 @@ face ``f`` (all [W m-2] per m2 of the face):
   (Lambertian), a crown's top ``LEAF_ALBEDO x GHI_t`` and its underside what the ground reflects up to
   it, ``LEAF_ALBEDO x OUTSIDE_ALBEDO x GHI_t``, the ground outside the DSM ``OUTSIDE_ALBEDO x GHI_t``:
   ``R_f = sum_g F_fg J_g + F_f,top J_top + F_f,under J_under + F_f,outside J_outside``;
-* incoming longwave ``L_f = S_f + F_f,canopy eps_leaf sigma Ta^4 + F_f,outside eps_out sigma Ta^4 +
-  sum_g F_fg Lout_g``: the canopy and the ground outside the DSM are at the air temperature, every
+* incoming longwave ``L_f = S_f + F_f,canopy eps_leaf sigma Ta^4 + F_f,top (1 - eps_leaf) L_sky +
+  F_f,under (1 - eps_leaf) sigma Ta^4 + F_f,outside L_outside + sum_g F_fg Lout_g`` (``L_outside =
+  eps_out sigma Ta^4 + (1 - eps_out) L_sky``: grey bodies reflect what they see): the canopy and the ground outside the DSM are at the air temperature, every
   face ``g`` at its own (``Lout = eps sigma Ts^4 + (1 - eps) L_in``). The sky's part ``S_f`` is
   anisotropic by default: the clear sky's emissivity grows toward the horizon (Martin & Berdahl
   1984), so a receiver that sees only the sky near the zenith (a courtyard's floor) gets less than
@@ -49,7 +50,8 @@ LEAF_ALBEDO = 0.15
 #: [1] longwave emissivity of tree canopy (Oke 1987, table 1.1: trees 0.97-0.98)
 LEAF_EMISSIVITY = 0.98
 #: the ground outside the DSM, seen by rays that leave the grid downward: at the air temperature,
-#: with the albedo and emissivity of SOLWEIG's paved classes (0.18 and 0.95)
+#: with the albedo and emissivity of SOLWEIG's paved classes (0.18 and 0.95); its longwave exitance is
+#: ``eps sigma Ta^4 + (1 - eps) L_sky`` (emitted, and the sky's reflected)
 OUTSIDE_ALBEDO = 0.18
 OUTSIDE_EMISSIVITY = 0.95
 #: balance solves per step: the predictor with the previous step's outgoing longwave of the faces
@@ -165,9 +167,14 @@ class Exchange:
     def longwave(self, lout: np.ndarray, l_sky: float, black: float, canopy: float, outside: float,
                  seen: np.ndarray | None = None) -> np.ndarray:
         """(n,) float64 [W m-2]: longwave arriving from the faces seen (their ``lout``), the sky, the canopy and
-        the ground outside the DSM. ``seen``: ``faces @ lout`` when the caller has it already."""
+        the ground outside the DSM. ``canopy``: the crowns' emission; they also reflect ``1 - LEAF_EMISSIVITY``
+        of what reaches them: a crown's top the sky's ``l_sky``, its underside and shaded sides the
+        surroundings near the air temperature (``black``), as :meth:`reflected` splits the shortwave.
+        ``seen``: ``faces @ lout`` when the caller has it already."""
         seen = self.faces @ lout if seen is None else seen
-        return seen + self.sky_longwave(l_sky, black) + canopy * self.canopy + outside * self.outside
+        top = self.canopy if self.canopy_above is None else self.canopy_above
+        crowns = canopy * self.canopy + (1.0 - LEAF_EMISSIVITY) * (l_sky * top + black * (self.canopy - top))
+        return seen + self.sky_longwave(l_sky, black) + crowns + outside * self.outside
 
 
 @dataclass
@@ -394,8 +401,11 @@ def march(forcing: Forcing, surfaces: balance.Surfaces, normals: np.ndarray, svf
         radiosity = albedo * k_in
         reflected = exchange.reflected(radiosity, ghi)
         absorbed = (1.0 - albedo) * (k_in + reflected)
-        l_canopy, l_out_ground = LEAF_EMISSIVITY * ta_k4, OUTSIDE_EMISSIVITY * ta_k4
         l_sky = float(forcing.l_sky[t])
+        # the ground outside the DSM is grey at the air temperature: it emits and reflects the sky it sees
+        # (under a sky that is a black body at Ta it leaves exactly sigma Ta^4, as a closed surrounding must)
+        l_canopy = LEAF_EMISSIVITY * ta_k4
+        l_out_ground = OUTSIDE_EMISSIVITY * ta_k4 + (1.0 - OUTSIDE_EMISSIVITY) * l_sky
         elim = eliminate(surfaces.column, state, dt)  # the conduction's part, the same in every pass
         for _ in range(EXCHANGE_PASSES):
             l_in = exchange.longwave(lout, l_sky, ta_k4, l_canopy, l_out_ground)
