@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 $(BIN)/uhi-sim: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test,bench,distributed]'
+	$(BIN)/pip install -q -e '.[test,bench,distributed,heat]'
 	@touch $@
 
 setup: $(BIN)/uhi-sim

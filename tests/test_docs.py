@@ -49,7 +49,7 @@ def test_reference_lists_every_key_with_its_default_and_range():
     assert rows["sun.positions[].elevation"][0] == "float, (0, 90]"
     assert rows["render.max_pixels"][1] == "`2e9`"
     assert rows["name"][1] == rows["period.start"][1] == "required"
-    assert rows["effects"][:2] == ("list, each one of `direct`, `transmission`, `sky`, `global`, `reflected`, `longwave`, `surface_temperature`, at least 1",
+    assert rows["effects"][:2] == ("list, each one of `direct`, `transmission`, `sky`, `global`, `reflected`, `longwave`, `surface_temperature`, `tmrt`, `utci`, at least 1",
                                    "`[direct]`")
     assert rows["render.strategy"][1] == "`orphan`"
     assert "base_dir" not in rows  # internal, not a key

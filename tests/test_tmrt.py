@@ -30,6 +30,12 @@ DAY = {"start": "2026-06-15T00:00:00Z", "end": "2026-06-16T00:00:00Z", "step": "
 X0, Y0 = 1000.0, 2000.0  # the scenes' north-west corner (tests/scenes.py)
 
 
+@pytest.fixture
+def utci_package():
+    """Effect utci's optional dependency (extra ``heat``): the test skips without it."""
+    return pytest.importorskip("pythermalcomfort")
+
+
 @pytest.fixture(scope="module")
 def weather(tmp_path_factory):
     """The demo's synthetic design month (clear sky, 18-28 degC) as an EPW at the site."""
@@ -120,7 +126,7 @@ def test_a_person_in_a_closed_box_has_the_box_temperature(ctx):
 # UTCI
 
 
-def test_utci_matches_pythermalcomfort_published_cases():
+def test_utci_matches_pythermalcomfort_published_cases(utci_package):
     """pythermalcomfort 4.8's documented examples of ``utci`` (its docstring): 25 degC, Tmrt 25 degC,
     1 m s-1, 50 %: 24.6 degC; 40 degC air: 40.4 degC (one decimal, as published)."""
     u, bad = person.utci(np.array([25.0, 40.0]), np.array([25.0, 25.0]), 1.0, 50.0)
@@ -128,7 +134,7 @@ def test_utci_matches_pythermalcomfort_published_cases():
     assert not bad.any()
 
 
-def test_utci_outside_its_range_is_nan_and_counted_calm_is_raised_to_half_a_metre():
+def test_utci_outside_its_range_is_nan_and_counted_calm_is_raised_to_half_a_metre(utci_package):
     ta = np.array([20.0, 55.0, 20.0, 30.0, np.nan])
     tmrt = np.array([30.0, 55.0, 95.0, 40.0, 30.0])
     u, bad = person.utci(ta, tmrt, np.array([0.1, 1.0, 1.0, 25.0, 1.0]), 50.0)
@@ -161,7 +167,7 @@ def closed_form_tmrt(dni, dhi, sin_el, cos_el, k_side_beam, albedo, eps, ts, l_s
     return (s / (0.97 * SIGMA)) ** 0.25 - 273.15
 
 
-def test_open_plane_matches_the_closed_form(tmp_path, weather):
+def test_open_plane_matches_the_closed_form(tmp_path, weather, utci_package):
     """A person 1.1 m over a 30 m open plane (every downward ray of the 32-direction quadrature meets the
     plane within 3.4 m): point_tmrt and the grid's tmrt within 0.1 K of the closed form (the plane's own
     modelled temperature, the file's sky), the lateral fluxes those of the closed form."""
@@ -263,7 +269,7 @@ def _overcast_night_epw(path, ta: float = 20.0):
     return path
 
 
-def test_tmrt_is_the_air_temperature_under_an_opaque_overcast_night_sky(tmp_path):
+def test_tmrt_is_the_air_temperature_under_an_opaque_overcast_night_sky(tmp_path, utci_package):
     """Polar night at 78 N, the sky a black body at the air's 20 degC, a street with a tree: after the
     spin-up every surface is at the air temperature, and so is every person (within 0.5 K)."""
     epw = _overcast_night_epw(tmp_path / "night.epw")
@@ -308,7 +314,7 @@ def test_results_do_not_move_with_the_scene_in_its_crs(tmp_path, weather):
 # hard cases
 
 
-def test_hard_cases_are_finite_and_within_bounds(tmp_path, weather):
+def test_hard_cases_are_finite_and_within_bounds(tmp_path, weather, utci_package):
     """Under a dense crown (transmissivity 0), against a sunlit south wall, a 3 deg sun (a step around
     sunrise), and roofs NaN with a land-cover raster: finite on the ground, within UTCI's range of Ta."""
     h = np.full((30, 30), 10.0)

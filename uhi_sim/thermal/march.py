@@ -280,7 +280,8 @@ class PersonGrid:
         down, ``F_side`` each lateral: :func:`uhi_sim.thermal.exchange.build_combined_operator`); its
         ``faces`` matrix float32 (4 B a weight, 4 B a column index: the operator's memory, half of float64).
         A step's shortwave is ``exchange.sky DHI + exchange.reflected(...)`` plus the beam, its longwave
-        ``exchange.longwave(...)``: two sparse products, done as one over a (n, 2) float32 block.
+        ``exchange.longwave(...)``: two float32 sparse products a step (scipy's product with a (n, 2)
+        block is slower than two with vectors: 1.7 s against 0.9 s for 1e6 rows of 106 weights).
     sun : (n_bins, m) uint8
         The sun seen from each person in each sun bin (:data:`SUN_HIDDEN`, :data:`SUN_OPEN`,
         :data:`SUN_CANOPY`), traced at the bin's direction.
@@ -462,7 +463,8 @@ class _PersonSums:
     def __init__(self, grid: PersonGrid, n_days: int, daily: bool):
         m = grid.n
         self.grid, self.daily = grid, daily
-        self.block = np.zeros((grid.exchange.faces.shape[1], 2), np.float32)
+        n_faces = grid.exchange.faces.shape[1]
+        self.radiosity, self.lout = np.zeros(n_faces, np.float32), np.zeros(n_faces, np.float32)
         self.tmrt_sum, self.tmrt_max = np.zeros(m), np.full(m, -np.inf)
         self.invalid = 0
         if grid.utci:
@@ -477,10 +479,9 @@ class _PersonSums:
 
     def add(self, t: int, d: int, forcing: Forcing, radiosity, lout, ghi, l_sky, black, l_canopy, l_outside) -> None:
         g, ex = self.grid, self.grid.exchange
-        self.block[:, 0] = radiosity
-        self.block[:, 1] = lout
-        seen = ex.faces @ self.block  # (m, 2) float32: the one sparse product of the step
-        k = ex.sky * float(forcing.dhi[t]) + ex.reflected(None, ghi, seen=seen[:, 0])
+        self.radiosity[:] = radiosity
+        self.lout[:] = lout
+        k = ex.sky * float(forcing.dhi[t]) + ex.reflected(None, ghi, seen=ex.faces @ self.radiosity)
         row = int(forcing.lit_row[t])
         dni = float(forcing.dni[t])
         if 0 <= row < g.sun.shape[0] and dni > 0:
@@ -488,7 +489,7 @@ class _PersonSums:
             vis = (code == SUN_OPEN) + float(forcing.point_tau[t]) * (code == SUN_CANOPY)
             s = forcing.sun[t]
             k = k + dni * vis * (person.F_UP * max(float(s[2]), 0.0) + person.F_CYL * float(np.hypot(s[0], s[1])))
-        lw = ex.longwave(None, l_sky, black, l_canopy, l_outside, seen=seen[:, 1])
+        lw = ex.longwave(None, l_sky, black, l_canopy, l_outside, seen=ex.faces @ self.lout)
         tmrt = person.mean_radiant_temperature(person.ABS_K * k + person.ABS_L * lw)
         h = float(forcing.hours[t])
         self.tmrt_sum += tmrt * h

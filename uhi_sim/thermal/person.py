@@ -3,8 +3,9 @@
 **Mean radiant temperature** by the six-direction method (Thorsson, Lindberg & Holmer 2007, "Different
 methods for estimating the mean radiant temperature in an outdoor urban setting", Int. J. Climatol.
 27:1983-1993; Hoeppe 1992) as SOLWEIG computes it (Lindberg, Holmer & Thorsson 2008, Int. J.
-Biometeorol. 52:697-713, eq. 2-3), with the direct beam on a vertical cylinder (Holmer, Lindberg &
-Thorsson 2015/2016; UMEP's ``Solweig_2015a_calc.py``, the branch ``cyl == 1 and ani == 0``):
+Biometeorol. 52:697-713), with the direct beam on a vertical cylinder (Holmer, Lindberg, Rayner &
+Thorsson 2015, "How to transform the standing man from a box to a cylinder", ICUC9; UMEP's
+``Solweig_2015a_calc.py``, the branch ``cyl == 1 and ani == 0``):
 
     S_str = a_K (F_cyl K_beam + F_up (K_down + K_up) + F_side (K_n + K_e + K_s + K_w))
           + a_L (F_up (L_down + L_up) + F_side (L_n + L_e + L_s + L_w))
@@ -26,14 +27,14 @@ emissivity 1, ``S_str = a_L sigma T^4`` and Tmrt = T.
 **UTCI** (Jendritzky, de Dear & Havenith 2012, Int. J. Biometeorol. 56:421-428; the operational
 procedure of Broede et al. 2012, Int. J. Biometeorol. 56:481-494) through ``pythermalcomfort``'s
 vectorised ``utci`` (the polynomial of ``UTCI_a002.f90``). UTCI is defined with the wind speed **at
-10 m**; its reduction to the body's height (a logarithmic profile, roughness length 0.01 m) is part of
-the index (Broede et al. 2012, section "Wind speed"). The weather file's wind is that 10 m wind (EPW
-field 21 and UMEP met files report it at the station's 10 m; SOLWEIG passes it unchanged as well), so
-it enters unchanged: bringing it to 1.1 m first would apply the profile twice. Calm (below 0.5 m s-1,
-UTCI's lowest wind) is raised to 0.5 m s-1 (:data:`UTCI_MIN_WIND`, a documented default: the
-polynomial is not defined below it, and still air at 10 m still moves near a walking person); every
-other input outside UTCI's range (``-50 <= Ta <= 50 degC``, ``-30 <= Tmrt - Ta <= 70 K``, wind <= 17
-m s-1, vapour pressure <= 5 kPa) gives NaN, counted.
+10 m** (pythermalcomfort's ``v``: "wind speed 10m above ground level"); the index's reference model
+brings it to the body's height itself (Broede et al. 2012), so that reduction is part of the index.
+The weather file's wind is that 10 m wind (EPW field 21; UMEP met files, whose wind SOLWEIG's
+``utci_calculator(Ta, RH, Tmrt, va10m)`` takes as the 10 m wind too), so it enters unchanged: bringing
+it to 1.1 m first would apply a profile twice. Calm (below 0.5 m s-1, UTCI's lowest wind) is raised to 0.5 m s-1
+(:data:`UTCI_MIN_WIND`, a documented default: the polynomial is not defined below it, and still air at
+10 m still moves near a person); every other input outside UTCI's range (``-50 <= Ta <= 50 degC``,
+``-30 <= Tmrt - Ta <= 70 K``, wind <= 17 m s-1, vapour pressure <= 5 kPa) gives NaN, counted.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ LATERAL = ("n", "e", "s", "w")
 
 #: [m s-1] UTCI's lowest 10 m wind (Broede et al. 2012): calmer steps are raised to it
 UTCI_MIN_WIND = 0.5
-#: [degC] UTCI thresholds of heat stress (Broede et al. 2012, table 1): moderate, strong, very strong,
+#: [degC] UTCI thresholds of heat stress (the UTCI assessment scale, Broede et al. 2012): moderate, strong, very strong,
 #: extreme; ``heat_stress_hours`` counts the hours above each
 UTCI_THRESHOLDS = (26.0, 32.0, 38.0, 46.0)
 UTCI_CATEGORIES = ("moderate", "strong", "very_strong", "extreme")
