@@ -8,7 +8,7 @@ import pytest
 import xarray as xr
 from scenes import box_faces, config, write_epw, write_obj, write_raster
 
-from uhi_sim import demo
+from uhi_sim import demo, memory
 from uhi_sim.config import parse_config
 from uhi_sim.effects import heat_stress, resolve
 from uhi_sim.maps import plot_heat
@@ -372,3 +372,9 @@ def test_heat_metrics_over_ground_cells_and_masks():
     assert np.isnan(heat_stress.per_tree_change(37.0, 40.0, 0))
     with pytest.raises(ValueError, match="grid"):
         heat_stress.tmrt_mean(tm, np.ones((3, 3), bool))
+
+
+def test_the_memory_estimate_counts_the_persons():
+    est = memory.estimate_peak(1000, 0, 0, 0.0, False, thermal_bins=10, persons=800)
+    assert est.parts["tmrt: 800 persons"] == 800 * (memory.PERSON_CELL_BYTES + 10 * memory.PERSON_BIN_BYTES)
+    assert not any(k.startswith("tmrt") for k in memory.estimate_peak(1000, 0, 0, 0.0, False, 10).parts)

@@ -51,6 +51,14 @@ THERMAL_CELL_BYTES = 4000
 #: [B] per valid DSM cell and sun render kept for the thermal march (1 byte per face and bin)
 THERMAL_BIN_CELL_BYTES = 2.4
 
+#: [B] per person of effect ``tmrt`` (one per ground cell; counted as every valid cell): its combined
+#: operator holds ~110 face weights at 145 sky directions (measured: 3.86 M on 34,480 persons of a
+#: 200 x 200 m block), 8 B each kept (float32 weight + int32 column) and 12 B each while it is built
+#: (the float64 matrix before the float32 copy): ~2.2 kB at the peak, rounded up
+PERSON_CELL_BYTES = 2500
+#: [B] per person and sun render: its sun code
+PERSON_BIN_BYTES = 1
+
 #: environment variable: the most memory a run may plan for, in bytes or with a unit (``16G``, ``800M``)
 LIMIT_ENV = "UHI_SIM_MEMORY_LIMIT"
 
@@ -80,7 +88,7 @@ class MemoryEstimate:
 
 
 def estimate_peak(valid_cells: int, merged_faces: int, instanced_faces: int, view_pixels: float,
-                  instanced: bool, thermal_bins: int | None = None) -> MemoryEstimate:
+                  instanced: bool, thermal_bins: int | None = None, persons: int = 0) -> MemoryEstimate:
     """Estimate a run's peak memory from what drives it (see the module docstring for the constants).
 
     Parameters
@@ -99,6 +107,8 @@ def estimate_peak(valid_cells: int, merged_faces: int, instanced_faces: int, vie
     thermal_bins : int, optional
         With a thermal effect: the sun renders whose lit fractions the march keeps (at most the steps
         with the sun up).
+    persons : int
+        Effect ``tmrt``: the people of the grid (at most the valid cells).
     """
     est = MemoryEstimate()
     est.parts[f"DSM: {valid_cells:,} valid cells"] = valid_cells * CELL_BYTES
@@ -114,6 +124,9 @@ def estimate_peak(valid_cells: int, merged_faces: int, instanced_faces: int, vie
     if thermal_bins is not None:
         est.parts[f"thermal march: {valid_cells:,} cells, {thermal_bins:,} sun renders kept"] = int(
             valid_cells * (THERMAL_CELL_BYTES + THERMAL_BIN_CELL_BYTES * thermal_bins))
+    if persons:
+        est.parts[f"tmrt: {persons:,} persons"] = int(persons * (PERSON_CELL_BYTES
+                                                                 + PERSON_BIN_BYTES * (thermal_bins or 0)))
     return est
 
 

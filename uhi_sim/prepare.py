@@ -180,7 +180,8 @@ def prepare(config: RunConfig) -> Scene:
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
         trees[c.name] = TreeSet(mesh, inst, origin)
     # before anything large is built (the DSM's mesh, merged trees): does the run fit in memory?
-    check_memory(config, dsm, trees, int(sun.up.sum()) if thermal else None)
+    check_memory(config, dsm, trees, int(sun.up.sum()) if thermal else None,
+                 int(np.count_nonzero(dsm.valid)) if "tmrt" in effects else 0)  # a person per ground cell at most
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
@@ -232,7 +233,8 @@ def check_site_near_dsm(config: RunConfig, dsm: Dsm, site: SiteInfo) -> None:
             + ("; latitude and longitude swapped?" if swapped else "; fix the site or drop it (default: the DSM's centre)"))
 
 
-def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal_bins: int | None = None) -> None:
+def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal_bins: int | None = None,
+                 persons: int = 0) -> None:
     """Refuse a run whose estimated peak memory (:func:`uhi_sim.memory.estimate_peak`: the DSM's valid
     cells, every configuration's tree faces, the largest render target) exceeds the memory available
     (:func:`uhi_sim.memory.available_memory`), in one line naming the estimate, its drivers and the
@@ -254,7 +256,7 @@ def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal
     rows, cols = dsm.shape
     pixels = min((rows * dsm.cell_size / r.pixel_size) * (cols * dsm.cell_size / r.pixel_size), float(r.max_tile) ** 2)
     est = estimate_peak(int(np.count_nonzero(dsm.valid)), merged, instanced, pixels, r.strategy == "instanced",
-                        thermal_bins)
+                        thermal_bins, persons)
     line = refusal(est, available, where, config.source)
     if line is not None:
         raise ConfigError(line)
