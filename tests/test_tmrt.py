@@ -378,3 +378,17 @@ def test_the_memory_estimate_counts_the_persons():
     est = memory.estimate_peak(1000, 0, 0, 0.0, False, thermal_bins=10, persons=800)
     assert est.parts["tmrt: 800 persons"] == 800 * (memory.PERSON_CELL_BYTES + 10 * memory.PERSON_BIN_BYTES)
     assert not any(k.startswith("tmrt") for k in memory.estimate_peak(1000, 0, 0, 0.0, False, 10).parts)
+
+
+def test_points_alone_when_no_grid_variable_is_asked_for(tmp_path, weather):
+    """effects [tmrt] with output.variables naming none of its grid variables: no person grid is traced,
+    the points still get their Tmrt and lateral fluxes."""
+    dsm = write_raster(tmp_path / "flat.tif", np.full((12, 12), 10.0))
+    cfg = person_config(tmp_path, dsm, weather, output={"points": [{"name": "p", "x": X0 + 6.5, "y": Y0 - 6.5}],
+                                                        "variables": ["surface_temperature_mean"]})
+    scene = prepare(cfg)
+    assert scene.heat.persons is None and scene.heat.tmrt
+    quiet(cfg, scene)
+    with xr.open_dataset(tmp_path / "out" / "bare.nc") as ds:
+        assert "tmrt_mean" not in ds and np.isfinite(ds.point_tmrt.values).all() and "point_lw" in ds
+        assert "point_utci" not in ds

@@ -81,7 +81,8 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
                      if k not in PERSON_VARIABLES}  # the person's are per ground cell (heat.cells)
             out.heat[name] = {"exchange_s": heat.exchange_s, "march_s": heat.march_s,
                               "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual,
-                              "person_bytes": heat.person_bytes, "utci_invalid": heat.utci_invalid}
+                              "person_bytes": heat.person_bytes, "person_s": heat.person_s,
+                              "utci_invalid": heat.utci_invalid}
         ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins, heat)
         write_atomic(ds, config.output_dir / f"{name}.nc")
 

@@ -81,15 +81,13 @@ class HeatSetup:
     points: Points | None
     spinup_days: int
     repeated_days: int
-    #: effect ``tmrt``: the people at ``output.height`` above every ground cell (None without it)
+    #: effect ``tmrt``: the people at ``output.height`` above every ground cell (None without it, or when
+    #: ``output.variables`` asks for no grid variable of it: the points alone)
     persons: "Persons | None" = None
     #: effect ``utci``
     utci: bool = False
-
-    @property
-    def tmrt(self) -> bool:
-        """Effect ``tmrt`` (points get their lateral sensors and Tmrt, the ground cells a person each)."""
-        return self.persons is not None
+    #: effect ``tmrt`` (the points get their lateral sensors and Tmrt)
+    tmrt: bool = False
 
 
 @dataclass(frozen=True)
@@ -179,7 +177,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
                step: pd.Timedelta, period_start: pd.Timestamp, spinup_days: int, table: dict,
                landcover: np.ndarray | None, landcover_source: str, default_material, sky_model: str,
                cloud: str, points: Points | None, notes: list[str], persons: Persons | None = None,
-               utci: bool = False) -> HeatSetup:
+               utci: bool = False, tmrt: bool = False) -> HeatSetup:
     """The thermal effects' inputs (see :class:`HeatSetup`); appends what a user should know to ``notes``.
 
     Parameters
@@ -196,9 +194,9 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
         The sky longwave model where the file has none, and the cloud rule (``solweig`` or
         ``crawford_duchon``).
     persons : Persons, optional
-        Effect ``tmrt``: a person above every ground cell.
-    utci : bool
-        Effect ``utci`` (at the persons and the points).
+        Effect ``tmrt``'s grid: a person above every ground cell.
+    utci, tmrt : bool
+        Effects ``utci`` and ``tmrt`` (at the persons and the points).
     """
     n_period = len(sun)
     starts = pd.DatetimeIndex(sun.times) - step / 2
@@ -296,7 +294,7 @@ def setup_heat(*, dsm: Dsm, terrain: TriangleMesh, site: SiteInfo, sun: SunPath,
     index, materials = mat.face_materials(codes, table, cells, source=landcover_source)
     surfaces = balance.surfaces(materials, index)
     return HeatSetup(forcing, source, faces, surfaces, materials, index, points, spinup_days, repeated, persons,
-                     bool(utci))
+                     bool(utci), bool(tmrt or utci or persons is not None))
 
 
 def _code_of(name_or_code, table: dict) -> int:
@@ -358,6 +356,8 @@ class ConfigurationHeat:
         Cell steps (and point steps) whose UTCI was NaN for inputs outside its validity.
     person_bytes : int
         [B] the person grid's operator and sun codes.
+    person_s : float
+        [s] of ``exchange_s``: the person grid's rays.
     """
 
     faces: dict
@@ -371,6 +371,7 @@ class ConfigurationHeat:
     cells_daily: dict = field(default_factory=dict)
     utci_invalid: int = 0
     person_bytes: int = 0
+    person_s: float = 0.0
 
 
 def canopy_columns(dsm: Dsm, trees, cdsm_height: np.ndarray | None, trunk_fraction: float,
@@ -482,7 +483,7 @@ def heat_geometry(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, forcing
                                _balance_exchange(down, faces, anisotropic_sky), sun_open, sun_canopy, ground,
                                lateral, cyl[0], cyl[1], setup.utci, side[0], side[1])
     grid, t_person = None, 0.0
-    if setup.tmrt:
+    if setup.persons is not None:
         t1 = time.perf_counter()
         grid = person_grid(tracer, terrain, hf, setup, n_directions, anisotropic_sky, bin_directions)
         t_person = time.perf_counter() - t1
@@ -581,7 +582,7 @@ def configuration_heat(gl, setup: HeatSetup, dsm: Dsm, terrain: TriangleMesh, tr
                        for k, v in out.person_daily.items()}
     return ConfigurationHeat(per_face, days, out.points, geo.seconds, t2 - t1, geo.operator_bytes, out.max_residual,
                              cells, cells_daily, out.utci_invalid + out.utci_invalid_points,
-                             geo.persons.nbytes if geo.persons is not None else 0)
+                             geo.persons.nbytes if geo.persons is not None else 0, geo.person_s)
 
 
 def person_cells(cells: np.ndarray, values: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

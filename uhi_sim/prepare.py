@@ -18,7 +18,7 @@ import numpy as np
 from uhi_sim import checks
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import RunConfig
-from uhi_sim.effects import THERMAL, EffectSet
+from uhi_sim.effects import PERSON_VARIABLES, THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError
 from uhi_sim.heat import HeatSetup, Persons, canopy_columns, setup_heat
@@ -181,7 +181,7 @@ def prepare(config: RunConfig) -> Scene:
         trees[c.name] = TreeSet(mesh, inst, origin)
     # before anything large is built (the DSM's mesh, merged trees): does the run fit in memory?
     check_memory(config, dsm, trees, int(sun.up.sum()) if thermal else None,
-                 int(np.count_nonzero(dsm.valid)) if "tmrt" in effects else 0)  # a person per ground cell at most
+                 int(np.count_nonzero(dsm.valid)) if PERSON_VARIABLES & set(effects.variables) else 0)  # at most
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
@@ -324,7 +324,8 @@ def thermal_inputs(config: RunConfig, dsm: Dsm, terrain: TriangleMesh, site: Sit
     if config.output.points is not None:
         points = read_points(config.output.points, dsm, config.output.height, dem, landcover, warn=notes.append)
     fx = resolve_effects(config.effects, config.output.variables)
-    persons = Persons.on_ground(dsm, config.output.height, dem, landcover) if "tmrt" in fx else None
+    grid = "tmrt" in fx and bool(PERSON_VARIABLES & set(fx.variables))  # else the points alone
+    persons = Persons.on_ground(dsm, config.output.height, dem, landcover) if grid else None
     if persons is not None:
         notes.append(f"tmrt: a person {config.output.height:g} m above each of the {len(persons.cells):,} ground cells "
                      f"(of {int(dsm.valid.sum()):,} valid cells; "
@@ -335,7 +336,8 @@ def thermal_inputs(config: RunConfig, dsm: Dsm, terrain: TriangleMesh, site: Sit
                       period_start=config.period.start, spinup_days=th.spinup_days, table=table,
                       landcover=landcover, landcover_source=str(config.landcover or "thermal.default_material"),
                       default_material=th.default_material, sky_model=config.longwave.sky_model,
-                      cloud=config.longwave.cloud, points=points, notes=notes, persons=persons, utci="utci" in fx)
+                      cloud=config.longwave.cloud, points=points, notes=notes, persons=persons, utci="utci" in fx,
+                      tmrt="tmrt" in fx)
 
 
 def weather_notes(weather: WeatherFile, site: SiteInfo) -> list[str]:

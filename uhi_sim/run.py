@@ -88,7 +88,7 @@ class RunSummary:
                        f"largest balance residual {max(x['max_residual'] for x in h):.1e} W m-2")
             if any(x.get("person_bytes") for x in h):
                 out.append(f"tmrt: the persons' view factors and sun {max(x['person_bytes'] for x in h) / 2**20:.1f} MiB "
-                           "per geometry")
+                           f"per geometry, their rays {sum(x.get('person_s', 0.0) for x in h):.1f} s of the view factors'")
             bad = sum(x.get("utci_invalid", 0) for x in h)
             if bad:
                 out.append(f"utci: {bad:,} cell and point steps outside UTCI's validity (Ta -50..50 degC, Tmrt - Ta "
