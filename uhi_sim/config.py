@@ -8,6 +8,7 @@ config file's folder.
 from __future__ import annotations
 
 import difflib
+import importlib.util
 import os
 import re
 from datetime import date
@@ -201,11 +202,13 @@ class DesignSun(_Model):
 #: region names of the ranking that ranking.areas may not take (ranking.csv, ranking_ground.csv)
 RESERVED_REGIONS = ("all", "ground")
 #: the physical effects a run can simulate (see :mod:`uhi_sim.effects`)
-EffectName = Literal["direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature"]
+EffectName = Literal["direct", "transmission", "sky", "global", "reflected", "longwave", "surface_temperature", "tmrt",
+                     "utci"]
 #: the per-cell result variables (see :data:`uhi_sim.output.VARIABLES`)
 VariableName = Literal["sun_hours", "direct_irradiation", "hot_hours_shaded", "transmitted_irradiation", "sky_view_factor",
                        "diffuse_irradiation", "global_irradiation", "reflected_irradiation", "longwave_in_mean",
-                       "longwave_out_mean", "surface_temperature_mean", "surface_temperature_max"]
+                       "longwave_out_mean", "surface_temperature_mean", "surface_temperature_max", "tmrt_mean",
+                       "tmrt_max", "utci_mean", "utci_max", "heat_stress_hours"]
 
 
 class Transmissivity(_Model):
@@ -462,8 +465,8 @@ class Ranking(_Model):
 
     metric: str | None = Field(
         default=None, description="what the configurations are ranked by (uhi-sim rank --help lists the metrics); "
-        "default: surface_temperature_mean with the thermal effects, else direct_mean; every region (all cells, "
-        "ground, each area) is ranked by it")
+        "default: strong_heat_stress_hours with utci, tmrt_mean with tmrt, surface_temperature_mean with the "
+        "thermal effects, else direct_mean; every region (all cells, ground, each area) is ranked by it")
     hot_hours: tuple[float, float] = Field(
         default=HOT_HOURS, description="[h] [start, end) of the daily hot hours in local apparent solar time (12 = "
         "solar noon): the window of the result variable hot_hours_shaded and the metric hot_shade_area")
@@ -679,6 +682,9 @@ class RunConfig(_Model):
         if thermal and self.period is None:
             raise ValueError(f"period: the thermal effect {thermal[0]!r} steps temperatures through time and needs a "
                              "'period' (design-sun positions have no time order)")
+        if "utci" in fx.effects and importlib.util.find_spec("pythermalcomfort") is None:
+            raise ValueError("effects: 'utci' needs the package pythermalcomfort: pip install 'uhi-sim[heat]' (or drop "
+                             "'utci', and the utci variables, for Tmrt alone)")
         if self.irradiance.model == "weather" and self.period is None:
             raise ValueError("irradiance.model: 'weather' needs a 'period' "
                              "(design-sun positions carry their own dni/dhi)")

@@ -38,7 +38,8 @@ DPI = 110
 
 @dataclass(frozen=True)
 class Panel:
-    """One row of maps: ``variable`` of the result files, shown divided by ``divisor`` in ``unit``.
+    """One row of maps: ``variable`` of the result files (of a variable with a ``utci_category``
+    dimension: that ``category``), shown divided by ``divisor`` in ``unit``.
 
     ``limits``: a fixed colour range; else from 0 (``from_zero``) or the lowest value to the highest,
     over every configuration and every row of the same ``group`` (rows of one group share a range).
@@ -52,6 +53,12 @@ class Panel:
     limits: tuple[float, float] | None = None
     from_zero: bool = True
     group: str = ""
+    category: str | None = None
+
+    @property
+    def key(self) -> str:
+        """The panel's name in :attr:`MapData.values`: the variable, with its category."""
+        return self.variable if self.category is None else f"{self.variable}:{self.category}"
 
 
 RUN_PANELS = (
@@ -63,6 +70,13 @@ RUN_PANELS = (
 HEAT_PANELS = (
     Panel("surface_temperature_mean", "mean surface temperature", "degC", from_zero=False, group="T"),
     Panel("surface_temperature_max", "highest surface temperature", "degC", from_zero=False, group="T"),
+)
+#: with effect ``tmrt``: the people's heat (strong heat stress with ``utci``), beside the surfaces' mean
+PERSON_PANELS = (
+    Panel("surface_temperature_mean", "mean surface temperature", "degC", from_zero=False),
+    Panel("tmrt_mean", "mean Tmrt", "degC", from_zero=False, group="Tmrt"),
+    Panel("tmrt_max", "highest Tmrt", "degC", from_zero=False, group="Tmrt"),
+    Panel("heat_stress_hours", "strong heat stress (UTCI > 32 degC)", "h", cmap="magma", category="strong"),
 )
 
 
@@ -84,9 +98,12 @@ def plot_run(folder: Path, out: Path | None = None, names: list[str] | None = No
 def plot_heat(folder: Path, out: Path | None = None, names: list[str] | None = None,
               areas: dict[str, np.ndarray] | None = None, timezone: str | None = None) -> Path:
     """Write ``folder/heat_maps.png``: as :func:`plot_run` for the mean and highest surface temperature
-    [degC] (one colour range for both) and the mean's change against the baseline [K]."""
-    fig = map_figure(read_maps(folder, names, HEAT_PANELS), HEAT_PANELS, HEAT_PANELS[0], areas, delta_unit="K",
-                     timezone=timezone)
+    [degC] (one colour range for both) and the mean's change against the baseline [K]; with effect
+    ``tmrt``, :data:`PERSON_PANELS` and the change of the mean Tmrt [K]."""
+    data = read_maps(folder, names, HEAT_PANELS + PERSON_PANELS)
+    person = any("tmrt_mean" in d.values for d in data)
+    panels = PERSON_PANELS if person else HEAT_PANELS
+    fig = map_figure(data, panels, panels[1] if person else panels[0], areas, delta_unit="K", timezone=timezone)
     out = out or Path(folder) / "heat_maps.png"
     fig.savefig(out, dpi=DPI)
     return out
@@ -113,8 +130,9 @@ def read_maps(folder: Path, names: list[str] | None, panels) -> list[MapData]:
     out = []
     for p in files:
         with xr.open_dataset(p) as ds:
-            values = {pn.variable: ds[pn.variable].values.astype(np.float64) / pn.divisor
-                      for pn in panels if pn.variable in ds}
+            values = {pn.key: (ds[pn.variable] if pn.category is None else ds[pn.variable].sel(
+                utci_category=pn.category)).values.astype(np.float64) / pn.divisor
+                for pn in panels if pn.variable in ds}
             wkt = ds["spatial_ref"].attrs.get("crs_wkt") if "spatial_ref" in ds.variables else None
             out.append(MapData(str(ds.attrs.get("configuration", p.stem)), values, ds["x"].values.astype(np.float64),
                                ds["y"].values.astype(np.float64), dict(ds.attrs), wkt))
@@ -163,9 +181,9 @@ def map_figure(data: list[MapData], panels, delta_panel: Panel, areas: dict[str,
     configuration named ``baseline`` and another one) each other configuration's change of
     ``delta_panel`` against it, in ``delta_unit`` (default: the panel's); the baseline's place on that
     row explains the row instead of showing a map of zeros. ``timezone``: see :func:`period_text`."""
-    panels = [pn for pn in panels if any(pn.variable in d.values for d in data)]
+    panels = [pn for pn in panels if any(pn.key in d.values for d in data)]
     base = next((d for d in data if d.name == BASELINE), None)
-    deltas = base is not None and len(data) > 1 and delta_panel.variable in base.values
+    deltas = base is not None and len(data) > 1 and delta_panel.key in base.values
     rows, n = len(panels) + (1 if deltas else 0), len(data)
     fig = Figure(figsize=(3.3 * n + 1.3, 3.1 * rows + 0.5), layout="constrained")
     axes = fig.subplots(rows, n, squeeze=False, sharex=True, sharey=True)
@@ -193,7 +211,7 @@ def map_figure(data: list[MapData], panels, delta_panel: Panel, areas: dict[str,
     images = []
     for i, pn in enumerate(panels):
         group = [q for q in panels if pn.group and q.group == pn.group] or [pn]
-        vals = [d.values[q.variable] for d in data for q in group if q.variable in d.values]
+        vals = [d.values[q.key] for d in data for q in group if q.key in d.values]
         if pn.limits is not None:
             lo, hi = pn.limits
         else:
@@ -202,15 +220,15 @@ def map_figure(data: list[MapData], panels, delta_panel: Panel, areas: dict[str,
             hi = hi if hi > lo else lo + 1.0
         im = None
         for j, d in enumerate(data):
-            if pn.variable not in d.values:
+            if pn.key not in d.values:
                 axes[i, j].set_axis_off()
                 continue
-            im = draw(axes[i, j], d.values[pn.variable], pn.cmap, lo, hi, f"{d.name}: {pn.label}")
+            im = draw(axes[i, j], d.values[pn.key], pn.cmap, lo, hi, f"{d.name}: {pn.label}")
         images.append((im, i, f"{pn.label} [{pn.unit}]"))
     if deltas:
         r = rows - 1
-        change = {d.name: d.values[delta_panel.variable] - base.values[delta_panel.variable]
-                  for d in data if d is not base and delta_panel.variable in d.values}
+        change = {d.name: d.values[delta_panel.key] - base.values[delta_panel.key]
+                  for d in data if d is not base and delta_panel.key in d.values}
         dmax = max((float(np.nanmax(np.abs(v))) for v in change.values()), default=0.0) or 1.0
         unit = delta_unit or delta_panel.unit
         im = None
@@ -224,12 +242,12 @@ def map_figure(data: list[MapData], panels, delta_panel: Panel, areas: dict[str,
                             transform=ax.transAxes, color="0.25")
                 continue
             im = draw(ax, change[d.name], "RdBu_r", -dmax, dmax, f"{d.name} - baseline: {delta_panel.label}")
-            _outline(ax, areas, d.values[delta_panel.variable].shape, xs, ys)
+            _outline(ax, areas, d.values[delta_panel.key].shape, xs, ys)
         images.append((im, r, f"change [{unit}]"))
     else:
         for j, d in enumerate(data):
-            if panels and panels[-1].variable in d.values:
-                _outline(axes[rows - 1, j], areas, d.values[panels[-1].variable].shape, xs, ys)
+            if panels and panels[-1].key in d.values:
+                _outline(axes[rows - 1, j], areas, d.values[panels[-1].key].shape, xs, ys)
     for im, i, label in images:
         if im is not None:
             cb = fig.colorbar(im, ax=axes[i, :].tolist(), shrink=0.85, pad=0.01)

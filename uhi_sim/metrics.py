@@ -32,6 +32,8 @@ from typing import Literal
 import numpy as np
 import xarray as xr
 
+from uhi_sim.effects import heat_stress
+
 #: the change forms every metric has: suffix -> their description, from the metric's (``{d}``)
 FORMS: dict[str, str] = {
     "change": "{d}, minus the baseline's",
@@ -240,10 +242,38 @@ register(Metric("surface_temperature_mean", "degC", "mean over the period of the
                 change_unit="K"))
 
 
+
+def _heat(fn, name: str, area: bool = False) -> Callable[[RegionData], float]:
+    """A metric of :mod:`uhi_sim.effects.heat_stress` over the region: ``fn(variable, [cell area,] mask)``."""
+    def metric(data: RegionData) -> float:
+        values = data.dataset[name].values
+        return fn(values, data.cell_area, data.mask) if area else fn(values, data.mask)
+    return metric
+
+
+# the heat a person feels (effects tmrt and utci): over the people's ground cells in the region
+register(Metric("tmrt_mean", "degC", "mean over the period of the mean radiant temperature at output.height (effect "
+                "tmrt)", ("tmrt_mean",), "lower", _heat(heat_stress.tmrt_mean, "tmrt_mean"), change_unit="K"))
+register(Metric("tmrt_max", "degC", "the cells' mean of each cell's highest Tmrt of the period (effect tmrt)",
+                ("tmrt_max",), "lower", _heat(heat_stress.tmrt_max, "tmrt_max"), change_unit="K"))
+register(Metric("utci_mean", "degC", "mean over the period of the UTCI at output.height (effect utci)", ("utci_mean",),
+                "lower", _heat(heat_stress.utci_mean, "utci_mean"), change_unit="K"))
+register(Metric("strong_heat_stress_hours", "h", "the cells' mean of the hours with UTCI above 32 degC (strong heat "
+                "stress or worse; effect utci)", ("heat_stress_hours",), "lower",
+                _heat(heat_stress.strong_heat_stress_hours, "heat_stress_hours")))
+register(Metric("heat_stress_area", "m2", "ground with at least one hour of UTCI above 32 degC (effect utci)",
+                ("heat_stress_hours",), "lower", _heat(heat_stress.heat_stress_area, "heat_stress_hours", area=True)))
+
 def default_metric(variables) -> str:
-    """The metric a ranking uses when none is named: with the thermal effects' results (``variables``
-    holds ``surface_temperature_mean``) the mean surface temperature, else the mean direct irradiation."""
-    return "surface_temperature_mean" if "surface_temperature_mean" in set(variables) else "direct_mean"
+    """The metric a ranking uses when none is named: the heat people feel where the results hold it
+    (``strong_heat_stress_hours`` with UTCI, else ``tmrt_mean``), else with the thermal effects' results
+    the mean surface temperature, else the mean direct irradiation."""
+    have = set(variables)
+    for name, needs in (("strong_heat_stress_hours", "heat_stress_hours"), ("tmrt_mean", "tmrt_mean"),
+                        ("surface_temperature_mean", "surface_temperature_mean")):
+        if needs in have:
+            return name
+    return "direct_mean"
 
 
 def ground_cells(dsm: np.ndarray, dem: np.ndarray, tolerance: float = GROUND_TOLERANCE) -> np.ndarray:

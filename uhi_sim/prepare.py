@@ -18,10 +18,10 @@ import numpy as np
 from uhi_sim import checks
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import RunConfig, VectorFile
-from uhi_sim.effects import THERMAL, EffectSet
+from uhi_sim.effects import PERSON_VARIABLES, THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError, InputFileError
-from uhi_sim.heat import HeatSetup, canopy_columns, setup_heat
+from uhi_sim.heat import HeatSetup, Persons, canopy_columns, setup_heat
 from uhi_sim.memory import LIMIT_ENV, available_memory, estimate_peak, refusal
 from uhi_sim.met import MetRecords, is_umep, read_met
 from uhi_sim.metrics import ground_cells
@@ -188,7 +188,8 @@ def prepare(config: RunConfig) -> Scene:
         # instanced trees: their merged mesh is built only if something needs more than normals and areas
         trees[c.name] = TreeSet(mesh, inst, origin)
     # before anything large is built (the DSM's mesh, merged trees): does the run fit in memory?
-    check_memory(config, dsm, trees, int(sun.up.sum()) if thermal else None)
+    check_memory(config, dsm, trees, int(sun.up.sum()) if thermal else None,
+                 int(np.count_nonzero(dsm.valid)) if PERSON_VARIABLES & set(effects.variables) else 0)  # at most
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
     x_lo, x_hi = dsm.x0, dsm.x0 + dsm.shape[1] * dsm.cell_size
     y_lo, y_hi = dsm.y0 - dsm.shape[0] * dsm.cell_size, dsm.y0
@@ -246,7 +247,8 @@ def check_site_near_dsm(config: RunConfig, dsm: Dsm, site: SiteInfo) -> None:
             + ("; latitude and longitude swapped?" if swapped else "; fix the site or drop it (default: the DSM's centre)"))
 
 
-def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal_bins: int | None = None) -> None:
+def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal_bins: int | None = None,
+                 persons: int = 0) -> None:
     """Refuse a run whose estimated peak memory (:func:`uhi_sim.memory.estimate_peak`: the DSM's valid
     cells, every configuration's tree faces, the largest render target) exceeds the memory available
     (:func:`uhi_sim.memory.available_memory`), in one line naming the estimate, its drivers and the
@@ -268,7 +270,7 @@ def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal
     rows, cols = dsm.shape
     pixels = min((rows * dsm.cell_size / r.pixel_size) * (cols * dsm.cell_size / r.pixel_size), float(r.max_tile) ** 2)
     est = estimate_peak(int(np.count_nonzero(dsm.valid)), merged, instanced, pixels, r.strategy == "instanced",
-                        thermal_bins)
+                        thermal_bins, persons)
     line = refusal(est, available, where, config.source)
     if line is not None:
         raise ConfigError(line)
@@ -347,11 +349,21 @@ def thermal_inputs(config: RunConfig, dsm: Dsm, terrain: TriangleMesh, site: Sit
         vec = isinstance(spec, VectorFile)
         points = read_points(spec.path if vec else spec, dsm, config.output.height, dem, landcover,
                              warn=notes.append, layer=spec.layer if vec else None)
+    fx = resolve_effects(config.effects, config.output.variables)
+    grid = "tmrt" in fx and bool(PERSON_VARIABLES & set(fx.variables))  # else the points alone
+    persons = Persons.on_ground(dsm, config.output.height, dem, landcover) if grid else None
+    if persons is not None:
+        notes.append(f"tmrt: a person {config.output.height:g} m above each of the {len(persons.cells):,} ground cells "
+                     f"(of {int(dsm.valid.sum()):,} valid cells; "
+                     + ("roofs from the land-cover raster)" if landcover is not None else
+                        "roofs where the DSM stands over 2 m above the DEM)" if dem is not None else
+                        "no land-cover raster or DEM: every cell is taken as ground, roofs too)"))
     return setup_heat(dsm=dsm, terrain=terrain, site=site, sun=sun, weather=records, step=config.period.step,
                       period_start=config.period.start, spinup_days=th.spinup_days, table=table,
                       landcover=landcover, landcover_source=str(config.landcover or "thermal.default_material"),
                       default_material=th.default_material, sky_model=config.longwave.sky_model,
-                      cloud=config.longwave.cloud, points=points, notes=notes)
+                      cloud=config.longwave.cloud, points=points, notes=notes, persons=persons, utci="utci" in fx,
+                      tmrt="tmrt" in fx)
 
 
 def weather_notes(weather: WeatherFile, site: SiteInfo) -> list[str]:
