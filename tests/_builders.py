@@ -14,6 +14,9 @@ import rasterio
 import yaml
 from rasterio.crs import CRS
 from rasterio.transform import from_origin
+from scenes import write_epw
+
+from uhi_sim import demo
 
 REPO = Path(__file__).resolve().parents[1]
 X0, Y0 = 690000.0, 5336040.0  # UTM 32N (Munich)
@@ -106,3 +109,30 @@ def one_error_line(stderr: str) -> str:
     assert len(lines) == 1, stderr
     assert lines[0].startswith("uhi-sim: error: "), stderr
     return lines[0]
+
+
+#: the Kenney tree model (y up) drawn at the positions of :func:`every_output_project`'s point plan
+TREE_MODEL = REPO / "data" / "trees" / "kenney" / "tree.obj"
+
+
+def every_output_project(folder: Path) -> Path:
+    """:func:`small_project` with every effect (the thermal ones included: a weather file at the site),
+    ``output.faces``, ``output.daily`` and one point, over one day in 2 h steps; returns the config path.
+
+    Configurations: ``c0`` the bare DSM, ``c1`` an OBJ box tree, ``c2`` a point plan (``trees.csv``
+    positions plus :data:`TREE_MODEL`). Runs in about 2 s on llvmpipe.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    write_epw(folder / "weather.epw", demo.design_weather(), lat=48.13, lon=11.7, tz=1)
+    (folder / "trees.csv").write_text(f"x,y,height\n{X0 + 30.5:.1f},{Y0 - 5.5:.1f},6.0\n{X0 + 34.5:.1f},"
+                                      f"{Y0 - 5.5:.1f},5.0\n")
+    path = small_project(
+        folder, configurations=2, effects=["direct", "transmission", "sky", "global", "surface_temperature"],
+        sky={"directions": 17}, irradiance={"model": "weather", "file": "weather.epw"}, thermal={"spinup_days": 1},
+        period={"start": "2026-06-15T00:00:00Z", "end": "2026-06-16T00:00:00Z", "step": "2h"},
+        output={"dir": "out", "maps": False, "faces": True, "daily": True,
+                "points": [{"name": "p1", "x": X0 + 20.5, "y": Y0 - 20.5}]})
+    cfg = yaml.safe_load(path.read_text())
+    cfg["configurations"].append({"name": "c2", "trees": {"positions": "trees.csv",
+                                                          "model": os.path.relpath(TREE_MODEL, folder)}})
+    return write_config(path, cfg)

@@ -83,7 +83,7 @@ def test_run_writes_netcdf_on_the_dsm_grid_and_a_ranking(project: Path):
         np.testing.assert_allclose(ds["y"].values, Y0 - 0.5 - np.arange(40))
         assert CRS.from_wkt(ds["spatial_ref"].attrs["crs_wkt"]) == crs
         assert ds["sun_hours"].attrs["units"] == "h"
-        assert ds["direct_irradiation"].attrs["units"] == "Wh m-2"
+        assert ds["direct_irradiation"].attrs["units"] == "W h m-2"
         assert ds["sun_hours"].attrs["grid_mapping"] == "spatial_ref"
         assert np.isnan(ds["sun_hours"].values[30, 30])
         assert np.isfinite(ds["sun_hours"].values).sum() == 40 * 40 - 1

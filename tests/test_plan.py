@@ -106,7 +106,7 @@ def test_effect_not_asked_makes_no_renders_and_writes_no_variable(block):
     assert summary.passes.sun_renders == 2 * 12 and summary.passes.sky_renders == 2 * 16
     with xr.open_dataset(tmp / "g" / "out" / "trees.nc") as ds:
         assert [v for v in ds.data_vars if v != "spatial_ref"] == ["global_irradiation"]
-        assert ds["global_irradiation"].attrs["units"] == "Wh m-2"
+        assert ds["global_irradiation"].attrs["units"] == "W h m-2"
 
 
 def test_resolve_effects(block):

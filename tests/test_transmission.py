@@ -64,7 +64,7 @@ def test_box_canopy_transmits_tau_of_the_beam_not_behind_buildings_or_trunks(tmp
     with xr.open_dataset(tmp_path / "out" / "trees.nc") as ds:
         direct = ds["direct_irradiation"].values.astype(float)
         through = ds["transmitted_irradiation"].values.astype(float)
-        assert ds["transmitted_irradiation"].attrs["units"] == "Wh m-2"
+        assert ds["transmitted_irradiation"].attrs["units"] == "W h m-2"
     canopy, building, trunk, edge = _expected_masks()
     in_building = building & ~edge
     only_canopy = canopy & ~building & ~trunk & ~edge

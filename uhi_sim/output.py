@@ -1,9 +1,16 @@
 """Results -> xarray Dataset with CF attributes -> NetCDF4, written atomically.
 
 Each configuration's file is on the DSM's own grid (same shape, transform and CRS): coordinates ``x``
-and ``y`` at cell centres, a grid-mapping variable ``spatial_ref`` carrying ``crs_wkt`` (CF) plus
-``spatial_ref`` and ``GeoTransform`` (GDAL), so QGIS and ``gdalinfo NETCDF:file.nc:sun_hours`` place
-it correctly.
+and ``y`` at cell centres and a scalar grid-mapping coordinate ``spatial_ref`` (:func:`grid_mapping`:
+CF's ``grid_mapping_name`` and projection parameters from pyproj's ``CRS.to_cf()``, ``crs_wkt``, plus
+GDAL's ``spatial_ref`` and ``GeoTransform``), so QGIS, ``gdalinfo NETCDF:file.nc:sun_hours`` and
+``xarray.open_dataset(file).sun_hours.rio.crs`` place it correctly. The files follow CF-1.8 (units in
+UDUNITS form, ``standard_name`` only where the CF standard-name table has the quantity, CF-1.8 data
+types); ``tests/test_cf.py`` runs the IOOS compliance checker on every variable a run can write.
+
+Files written before uhi-sim 0.2 (``spatial_ref`` a data variable without ``grid_mapping_name``,
+``Wh m-2``) are read as before: readers take the CRS from ``spatial_ref.attrs["crs_wkt"]``, which both
+layouts hold.
 """
 
 from __future__ import annotations
@@ -16,12 +23,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import xarray as xr
+from pyproj import CRS
 
 from uhi_sim import __version__
 from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.errors import WriteError
 from uhi_sim.exposure import FaceAccumulator, cell_values
 from uhi_sim.prepare import Scene
+from uhi_sim.provenance import input_files
 from uhi_sim.runfolder import add_checksum, file_mode
 from uhi_sim.scene.dsm import Dsm
 from uhi_sim.scene.mesh import KIND_NAMES, TriangleMesh
@@ -32,19 +41,17 @@ from uhi_sim.sun import SunBins
 VARIABLES: dict[str, tuple[str, str, str | None]] = {
     "sun_hours": ("h", "hours of direct sun on the cell's own top surface", "duration_of_sunshine"),
     "direct_irradiation": (
-        "Wh m-2", "direct (beam) irradiation per m2 of the cell's own (inclined) top surface",
-        "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air"),
+        "W h m-2", "direct (beam) irradiation per m2 of the cell's own (inclined) top surface", None),
     "transmitted_irradiation": (
-        "Wh m-2", "part of direct_irradiation that reached the cell's top surface through tree canopy", None),
+        "W h m-2", "part of direct_irradiation that reached the cell's top surface through tree canopy", None),
     "sky_view_factor": (
         "1", "sky view factor of the cell's top surface: isotropic diffuse irradiance received relative "
         "to an unobstructed horizontal surface (canopy opaque)", None),
     "diffuse_irradiation": (
-        "Wh m-2", "isotropic diffuse irradiation (sky view factor x DHI, light through canopy included) per m2 "
-        "of the cell's own top surface",
-        "integral_wrt_time_of_surface_diffuse_downwelling_shortwave_flux_in_air"),
+        "W h m-2", "isotropic diffuse irradiation (sky view factor x DHI, light through canopy included) per m2 "
+        "of the cell's own top surface", None),
     "global_irradiation": (
-        "Wh m-2", "global irradiation (direct + diffuse, no ground reflection) per m2 of the cell's own top surface",
+        "W h m-2", "global irradiation (direct + diffuse, no ground reflection) per m2 of the cell's own top surface",
         "integral_wrt_time_of_surface_downwelling_shortwave_flux_in_air"),
     "reflected_irradiation": (
         "W h m-2", "shortwave reflected onto the cell's top surface by the surfaces and canopy it sees (first "
@@ -61,17 +68,47 @@ VARIABLES: dict[str, tuple[str, str, str | None]] = {
 }
 FACE_VARIABLES: dict[str, tuple[str, str]] = {
     "face_sun_hours": ("h", "hours of direct sun per face"),
-    "face_direct_irradiation": ("Wh m-2", "direct irradiation per m2 of the face"),
-    "face_transmitted_irradiation": ("Wh m-2", "direct irradiation through tree canopy per m2 of the face"),
+    "face_direct_irradiation": ("W h m-2", "direct irradiation per m2 of the face"),
+    "face_transmitted_irradiation": ("W h m-2", "direct irradiation through tree canopy per m2 of the face"),
     "face_sky_view_factor": ("1", "sky view factor of the face (open horizontal surface = 1)"),
-    "face_diffuse_irradiation": ("Wh m-2", "isotropic diffuse irradiation per m2 of the face"),
-    "face_global_irradiation": ("Wh m-2", "global irradiation (direct + diffuse) per m2 of the face"),
+    "face_diffuse_irradiation": ("W h m-2", "isotropic diffuse irradiation per m2 of the face"),
+    "face_global_irradiation": ("W h m-2", "global irradiation (direct + diffuse) per m2 of the face"),
     "face_reflected_irradiation": ("W h m-2", "reflected shortwave received per m2 of the face (first bounce)"),
     "face_longwave_in_mean": ("W m-2", "mean incoming longwave on the face"),
     "face_longwave_out_mean": ("W m-2", "mean longwave leaving the face (emitted and reflected)"),
     "face_surface_temperature_mean": ("degC", "mean surface temperature of the face (tree faces: air temperature)"),
     "face_surface_temperature_max": ("degC", "highest surface temperature of the face"),
 }
+
+
+#: the name of the grid-mapping coordinate (rioxarray's and GDAL's)
+GRID_MAPPING = "spatial_ref"
+
+
+def grid_mapping(crs_wkt: str | None, transform) -> dict[str, Any] | None:
+    """The attributes of the grid-mapping coordinate :data:`GRID_MAPPING`, or None without a CRS.
+
+    Parameters
+    ----------
+    crs_wkt : str or None
+        The DSM's CRS (WKT). None: no grid mapping (a CF grid mapping needs ``grid_mapping_name``);
+        GDAL then takes the grid from the ``x``, ``y`` coordinates alone.
+    transform : (6,) float
+        The DSM's GDAL geotransform ``(x0, dx, 0, y0, 0, -dy)`` [m] (:attr:`~uhi_sim.scene.dsm.Dsm.transform`).
+
+    Returns
+    -------
+    dict
+        pyproj's ``CRS.to_cf()`` (``grid_mapping_name``, the ellipsoid and projection parameters;
+        a CRS with no CF grid mapping gives ``crs_wkt`` alone) with ``crs_wkt`` and GDAL's
+        ``spatial_ref`` both the DSM's own WKT, and ``GeoTransform``.
+    """
+    if not crs_wkt:
+        return None
+    gm: dict[str, Any] = dict(CRS.from_wkt(crs_wkt).to_cf())
+    gm.update(crs_wkt=crs_wkt, spatial_ref=crs_wkt,
+              GeoTransform=" ".join(repr(float(v)) for v in transform))
+    return gm
 
 
 def grid_dataset(dsm: Dsm, cells: dict[str, np.ndarray], attrs: dict[str, Any]) -> xr.Dataset:
@@ -86,22 +123,23 @@ def grid_dataset(dsm: Dsm, cells: dict[str, np.ndarray], attrs: dict[str, Any]) 
     attrs : dict
         Global attributes (period, site, software, ...).
     """
-    coords = {
+    coords: dict[str, Any] = {
         "y": ("y", dsm.y, {"units": "m", "standard_name": "projection_y_coordinate", "axis": "Y",
                            "long_name": "y coordinate of cell centre"}),
         "x": ("x", dsm.x, {"units": "m", "standard_name": "projection_x_coordinate", "axis": "X",
                            "long_name": "x coordinate of cell centre"}),
     }
+    gm = grid_mapping(dsm.crs_wkt, dsm.transform)
+    if gm is not None:  # a scalar coordinate: every variable lists it in its 'coordinates' (rioxarray's layout)
+        coords[GRID_MAPPING] = ((), np.int32(0), {"long_name": "grid mapping: the DSM's CRS", **gm})
     data_vars: dict[str, Any] = {}
-    gm: dict[str, Any] = {"GeoTransform": " ".join(repr(float(v)) for v in dsm.transform)}
-    if dsm.crs_wkt:
-        gm.update(crs_wkt=dsm.crs_wkt, spatial_ref=dsm.crs_wkt)
-    data_vars["spatial_ref"] = ((), np.int32(0), gm)
     nodata = ~dsm.valid
     for name, arr in cells.items():
         units, long_name, std = VARIABLES.get(name, ("1", name, None))
         a = np.where(nodata, np.nan, arr).astype(np.float32)
-        va = {"units": units, "long_name": long_name, "grid_mapping": "spatial_ref"}
+        va = {"units": units, "long_name": long_name}
+        if gm is not None:
+            va["grid_mapping"] = GRID_MAPPING
         if std:
             va["standard_name"] = std
         data_vars[name] = (("y", "x"), a, va)
@@ -114,12 +152,13 @@ def add_faces(ds: xr.Dataset, faces: dict[str, np.ndarray], centroids: np.ndarra
               kind_names: dict[int, str]) -> xr.Dataset:
     """Per-face results on a ``face`` dimension (DSM faces first, then the configuration's trees)."""
     ds = ds.copy()
-    ds = ds.assign_coords(face=np.arange(len(kind)))
+    ds = ds.assign_coords(face=("face", np.arange(len(kind), dtype=np.int32), {"long_name": "face index (DSM faces "
+                                                                               "first, then the trees')", "units": "1"}))
     ds["face_x"] = ("face", centroids[:, 0], {"units": "m", "long_name": "face centroid x"})
     ds["face_y"] = ("face", centroids[:, 1], {"units": "m", "long_name": "face centroid y"})
     ds["face_z"] = ("face", centroids[:, 2], {"units": "m", "long_name": "face centroid z"})
-    ds["face_kind"] = ("face", kind.astype(np.uint8), {
-        "long_name": "face kind", "flag_values": np.array(sorted(kind_names), dtype=np.uint8),
+    ds["face_kind"] = ("face", kind.astype(np.int8), {  # byte: CF-1.8 has no unsigned types
+        "long_name": "face kind", "flag_values": np.array(sorted(kind_names), dtype=np.int8),
         "flag_meanings": " ".join(kind_names[k] for k in sorted(kind_names))})
     for name, arr in faces.items():
         units, long_name = FACE_VARIABLES[name]
@@ -135,6 +174,8 @@ def _encoding(ds: xr.Dataset) -> dict[str, dict]:
                          if var.dtype == np.float32 else np.nan}
     for name in ds.coords:
         enc[name] = {"_FillValue": None}
+    if "point_name" in ds.variables:  # a char array: CF-1.8 checkers refuse variable-length strings
+        enc["point_name"] = {"dtype": "S1"}
     for name in ("time", "time_bnds", "day"):  # one CF time unit for a step and its bounds
         if name in ds.variables:
             enc.setdefault(name, {}).update(units="seconds since 1970-01-01 00:00:00", calendar="standard",
@@ -260,16 +301,17 @@ def add_heat(ds: xr.Dataset, scene: Scene, heat) -> xr.Dataset:
         step = pd.to_timedelta(f.hours[rec], unit="h")
         mid = start + step / 2
         ds = ds.assign_coords(
-            time=("time", mid.to_numpy(), {"long_name": "middle of the step's interval (UTC)", "standard_name": "time",
-                                           "bounds": "time_bnds"}),
-            point=("point", np.arange(len(pts))),
+            time=("time", mid.to_numpy(), {"long_name": "middle of the step's interval [start, end) in time_bnds (UTC)",
+                                           "standard_name": "time", "bounds": "time_bnds"}),
+            point=("point", np.arange(len(pts), dtype=np.int32), {"long_name": "point index (output.points' order)",
+                                                                         "units": "1"}),
             point_name=("point", np.array(pts.names, dtype=object), {"long_name": "name of the point"}),
             point_x=("point", pts.xyz[:, 0], {"units": "m", "long_name": "x of the point (the DSM's CRS)"}),
             point_y=("point", pts.xyz[:, 1], {"units": "m", "long_name": "y of the point (the DSM's CRS)"}),
             point_z=("point", pts.xyz[:, 2], {"units": "m", "long_name": f"height of the point ({pts.height:g} m above "
                                               "the ground under it)"}))
-        ds["time_bnds"] = (("time", "nv"), np.stack([start.to_numpy(), (start + step).to_numpy()], axis=1),
-                           {"long_name": "interval [start, end) of the step (UTC)"})
+        # a bounds variable carries no attributes of its own (CF 7.1): time's describe it
+        ds["time_bnds"] = (("time", "nv"), np.stack([start.to_numpy(), (start + step).to_numpy()], axis=1))
         for name, field_name in _POINT_FIELDS.items():
             units, long_name = POINT_VARIABLES[name]
             ds[name] = (("time", "point"), getattr(heat.points, field_name).astype(np.float32),
@@ -284,7 +326,8 @@ def result_attrs(scene: Scene, conf: Configuration, bins: SunBins | None = None)
         "title": f"uhi-sim result: run {cfg.name!r}, configuration {conf.name!r}",
         "run": cfg.name,
         "configuration": conf.name,
-        "tree_files": ", ".join(str(p) for p in conf.obj) or "(none)",
+        **input_files(cfg, conf, scene.effects),
+        "paths_relative_to": "the folder of the run's configuration file",
         "site_latitude_deg": scene.site.latitude,
         "site_longitude_deg": scene.site.longitude,
         "site_altitude_m": scene.site.altitude,
@@ -307,7 +350,6 @@ def result_attrs(scene: Scene, conf: Configuration, bins: SunBins | None = None)
     fx = scene.effects
     a["effects"] = ", ".join(fx.ordered)
     if conf.cdsm is not None:
-        a["canopy_raster"] = str(conf.cdsm.path)
         a["canopy_trunk_fraction"] = conf.cdsm.trunk_fraction
     if "transmission" in fx:
         t = cfg.transmissivity_for(conf)
@@ -329,6 +371,6 @@ def _irradiance_note(cfg: RunConfig) -> str:
     if cfg.period is None:
         return "DNI and DHI as given per design-sun position"
     if cfg.irradiance.model == "weather":
-        return (f"DNI and DHI from the weather file {cfg.irradiance.file} (EPW, hour-ending records in local "
+        return ("DNI and DHI from the weather file (attribute irradiance_file; EPW, hour-ending records in local "
                 "standard time, time-weighted onto each step; the file's year ignored)")
     return "DNI and DHI from pvlib Ineichen clear sky"

@@ -11,8 +11,10 @@ and ``uhi-sim rank`` ranks only results of one scene together.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +31,64 @@ def _file_digest(path: Path, h: "hashlib._Hash") -> None:
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
+
+
+def relative_path(path: Path, base: Path) -> str:
+    """``path`` relative to ``base`` (a run's config folder, ``RunConfig.base_dir``), with ``/`` separators:
+    what result attributes record, so that a project moved as a whole keeps its provenance."""
+    try:
+        return Path(os.path.relpath(path, base)).as_posix()
+    except ValueError:  # another drive (Windows): no relative path exists
+        return Path(path).as_posix()
+
+
+@functools.lru_cache(maxsize=256)
+def _sha256_of(path: str, size: int, mtime_ns: int) -> str:
+    h = hashlib.sha256()
+    _file_digest(Path(path), h)
+    return h.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 (hex) of a file's bytes, read once per run for its many configurations (cached by
+    path, size and modification time)."""
+    st = os.stat(path)
+    return _sha256_of(os.path.abspath(path), st.st_size, st.st_mtime_ns)
+
+
+def input_files(config: RunConfig, conf: Configuration, fx: EffectSet) -> dict[str, str]:
+    """The result attributes that name the files a configuration's result was made from, each path
+    relative to the config's folder (:func:`relative_path`) beside its sha256 (:func:`file_sha256`).
+
+    ``dsm``; ``tree_files`` (the OBJ files, ``, ``-separated) or, for a configuration with no
+    trees at all, ``(none)``; ``tree_positions`` and ``tree_model`` (trees given as positions plus a
+    model); ``canopy_raster``; ``irradiance_file`` (a weather file); with the thermal effects
+    ``landcover``, ``dem``, ``thermal_parameters`` and ``points_file`` (``output.points`` given as a
+    file), where given. Each ``<name>`` has its ``<name>_sha256`` (for ``tree_files``: one per file).
+    """
+    base = config.base_dir
+    named: list[tuple[str, list[Path]]] = [("dsm", [config.dsm.path])]
+    if conf.obj:
+        named.append(("tree_files", list(conf.obj)))
+    if conf.trees is not None:
+        named += [("tree_positions", [conf.trees.positions]), ("tree_model", [conf.trees.model])]
+    if conf.cdsm is not None:
+        named.append(("canopy_raster", [conf.cdsm.path]))
+    if config.irradiance.file is not None:
+        named.append(("irradiance_file", [config.irradiance.file]))
+    if fx.effects & THERMAL:
+        for key, p in (("landcover", config.landcover), ("dem", config.dem),
+                       ("thermal_parameters", config.thermal.parameters),
+                       ("points_file", config.output.points if isinstance(config.output.points, Path) else None)):
+            if p is not None:
+                named.append((key, [p]))
+    out: dict[str, str] = {}
+    for key, paths in named:
+        out[key] = ", ".join(relative_path(p, base) for p in paths)
+        out[f"{key}_sha256"] = ", ".join(file_sha256(p) for p in paths)
+    if not (conf.obj or conf.trees or conf.cdsm):
+        out["tree_files"] = "(none)"
+    return out
 
 
 def scene_hash(config: RunConfig, fx: EffectSet) -> "hashlib._Hash":

@@ -20,7 +20,16 @@ import xarray as xr
 
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.errors import InputFileError, OutputError
-from uhi_sim.runfolder import MANIFEST_NAME, claim, damage, foreign_files, forget, record, run_lock, write_text_atomic
+from uhi_sim.runfolder import (
+    MANIFEST_NAME,
+    claim,
+    foreign_files,
+    forget,
+    record,
+    refuse_damaged,
+    run_lock,
+    write_text_atomic,
+)
 
 BASELINE = "baseline"
 COLUMNS = ["rank", "name", "mean_sun_hours_h", "mean_direct_irradiation_Wh_m2",
@@ -271,11 +280,7 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, Path] | None 
         files = result_files(folder)
         if not files:
             raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
-        for p in files:
-            bad = damage(p)
-            if bad is not None:
-                raise InputFileError(f"{p}: a damaged result ({bad}); recompute it with `uhi-sim run CONFIG "
-                                     "--resume`, or move it out of the folder")
+        refuse_damaged(files)
         read = [(p, *_read(p)) for p in files]  # (path, name, values, signature, grid)
         if keep_matching:
             read = _matching(read, warn)

@@ -28,7 +28,7 @@ import netCDF4
 import numpy as np
 import xarray as xr
 
-from uhi_sim.errors import OutputError, WriteError
+from uhi_sim.errors import InputFileError, OutputError, WriteError
 
 LOCK_NAME = ".uhi-sim.lock"
 #: the list of what uhi-sim wrote into a results folder
@@ -101,6 +101,25 @@ def write_text_atomic(text: str, path: Path) -> Path:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+@contextlib.contextmanager
+def replacing(path: Path) -> Iterator[Path]:
+    """A temporary file beside ``path`` (``.<name>.<random>.tmp``) for a writer that takes a path (GDAL):
+    when the block ends it is fsynced, given the mode a new file gets and renamed over ``path``; when
+    the block raises it is removed and an older ``path`` is left as it was."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.chmod(tmp, file_mode())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def read_manifest(folder: Path) -> dict[str, dict]:
@@ -251,6 +270,16 @@ def add_checksum(path: Path) -> None:
     (the last thing written into it; the caller then renames it into place)."""
     with netCDF4.Dataset(path, "r+") as nc:
         nc.setncattr(CHECKSUM_ATTR, data_checksum(nc))
+
+
+def refuse_damaged(files: list[Path]) -> None:
+    """Raise :class:`~uhi_sim.errors.InputFileError` for the first result file that :func:`damage` finds
+    damaged, naming it, what is wrong and the way out."""
+    for p in files:
+        bad = damage(p)
+        if bad is not None:
+            raise InputFileError(f"{p}: a damaged result ({bad}); recompute it with `uhi-sim run CONFIG "
+                                 "--resume`, or move it out of the folder")
 
 
 def damage(path: Path) -> str | None:
