@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import rasterio
 import yaml
@@ -136,3 +137,23 @@ def every_output_project(folder: Path) -> Path:
     cfg["configurations"].append({"name": "c2", "trees": {"positions": "trees.csv",
                                                           "model": os.path.relpath(TREE_MODEL, folder)}})
     return write_config(path, cfg)
+
+
+def earlier_layout(path: Path) -> None:
+    """Rewrite a result's attributes as uhi-sim 0.1.0 wrote them before CF-1.8 (in place): spatial_ref a
+    data variable with crs_wkt, spatial_ref and GeoTransform only, units 'Wh m-2', the two standard
+    names not in the CF table, absolute tree paths. The data (and so the data checksum) are untouched."""
+    with netCDF4.Dataset(path, "r+") as nc:
+        for var in nc.variables.values():
+            if "coordinates" in var.ncattrs() and var.getncattr("coordinates") == "spatial_ref":
+                var.delncattr("coordinates")
+            if "units" in var.ncattrs() and var.getncattr("units") == "W h m-2":
+                var.setncattr("units", "Wh m-2")
+        gm = nc.variables["spatial_ref"]
+        for key in gm.ncattrs():
+            if key not in ("crs_wkt", "spatial_ref", "GeoTransform"):
+                gm.delncattr(key)
+        nc.variables["direct_irradiation"].setncattr(
+            "standard_name", "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air")
+        if "tree_files" in nc.ncattrs() and nc.getncattr("tree_files") != "(none)":
+            nc.setncattr("tree_files", str(path.parent.parent / nc.getncattr("tree_files")))

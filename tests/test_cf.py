@@ -14,13 +14,12 @@ import shutil
 from pathlib import Path
 
 import compliance_checker
-import netCDF4
 import numpy as np
 import pandas as pd
 import pytest
 import rasterio
 import xarray as xr
-from _builders import TREE_MODEL, every_output_project
+from _builders import TREE_MODEL, earlier_layout, every_output_project
 from cfchecker.cfchecks import CFChecker
 from click.testing import CliRunner
 from compliance_checker.runner import CheckSuite
@@ -111,26 +110,6 @@ def test_the_crs_is_a_coordinate_that_rioxarray_and_gdal_read(project, files):
             assert src.crs == crs and src.transform.almost_equals(transform)
 
 
-def _old_layout(path: Path) -> None:
-    """Rewrite a result's attributes as uhi-sim 0.1.0 wrote them before CF-1.8 (in place): spatial_ref a
-    data variable with crs_wkt, spatial_ref and GeoTransform only, units 'Wh m-2', the two standard
-    names not in the CF table, absolute tree paths. The data (and so the data checksum) are untouched."""
-    with netCDF4.Dataset(path, "r+") as nc:
-        for var in nc.variables.values():
-            if "coordinates" in var.ncattrs() and var.getncattr("coordinates") == "spatial_ref":
-                var.delncattr("coordinates")
-            if "units" in var.ncattrs() and var.getncattr("units") == "W h m-2":
-                var.setncattr("units", "Wh m-2")
-        gm = nc.variables["spatial_ref"]
-        for key in gm.ncattrs():
-            if key not in ("crs_wkt", "spatial_ref", "GeoTransform"):
-                gm.delncattr(key)
-        nc.variables["direct_irradiation"].setncattr(
-            "standard_name", "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air")
-        if "tree_files" in nc.ncattrs() and nc.getncattr("tree_files") != "(none)":
-            nc.setncattr("tree_files", str(path.parent.parent / nc.getncattr("tree_files")))
-
-
 def test_files_of_the_earlier_layout_still_rank(project, tmp_path):
     new = tmp_path / "new"
     old = tmp_path / "old"
@@ -139,7 +118,7 @@ def test_files_of_the_earlier_layout_still_rank(project, tmp_path):
         for f in (project / "out").glob("*.nc"):
             shutil.copy(f, folder / f.name)
     for f in old.glob("*.nc"):
-        _old_layout(f)
+        earlier_layout(f)
     with xr.open_dataset(old / "c1.nc") as ds:  # the earlier layout indeed
         assert "spatial_ref" in ds.data_vars and ds.direct_irradiation.units == "Wh m-2"
     runner = CliRunner()

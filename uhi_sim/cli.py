@@ -1,4 +1,4 @@
-"""The ``uhi-sim`` command: run | validate | rank | bench.
+"""The ``uhi-sim`` command: run | validate | plan | rank | export | bench.
 
 Every :class:`~uhi_sim.errors.UhiSimError` becomes one line on stderr and exit status 2, no traceback
 (an I/O error part-way through a run, :class:`~uhi_sim.errors.WriteError`: exit status 1).
@@ -20,6 +20,7 @@ from uhi_sim.bench import accuracy, kronenhuset
 from uhi_sim.config import Configuration, load_config
 from uhi_sim.errors import ConfigError, UhiSimError, WriteError
 from uhi_sim.estimate import calibrate
+from uhi_sim.export import EXPORTERS, FOLDERS, export_folder
 from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
@@ -228,6 +229,18 @@ def rank(folder: Path, areas: tuple[str, ...], keep_matching: bool) -> None:
     """Rank the configurations whose results (*.nc) are in FOLDER; rewrites FOLDER/ranking.csv."""
     table, by_area = rank_folder(folder, areas=_area_option(areas), warn=_warn, keep_matching=keep_matching)
     click.echo(format_rankings(table, by_area))
+
+
+@cli.command()
+@click.argument("folder", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", default="geotiff", show_default=True, metavar="FORMAT",
+              help=f"What to write: {', '.join(EXPORTERS)} (one Cloud-Optimised GeoTIFF per configuration and grid "
+                   "variable, FOLDER/geotiff/<configuration>__<variable>.tif).")
+@reports_errors
+def export(folder: Path, fmt: str) -> None:
+    """Export the results (*.nc) in FOLDER for GIS: units and descriptions in the band metadata, nodata NaN."""
+    written = export_folder(folder, fmt)
+    click.echo(f"{len(written)} files written to {folder / FOLDERS.get(fmt, fmt)}")
 
 
 @cli.group()
