@@ -23,9 +23,11 @@ from _builders import TREE_MODEL, earlier_layout, every_output_project
 from cfchecker.cfchecks import CFChecker
 from click.testing import CliRunner
 from compliance_checker.runner import CheckSuite
+from rasterio.transform import Affine
+from scenes import X0, Y0, config, write_raster
 
 from uhi_sim.cli import cli
-from uhi_sim.config import load_config
+from uhi_sim.config import load_config, parse_config
 from uhi_sim.output import DAILY_VARIABLES, FACE_VARIABLES, POINT_VARIABLES, VARIABLES
 from uhi_sim.run import run
 
@@ -72,17 +74,35 @@ def test_compliance_checker_cf_1_8_finds_no_error(files):
         assert len(results) > 20  # the suite ran (units, standard names, grid mappings, ...)
 
 
-def test_cfchecker_finds_no_error(files, tmp_path):
-    # our files use no area_type and no region name: empty tables stand in for the ones cfchecker downloads
+def _cfchecker(folder: Path) -> CFChecker:
+    """cfchecker for CF 1.8 with compliance-checker's standard-name table; our files use no area_type
+    and no region name, so empty tables stand in for the ones cfchecker would download."""
     for name, root in (("area.xml", "area_type_table"), ("region.xml", "standardized_region_list")):
-        (tmp_path / name).write_text(f'<?xml version="1.0"?><{root}><version_number>0</version_number>'
-                                     f"<date>2026-01-01</date></{root}>")
-    checker = CFChecker(version="1.8", cfStandardNamesXML=str(STANDARD_NAMES), cfAreaTypesXML=str(tmp_path / "area.xml"),
-                        cfRegionNamesXML=str(tmp_path / "region.xml"), silent=True)
+        (folder / name).write_text(f'<?xml version="1.0"?><{root}><version_number>0</version_number>'
+                                   f"<date>2026-01-01</date></{root}>")
+    return CFChecker(version="1.8", cfStandardNamesXML=str(STANDARD_NAMES), cfAreaTypesXML=str(folder / "area.xml"),
+                     cfRegionNamesXML=str(folder / "region.xml"), silent=True)
+
+
+def test_cfchecker_finds_no_error(files, tmp_path):
+    checker = _cfchecker(tmp_path)
     for f in files:
         checker.checker(str(f))
         counts = checker.get_counts()
         assert counts["FATAL"] == 0 and counts["ERROR"] == 0, (f.name, checker.results)
+
+
+def test_a_dsm_without_crs_has_no_grid_mapping_and_gdal_still_places_it(tmp_path):
+    dsm = write_raster(tmp_path / "flat.tif", np.full((12, 12), 10.0))
+    run(parse_config(config(tmp_path, dsm, [{"name": "bare"}])), progress=False, echo=_quiet, warn=_quiet)
+    f = tmp_path / "out" / "bare.nc"
+    with xr.open_dataset(f) as ds:
+        assert "spatial_ref" not in ds.variables and "grid_mapping" not in ds.sun_hours.attrs
+    checker = _cfchecker(tmp_path)
+    checker.checker(str(f))
+    assert checker.get_counts()["ERROR"] == 0, checker.results
+    with rasterio.open(f"NETCDF:{f}:sun_hours") as src:
+        assert src.crs is None and src.transform == Affine(1.0, 0.0, X0, 0.0, -1.0, Y0)
 
 
 def test_units_are_udunits_and_standard_names_are_cf(files):

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 import xarray as xr
-
 from scenes import X0, Y0, config, write_obj, write_raster
+
 from uhi_sim.config import parse_config
 from uhi_sim.effects.sky import SkySums, band_counts, hemisphere_directions
 from uhi_sim.run import run
@@ -61,7 +61,7 @@ def test_open_plane_is_one_and_diffuse_is_svf_times_dhi(tmp_path):
         np.testing.assert_allclose(ds["global_irradiation"].values,
                                    ds["direct_irradiation"].values + ds["diffuse_irradiation"].values, rtol=1e-6)
         assert ds["sky_view_factor"].attrs["units"] == "1"
-        assert ds["diffuse_irradiation"].attrs["standard_name"].endswith("diffuse_downwelling_shortwave_flux_in_air")
+        assert "standard_name" not in ds["diffuse_irradiation"].attrs  # the CF table has no time integral of the diffuse flux
     assert summary.passes.sky_renders == 64 and summary.passes.sun_renders == 1
 
 

@@ -292,7 +292,8 @@ def add_heat(ds: xr.Dataset, scene: Scene, heat) -> xr.Dataset:
             cells = np.stack([cell_values(scene.terrain, v.astype(np.float64), scene.dsm.shape) for v in values])
             cells[:, nodata] = np.nan
             ds[name] = (("day", "y", "x"), cells.astype(np.float32),
-                        {"units": units, "long_name": long_name, "grid_mapping": "spatial_ref"})
+                        {"units": units, "long_name": long_name,
+                         **({"grid_mapping": GRID_MAPPING} if GRID_MAPPING in ds.coords else {})})
             if scene.config.output.faces:
                 ds[f"face_{name}"] = (("day", "face"), values, {"units": units, "long_name": long_name + " (per face)"})
     if heat.points is not None:
