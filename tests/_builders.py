@@ -142,7 +142,8 @@ def every_output_project(folder: Path) -> Path:
 def earlier_layout(path: Path) -> None:
     """Rewrite a result's attributes as uhi-sim 0.1.0 wrote them before CF-1.8 (in place): spatial_ref a
     data variable with crs_wkt, spatial_ref and GeoTransform only, units 'Wh m-2', the two standard
-    names not in the CF table, absolute tree paths. The data (and so the data checksum) are untouched."""
+    names not in the CF table, absolute tree and weather-file paths, no input files' hashes. The data
+    (and so the data checksum) are untouched."""
     with netCDF4.Dataset(path, "r+") as nc:
         for var in nc.variables.values():
             if "coordinates" in var.ncattrs() and var.getncattr("coordinates") == "spatial_ref":
@@ -157,3 +158,8 @@ def earlier_layout(path: Path) -> None:
             "standard_name", "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air")
         if "tree_files" in nc.ncattrs() and nc.getncattr("tree_files") != "(none)":
             nc.setncattr("tree_files", str(path.parent.parent / nc.getncattr("tree_files")))
+        if "irradiance_file" in nc.ncattrs():  # 'sampling' named the weather file's absolute path
+            nc.setncattr("sampling", nc.getncattr("sampling").replace(
+                "(attribute irradiance_file; EPW", f"{path.parent.parent / nc.getncattr('irradiance_file')} (EPW"))
+        for key in [k for k in nc.ncattrs() if k.endswith("_sha256") or k in ("dsm", "irradiance_file")]:
+            nc.delncattr(key)

@@ -131,22 +131,24 @@ def test_the_crs_is_a_coordinate_that_rioxarray_and_gdal_read(project, files):
 
 
 def test_files_of_the_earlier_layout_still_rank(project, tmp_path):
-    new = tmp_path / "new"
-    old = tmp_path / "old"
-    for folder in (new, old):
+    new, old, mixed = tmp_path / "new", tmp_path / "old", tmp_path / "mixed"  # mixed: as a --resume across the change
+    for folder in (new, old, mixed):
         folder.mkdir()
         for f in (project / "out").glob("*.nc"):
             shutil.copy(f, folder / f.name)
-    for f in old.glob("*.nc"):
+    for f in [*old.glob("*.nc"), mixed / "c0.nc"]:
         earlier_layout(f)
     with xr.open_dataset(old / "c1.nc") as ds:  # the earlier layout indeed
         assert "spatial_ref" in ds.data_vars and ds.direct_irradiation.units == "Wh m-2"
+        assert "/weather.epw (EPW" in ds.attrs["sampling"] and "dsm" not in ds.attrs
     runner = CliRunner()
-    for folder in (new, old):
+    for folder in (new, old, mixed):
         r = runner.invoke(cli, ["rank", str(folder)])
         assert r.exit_code == 0, r.output
-    pd.testing.assert_frame_equal(pd.read_csv(old / "ranking.csv"), pd.read_csv(new / "ranking.csv"))
-    assert len(pd.read_csv(old / "ranking.csv")) == 3
+    want = pd.read_csv(new / "ranking.csv")
+    assert len(want) == 3
+    for folder in (old, mixed):
+        pd.testing.assert_frame_equal(pd.read_csv(folder / "ranking.csv"), want)
 
 
 def _sha256(path: Path) -> str:

@@ -11,6 +11,7 @@ data checksum, :func:`uhi_sim.runfolder.damage`).
 from __future__ import annotations
 
 import contextlib
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -110,6 +111,12 @@ def _row(path: Path, name: str, values: dict, areas: dict[str, np.ndarray] | Non
     return row
 
 
+#: the weather file's path in ``sampling`` (before it had its own attribute, ``irradiance_file``, and
+#: the ``(attribute irradiance_file; `` since): not what makes results comparable (its bytes are in the
+#: scene digest)
+_WEATHER_FILE = re.compile(r"the weather file .*?\(?(?:attribute irradiance_file; )?EPW,")
+
+
 def _signature(ds: xr.Dataset) -> dict:
     sig = {}
     for key in COMPARABLE:
@@ -118,6 +125,8 @@ def _signature(ds: xr.Dataset) -> dict:
             v = pd.Timedelta(v)  # '0 days 01:00:00' (before) and 'P0DT1H0M0S' are the same step
         elif key in ("period_start", "period_end") and v is not None:
             v = pd.Timestamp(v)
+        elif key == "sampling" and isinstance(v, str):
+            v = _WEATHER_FILE.sub("the weather file (EPW,", v)
         elif isinstance(v, np.generic):
             v = v.item()
         sig[key] = v
