@@ -8,9 +8,9 @@ GDAL's ``spatial_ref`` and ``GeoTransform``), so QGIS, ``gdalinfo NETCDF:file.nc
 UDUNITS form, ``standard_name`` only where the CF standard-name table has the quantity, CF-1.8 data
 types); ``tests/test_cf.py`` runs the IOOS compliance checker on every variable a run can write.
 
-Files written before uhi-sim 0.2 (``spatial_ref`` a data variable without ``grid_mapping_name``,
-``Wh m-2``) are read as before: readers take the CRS from ``spatial_ref.attrs["crs_wkt"]``, which both
-layouts hold.
+Files of the earlier layout (uhi-sim 0.1.0 before issue 22: ``spatial_ref`` a data variable without
+``grid_mapping_name``, ``Wh m-2``) are read as before: readers take the CRS from
+``spatial_ref.attrs["crs_wkt"]``, which both layouts hold.
 """
 
 from __future__ import annotations
