@@ -9,11 +9,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import netCDF4
 import numpy as np
 import rasterio
 import yaml
 from rasterio.crs import CRS
 from rasterio.transform import from_origin
+from scenes import write_epw
+
+from uhi_sim import demo
 
 REPO = Path(__file__).resolve().parents[1]
 X0, Y0 = 690000.0, 5336040.0  # UTM 32N (Munich)
@@ -106,3 +110,57 @@ def one_error_line(stderr: str) -> str:
     assert len(lines) == 1, stderr
     assert lines[0].startswith("uhi-sim: error: "), stderr
     return lines[0]
+
+
+#: the Kenney tree model (y up) drawn at the positions of :func:`every_output_project`'s point plan
+TREE_MODEL = REPO / "data" / "trees" / "kenney" / "tree.obj"
+
+
+def every_output_project(folder: Path) -> Path:
+    """:func:`small_project` with every effect (the thermal ones included: a weather file at the site),
+    ``output.faces``, ``output.daily`` and one point, over one day in 2 h steps; returns the config path.
+
+    Configurations: ``c0`` the bare DSM, ``c1`` an OBJ box tree, ``c2`` a point plan (``trees.csv``
+    positions plus :data:`TREE_MODEL`). Runs in about 2 s on llvmpipe.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    write_epw(folder / "weather.epw", demo.design_weather(), lat=48.13, lon=11.7, tz=1)
+    (folder / "trees.csv").write_text(f"x,y,height\n{X0 + 30.5:.1f},{Y0 - 5.5:.1f},6.0\n{X0 + 34.5:.1f},"
+                                      f"{Y0 - 5.5:.1f},5.0\n")
+    path = small_project(
+        folder, configurations=2, effects=["direct", "transmission", "sky", "global", "surface_temperature", "tmrt", "utci"],
+        sky={"directions": 17}, irradiance={"model": "weather", "file": "weather.epw"}, thermal={"spinup_days": 1},
+        period={"start": "2026-06-15T00:00:00Z", "end": "2026-06-16T00:00:00Z", "step": "2h"},
+        output={"dir": "out", "maps": False, "faces": True, "daily": True,
+                "points": [{"name": "p1", "x": X0 + 20.5, "y": Y0 - 20.5}]})
+    cfg = yaml.safe_load(path.read_text())
+    cfg["configurations"].append({"name": "c2", "trees": {"positions": "trees.csv",
+                                                          "model": os.path.relpath(TREE_MODEL, folder)}})
+    return write_config(path, cfg)
+
+
+def earlier_layout(path: Path) -> None:
+    """Rewrite a result's attributes as uhi-sim 0.1.0 wrote them before CF-1.8 (in place): spatial_ref a
+    data variable with crs_wkt, spatial_ref and GeoTransform only, units 'Wh m-2', the two standard
+    names not in the CF table, absolute tree and weather-file paths, no input files' hashes. The data
+    (and so the data checksum) are untouched."""
+    with netCDF4.Dataset(path, "r+") as nc:
+        for var in nc.variables.values():
+            if "coordinates" in var.ncattrs() and "spatial_ref" in var.getncattr("coordinates").split():
+                rest = [c for c in var.getncattr("coordinates").split() if c != "spatial_ref"]
+                var.setncattr("coordinates", " ".join(rest)) if rest else var.delncattr("coordinates")
+            if "units" in var.ncattrs() and var.getncattr("units") == "W h m-2":
+                var.setncattr("units", "Wh m-2")
+        gm = nc.variables["spatial_ref"]
+        for key in gm.ncattrs():
+            if key not in ("crs_wkt", "spatial_ref", "GeoTransform"):
+                gm.delncattr(key)
+        nc.variables["direct_irradiation"].setncattr(
+            "standard_name", "integral_wrt_time_of_surface_direct_downwelling_shortwave_flux_in_air")
+        if "tree_files" in nc.ncattrs() and nc.getncattr("tree_files") != "(none)":
+            nc.setncattr("tree_files", str(path.parent.parent / nc.getncattr("tree_files")))
+        if "irradiance_file" in nc.ncattrs():  # 'sampling' named the weather file's absolute path
+            nc.setncattr("sampling", nc.getncattr("sampling").replace(
+                "(attribute irradiance_file; EPW", f"{path.parent.parent / nc.getncattr('irradiance_file')} (EPW"))
+        for key in [k for k in nc.ncattrs() if k.endswith("_sha256") or k in ("dsm", "irradiance_file")]:
+            nc.delncattr(key)

@@ -25,7 +25,7 @@ def station(tmp_path_factory):
     run(cfg, echo=lambda *_: None, warn=lambda *_: None)
     with xr.open_dataset(out / "run" / "courtyard.nc") as ds:
         start = pd.DatetimeIndex(ds.time_bnds.values[:, 0]).tz_localize("UTC")
-        model = pd.DataFrame({k: ds[v].isel(point=0).values.astype(float) for k, v in kr.COMPONENTS.items()},
+        model = pd.DataFrame({k: ds[v].isel(point=0).values.astype(float) for k, v in kr.ALL.items()},
                              index=pd.DatetimeIndex(start, name="start"))
         assert list(ds.point_name.values) == ["Kronenhuset courtyard measurement station"]
     return model, kr.measured(GOTHENBURG)
@@ -40,6 +40,12 @@ def test_station_fluxes_at_least_as_good_as_solweig(station):
     assert e["Kup"]["rmse"] < 6.6
     assert e["Ldown"]["bias"] < 45.0
     assert e["Lup"]["rmse"] < 20.0
+    # issue 21: Tmrt of the standing person, under SOLWEIG's current release on this day (6.0-6.7 K)
+    assert e["Tmrt"]["rmse"] < 6.0
+    assert abs(e["Tmrt"]["bias"]) < 5.0
+    # the lateral sensors face grid north, east, south, west as the instruments did: the south-facing one
+    # gets the afternoon sun, the north-facing one never the beam
+    assert e["Ks"]["rmse"] < 40.0 and e["Kn"]["rmse"] < 40.0
     # the shaded courtyard: the hours ending 15 and 16 are the ones with direct sun, as measured
     sunny = model.index[(model["Kdown"] - meas["Kdown"].reindex(model.index)).notna() & (model["Kdown"] > 90)]
     assert sorted(((sunny + pd.Timedelta(hours=kr.TZ_HOURS + 1)).hour).tolist()) == [15, 16]
@@ -52,3 +58,22 @@ def test_station_reaches_the_issue_goals(station):
     e = kr.errors(model, meas)
     assert e["Lup"]["rmse"] <= kr.GOALS["Lup_rmse"]
     assert abs(e["Ldown"]["bias"]) <= kr.GOALS["Ldown_abs_bias"]
+
+
+@pytest.mark.xfail(strict=True, reason="issue 21's Tmrt goals (RMSE <= 4.8 K, |bias| <= 2 K): the file's measured Tmrt "
+                   "is 3.1 K (RMSE 3.9 K) below the six-direction formula applied to the station's own measured "
+                   "fluxes, so even a model that reproduced every flux would miss the bias; see docs/accuracy.md")
+def test_station_tmrt_reaches_the_issue_goals(station):
+    model, meas = station
+    e = kr.errors(model, meas)
+    assert e["Tmrt"]["rmse"] <= kr.GOALS["Tmrt_rmse"]
+    assert abs(e["Tmrt"]["bias"]) <= kr.GOALS["Tmrt_abs_bias"]
+
+
+def test_the_formula_on_the_measured_fluxes_is_not_the_files_measured_tmrt():
+    """The reference row of the bench: the six-direction Tmrt of the measured fluxes sits 3-8 K above the
+    file's measured Tmrt at every hour but the last two (the file's Tmrt is not this formula's)."""
+    meas = kr.measured(GOTHENBURG)
+    e = kr.errors(kr.formula_tmrt(meas).to_frame(), meas, ("Tmrt",))["Tmrt"]
+    assert e["n"] == 12
+    assert 2.5 < e["bias"] < 3.5 and 3.5 < e["rmse"] < 4.5

@@ -212,12 +212,12 @@ def test_open_plane_matches_the_closed_form(tmp_path, weather, utci_package):
         assert float(ds.tmrt_max[15, 15]) == pytest.approx(float(np.max(grid)), abs=0.1)
         assert ds.tmrt_mean.units == "degC" and ds.heat_stress_hours.units == "h"
         assert ds.heat_stress_hours.dims == ("utci_category", "y", "x")
-        assert list(ds.utci_category.values) == ["moderate", "strong", "very_strong", "extreme"]
+        assert list(ds.utci_category_name.values) == ["moderate", "strong", "very_strong", "extreme"]
         # UTCI of the point from its own Tmrt, the file's air, humidity and 10 m wind
         u, _ = person.utci(f.ta[rec], ds.point_tmrt.values[:, 0].astype(np.float64), f.wind[rec], f.rh[rec])
         np.testing.assert_allclose(ds.point_utci.values[:, 0], u, atol=0.02)
         hours = (u > 26).sum()
-        assert float(ds.heat_stress_hours.sel(utci_category="moderate")[15, 15]) == pytest.approx(hours, abs=1.0)
+        assert float(ds.heat_stress_hours.isel(utci_category=0)[15, 15]) == pytest.approx(hours, abs=1.0)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -130,13 +130,19 @@ def read_maps(folder: Path, names: list[str] | None, panels) -> list[MapData]:
     out = []
     for p in files:
         with xr.open_dataset(p) as ds:
-            values = {pn.key: (ds[pn.variable] if pn.category is None else ds[pn.variable].sel(
-                utci_category=pn.category)).values.astype(np.float64) / pn.divisor
+            values = {pn.key: (ds[pn.variable] if pn.category is None else ds[pn.variable].isel(
+                utci_category=category_index(ds, pn.category))).values.astype(np.float64) / pn.divisor
                 for pn in panels if pn.variable in ds}
             wkt = ds["spatial_ref"].attrs.get("crs_wkt") if "spatial_ref" in ds.variables else None
             out.append(MapData(str(ds.attrs.get("configuration", p.stem)), values, ds["x"].values.astype(np.float64),
                                ds["y"].values.astype(np.float64), dict(ds.attrs), wkt))
     return out
+
+
+def category_index(ds: xr.Dataset, name: str) -> int:
+    """The index of UTCI category ``name`` on dimension ``utci_category`` (its names: ``utci_category_name``)."""
+    names = [v.decode() if isinstance(v, bytes) else str(v) for v in ds["utci_category_name"].values]
+    return names.index(name)
 
 
 def period_text(attrs: dict, timezone: str | None = None) -> str:

@@ -19,6 +19,7 @@ and only intact ones (the data checksum, :func:`uhi_sim.runfolder.damage`).
 from __future__ import annotations
 
 import contextlib
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -30,7 +31,16 @@ from uhi_sim import metrics as registry
 from uhi_sim.areas import Grid, area_mask
 from uhi_sim.config import VectorFile
 from uhi_sim.errors import InputFileError, OutputError
-from uhi_sim.runfolder import MANIFEST_NAME, claim, damage, foreign_files, forget, record, run_lock, write_text_atomic
+from uhi_sim.runfolder import (
+    MANIFEST_NAME,
+    claim,
+    foreign_files,
+    forget,
+    record,
+    refuse_damaged,
+    run_lock,
+    write_text_atomic,
+)
 
 BASELINE = "baseline"
 #: the region of every valid cell (``ranking.csv``) and the one of the variable ``ground`` (``ranking_ground.csv``)
@@ -166,6 +176,12 @@ def _row(path: Path, name: str, data: xr.Dataset, grid: Grid | None, areas: dict
     return row
 
 
+#: the weather file's path in ``sampling`` (before it had its own attribute, ``irradiance_file``, and
+#: the ``(attribute irradiance_file; `` since): not what makes results comparable (its bytes are in the
+#: scene digest)
+_WEATHER_FILE = re.compile(r"the weather file .*?\(?(?:attribute irradiance_file; )?EPW,")
+
+
 def _signature(ds: xr.Dataset) -> dict:
     sig = {}
     for key in COMPARABLE:
@@ -174,6 +190,8 @@ def _signature(ds: xr.Dataset) -> dict:
             v = pd.Timedelta(v)  # '0 days 01:00:00' (before) and 'P0DT1H0M0S' are the same step
         elif key in ("period_start", "period_end") and v is not None:
             v = pd.Timestamp(v)
+        elif key == "sampling" and isinstance(v, str):
+            v = _WEATHER_FILE.sub("the weather file (EPW,", v)
         elif isinstance(v, np.generic):
             v = v.item()
         sig[key] = v
@@ -373,11 +391,7 @@ def rank_folder(folder: Path, write: bool = True, areas: dict[str, VectorFile] |
         files = result_files(folder)
         if not files:
             raise InputFileError(f"{folder}: no uhi-sim results (*.nc) in this folder")
-        for p in files:
-            bad = damage(p)
-            if bad is not None:
-                raise InputFileError(f"{p}: a damaged result ({bad}); recompute it with `uhi-sim run CONFIG "
-                                     "--resume`, or move it out of the folder")
+        refuse_damaged(files)
         read = [(p, *_read(p)) for p in files]  # (path, name, values, signature, grid)
         if keep_matching:
             read = _matching(read, warn)

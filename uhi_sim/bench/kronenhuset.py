@@ -16,10 +16,14 @@ rows' own hours, ``[it-1:07, it:07)`` local. The measurements carry the hour of 
 with: measured hour ``h`` is compared with the model's interval ``[h-1:07, h:07)`` local,
 ``[h-2:07, h-1:07)`` UTC.
 
-Printed: the hourly table of modelled and measured Kdown, Kup, Ldown and Lup at the station, and
-RMSE and bias per component beside SOLWEIG's published values for the same day, for the default run
-and for each documented alternative of :data:`VARIANTS` (what each choice changes; none is fitted
-to this day). The renders and view factors are computed once for all of them. Written:
+Printed: the hourly table of modelled and measured Kdown, Kup, Ldown, Lup and Tmrt at the station
+(effect ``tmrt``: the standing person's six-direction Tmrt, :mod:`uhi_sim.thermal.person`), and RMSE
+and bias per component, the eight lateral fluxes (Kn ... Lw, grid north, east, south, west as the
+instruments were oriented) included, beside SOLWEIG's published values for the same day, for the
+default run and for each documented alternative of :data:`VARIANTS` (what each choice changes; none
+is fitted to this day). One more row, ``six-direction formula on the measured fluxes``, is the Tmrt
+that the same formula gives from the station's own measured fluxes: what a model that reproduced
+every measured flux exactly would score against the file's measured Tmrt. The renders and view factors are computed once for all of them. Written:
 ``kronenhuset.csv``, ``kronenhuset.png`` (modelled against measured through the day) and the result
 file ``kronenhuset.json`` (:func:`~uhi_sim.bench.results.write_result`).
 """
@@ -43,17 +47,27 @@ from uhi_sim.passes import execute
 from uhi_sim.plan import make_plan, plan_views
 from uhi_sim.prepare import prepare, thermal_inputs
 from uhi_sim.render.engine import RenderSettings, SunViewEngine
+from uhi_sim.thermal import person
 
 #: local standard time of the met file and the measurements [h from UTC]
 TZ_HOURS = 1
-#: the measured components compared, and the model's point variable of each
-COMPONENTS = {"Kdown": "point_kdown", "Kup": "point_kup", "Ldown": "point_ldown", "Lup": "point_lup"}
+#: the measured components compared, and the model's point variable of each ([W m-2]; Tmrt [degC])
+COMPONENTS = {"Kdown": "point_kdown", "Kup": "point_kup", "Ldown": "point_ldown", "Lup": "point_lup",
+              "Tmrt": "point_tmrt"}
+#: the lateral sensors (grid north, east, south, west), reported beside the measured ones
+LATERAL = {f"{k}{d}": f"point_{k.lower()}{d.lower()}" for k in ("K", "L") for d in ("n", "e", "s", "w")}
+#: the four up/down fluxes and Tmrt (the table and the picture), then the lateral ones
+ALL = {**COMPONENTS, **LATERAL}
 #: SOLWEIG's errors on this day [W m-2] as its current release reports them (RMSE; bias where given):
 #: the reference the issue quotes; ``benchmarks/solweig_kronenhuset.py`` reruns SOLWEIG where installed
 SOLWEIG_PUBLISHED = {"Kdown": {"rmse": "47-51"}, "Kup": {"rmse": "6.6"},
-                     "Ldown": {"rmse": "39-45", "bias": "+39-45"}, "Lup": {"rmse": "13.1", "bias": "+9"}}
-#: what the thermal model must reach here (issue #20): Lup RMSE <= 10, |Ldown bias| <= 15 W m-2
-GOALS = {"Lup_rmse": 10.0, "Ldown_abs_bias": 15.0}
+                     "Ldown": {"rmse": "39-45", "bias": "+39-45"}, "Lup": {"rmse": "13.1", "bias": "+9"},
+                     "Tmrt": {"rmse": "6.0-6.7"}}
+#: what the thermal model must reach here: issue #20, Lup RMSE <= 10, |Ldown bias| <= 15 W m-2; issue
+#: #21, Tmrt RMSE <= 4.8 K (SOLWEIG 1.0's over 7 days at two Gothenburg sites), |bias| <= 2 K
+GOALS = {"Lup_rmse": 10.0, "Ldown_abs_bias": 15.0, "Tmrt_rmse": 4.8, "Tmrt_abs_bias": 2.0}
+#: the reference row: the six-direction formula on the measured fluxes (module docstring)
+FORMULA = "six-direction formula on the measured fluxes"
 FILES = ("DSM_KRbig.tif", "DEM_KRbig.tif", "CDSM_KRbig.tif", "landcover.tif", "MetFile_Prepared.txt",
          "parametersforsolweig_KR.json", "measurements_kr.csv", "poi.geojson")
 
@@ -74,10 +88,12 @@ def config_dict(data: Path, out: Path, directions: int = 145, pixel_size: float 
         "thermal": {"parameters": str(data / "parametersforsolweig_KR.json")},
         "configurations": [{"name": "courtyard", "cdsm": {"path": str(data / "CDSM_KRbig.tif"),
                                                           "trunk_fraction": 0.25}}],
-        "effects": ["surface_temperature"],
+        "effects": ["tmrt"],
         "sky": {"directions": directions},
         "render": {"pixel_size": pixel_size},
-        "output": {"dir": str(out / "run"), "maps": False, "points": str(data / "poi.geojson")},
+        # the station alone: no grid variable of tmrt, so no person is traced at every ground cell
+        "output": {"dir": str(out / "run"), "maps": False, "points": str(data / "poi.geojson"),
+                   "variables": ["surface_temperature_mean", "surface_temperature_max"]},
     }
     if spinup_days is not None:
         cfg["thermal"]["spinup_days"] = spinup_days
@@ -91,11 +107,21 @@ def measured(data: Path) -> pd.DataFrame:
     return m.set_index(pd.DatetimeIndex(start, name="start"))
 
 
-def errors(model: pd.DataFrame, meas: pd.DataFrame) -> dict[str, dict[str, float]]:
-    """RMSE and bias (model - measured) [W m-2] per component over the measured hours."""
+def formula_tmrt(meas: pd.DataFrame) -> pd.Series:
+    """[degC] the six-direction Tmrt (:func:`uhi_sim.thermal.person.absorbed`, the lateral shortwave
+    with its beam, as the flat instruments measured it) of the measured fluxes, hour by hour."""
+    k_side = np.array([meas[f"K{d}"] for d in "nesw"])
+    l_side = np.array([meas[f"L{d}"] for d in "nesw"])
+    s = person.absorbed(meas["Kdown"], meas["Kup"], k_side, meas["Ldown"], meas["Lup"], l_side)
+    return pd.Series(person.mean_radiant_temperature(s), index=meas.index, name="Tmrt")
+
+
+def errors(model: pd.DataFrame, meas: pd.DataFrame, components=ALL) -> dict[str, dict[str, float]]:
+    """RMSE and bias (model - measured) [W m-2; Tmrt K] per component over the measured hours (the
+    components ``model`` has)."""
     both = model.join(meas, how="inner", lsuffix="_model")
     out = {}
-    for k in COMPONENTS:
+    for k in [c for c in components if c in model]:
         d = both[f"{k}_model"] - both[k]
         out[k] = {"rmse": float(np.sqrt(np.mean(d**2))), "bias": float(d.mean()), "n": int(d.count())}
     return out
@@ -159,13 +185,14 @@ def simulate_variants(data: Path, out: Path, directions: int = 145, variants: di
         if vcfg.longwave.sky_distribution == "isotropic":
             g = replace(geo, exchange=replace(geo.exchange, sky_deficit=None),
                         sensors=replace(geo.sensors, up=replace(geo.sensors.up, sky_deficit=None),
-                                        down=replace(geo.sensors.down, sky_deficit=None)))
+                                        down=replace(geo.sensors.down, sky_deficit=None),
+                                        lateral=tuple(replace(x, sky_deficit=None) for x in geo.sensors.lateral)))
         res = march_geometry(setup, g, f, scene.terrain, got["result"])
         p = res.points
         start = pd.DatetimeIndex(f.start[f.recorded]).tz_localize("UTC")
-        series[name] = pd.DataFrame({"Kdown": p.kdown[:, 0], "Kup": p.kup[:, 0], "Ldown": p.ldown[:, 0],
-                                     "Lup": p.lup[:, 0], "Tsurf": p.surface_temperature[:, 0],
-                                     "sunlit": p.sunlit[:, 0]}, index=pd.DatetimeIndex(start, name="start"))
+        cols = {k: getattr(p, v[len("point_"):])[:, 0] for k, v in ALL.items()}
+        series[name] = pd.DataFrame({**cols, "Tsurf": p.surface_temperature[:, 0], "sunlit": p.sunlit[:, 0]},
+                                    index=pd.DatetimeIndex(start, name="start"))
     return series, renderer
 
 
@@ -181,27 +208,35 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     wall = time.perf_counter() - t0
     meas = measured(data)
     err = {name: errors(m, meas) for name, m in series.items()}
+    err[FORMULA] = errors(formula_tmrt(meas).to_frame(), meas, ("Tmrt",))
     model = series["default"]
-    table = model.join(meas[list(COMPONENTS)], how="inner", lsuffix="_model")
+    table = model.join(meas[list(ALL)], how="inner", lsuffix="_model")
     table.index = (table.index + pd.Timedelta(hours=TZ_HOURS + 1)).hour  # the measured hour label (local)
     table.index.name = "hour"
     table.to_csv(out / "kronenhuset.csv", float_format="%.1f")
-    echo("Kronenhuset courtyard, 2005-10-07: the station at 1.1 m, modelled against measured [W m-2]")
+    echo("Kronenhuset courtyard, 2005-10-07: the station at 1.1 m, modelled against measured [W m-2; Tmrt degC]")
     echo("(measured hour h = the met row stamped h:07 = the interval [h-1:07, h:07) local, UTC+1)")
-    cols = [c for k in COMPONENTS for c in (f"{k}_model", k)]
-    echo(table[cols].round(1).to_string())
+    cols = [c for k in ALL for c in (f"{k}_model", k)]
+    echo(table[[c for k in COMPONENTS for c in (f"{k}_model", k)]].round(1).to_string())
     echo("")
-    echo(f"{'RMSE / bias [W m-2]':42}" + "".join(f"{k:>15}" for k in COMPONENTS))
+    def show(e: dict, keys) -> str:
+        return "".join(f"{e[k]['rmse']:7.1f} {e[k]['bias']:+7.1f}" if k in e else f"{'':15}" for k in keys)
+
+    echo(f"{'RMSE / bias [W m-2; Tmrt K]':46}" + "".join(f"{k:>15}" for k in COMPONENTS))
     for name, e in err.items():
-        echo(f"{name:42}" + "".join(f"{e[k]['rmse']:7.1f} {e[k]['bias']:+7.1f}" for k in COMPONENTS))
-    echo(f"{'SOLWEIG (published, same day)':42}" + "".join(
+        echo(f"{name:46}" + show(e, COMPONENTS))
+    echo(f"{'SOLWEIG (published, same day)':46}" + "".join(
         f"{SOLWEIG_PUBLISHED[k]['rmse'] + ' ' + SOLWEIG_PUBLISHED[k].get('bias', ''):>15}" for k in COMPONENTS))
+    echo("")
+    echo(f"{'lateral RMSE / bias [W m-2]':46}" + "".join(f"{k:>15}" for k in LATERAL))
+    echo(f"{'default':46}" + show(err["default"], LATERAL))
     e = err["default"]
     goals = {"Lup_rmse": e["Lup"]["rmse"] <= GOALS["Lup_rmse"],
-             "Ldown_abs_bias": abs(e["Ldown"]["bias"]) <= GOALS["Ldown_abs_bias"]}
-    echo(f"goals: Lup RMSE <= {GOALS['Lup_rmse']:g}: {'met' if goals['Lup_rmse'] else 'NOT met'}; "
-         f"|Ldown bias| <= {GOALS['Ldown_abs_bias']:g}: {'met' if goals['Ldown_abs_bias'] else 'NOT met'}")
-    _figure(table, e, out / "kronenhuset.png")
+             "Ldown_abs_bias": abs(e["Ldown"]["bias"]) <= GOALS["Ldown_abs_bias"],
+             "Tmrt_rmse": e["Tmrt"]["rmse"] <= GOALS["Tmrt_rmse"],
+             "Tmrt_abs_bias": abs(e["Tmrt"]["bias"]) <= GOALS["Tmrt_abs_bias"]}
+    echo("goals: " + "; ".join(f"{k} {'met' if v else 'NOT met'} ({GOALS[k]:g})" for k, v in goals.items()))
+    _figure(table, e, out / "kronenhuset.png", formula_tmrt(meas).reindex(model.index).to_numpy())
     results = {"errors": err, "goals_met": goals, "solweig_published": SOLWEIG_PUBLISHED, "wall_s": wall,
                "hourly": {str(h): {c: float(v) for c, v in row.items()} for h, row in table[cols].iterrows()}}
     write_result(out / "kronenhuset.json", "kronenhuset",
@@ -211,17 +246,31 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     return results
 
 
-def _figure(table: pd.DataFrame, err: dict, path: Path) -> None:
-    fig = Figure(figsize=(10, 6.5), layout="constrained")
-    axes = fig.subplots(2, 2, sharex=True)
+def _figure(table: pd.DataFrame, err: dict, path: Path, formula: np.ndarray) -> None:
+    """Modelled against measured through the day: the four up/down fluxes, Tmrt (with the formula's Tmrt
+    of the measured fluxes), and the four lateral shortwave fluxes."""
+    fig = Figure(figsize=(13, 6.5), layout="constrained")
+    axes = fig.subplots(2, 3, sharex=True)
     for ax, k in zip(axes.ravel(), COMPONENTS):
+        unit = "degC" if k == "Tmrt" else "W m-2"
         ax.plot(table.index, table[k], "o-", color="black", label="measured")
         ax.plot(table.index, table[f"{k}_model"], "s--", color="tab:red", label="uhi-sim")
+        if k == "Tmrt":
+            ax.plot(table.index, formula[:len(table)], ":", color="tab:blue", label="formula, measured fluxes")
+            ax.legend(fontsize=7)
         e = err[k]
-        ax.set_title(f"{k}: RMSE {e['rmse']:.1f}, bias {e['bias']:+.1f} W m-2 (SOLWEIG RMSE "
+        ax.set_title(f"{k}: RMSE {e['rmse']:.1f}, bias {e['bias']:+.1f} {'K' if k == 'Tmrt' else unit} (SOLWEIG RMSE "
                      f"{SOLWEIG_PUBLISHED[k]['rmse']})", fontsize=9)
-        ax.set_ylabel("W m-2")
+        ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
+    ax = axes[1, 2]
+    for d, colour in zip("nesw", ("tab:blue", "tab:orange", "tab:green", "tab:purple")):
+        ax.plot(table.index, table[f"K{d}"], "o-", color=colour, label=f"K{d} measured", ms=3)
+        ax.plot(table.index, table[f"K{d}_model"], "s--", color=colour, label=f"K{d} uhi-sim", ms=3, alpha=0.7)
+    ax.set_title("lateral shortwave (grid N, E, S, W)", fontsize=9)
+    ax.set_ylabel("W m-2")
+    ax.legend(fontsize=6, ncol=2)
+    ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("hour (UTC+1; the hour the measurement ends)")
     axes[0, 0].legend()
