@@ -38,12 +38,17 @@ from uhi_sim.scene.treeset import TreeSet
 BAR = 0.02
 
 
+def urban_ground(cells: int) -> np.ndarray:
+    """(cells, cells) float64 [m]: the bench city's terrain under its buildings (row 0 north)."""
+    y, x = np.mgrid[0:cells, 0:cells].astype(np.float64)
+    return 20.0 + 0.004 * x + 5.0 * np.sin(x / 170.0) * np.cos(y / 230.0)
+
+
 def urban_dsm(cells: int, seed: int = 11) -> tuple[Dsm, np.ndarray]:
     """A 1 m urban DSM: 5-15 m terrain relief, blocks of 6-30 m on a 60 m street grid. Also the open mask."""
     rng = np.random.default_rng(seed)
     n = cells
-    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
-    ground = 20.0 + 0.004 * x + 5.0 * np.sin(x / 170.0) * np.cos(y / 230.0)
+    ground = urban_ground(n)
     h = ground.copy()
     building = np.zeros((n, n), bool)
     for r0 in range(4, n - 20, 60):
