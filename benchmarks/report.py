@@ -31,7 +31,7 @@ DOCS = {"throughput": "performance", "buffers": "performance", "frame": "perform
         "season_run": "performance", "thermal": "performance", "thermal_full": "performance",
         "accuracy": "accuracy", "sky_directions": "accuracy", "gothenburg": "accuracy",
         "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy", "kronenhuset": "accuracy",
-        "spinup": "accuracy"}
+        "spinup": "accuracy", "heat_speed": "performance"}
 TITLES = {"performance": "Performance", "accuracy": "Accuracy"}
 BLOCK = re.compile(r"(<!-- BEGIN results:(?P<name>[\w.-]+) -->\n)(?P<body>.*?)(<!-- END results:(?P=name) -->)",
                    re.DOTALL)
@@ -273,24 +273,55 @@ def solweig_kronenhuset(doc: dict) -> str:
 
 def kronenhuset(doc: dict) -> str:
     r, p = doc["results"], doc["parameters"]
-    comps = ("Kdown", "Kup", "Ldown", "Lup")
+    comps = [c for c in ("Kdown", "Kup", "Ldown", "Lup", "Tmrt") if c in r["errors"]["default"]]
+    lateral = [c for c in ("Kn", "Ke", "Ks", "Kw", "Ln", "Le", "Ls", "Lw") if c in r["errors"]["default"]]
     parts = [f"uhi-sim at the station, 1.1 m, on {p['period']}; sky directions {p['sky_directions']}, pixel "
              f"{p['pixel_size_m']:g} m; {r['wall_s']:.0f} s for the renders, the view factors and every variant."]
-    rows = [[name, *(f"{e[c]['rmse']:.1f} / {e[c]['bias']:+.1f}" for c in comps)] for name, e in r["errors"].items()]
+
+    def cell(e: dict, c: str) -> str:
+        return f"{e[c]['rmse']:.1f} / {e[c]['bias']:+.1f}" if c in e else ""
+
+    rows = [[name, *(cell(e, c) for c in comps)] for name, e in r["errors"].items()]
     sol = r["solweig_published"]
     rows.append(["SOLWEIG (its current release, the issue's figures)",
-                 *(sol[c]["rmse"] + (f" / {sol[c]['bias']}" if "bias" in sol[c] else "") for c in comps)])
-    parts.append("RMSE / bias (model - measured) [W m-2] over the measured hours 07-18:\n\n"
+                 *(sol[c]["rmse"] + (f" / {sol[c]['bias']}" if "bias" in sol[c] else "") if c in sol else ""
+                   for c in comps)])
+    parts.append("RMSE / bias (model - measured) [W m-2; Tmrt K] over the measured hours 07-18:\n\n"
                  + _table(["run", *comps], rows))
+    if lateral:
+        parts.append("The lateral sensors of the default run (grid north, east, south, west, as the instruments "
+                     "faced), RMSE / bias [W m-2]:\n\n"
+                     + _table(lateral, [[cell(r["errors"]["default"], c) for c in lateral]]))
     hourly = r["hourly"]
-    parts.append("The default run, modelled / measured [W m-2] (hour h: the met row stamped h:07, the interval "
+    units = "W m-2; Tmrt degC" if "Tmrt" in comps else "W m-2"
+    parts.append(f"The default run, modelled / measured [{units}] (hour h: the met row stamped h:07, the interval "
                  "[h-1:07, h:07) UTC+1):\n\n" + _table(
                      ["hour", *comps],
                      [[h, *(f"{v[f'{c}_model']:.1f} / {v[c]:.1f}" for c in comps)] for h, v in hourly.items()]))
     g = r["goals_met"]
     parts.append(f"Issue 20's goals: Lup RMSE <= 10 W m-2 {'met' if g['Lup_rmse'] else 'not met'}; "
-                 f"|Ldown bias| <= 15 W m-2 {'met' if g['Ldown_abs_bias'] else 'not met'}.")
+                 f"|Ldown bias| <= 15 W m-2 {'met' if g['Ldown_abs_bias'] else 'not met'}."
+                 + (f" Issue 21's: Tmrt RMSE <= 4.8 K {'met' if g['Tmrt_rmse'] else 'not met'}; |Tmrt bias| <= 2 K "
+                    f"{'met' if g['Tmrt_abs_bias'] else 'not met'}." if "Tmrt_rmse" in g else ""))
     return "\n\n".join(parts)
+
+
+def heat_speed(doc: dict) -> str:
+    r, p = doc["results"], doc["parameters"]
+    rows = [[f"{x['cells']} x {x['cells']}", f"{x['uhi_persons']:,}", f"{x['uhi_trees']:,}",
+             f"{x['uhi_render_step_s']:.3f}", f"{x['uhi_march_step_s']:.3f}", f"{x['uhi_person_step_s']:.3f}",
+             f"{x['uhi_step_s']:.3f}", f"{x['solweig_step_s']:.3f}", f"{x['step_ratio_uhi_over_solweig']:.2f}",
+             f"{x['uhi_view_factors_s']:.1f} + {x['uhi_person_rays_s']:.1f}", f"{x['solweig_prepare_s']:.1f}",
+             f"{x['uhi_person_bytes'] / x['uhi_persons']:.0f}"] for x in r["rows"]]
+    return (f"Tmrt and UTCI at {p['height_m']:g} m over every ground cell of crops of the bench city, one clear June "
+            f"day hourly at {p['latitude']:g} N; uhi-sim with {p['sky_directions']} sky directions and "
+            f"{p['pixel_size']:g} m pixels, SOLWEIG {p['solweig']} ({p['solweig_sky']} sky, its GPU path: "
+            f"{p['solweig_gpu']}) on the same DSM with the trees as CDSM and TDSM. Per step: the day's total over "
+            "its 24 steps (uhi-sim: the render of each sun-up step, the surfaces' march and the people's Tmrt and "
+            "UTCI; SOLWEIG: `calculate`).\n\n"
+            + _table(["crop [m]", "people", "trees", "render [s]", "march [s]", "Tmrt + UTCI [s]",
+                      "uhi-sim per step [s]", "SOLWEIG per step [s]", "ratio", "uhi-sim one-off: view factors + "
+                      "people [s]", "SOLWEIG prepare [s]", "B per person"], rows))
 
 
 def spinup(doc: dict) -> str:
@@ -381,7 +412,8 @@ def thermal(doc: dict) -> str:
 
 
 TABLES = {f.__name__: f for f in (throughput, buffers, frame, workers, season_run, accuracy, sky_directions,
-                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, kronenhuset, spinup, thermal)}
+                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, kronenhuset, spinup, thermal,
+                                  heat_speed)}
 TABLES["thermal_full"] = thermal  # the full preset's result, the same table
 
 
