@@ -302,8 +302,8 @@ CASES = [
      r"dot: write 2\.0e9\)", False),
     ("maps-one", edit(_set("output.maps", 1)), r"output\.maps: Input should be true or false \(got 1\)", False),
     ("effects-typo", edit(_set("effects", ["globl"])),
-     r"run\.yaml: effects\[0\]: Input should be 'direct', 'transmission', 'sky', 'global', 'reflected', 'longwave' or "
-     r"'surface_temperature' \(got 'globl'; did you "
+     r"run\.yaml: effects\[0\]: Input should be 'direct', 'transmission', 'sky', 'global', 'reflected', 'longwave', "
+     r"'surface_temperature', 'tmrt' or 'utci' \(got 'globl'; did you "
      r"mean 'global'\?\)$", False),
 ]
 

@@ -135,17 +135,17 @@ def test_the_ranking_chart_has_a_row_per_metric_and_the_change_in_each_unit():
     area = _table({"baseline": 100.0, "park": 100.0, "street": 75.0})
     long = metric_rows(whole)
     assert list(long.columns) == ["name", "metric", "unit", "value"]
-    assert set(zip(long["metric"], long["unit"])) == {("mean direct irradiation", "Wh m-2"), ("mean sun hours", "h")}
+    assert set(zip(long["metric"], long["unit"])) == {("direct_mean", "W h m-2"), ("mean sun hours", "h")}
     fig = ranking_chart({"every valid cell": long, "area 'street'": metric_rows(area)})
     FigureCanvasAgg(fig).draw()
     assert len(fig.axes) == 2 * 2
     direct = fig.axes[0]
-    assert direct.get_title() == "mean direct irradiation: every valid cell"
-    assert direct.get_xlabel() == "change against the baseline [Wh m-2]"
+    assert direct.get_title() == "direct_mean: every valid cell"
+    assert direct.get_xlabel() == "change against the baseline [W h m-2]"
     texts = [t.get_text() for t in direct.texts]
-    assert texts == ["-6.00 (-3.0 %)", "-1.00 (-0.5 %)", "baseline: 200 Wh m-2"]  # in the ranking's order
+    assert texts == ["-6.00 (-3.0 %)", "-1.00 (-0.5 %)", "baseline: 200 W h m-2"]  # in the ranking's order
     assert [b.get_width() for b in direct.patches] == pytest.approx([-6.0, -1.0, 0.0])
-    assert [t.get_text() for t in fig.axes[1].texts] == ["no change", "-25.0 (-25.0 %)", "baseline: 100 Wh m-2"]
+    assert [t.get_text() for t in fig.axes[1].texts] == ["no change", "-25.0 (-25.0 %)", "baseline: 100 W h m-2"]
     assert fig.axes[2].get_xlabel() == "change against the baseline [h]"
     bold = [t.get_text() for t in fig.axes[0].get_yticklabels() if t.get_fontweight() == "bold"]
     assert bold == ["baseline"]
@@ -162,14 +162,14 @@ def test_a_table_names_its_own_metrics_and_temperatures_change_in_kelvin_not_per
     # with the thermal effects the surface temperature ranks, and comes first
     heat = rank_table([{"name": n, "mean_sun_hours_h": 5.0, "mean_direct_irradiation_Wh_m2": 9.0,
                         "mean_surface_temperature_C": t} for n, t in (("baseline", 30.0), ("a", 29.996))])
-    assert metric_rows(heat)["metric"].unique().tolist() == ["mean surface temperature", "mean direct irradiation",
+    assert metric_rows(heat)["metric"].unique().tolist() == ["surface_temperature_mean", "mean direct irradiation",
                                                             "mean sun hours"]
     fig = ranking_chart({"every valid cell": metric_rows(heat)})
     assert fig.axes[0].texts[0].get_text() == "-0.0040"  # a small change is not shown as -0.00
     # without a baseline: the values, from zero
     fig = ranking_chart({"every valid cell": metric_rows(_table({"a": 120.0, "b": 80.0}))})
     assert [p.get_width() for p in fig.axes[0].patches] == pytest.approx([80.0, 120.0])
-    assert fig.axes[0].get_xlabel() == "mean direct irradiation [Wh m-2]"
+    assert fig.axes[0].get_xlabel() == "direct_mean [W h m-2]"
 
 
 # ----------------------------------------------------------------------------------------------

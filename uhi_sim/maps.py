@@ -331,9 +331,12 @@ def _outline(ax, areas: dict[str, np.ndarray] | None, shape, x: np.ndarray, y: n
 #: others in ``table.attrs["metrics"]`` (column -> (metric, unit))
 METRIC_COLUMNS = {
     HEAT_COLUMN: ("mean surface temperature", "degC"),  # first: with the thermal effects, what ranks
-    "mean_direct_irradiation_Wh_m2": ("mean direct irradiation", "Wh m-2"),
+    "mean_direct_irradiation_Wh_m2": ("mean direct irradiation", "W h m-2"),
     "mean_sun_hours_h": ("mean sun hours", "h"),
 }
+#: a ranked metric (:mod:`uhi_sim.metrics`) -> the ranking table's column of the same quantity
+RANKED_TWINS = {"direct_mean": "mean_direct_irradiation_Wh_m2", "sun_hours_mean": "mean_sun_hours_h",
+                "surface_temperature_mean": HEAT_COLUMN}
 #: units on an interval scale: a change of them is shown absolute, never as a percentage; unit -> the
 #: unit of a change
 INTERVAL_UNITS = {"degC": "K", "K": "K"}
@@ -344,8 +347,14 @@ def metric_rows(table: pd.DataFrame) -> pd.DataFrame:
     ``metric``, ``unit`` and ``value``, configurations in the table's order. The metric columns are
     ``table.attrs["metrics"]`` (column -> (metric, unit)) when it is set, else those of
     :data:`METRIC_COLUMNS` the table has (all NaN: left out)."""
-    known = table.attrs.get("metrics") or METRIC_COLUMNS
+    known = dict(table.attrs.get("metrics") or METRIC_COLUMNS)
     parts = []
+    if {"metric", "unit", "value"} <= set(table.columns) and table["value"].notna().any():
+        # the ranked metric first (a ranking table of :mod:`uhi_sim.ranking`), then the others but its twin
+        ranked = str(table["metric"].iloc[0])
+        parts.append(pd.DataFrame({"name": table["name"].to_numpy(), "metric": ranked,
+                                   "unit": str(table["unit"].iloc[0]), "value": table["value"].to_numpy(np.float64)}))
+        known.pop(RANKED_TWINS.get(ranked, ""), None)
     for col, (metric, unit) in known.items():
         if col in table and table[col].notna().any():
             parts.append(pd.DataFrame({"name": table["name"].to_numpy(), "metric": metric, "unit": unit,
@@ -360,7 +369,8 @@ def plot_ranking(folder: Path, table: pd.DataFrame, areas: dict[str, pd.DataFram
     """Write ``folder/ranking.png``: :func:`ranking_figure` of the ranking over every valid cell and of
     each area's (``areas``: name -> the area's ranking table). Nothing (None) without a metric value."""
     regions = {"every valid cell": metric_rows(table)}
-    regions.update({f"area {a!r}": metric_rows(df) for a, df in (areas or {}).items()})
+    regions.update({("ground (DSM within ranking.ground_tolerance of the DEM)" if a == "ground" else f"area {a!r}"):
+                    metric_rows(df) for a, df in (areas or {}).items()})
     if regions["every valid cell"].empty:
         return None
     out = out or Path(folder) / "ranking.png"
