@@ -5,6 +5,7 @@ in each worker process for its shard of the configurations.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,8 @@ class Computed:
     heat: dict = field(default_factory=dict)
 
 
-def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> Computed:
+def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False, sink=None, lattice=None,
+            ctx=None) -> Computed:
     """Render the configurations of ``plan`` and write each one's NetCDF (atomically) as soon as it
     is done.
 
@@ -56,6 +58,14 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
     profile : bool
         Time each render pass on its own (the device waited for after each pass,
         :class:`~uhi_sim.render.sunview.PhaseTimes`); off, nothing waits but the readback.
+    sink : callable, optional
+        ``sink(name, dataset)`` receives each configuration's result instead of it being written to
+        ``<output.dir>/<name>.nc`` (a spatial tile's part, :mod:`uhi_sim.tiles`).
+    lattice : ((3,), (3,)) float64, optional
+        [m] the whole city's box whose views' pixels a spatial tile renders on
+        (:class:`~uhi_sim.render.engine.RenderSettings`); None: views fitted to the plan's box.
+    ctx : moderngl.Context, optional
+        Borrow this GL context (a worker's, kept across tiles); default: one made and released here.
     """
     config = scene.config
     todo = [c for c in config.configurations if c.name in plan.recipes]
@@ -79,13 +89,19 @@ def compute(scene: Scene, plan: Plan, progress=None, profile: bool = False) -> C
             out.heat[name] = {"exchange_s": heat.exchange_s, "march_s": heat.march_s,
                               "operator_bytes": heat.operator_bytes, "max_residual": heat.max_residual}
         ds = result_dataset(scene, confs[name], faces, scene.trees[name], plan.bins, heat)
-        write_atomic(ds, config.output_dir / f"{name}.nc")
+        if sink is not None:
+            sink(name, ds)
+        else:
+            write_atomic(ds, config.output_dir / f"{name}.nc")
 
     rcfg = config.render
     capacity = (subdata_capacity(config, scene, list(plan.recipes))
                 if strategy_class(rcfg.strategy).needs_capacity else None)
     settings = RenderSettings.from_render(rcfg, all_faces=config.output.faces, walls=scene.heat is not None)
-    with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity, profile=profile) as gl:
+    if lattice is not None:
+        settings = dataclasses.replace(settings, lattice=lattice)
+    with SunViewEngine(scene.terrain, scene.origin, settings, rcfg.strategy, capacity, ctx=ctx,
+                       profile=profile) as gl:
         out.renderer = gl.describe()
         try:
             out.passes = execute(plan, gl, scene, write, progress, order=rcfg.order, share_static=rcfg.share_static)

@@ -299,6 +299,32 @@ class Mesh(_Model):
     )
 
 
+#: [cells] the smallest spatial tile side (config key ``render.tile.size``): below it a tile's halo and
+#: its per-tile costs (the DSM window read, its mesh, the upload) outweigh its own cells
+MIN_TILE_CELLS = 50
+
+
+class Tiling(_Model):
+    """Spatial tiles (config key ``render.tile``): the DSM in square windows, each rendered with a halo."""
+
+    size: int = Field(default=1000, ge=MIN_TILE_CELLS, le=100_000,
+                      description="[cells] side of a tile (its own cells; results are written for those only)")
+    halo: Literal["auto"] | int = Field(
+        default="auto", description="[cells] the ring of neighbouring cells each tile renders around its own: "
+        "auto = (highest surface in the ring - lowest of the tile) / tan(lowest rendered elevation), capped by "
+        "max_halo; or a number of cells")
+    max_halo: float = Field(default=500.0, gt=0, le=100_000,
+                            description="[m] cap of the auto halo; shadows longer than this are cut (a warning "
+                            "names the hours)")
+
+    @field_validator("halo")
+    @classmethod
+    def _halo_cells(cls, v: Any) -> Any:
+        if isinstance(v, int) and v < 0:
+            raise ValueError(f"{v} is not a number of cells (0 or more, or 'auto')")
+        return v
+
+
 class Render(_Model):
     """How the sun views are rendered."""
 
@@ -341,6 +367,8 @@ class Render(_Model):
         description="subdata, persistent: sidecar CSV (columns name, vertices, faces) giving each "
         "configuration's size; "
         "default: a metadata pass over the configurations")
+    tile: Tiling | None = Field(default=None, description="split the DSM into spatial tiles with shadow halos "
+                                "(a city that does not fit one process); default: one piece")
 
     @model_validator(mode="after")
     def _combination(self) -> "Render":

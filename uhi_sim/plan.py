@@ -347,20 +347,9 @@ def plan_views(scene: Scene) -> Views:
         A view larger than ``render.max_pixels`` (config key ``render.pixel_size``), naming trees
         far outside the DSM first when they are what makes it so.
     """
-    config, sun, fx = scene.config, scene.sun, scene.effects
+    config, fx = scene.config, scene.effects
     rcfg = config.render
-    n = len(sun)
-    if "direct" in fx:
-        weather = config.irradiance.model == "weather"
-        steps = beam_steps(sun, config.irradiance.sunshine_threshold if weather else None)
-    else:
-        steps = BeamSteps(np.zeros(n, bool), np.zeros(n), np.zeros(n))
-    if "sky" in fx:
-        sky_dirs, sky_moments = sky_effect.hemisphere_directions(config.sky.directions)
-    else:
-        sky_dirs, sky_moments = np.zeros((0, 3)), np.zeros((0, 3))
-    sun_dirs = sun.directions(scene.site.grid_north_offset)
-    bins = sun_bins(sun, sun_dirs, steps, rcfg.sun_bin)
+    steps, sun_dirs, bins, sky_dirs, sky_moments = view_directions(config, scene.sun, fx, scene.site.grid_north_offset)
     lo, hi = scene_box(scene.terrain, scene.trees, scene.origin)
     view_dirs = bins.directions
     extra = sky_dirs if "sky" in fx else None
@@ -390,6 +379,25 @@ def plan_views(scene: Scene) -> Views:
     all_dirs = np.concatenate([view_dirs, sky_dirs]) if extra is not None else view_dirs
     notes += checks.tile_notes(lo, hi, all_dirs, rcfg.pixel_size, rcfg.max_tile)
     return Views(steps, sun_dirs, bins, sky_dirs, sky_moments, (lo, hi), notes)
+
+
+def view_directions(config: RunConfig, sun: SunPath, fx: EffectSet, grid_north_offset: float
+                    ) -> tuple[BeamSteps, np.ndarray, SunBins, np.ndarray, np.ndarray]:
+    """What a run renders, from the config and the sun path alone (no geometry): the sun steps, every
+    step's direction (n, 3), their sun bins, and the sky directions and moments (k, 3) ((0, 3) without
+    ``sky``); ``grid_north_offset`` [deg] turns azimuths into the grid's frame."""
+    n = len(sun)
+    if "direct" in fx:
+        weather = config.irradiance.model == "weather"
+        steps = beam_steps(sun, config.irradiance.sunshine_threshold if weather else None)
+    else:
+        steps = BeamSteps(np.zeros(n, bool), np.zeros(n), np.zeros(n))
+    if "sky" in fx:
+        sky_dirs, sky_moments = sky_effect.hemisphere_directions(config.sky.directions)
+    else:
+        sky_dirs, sky_moments = np.zeros((0, 3)), np.zeros((0, 3))
+    sun_dirs = sun.directions(grid_north_offset)
+    return steps, sun_dirs, sun_bins(sun, sun_dirs, steps, config.render.sun_bin), sky_dirs, sky_moments
 
 
 def scene_box(terrain: TriangleMesh, trees: dict[str, TreeSet], origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -126,16 +126,7 @@ def prepare(config: RunConfig) -> Scene:
         check_site_near_dsm(config, dsm, site)
     areas = area_masks(config, dsm, notes.append)  # after the DSM's own checks (resolve_site: its CRS)
     thermal = bool(effects.effects & THERMAL)
-    weather, records = None, None
-    if config.irradiance.model == "weather":
-        if is_umep(config.irradiance.file):  # a real period: every quantity from the met file
-            records = read_met(config.irradiance.file, config.irradiance.timezone)
-        else:
-            if config.irradiance.timezone is not None:
-                raise ConfigError(f"irradiance.timezone: {config.irradiance.file} is an EPW file, whose header gives "
-                                  "its time zone; leave the key out")
-            weather = read_weather(config.irradiance.file)
-            records = read_met(config.irradiance.file) if thermal else None
+    weather, records = read_irradiance(config, thermal)
     sun = sun_path(config, site, weather, records)
     if weather is not None:
         notes += weather_notes(weather, site)
@@ -157,28 +148,7 @@ def prepare(config: RunConfig) -> Scene:
                      "sun azimuths are turned into the grid's frame")
     cx, cy = dsm.centre
     origin = np.array([cx, cy, float(np.nanmean(dsm.heights))])
-    trees: dict[str, TreeSet] = {}
-    models: dict = {}
-    for i, c in enumerate(config.configurations):
-        mesh = load_configuration(list(c.obj), warn=notes.append)
-        if c.cdsm is not None:
-            canopy = canopy_from_raster(c.cdsm.path, dsm, c.cdsm.trunk_fraction, c.cdsm.band,
-                                        key=f"configurations[{i}].cdsm")
-            if not canopy.n_faces:
-                notes.append(f"configuration {c.name!r}: the canopy raster {c.cdsm.path.name} has no vegetation "
-                             "(no cell > 0 m)")
-            mesh = TriangleMesh.concatenate([mesh, canopy]) if mesh.n_faces else canopy
-        inst = None
-        if c.trees is not None:
-            key = (str(c.trees.model), c.trees.up)
-            if key not in models:
-                models[key] = read_tree_model(c.trees.model, c.trees.up)
-            cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
-            check_tree_heights(models[key], cols, c.trees.positions)
-            cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
-            inst = place_instances(models[key], cols, ground=_ground(dsm, c.trees.positions))
-        # instanced trees: their merged mesh is built only if something needs more than normals and areas
-        trees[c.name] = TreeSet(mesh, inst, origin)
+    trees = read_trees(config, dsm, origin, notes)
     # before anything large is built (the DSM's mesh, merged trees): does the run fit in memory?
     check_memory(config, dsm, trees, int(sun.up.sum()) if thermal else None)
     terrain = dsm_to_mesh(dsm, config.mesh.wall_angle)
@@ -206,6 +176,53 @@ def prepare(config: RunConfig) -> Scene:
                   list(dict.fromkeys(notes)), areas=areas, scene_digest=common.hexdigest(), heat=heat)
     scene.prepare_s = time.perf_counter() - t_start
     return scene
+
+
+def read_irradiance(config: RunConfig, thermal: bool) -> tuple[WeatherFile | None, MetRecords | None]:
+    """(EPW weather, met records) of config key ``irradiance`` (``weather`` model), each None when not used."""
+    weather, records = None, None
+    if config.irradiance.model == "weather":
+        if is_umep(config.irradiance.file):  # a real period: every quantity from the met file
+            records = read_met(config.irradiance.file, config.irradiance.timezone)
+        else:
+            if config.irradiance.timezone is not None:
+                raise ConfigError(f"irradiance.timezone: {config.irradiance.file} is an EPW file, whose header gives "
+                                  "its time zone; leave the key out")
+            weather = read_weather(config.irradiance.file)
+            records = read_met(config.irradiance.file) if thermal else None
+    return weather, records
+
+
+def read_trees(config: RunConfig, dsm: Dsm, origin: np.ndarray, notes: list[str], ground=None) -> dict[str, TreeSet]:
+    """Every configuration's trees (OBJ files, canopy raster, instanced positions) as a :class:`TreeSet`.
+
+    ``ground(source)``, optional: the ``ground(x, y)`` [m] of trees without z (default: the DSM's
+    cells under them, :func:`_ground`); warnings go to ``notes``.
+    """
+    ground = ground or (lambda source: _ground(dsm, source))
+    trees: dict[str, TreeSet] = {}
+    models: dict = {}
+    for i, c in enumerate(config.configurations):
+        mesh = load_configuration(list(c.obj), warn=notes.append)
+        if c.cdsm is not None:
+            canopy = canopy_from_raster(c.cdsm.path, dsm, c.cdsm.trunk_fraction, c.cdsm.band,
+                                        key=f"configurations[{i}].cdsm")
+            if not canopy.n_faces:
+                notes.append(f"configuration {c.name!r}: the canopy raster {c.cdsm.path.name} has no vegetation "
+                             "(no cell > 0 m)")
+            mesh = TriangleMesh.concatenate([mesh, canopy]) if mesh.n_faces else canopy
+        inst = None
+        if c.trees is not None:
+            key = (str(c.trees.model), c.trees.up)
+            if key not in models:
+                models[key] = read_tree_model(c.trees.model, c.trees.up)
+            cols, crs = read_positions(c.trees.positions, crs=c.trees.crs, warn=notes.append)
+            check_tree_heights(models[key], cols, c.trees.positions)
+            cols = positions_in_dsm_crs(cols, crs, dsm.crs_wkt, c.trees.positions)
+            inst = place_instances(models[key], cols, ground=ground(c.trees.positions))
+        # instanced trees: their merged mesh is built only if something needs more than normals and areas
+        trees[c.name] = TreeSet(mesh, inst, origin)
+    return trees
 
 
 #: [km] farthest a configured site may be from the centre of a DSM with a CRS (as far as the weather
@@ -293,12 +310,29 @@ def area_masks(config: RunConfig, dsm: Dsm, warn) -> dict[str, np.ndarray]:
 def _ground(dsm: Dsm, source: Path):
     """``ground(x, y)`` [m]: the DSM value of the cell under each point (trees without a z column)."""
 
-    def ground(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def heights_at(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         col = np.floor((x - dsm.x0) / dsm.cell_size).astype(np.int64)
         row = np.floor((dsm.y0 - y) / dsm.cell_size).astype(np.int64)
         inside = (row >= 0) & (row < dsm.shape[0]) & (col >= 0) & (col < dsm.shape[1])
         z = np.full(len(x), np.nan)
         z[inside] = dsm.heights[row[inside], col[inside]]
+        return z
+
+    return checked_ground(heights_at, source)
+
+
+def checked_ground(heights_at, source: Path):
+    """``ground(x, y)`` [m] of trees without z from ``heights_at(x, y)`` (NaN outside the DSM or on
+    nodata), refusing trees without ground under them.
+
+    Raises
+    ------
+    InputFileError
+        Naming the positions file ``source`` and the first such tree.
+    """
+
+    def ground(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        z = heights_at(x, y)
         bad = np.flatnonzero(~np.isfinite(z))
         if len(bad):
             raise InputFileError(f"{source}: {len(bad)} tree(s) without z lie outside the DSM or on nodata "

@@ -31,8 +31,17 @@ from uhi_sim.prepare import Scene, prepare
 from uhi_sim.provenance import plan_resume
 from uhi_sim.ranking import area_tables, format_rankings, metrics, raise_foreign, rank_table, write_rankings
 from uhi_sim.render.context import check_gl
-from uhi_sim.runfolder import claim, foreign_files, record, remove_run_products, remove_temporaries, run_lock
-from uhi_sim.workers import Workers, compute_distributed, shards
+from uhi_sim.runfolder import (
+    claim,
+    foreign_files,
+    record,
+    remove_run_products,
+    remove_temporaries,
+    remove_tile_parts,
+    run_lock,
+)
+from uhi_sim.tiles import City, assemble, compute_tile, part_done, prepare_city
+from uhi_sim.workers import Workers, compute_distributed, compute_tiles_distributed, merge, shards
 
 
 @dataclass
@@ -61,6 +70,8 @@ class RunSummary:
     measured: str = ""
     #: the thermal effects per configuration: exchange_s, march_s, operator_bytes, max_residual
     heat: dict = field(default_factory=dict)
+    #: a tiled run's tasks (:class:`uhi_sim.tiles.TileDone`: time, cells, peak memory per task)
+    tile_tasks: list = field(default_factory=list)
 
     def lines(self) -> list[str]:
         """The summary a run ends with. Warnings were shown once each as they arose; here only their count."""
@@ -133,6 +144,8 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
     """
     t_start = time.perf_counter()
     warn = warn or _warn_default
+    if config.render.tile is not None:
+        return run_tiled(config, resume, progress, echo, warn, workers)
     own_scene = scene is None
     scene = scene or prepare(config)
     views = plan_views(scene)
@@ -220,20 +233,119 @@ def run(config: RunConfig, resume: bool = False, progress: bool = True, scene: S
                 note(f"render.strategy {config.render.strategy}: {done.buffers['reallocations']} configuration(s) "
                      "were larger than the reserved capacity and re-allocated the buffers (check render.capacity)")
         t0 = time.perf_counter()
-        table, by_area = rank_folder_for(out_dir, config, scene.areas)
-        write_rankings(out_dir, table, by_area, prune=True)
-        if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(scene.effects.variables):
-            plot_run(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
-            plot_ranking(out_dir, table, by_area)
-        if config.output.maps and {"surface_temperature_mean", "surface_temperature_max"} <= set(scene.effects.variables):
-            plot_heat(out_dir, names=[c.name for c in config.configurations], areas=scene.areas)
-        record(out_dir, result_names(config))
+        table, by_area = rank_and_draw(out_dir, config, scene.areas, scene.effects.variables)
         start = {"workers start": pool_s} if client is not None else {}
         summary.phases = {"prepare": scene.prepare_s, **start, **summary.phases,
                           "ranking+maps": time.perf_counter() - t0}
     summary.wall_s = time.perf_counter() - t_start + (0.0 if own_scene else scene.prepare_s)
     echo(format_rankings(table, by_area))
     return summary
+
+
+#: a tiled run's task whose worker dies is run again this many times (a part is written atomically)
+TILE_RETRIES = 3
+
+
+def run_tiled(config: RunConfig, resume: bool = False, progress: bool = True, echo=print, warn=None,
+              workers: Workers | None = None, city: City | None = None) -> RunSummary:
+    """A run in spatial tiles (config key ``render.tile``, :mod:`uhi_sim.tiles`): the city prepared
+    without reading the DSM whole, tiles x configurations rendered here or on the workers (each
+    writes its parts), each configuration's result assembled on the full grid once all its parts are
+    there, then the ranking and maps. ``resume``: also the parts already written for the same inputs
+    are kept. Arguments as :func:`run`; ``city``: from :func:`~uhi_sim.tiles.prepare_city`."""
+    t_start = time.perf_counter()
+    warn = warn or _warn_default
+    city = city or prepare_city(config)
+    summary = RunSummary(configurations=len(config.configurations), sun_positions=len(city.sun),
+                         sun_up=int(city.sun.up.sum()), warnings=list(city.warnings))
+    out_dir = config.output_dir
+    summary.output_dir = out_dir
+    any_todo = bool(plan_resume(config, city.hashes, resume).todo)
+    if any_todo and (workers is None or workers.local):
+        check_gl(config.render.max_tile, strategy=config.render.strategy)
+    pool = contextlib.nullcontext()
+    if workers is not None and any_todo:
+        pool = workers.connect(needed=len(city.tiles) * len(config.configurations), retries=TILE_RETRIES)
+    t_pool = time.perf_counter()
+    with pool as client, run_lock(out_dir):
+        pool_s = time.perf_counter() - t_pool
+        for w in city.warnings:
+            warn(w)
+        foreign = foreign_files(out_dir, result_names(config))
+        if foreign:
+            raise_foreign(out_dir, foreign[0])
+        remove_temporaries(out_dir)
+        rp = plan_resume(config, city.hashes, resume)
+        todo = [c.name for c in rp.todo]
+        summary.resumed = rp.kept
+        if todo:
+            remove_run_products(out_dir)
+        claim(out_dir, [f"{n}.nc" for n in todo] + result_names(config)[len(config.configurations):])
+        if resume:
+            remove_tile_parts(out_dir, todo, temporaries_only=True)
+        else:
+            remove_tile_parts(out_dir)  # parts of an earlier run are not this one's
+        tasks, kept = [], 0
+        for tile in city.tiles:
+            names = [n for n in todo if not (resume and part_done(city, n, tile))]
+            kept += len(todo) - len(names)
+            if not names:
+                continue
+            tasks += [(tile, names)] if client is None else [(tile, [n]) for n in names]
+        if resume and todo:
+            echo(f"resuming: keeping {len(rp.kept)} finished configuration(s) and {kept} finished tile part(s); "
+                 f"{len(tasks)} tile task(s) to compute")
+        t0 = time.perf_counter()
+        if client is None:
+            bar = tqdm(total=len(tasks), unit="tile", disable=not progress, dynamic_ncols=True, desc="uhi-sim tiles",
+                       mininterval=0.1 if sys.stderr.isatty() else 5.0)
+            done = []
+            try:
+                for tile, names in tasks:
+                    done.append(compute_tile(city, tile, names))
+                    bar.update(1)
+            finally:
+                bar.close()
+        else:
+            done = compute_tiles_distributed(city, tasks, client, workers, progress=progress, echo=echo)
+        render_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for name in todo:
+            assemble(city, name)
+            record(out_dir, [f"{name}.nc"])
+        remove_tile_parts(out_dir, todo)
+        assemble_s = time.perf_counter() - t0
+        parts = [d.computed for d in done if d.computed is not None]
+        if parts:
+            m = merge(parts)
+            summary.renderer, summary.renders, summary.tiles, summary.passes = m.renderer, m.renders, m.tiles, m.passes
+            summary.buffers, summary.measured = m.buffers, m.measured
+            summary.workers = len({d.pid for d in done}) if client is not None else 0
+        summary.computed = todo
+        summary.tile_tasks = done
+        t0 = time.perf_counter()
+        table, by_area = rank_and_draw(out_dir, config, city.areas, city.effects.variables)
+        start = {"workers start": pool_s} if client is not None else {}
+        summary.phases = {"prepare": city.prepare_s, **start, "tiles": render_s, "assemble": assemble_s,
+                          "ranking+maps": time.perf_counter() - t0}
+    summary.wall_s = time.perf_counter() - t_start
+    echo(format_rankings(table, by_area))
+    return summary
+
+
+def rank_and_draw(out_dir: Path, config: RunConfig, areas: dict[str, np.ndarray], variables) -> tuple:
+    """The ranking (CSV) and, with ``output.maps``, the maps of a complete run, recorded in the
+    manifest with every result: (table, {area: table})."""
+    table, by_area = rank_folder_for(out_dir, config, areas)
+    write_rankings(out_dir, table, by_area, prune=True)
+    names = [c.name for c in config.configurations]
+    if config.output.maps and {"sun_hours", "direct_irradiation"} <= set(variables):
+        plot_run(out_dir, names=names, areas=areas)
+        plot_ranking(out_dir, table, by_area)
+    if config.output.maps and {"surface_temperature_mean", "surface_temperature_max"} <= set(variables):
+        plot_heat(out_dir, names=names, areas=areas)
+    record(out_dir, result_names(config))
+    return table, by_area
 
 
 def rank_folder_for(out_dir: Path, config: RunConfig, areas: dict[str, np.ndarray] | None = None):

@@ -228,6 +228,8 @@ def remove_run_products(folder: Path) -> list[str]:
     return gone
 
 
+#: [B] the most of a variable :func:`data_checksum` reads at once
+CHECKSUM_BLOCK = 64 << 20
 #: the global attribute holding :func:`data_checksum`
 CHECKSUM_ATTR = "data_checksum"
 
@@ -240,9 +242,20 @@ def data_checksum(nc: netCDF4.Dataset) -> str:
     for name in sorted(nc.variables):
         var = nc.variables[name]
         var.set_auto_maskandscale(False)
-        values = np.ascontiguousarray(var[...])
-        h.update(json.dumps([name, str(values.dtype), list(values.shape)]).encode())
-        h.update(values.tobytes())
+        numeric = isinstance(var.dtype, np.dtype) and var.dtype.kind in "biuf"
+        if var.ndim == 0 or not numeric or var.shape[0] == 0:
+            values = np.ascontiguousarray(var[...])
+            h.update(json.dumps([name, str(values.dtype), list(values.shape)]).encode())
+            h.update(values.tobytes())
+            continue
+        # by blocks of rows (the bytes of the whole array in C order, so the same digest): a city's
+        # result is never read whole
+        step = max(1, CHECKSUM_BLOCK // max(1, int(np.prod(var.shape[1:])) * var.dtype.itemsize))
+        for i in range(0, var.shape[0], step):
+            block = np.ascontiguousarray(var[i:i + step])
+            if i == 0:
+                h.update(json.dumps([name, str(block.dtype), list(var.shape)]).encode())
+            h.update(block.tobytes())
     return h.hexdigest()
 
 
@@ -268,3 +281,31 @@ def damage(path: Path) -> str | None:
     if want is not None and got != want:
         return "its data do not match the checksum it records (data_checksum)"
     return None
+
+
+#: the folder of a tiled run's parts inside the results folder (:mod:`uhi_sim.tiles`)
+TILE_PARTS = ".uhi-sim-tiles"
+
+
+def remove_tile_parts(folder: Path, names: list[str] | None = None, temporaries_only: bool = False) -> int:
+    """Delete the parts a tiled run wrote (``<folder>/.uhi-sim-tiles/<name>/``) of configurations
+    ``names`` (default: all), or only their unfinished temporaries (a killed task's); returns the
+    files removed. Only call with the folder's lock held."""
+    root = Path(folder) / TILE_PARTS
+    if not root.is_dir():
+        return 0
+    gone = 0
+    for sub in sorted(root.iterdir()):
+        if not sub.is_dir() or (names is not None and sub.name not in names):
+            continue
+        for f in sorted(sub.iterdir()):
+            if f.is_file() and (not temporaries_only or _TEMPORARY.match(f.name)):
+                with contextlib.suppress(OSError):
+                    f.unlink()
+                    gone += 1
+        if not temporaries_only:
+            with contextlib.suppress(OSError):
+                sub.rmdir()
+    with contextlib.suppress(OSError):
+        root.rmdir()  # only when empty
+    return gone

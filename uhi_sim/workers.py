@@ -44,6 +44,7 @@ from uhi_sim.errors import ConfigError, UhiSimError, UhiSimWarning
 from uhi_sim.passes import PassCounts
 from uhi_sim.plan import TERRAIN, Plan, make_plan, plan_views, run_warnings
 from uhi_sim.prepare import Scene, prepare
+from uhi_sim.tiles import compute_tile
 
 #: the prefix of the Dask event topic a run's render counts travel on (one topic per run)
 TOPIC = "uhi-sim-progress"
@@ -91,7 +92,7 @@ class Workers:
         return self.scheduler is None
 
     @contextlib.contextmanager
-    def connect(self, needed: int | None = None):
+    def connect(self, needed: int | None = None, retries: int = 0):
         """``with workers.connect() as client:`` a Dask client: of a local cluster of ``n``
         single-threaded processes (closed on exit), or of ``scheduler``'s cluster.
 
@@ -99,6 +100,9 @@ class Workers:
         ----------
         needed : int, optional
             The shards there are: a local cluster starts no more processes than that.
+        retries : int
+            A local cluster's task whose worker dies is run again on another this many times
+            (Dask's ``allowed-failures``); 0: it fails at once (a shard: ``--resume`` computes it again).
 
         Raises
         ------
@@ -127,8 +131,9 @@ class Workers:
                                       "(start some: dask worker ADDRESS --nthreads 1)") from None
                 yield client
             return
-        # a crashed worker is not retried: its shard fails at once, and `--resume` computes it again
-        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        # a crashed worker's shard is not retried: it fails at once, and `--resume` computes it again;
+        # a spatial tile's task is (retries): its part is written atomically, so a second run counts nothing twice
+        with dask.config.set({"distributed.scheduler.allowed-failures": retries}):
             n = self.n if needed is None else max(1, min(self.n, needed))
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.CRITICAL, memory_limit=0)
@@ -378,3 +383,64 @@ def compute_distributed(scene: Scene, plan: Plan, client, workers: Workers, prog
                           + (f" ({', '.join(kept)})" if kept else "")
                           + ", `uhi-sim run CONFIG --resume` computes the rest")
     return merge(done)
+
+
+def tile_task(city, tile, names: list[str], gl_devices: tuple[int, ...] = ()):
+    """Worker task of a tiled run (:func:`uhi_sim.tiles.compute_tile`): one tile, some configurations,
+    its parts written atomically; the worker's GL context is kept for its next tiles."""
+    import dask  # the optional extra [distributed]: this runs inside a Dask worker
+    from distributed import get_worker  # (the same extra)
+
+    worker = get_worker()
+    if gl_devices and isinstance(worker.name, int):
+        os.environ["UHI_SIM_GL_DEVICE"] = str(gl_devices[worker.name % len(gl_devices)])
+    logging.getLogger("uhi_sim").setLevel(logging.ERROR)
+    with _GL_LOCK, dask.config.set(scheduler="synchronous"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return compute_tile(city, tile, names)
+
+
+def compute_tiles_distributed(city, tasks: list, client, workers: Workers, progress: bool = True,
+                              echo=print) -> list:
+    """Run a tiled run's tasks ((tile, names) pairs) on ``client``'s workers; each writes its parts.
+
+    The city (site, sun, trees, the height summary) goes to every worker once (``scatter``); a task
+    whose worker dies is run again elsewhere (:meth:`Workers.connect` ``retries``). Returns the
+    :class:`~uhi_sim.tiles.TileDone` of every task.
+
+    Raises
+    ------
+    WorkerError
+        A task failed (its message) or its workers died too often; raised once the others finished
+        (their parts are kept: ``--resume`` skips them).
+    """
+    import distributed  # the optional extra [distributed]: the caller has a client of it
+
+    n = len(client.nthreads())
+    where = f"{n} local worker processes" if workers.local else f"{n} workers of {workers.scheduler}"
+    echo(f"distributing {len(tasks)} tile task(s) over {where}")
+    shared = client.scatter(city, broadcast=True)
+    devices = tuple(workers.gl_devices) if workers.local else ()
+    run_id = f"{os.getpid()}-{time.time_ns()}"
+    futures = {client.submit(tile_task, shared, tile, names, devices, key=f"uhi-sim-tile-{tile.name}-{i}-{run_id}",
+                             pure=False): (tile, names) for i, (tile, names) in enumerate(tasks)}
+    bar = tqdm(total=len(tasks), unit="task", disable=not progress, dynamic_ncols=True, desc="uhi-sim tiles",
+               mininterval=0.1 if sys.stderr.isatty() else 5.0)
+    done, failed = [], []
+    try:
+        for fut in distributed.as_completed(list(futures)):
+            tile, names = futures[fut]
+            try:
+                done.append(fut.result())
+            except distributed.KilledWorker:
+                failed.append(f"{tile.name} ({', '.join(names)}): its workers died (crashed or were killed)")
+            except Exception as exc:  # noqa: BLE001 - reported as one line; the other tasks go on
+                failed.append(f"{tile.name} ({', '.join(names)}): {type(exc).__name__}: {exc}")
+            bar.update(1)
+    finally:
+        bar.close()
+    if failed:
+        raise WorkerError(f"{len(failed)} of {len(tasks)} tile task(s) failed ({'; '.join(failed[:3])}"
+                          + ("; ..." if len(failed) > 3 else "") + "); the finished tiles are kept, "
+                          "`uhi-sim run CONFIG --resume` computes the rest")
+    return done

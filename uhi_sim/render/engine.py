@@ -57,6 +57,9 @@ class RenderSettings:
         [rad] rotation of the pixel grid about the sun direction.
     probe_below : int
         Faces with fewer fragments than this are probed (1: faces without a fragment).
+    lattice : ((3,), (3,)) float64, optional
+        [m] a spatial tile's whole scene box: every view is cut from that box's view, on its pixel
+        lattice (:func:`~uhi_sim.render.projection.fit_view_on`); None: each view fitted to its box.
     """
 
     pixel_size: float
@@ -67,6 +70,7 @@ class RenderSettings:
     count_trees: bool = True
     grid_angle: float = GRID_ANGLE
     probe_below: int = 1
+    lattice: tuple | None = None
 
     @classmethod
     def from_render(cls, render, all_faces: bool = True, walls: bool = False) -> "RenderSettings":
@@ -136,7 +140,7 @@ class SunViewEngine:
             self.renderer = SunViewRenderer(self.ctx, s.pixel_size, s.max_tile, s.grid_angle, refine=s.refine,
                                             refine_below=s.refine_below, probe_below=s.probe_below,
                                             refine_kinds=s.refine_kinds, count_trees=s.count_trees,
-                                            profile=self.profile)
+                                            profile=self.profile, lattice=s.lattice)
             stack.callback(self.renderer.release)
             t0 = time.perf_counter()
             self.store = GeometryStore(self.ctx, self.renderer.programs, self.terrain, self.origin, self.strategy,

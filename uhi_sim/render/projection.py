@@ -222,3 +222,40 @@ def refine_view(view: SunView, factor: int) -> SunView:
 def gl_matrix(m: np.ndarray) -> bytes:
     """Column-major float32 bytes of a (4, 4) float64 matrix, for a GLSL ``mat4`` uniform."""
     return np.ascontiguousarray(np.asarray(m, dtype=np.float64).T, dtype=np.float32).tobytes()
+
+
+def fit_view_on(lattice: tuple[np.ndarray, np.ndarray], box: tuple[np.ndarray, np.ndarray], sun: np.ndarray,
+                pixel_size: float, max_tile: int, grid_angle: float = GRID_ANGLE) -> SunView:
+    """The part of the sun view fitted to ``lattice`` that covers ``box``: the same axes, pixel
+    lattice and depth range as :func:`fit_view` of ``lattice``, cut to the pixels over ``box``
+    (plus a margin of one pixel) and split into tiles.
+
+    A spatial tile of a city (:mod:`uhi_sim.tiles`) renders its own cells this way: every pixel of its
+    view is a pixel of the whole scene's view, at the same place and depth scale, so a face is
+    rasterised as it would be in one view of the whole city.
+
+    Parameters
+    ----------
+    lattice : ((3,), (3,)) float64
+        [m] the whole scene's box (local frame): it fixes the pixel lattice and the depth range.
+    box : ((3,), (3,)) float64
+        [m] the part to render, inside ``lattice``.
+    sun, pixel_size, max_tile, grid_angle
+        As :func:`fit_view`.
+    """
+    basis, pu, pw, r = view_extent(lattice[0], lattice[1], sun, pixel_size, grid_angle)
+    u0_all, w0_all = r[0, 0] - pu, r[1, 0] - pw  # fit_view's origin of pixel (0, 0)
+    depth_pad = 1e-3 * max(r[2, 1] - r[2, 0], 1.0) + 1.0
+    s_near, s_far = r[2, 1] + depth_pad, r[2, 0] - depth_pad
+    _, _, _, b = view_extent(box[0], box[1], sun, pixel_size, grid_angle)
+    x0 = int(math.floor((b[0, 0] - u0_all) / pu)) - 1
+    y0 = int(math.floor((b[1, 0] - w0_all) / pw)) - 1
+    x1 = int(math.ceil((b[0, 1] - u0_all) / pu)) + 1
+    y1 = int(math.ceil((b[1, 1] - w0_all) / pw)) + 1
+    width, height = x1 - x0, y1 - y0
+    u0, w0 = u0_all + x0 * pu, w0_all + y0 * pw
+    axes = pixel_axes(basis, grid_angle)
+    view = SunView(basis, pu, pw, width, height, [], u0, w0, s_near, s_far, axes)
+    tiles = [view.tile(tx, ty, min(max_tile, width - tx), min(max_tile, height - ty))
+             for ty in range(0, height, max_tile) for tx in range(0, width, max_tile)]
+    return SunView(basis, pu, pw, width, height, tiles, u0, w0, s_near, s_far, axes)

@@ -52,7 +52,7 @@ import numpy as np
 
 from uhi_sim.render.buffers import Draw, FaceTable
 from uhi_sim.render.programs import COUNT_RUN, make_programs, release_programs
-from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, gl_matrix, refine_view
+from uhi_sim.render.projection import GRID_ANGLE, SunView, Tile, fit_view, fit_view_on, gl_matrix, refine_view
 from uhi_sim.render.store import GeometryStore
 from uhi_sim.render.targets import Counters, Target, copy_whole, cpu_counters, grown
 from uhi_sim.render.tiling import REFINE_BLOCK, REFINE_PASS_PX_PER_FACE, block_rects, extent, merge_blocks
@@ -193,6 +193,9 @@ class SunViewRenderer:
     profile : bool
         Wait for the device after every pass, so that :attr:`times` holds each pass's own time
         (benchmarks, calibration). Off (production): no wait but the counters' readback.
+    lattice : ((3,), (3,)) float64, optional
+        [m] a spatial tile's whole scene box (local frame): each view is the part of that box's view
+        over the render's box (:func:`~uhi_sim.render.projection.fit_view_on`), on its pixel lattice.
 
     Notes
     -----
@@ -207,8 +210,12 @@ class SunViewRenderer:
 
     def __init__(self, ctx, pixel_size: float, max_tile: int = 4096, grid_angle: float = GRID_ANGLE, *,
                  refine: int = 1, refine_below: float = 1.0, probe_below: int = 1,
-                 refine_kinds: tuple[int, ...] | None = None, count_trees: bool = True, profile: bool = False):
+                 refine_kinds: tuple[int, ...] | None = None, count_trees: bool = True, profile: bool = False,
+                 lattice: tuple[np.ndarray, np.ndarray] | None = None):
         self.ctx = ctx
+        #: ((3,), (3,)) float64 [m] or None: the whole scene's box whose view's pixels every view uses
+        #: (a spatial tile, :func:`~uhi_sim.render.projection.fit_view_on`); None: each view fitted to its box
+        self.lattice = lattice
         self.profile = bool(profile)
         self.grid_angle = float(grid_angle)
         self.pixel_size = float(pixel_size)
@@ -251,6 +258,8 @@ class SunViewRenderer:
 
     def view_for(self, box: tuple[np.ndarray, np.ndarray], sun_local: np.ndarray) -> SunView:
         """The sun view along ``sun_local`` (3,) fitted to ``box`` ((3,), (3,)) float64 [m] (local frame)."""
+        if self.lattice is not None:  # a spatial tile: the pixels of the whole scene's view over the box
+            return fit_view_on(self.lattice, box, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
         lo, hi = box
         return fit_view(lo, hi, sun_local, self.pixel_size, self.max_tile, self.grid_angle)
 
@@ -680,6 +689,11 @@ class SunViewRenderer:
         y1 = np.ceil((v0w + hi_w - fine.w0) / fine.pixel_w).astype(np.int64) + 1
         x0, y0 = np.maximum(x0, 0), np.maximum(y0, 0)
         x1, y1 = np.minimum(x1, fine.width), np.minimum(y1, fine.height)
+        inside = (x1 > x0) & (y1 > y0)  # a spatial tile's view holds only part of its scene (uhi_sim.tiles)
+        if not inside.all():
+            idx, x0, y0, x1, y1 = idx[inside], x0[inside], y0[inside], x1[inside], y1[inside]
+            if not idx.size:
+                return idx, []
         t = min(self.max_tile, REFINE_BLOCK)
         nbx = -(-fine.width // t)
         rects = block_rects(x0, y0, x1, y1, t, nbx)

@@ -128,7 +128,7 @@ def valid_box(src, band: int) -> tuple[int, int, int, int] | None:
     return None if r0 is None else (r0, c0, r1 - r0 + 1, c1 - c0 + 1)
 
 
-def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
+def read_dsm(path: str | Path, band: int | None = None, window: tuple[int, int, int, int] | None = None) -> Dsm:
     """Read band ``band`` of a GDAL raster as a :class:`Dsm`.
 
     Parameters
@@ -137,6 +137,9 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
         Any raster GDAL reads (GeoTIFF, ...). Nodata is honoured (becomes NaN).
     band : int, optional
         1-based band; required when the raster has more than one band.
+    window : (row_off, col_off, rows, cols), optional
+        Read only these cells of the file (a spatial tile, :mod:`uhi_sim.tiles`): the result's
+        :attr:`Dsm.window` says where they lie, and a window of nodata only is no error.
 
     Raises
     ------
@@ -186,8 +189,11 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
                     if units and units not in _METRES and units != "unknown":
                         raise InputFileError(f"{path}: the DSM's CRS is in {crs.linear_units}, uhi-sim needs metres "
                                              "(reproject with gdalwarp -t_srs EPSG:<a metric CRS>)")
-                window = None
-                if src.height * src.width > CROP_ABOVE:
+                if window is not None:
+                    box = window
+                    window = (box[0], box[1], src.height, src.width)
+                    t = t * Affine.translation(box[1], box[0])
+                elif src.height * src.width > CROP_ABOVE:
                     box = valid_box(src, band)
                     if box is None:
                         raise InputFileError(f"{path}: every cell of the DSM is nodata; nothing to simulate")
@@ -207,7 +213,7 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
                              "such as a GeoTIFF") from None
     heights = np.ma.filled(masked.astype(np.float64), np.nan)
     heights[~np.isfinite(heights)] = np.nan
-    if not np.isfinite(heights).any():
+    if not np.isfinite(heights).any() and (window is None or window[2:] == heights.shape):
         raise InputFileError(f"{path}: every cell of the DSM is nodata; nothing to simulate")
     lo, hi = HEIGHT_RANGE
     with np.errstate(invalid="ignore"):
@@ -219,3 +225,96 @@ def read_dsm(path: str | Path, band: int | None = None) -> Dsm:
             f"nodata value? declare it (gdal_edit.py -a_nodata {example:g} {path.name}) or fix the heights")
     return Dsm(heights=heights, x0=float(t.c), y0=float(t.f), cell_size=float(t.a), crs_wkt=crs_wkt,
                crs_is_geographic=geographic, path=path, window=window)
+
+
+@dataclass(frozen=True)
+class HeightSummary:
+    """What a spatial tiling needs of a whole DSM, read strip by strip (:func:`summarise_heights`).
+
+    Attributes
+    ----------
+    block : int
+        [cells] side of the coarse blocks.
+    coarse_max, coarse_min : (ceil(rows / block), ceil(cols / block)) float64
+        [m] highest and lowest valid height of each block; NaN where a block holds no valid cell.
+    lowest, highest, mean : float
+        [m] over every valid cell.
+    valid : int
+        Valid cells.
+    point_heights : (n,) float64
+        [m] height of the cell under each point asked for (NaN outside the raster or on nodata).
+    """
+
+    block: int
+    coarse_max: np.ndarray
+    coarse_min: np.ndarray
+    lowest: float
+    highest: float
+    mean: float
+    valid: int
+    point_heights: np.ndarray
+
+
+def summarise_heights(dsm: Dsm, band: int | None, block: int, x: np.ndarray | None = None, y: np.ndarray | None = None,
+                      strip_cells: int = 4_000_000) -> HeightSummary:
+    """Block maxima and minima, the range and the mean of a DSM file, and its heights under points,
+    read in strips of whole rows (at most ``strip_cells`` cells, rounded to whole blocks): memory
+    follows the strip, never the raster.
+
+    Parameters
+    ----------
+    dsm : Dsm
+        From :func:`read_dsm` with a ``window`` (its grid and file; its heights are not used).
+    band : int, optional
+        1-based band (config key ``dsm.band``; default 1).
+    block : int
+        [cells] coarse block side.
+    x, y : (n,) float64, optional
+        [m] points (the DSM's CRS) whose cell heights are wanted.
+
+    Raises
+    ------
+    InputFileError
+        Heights outside :data:`HEIGHT_RANGE` (an undeclared nodata value), or no valid cell.
+    """
+    rows, cols = dsm.window[2:]
+    nbr, nbc = -(-rows // block), -(-cols // block)
+    cmax, cmin = np.full((nbr, nbc), np.nan), np.full((nbr, nbc), np.nan)
+    x = np.zeros(0) if x is None else np.asarray(x, np.float64)
+    y = np.zeros(0) if y is None else np.asarray(y, np.float64)
+    x0 = dsm.x0 - dsm.window[1] * dsm.cell_size  # the file's corner
+    y0 = dsm.y0 + dsm.window[0] * dsm.cell_size
+    prow = np.floor((y0 - y) / dsm.cell_size).astype(np.int64)
+    pcol = np.floor((x - x0) / dsm.cell_size).astype(np.int64)
+    pz = np.full(len(x), np.nan)
+    step = max(1, strip_cells // max(cols, 1) // block) * block
+    total, n, lo_all, hi_all = 0.0, 0, np.inf, -np.inf
+    lo, hi = HEIGHT_RANGE
+    with rasterio.open(dsm.path) as src:
+        band = band or 1
+        for r0 in range(0, rows, step):
+            h = src.read(band, window=Window(0, r0, cols, min(step, rows - r0)), masked=True)
+            h = np.ma.filled(h.astype(np.float64), np.nan)
+            h[~np.isfinite(h)] = np.nan
+            with np.errstate(invalid="ignore"):
+                odd = (h < lo) | (h > hi)
+            if odd.any():
+                raise InputFileError(f"{dsm.path}: cells have heights outside {lo:g}..{hi:g} m (e.g. {h[odd].flat[0]:g}): "
+                                     "an undeclared nodata value? declare it (gdal_edit.py -a_nodata) or fix the heights")
+            ok = np.isfinite(h)
+            if ok.any():
+                total += float(h[ok].sum())
+                n += int(ok.sum())
+                lo_all, hi_all = min(lo_all, float(h[ok].min())), max(hi_all, float(h[ok].max()))
+            pad = np.full((-(-h.shape[0] // block) * block, nbc * block), np.nan)
+            pad[:h.shape[0], :cols] = h
+            b = pad.reshape(pad.shape[0] // block, block, nbc, block)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN blocks stay NaN
+                cmax[r0 // block:r0 // block + b.shape[0]] = np.nanmax(b, axis=(1, 3))
+                cmin[r0 // block:r0 // block + b.shape[0]] = np.nanmin(b, axis=(1, 3))
+            sel = np.flatnonzero((prow >= r0) & (prow < r0 + h.shape[0]) & (pcol >= 0) & (pcol < cols))
+            pz[sel] = h[prow[sel] - r0, pcol[sel]]
+    if not n:
+        raise InputFileError(f"{dsm.path}: every cell of the DSM is nodata; nothing to simulate")
+    return HeightSummary(block, cmax, cmin, lo_all, hi_all, total / n, n, pz)
