@@ -269,3 +269,17 @@ def test_a_tiled_run_on_a_cluster_without_workers_is_one_line_and_writes_nothing
     assert r.returncode == 2
     assert "has no workers" in one_error_line(r.stderr)
     assert snapshot(tmp_path) == before
+
+
+def test_plan_prints_the_tiles_halos_tasks_and_memory_per_worker(tmp_path):
+    dsm, pos = synthetic_city(tmp_path, 120)
+    cfg = city_config(tmp_path, dsm, pos, "o", tile={"size": 50})
+    before = snapshot(tmp_path)
+    r = CliRunner().invoke(cli_group, ["plan", str(cfg), "--workers", "2", "--no-calibrate"])
+    assert r.exit_code == 0, r.output
+    assert "tiles: 9 (3 x 3 of 50 cells; 0 without data), halo auto (lowest rendered elevation 24.5 deg)" in r.output
+    assert "tasks: 18 (tiles x 2 configurations)" in r.output and "2 worker(s)" in r.output
+    assert "memory per worker: about" in r.output
+    assert snapshot(tmp_path) == before  # plan writes nothing
+    r = CliRunner().invoke(cli_group, ["validate", str(cfg), "--no-gl"])
+    assert r.exit_code == 0 and "in 9 tiles" in r.output

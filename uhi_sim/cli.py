@@ -10,6 +10,7 @@ import functools
 import signal
 import sys
 import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
 from uhi_sim.render.context import check_gl
 from uhi_sim.run import run as run_all
+from uhi_sim.tiles import plan_lines, prepare_city, tile_scene, tile_views
 from uhi_sim.workers import Workers, parse_devices, shard_renders
 
 
@@ -140,6 +142,15 @@ def validate(config: Path, no_gl: bool) -> None:
     """Every check of a run (CONFIG, every input file it names, the output folder, GL) without rendering
     or writing anything."""
     cfg = load_config(config)
+    if cfg.render.tile is not None:  # the city's checks, the DSM read in strips
+        city = prepare_city(cfg)
+        renderer = "not checked" if no_gl else check_gl(cfg.render.max_tile, strategy=cfg.render.strategy)
+        for w in city.warnings:
+            _warn(w)
+        click.echo(f"{config}: OK: DSM {city.shape[0]} x {city.shape[1]} cells at {city.grid.cell_size:g} m in "
+                   f"{len(city.tiles)} tiles, {len(cfg.configurations)} configurations, {len(city.sun)} sun positions "
+                   f"({int(city.sun.up.sum())} with the sun up); GL: {renderer}; {len(city.warnings)} warning(s)")
+        return
     scene = prepare(cfg)
     views = plan_views(scene)
     notes = run_warnings(scene, views)
@@ -164,6 +175,8 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
     """Print the passes CONFIG would run (effects, geometries, render counts, estimated time); render nothing
     but a few calibration views."""
     cfg = load_config(config)
+    if cfg.render.tile is not None:
+        return _plan_tiled(cfg, config, no_calibrate, workers)
     scene = prepare(cfg)
     views = plan_views(scene)
     for w in run_warnings(scene, views):
@@ -198,6 +211,37 @@ def plan(config: Path, no_calibrate: bool, workers: int | None) -> None:
         click.echo(f"  + the thermal effects: about {n * (cal.thermal_vf_s + cal.thermal_march_s):.0f} s "
                    f"({cal.thermal_vf_s:.1f} s of view factors and {cal.thermal_march_s:.1f} s of march per "
                    f"configuration, from {cal.thermal_sample} faces traced and stepped now)")
+
+
+def _plan_tiled(cfg, config: Path, no_calibrate: bool, workers: int | None) -> None:
+    """``uhi-sim plan`` of a run in spatial tiles: the tiles, halos, tasks and memory per worker, and the
+    estimated time from the largest tile: its scene built and timed, a few calibration renders of it."""
+    if workers is not None:
+        Workers(n=workers)  # the same checks as run's
+    city = prepare_city(cfg)
+    for w in city.warnings:
+        _warn(w)
+    rows, cols = city.shape
+    click.echo(f"plan for run {cfg.name!r} ({config}): {len(cfg.configurations)} configurations, "
+               f"DSM {rows} x {cols} cells in tiles (render.tile)")
+    for line in plan_lines(city, workers or 1):
+        click.echo(line)
+    live = [t for t in city.tiles if t.halo]
+    if no_calibrate or not live:
+        return
+    sample = max(live, key=lambda t: t.rendered_cells)
+    t0 = time.perf_counter()
+    scene = tile_scene(city, sample)
+    scene_s = time.perf_counter() - t0
+    p = make_plan(scene, views=tile_views(city, scene, sample))
+    cal = calibrate(scene, p)
+    per_tile = scene_s + (cal.estimate(p, cfg.render.pixel_size) if cal is not None else 0.0)
+    total = per_tile * len(live) / max(1, workers or 1)
+    click.echo(f"per tile (the largest, {sample.name}: {sample.read[2]} x {sample.read[3]} cells with its halo): "
+               f"{scene_s:.1f} s to read and mesh, {p.n_renders} renders"
+               + (f" estimated at {per_tile - scene_s:.1f} s on {cal.renderer}" if cal is not None else ""))
+    click.echo(f"estimated time: {total:.0f} s ({total / 3600:.2f} h) for {len(live)} tiles x every configuration "
+               f"on {workers or 1} worker(s) (an upper bound: edge tiles are smaller)")
 
 
 def _area_option(values: tuple[str, ...]) -> dict[str, Path]:

@@ -85,6 +85,12 @@ class RunSummary:
             size, steps, bins, dev = self.sun_bins
             out.append(f"sun bins: {steps} sun steps rendered as {bins} directions (render.sun_bin {size:g} deg, "
                        f"each step at most {dev:.2f} deg from its own)")
+        if self.tile_tasks:
+            t = self.tile_tasks
+            rendered, written = sum(d.rendered_cells for d in t), sum(d.written_cells for d in t)
+            out.append(f"tiles: {len(t)} task(s), {sum(d.wall_s for d in t) / len(t):.2f} s each on average, "
+                       f"{rendered / max(written, 1):.2f} rendered cells per written cell (halo overhead), "
+                       f"peak memory {max(d.peak_rss_mib for d in t):,.0f} MiB per process")
         if self.workers:
             out.append(f"workers: {self.workers} processes rendered the configurations (their render phases "
                        "below are summed over them)")

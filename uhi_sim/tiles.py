@@ -388,6 +388,13 @@ def own_box(scene: Scene, tile: Tile, origin: np.ndarray) -> tuple[np.ndarray, n
     return lo - origin, hi - origin
 
 
+def tile_views(city: City, scene: Scene, tile: Tile) -> Views:
+    """The city's rendered directions with a tile's own box: what its plan renders
+    (:func:`~uhi_sim.plan.make_plan`; the engine cuts each view from the city's, ``lattice``)."""
+    return Views(city.steps, city.sun_directions, city.bins, city.sky_directions, city.sky_moments,
+                 own_box(scene, tile, city.origin))
+
+
 def parts_dir(config: RunConfig, name: str) -> Path:
     return config.output_dir / PARTS_DIR / name
 
@@ -463,9 +470,7 @@ def compute_tile(city: City, tile: Tile, names: list[str], progress=None, ctx=No
         for c in confs:
             write_part(city, c.name, tile, _empty_part(city, c, tile))
     else:
-        views = Views(city.steps, city.sun_directions, city.bins, city.sky_directions, city.sky_moments,
-                      own_box(scene, tile, city.origin))
-        plan = make_plan(scene, confs, views)
+        plan = make_plan(scene, confs, tile_views(city, scene, tile))
         done = compute(scene, plan, progress, sink=sink, lattice=city.lattice, ctx=ctx or process_context())
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return TileDone(tile.name, names, done, time.perf_counter() - t0, tile.rendered_cells if scene else 0,
