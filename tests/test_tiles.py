@@ -5,6 +5,10 @@ crash safety and resume, bad input."""
 from __future__ import annotations
 
 import math
+import os
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 import netCDF4
@@ -12,7 +16,7 @@ import numpy as np
 import pytest
 import xarray as xr
 import yaml
-from _builders import X0, Y0, cli, dsm_file, one_error_line, snapshot, write_config
+from _builders import REPO, X0, Y0, cli, cli_command, cli_env, dsm_file, one_error_line, snapshot, write_config
 from click.testing import CliRunner
 
 from uhi_sim.cli import cli as cli_group
@@ -22,7 +26,6 @@ from uhi_sim.run import run
 from uhi_sim.scene.dsm import read_dsm, summarise_heights
 from uhi_sim.tiles import MIN_HALO, compute_tile, part_path, prepare_city, tile_scene
 
-REPO = Path(__file__).resolve().parents[1]
 TREE = REPO / "uhi_sim" / "data" / "kenney" / "tree.obj"
 
 
@@ -283,3 +286,38 @@ def test_plan_prints_the_tiles_halos_tasks_and_memory_per_worker(tmp_path):
     assert snapshot(tmp_path) == before  # plan writes nothing
     r = CliRunner().invoke(cli_group, ["validate", str(cfg), "--no-gl"])
     assert r.exit_code == 0 and "in 9 tiles" in r.output
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_task_has_its_task_run_again_and_nothing_counted_twice(tmp_path):
+    """``run --workers 2`` on tiles x configurations; once parts are being written, one worker process
+    is killed (SIGKILL). Dask runs its task again on a new worker; the results equal a run in one
+    process bit for bit, every tile once."""
+    pytest.importorskip("distributed")
+    psutil = pytest.importorskip("psutil")
+    dsm, pos = synthetic_city(tmp_path, 120)
+    period = {"start": "2026-06-21T03:00:00Z", "end": "2026-06-21T20:00:00Z", "step": "1h"}
+    serial = city_config(tmp_path, dsm, pos, "serial", tile={"size": 50}, period=period)
+    quiet_run(serial)
+    cfg = city_config(tmp_path, dsm, pos, "dask", tile={"size": 50}, period=period)
+    proc = subprocess.Popen(cli_command("run", cfg, "--workers", "2", "--no-progress"), cwd=REPO, env=cli_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    parts = tmp_path / "dask" / ".uhi-sim-tiles"
+    killed = None
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if parts.is_dir() and any(parts.rglob("*.nc")):
+            # the Dask workers: the run's child processes (its nannies' workers); a busy one is rendering a task
+            busy = [p for p in psutil.Process(proc.pid).children(recursive=True) if p.cpu_percent(interval=0.2) > 10]
+            if busy:
+                killed = busy[0].pid
+                os.kill(killed, signal.SIGKILL)
+                break
+        time.sleep(0.1)
+    out, err = proc.communicate(timeout=300)
+    assert killed is not None, "no worker was busy to kill"
+    assert proc.returncode == 0, err
+    assert "tiles: 18 task(s)" in out
+    n, differ, _ = compare(tmp_path / "serial", tmp_path / "dask", ["bare", "trees"], 1.0)
+    assert n > 0 and differ == 0
+    assert not parts.exists()
