@@ -28,7 +28,7 @@ from uhi_sim.bench.results import read_result
 
 #: the document each result's block goes to, and that document's title when it has to be created
 DOCS = {"throughput": "performance", "buffers": "performance", "frame": "performance", "workers": "performance",
-        "season_run": "performance", "thermal": "performance", "thermal_full": "performance",
+        "season_run": "performance", "thermal": "performance", "thermal_full": "performance", "tiles": "performance",
         "accuracy": "accuracy", "sky_directions": "accuracy", "gothenburg": "accuracy",
         "canopy_gothenburg": "accuracy", "solweig_kronenhuset": "accuracy", "kronenhuset": "accuracy",
         "spinup": "accuracy"}
@@ -164,6 +164,20 @@ def workers(doc: dict) -> str:
                    [[t["variant"], f"{t['wall_s']:.1f}", f"{t['speedup']:.2f}x", *[f"{t[f'{k}_s']:.1f}" for k in phases]]
                     for t in r["table"]])
     return "\n\n".join([intro, table + "\n\n(phases summed over the worker processes)"])
+
+
+def tiles(doc: dict) -> str:
+    o = doc["parameters"]
+    intro = (f"Synthetic cities at 1 m, {o['density']:,} trees per km2 in each of {o['configs']} configurations, "
+             f"{o['days']} day(s) hourly, tiles of {o['tile']} cells, halo auto capped at {o['max_halo']:g} m, "
+             f"{o['workers']} Dask workers; a task is one tile x one configuration.")
+    rows = [[f"{r['size_m']:,} m", f"{r['cells'] / 1e6:g} M", f"{r['trees']:,}", r["tasks"], f"{r['wall_s']:.0f}",
+             f"{r['task_s_mean']:.1f}", f"{1000 * r['render_s_per_render']:.0f}", f"{r['halo_overhead']:.2f}",
+             f"{r['coordinator_peak_rss_mib']:.0f}", " / ".join(f"{m:.0f}" for m in r["worker_peak_rss_mib"])]
+            for r in doc["results"]["sizes"]]
+    table = _table(["city", "cells", "trees", "tasks", "wall [s]", "per task [s]", "per render [ms]",
+                    "rendered / written cells", "coordinator peak [MiB]", "workers' peaks [MiB]"], rows)
+    return intro + "\n\n" + table
 
 
 def season_run(doc: dict) -> str:
@@ -381,7 +395,8 @@ def thermal(doc: dict) -> str:
 
 
 TABLES = {f.__name__: f for f in (throughput, buffers, frame, workers, season_run, accuracy, sky_directions,
-                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, kronenhuset, spinup, thermal)}
+                                  gothenburg, canopy_gothenburg, solweig_kronenhuset, kronenhuset, spinup, thermal,
+                                  tiles)}
 TABLES["thermal_full"] = thermal  # the full preset's result, the same table
 
 

@@ -321,3 +321,15 @@ def test_a_worker_killed_mid_task_has_its_task_run_again_and_nothing_counted_twi
     n, differ, _ = compare(tmp_path / "serial", tmp_path / "dask", ["bare", "trees"], 1.0)
     assert n > 0 and differ == 0
     assert not parts.exists()
+
+
+def test_a_tile_too_large_for_the_memory_is_refused_naming_a_smaller_tile(tmp_path, monkeypatch):
+    """The memory check of a tiled run is the largest task's (its window, halo, trees), not the city's."""
+    dsm, pos = synthetic_city(tmp_path, 120)
+    cfg = city_config(tmp_path, dsm, pos, "o", tile={"size": 50})
+    monkeypatch.setenv("UHI_SIM_MEMORY_LIMIT", "0.2G")
+    with pytest.raises(ConfigError, match=r"one tile's task \(the largest, with its halo\) would need about .* "
+                                          r"or a smaller render\.tile\.size"):
+        prepare_city(load_config(cfg))
+    monkeypatch.setenv("UHI_SIM_MEMORY_LIMIT", "4G")
+    assert len(prepare_city(load_config(cfg)).tiles) == 9

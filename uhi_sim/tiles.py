@@ -61,7 +61,7 @@ from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError
-from uhi_sim.memory import estimate_peak
+from uhi_sim.memory import LIMIT_ENV, MemoryEstimate, available_memory, estimate_peak, refusal
 from uhi_sim.output import grid_dataset, result_attrs, write_atomic
 from uhi_sim.plan import Views, make_plan, view_directions
 from uhi_sim.prepare import Scene, checked_ground, read_irradiance, read_trees, sun_path, weather_notes
@@ -266,9 +266,32 @@ def prepare_city(config: RunConfig) -> City:
     city.tiles, cut = plan_tiles(city)
     if cut:
         notes.append(cut)
+    check_tile_memory(city)
     city.warnings = list(dict.fromkeys(notes))
     city.prepare_s = time.perf_counter() - t0
     return city
+
+
+def check_tile_memory(city: City) -> None:
+    """Refuse a tiled run whose largest task would not fit in this machine's memory (a worker's is
+    its own: the same files, a machine like this one), naming the estimate and a smaller tile.
+
+    Raises
+    ------
+    ConfigError
+    """
+    try:
+        available, where = available_memory()
+    except ValueError as exc:
+        raise ConfigError(f"{LIMIT_ENV}: {exc}") from None
+    live = [t for t in city.tiles if t.halo]
+    if available is None or not live:
+        return
+    est = tile_memory(city, max(live, key=lambda t: t.rendered_cells))
+    line = refusal(est, available, where, city.config.source)
+    if line is not None:
+        raise ConfigError(line.replace("the run would need", "one tile's task (the largest, with its halo) would "
+                                       "need") + " or a smaller render.tile.size")
 
 
 def tree_tops(trees: dict[str, TreeSet]) -> float:
@@ -566,8 +589,8 @@ def _atomic(path: Path):
 # ----------------------------------------------------------------------------------------------
 # the plan of a tiled run
 
-def tile_memory(city: City, tile: Tile) -> float:
-    """[B] estimated peak of one task (:func:`uhi_sim.memory.estimate_peak` of the tile's window and
+def tile_memory(city: City, tile: Tile) -> MemoryEstimate:
+    """The estimated peak of one task (:func:`uhi_sim.memory.estimate_peak` of the tile's window and
     halo, the trees that touch it, the largest render target)."""
     r = city.config.render
     _, _, nr, nc = tile.read
@@ -582,8 +605,7 @@ def tile_memory(city: City, tile: Tile) -> float:
         if sub.instances is not None:
             instanced += sub.instances.n_faces
     pixels = min((tile.rows + 2) * c / r.pixel_size * (tile.cols + 2) * c / r.pixel_size * 4, float(r.max_tile) ** 2)
-    return estimate_peak(nr * nc, merged if r.strategy == "instanced" else merged + instanced, instanced, pixels,
-                         r.strategy == "instanced").total
+    return estimate_peak(nr * nc, merged, instanced, pixels, r.strategy == "instanced")
 
 
 def plan_lines(city: City, workers: int = 1) -> list[str]:
@@ -597,7 +619,7 @@ def plan_lines(city: City, workers: int = 1) -> list[str]:
     halos = [t.halo for t in live] or [0]
     rows = -(-city.shape[0] // spec.size)
     cols = -(-city.shape[1] // spec.size)
-    mem = max((tile_memory(city, t) for t in live), default=0.0)
+    mem = max((tile_memory(city, t).total for t in live), default=0.0)
     cut = sum(t.cut for t in live)
     out = [f"tiles: {len(tiles)} ({rows} x {cols} of {spec.size} cells; {len(tiles) - len(live)} without data), "
            f"halo {'auto' if spec.halo == 'auto' else spec.halo} (lowest rendered elevation "
