@@ -249,6 +249,15 @@ def check_site_near_dsm(config: RunConfig, dsm: Dsm, site: SiteInfo) -> None:
             + ("; latitude and longitude swapped?" if swapped else "; fix the site or drop it (default: the DSM's centre)"))
 
 
+def memory_available() -> tuple[int | None, str]:
+    """(bytes, where from) of :func:`uhi_sim.memory.available_memory`; a bad ``UHI_SIM_MEMORY_LIMIT``
+    is a :class:`~uhi_sim.errors.ConfigError` naming it."""
+    try:
+        return available_memory()
+    except ValueError as exc:
+        raise ConfigError(f"{LIMIT_ENV}: {exc}") from None
+
+
 def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal_bins: int | None = None) -> None:
     """Refuse a run whose estimated peak memory (:func:`uhi_sim.memory.estimate_peak`: the DSM's valid
     cells, every configuration's tree faces, the largest render target) exceeds the memory available
@@ -259,10 +268,7 @@ def check_memory(config: RunConfig, dsm: Dsm, trees: dict[str, TreeSet], thermal
     ------
     ConfigError
     """
-    try:
-        available, where = available_memory()
-    except ValueError as exc:
-        raise ConfigError(f"{LIMIT_ENV}: {exc}") from None
+    available, where = memory_available()
     if available is None:
         return
     r = config.render

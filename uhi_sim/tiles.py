@@ -61,10 +61,18 @@ from uhi_sim.config import Configuration, RunConfig
 from uhi_sim.effects import THERMAL, EffectSet
 from uhi_sim.effects import resolve as resolve_effects
 from uhi_sim.errors import ConfigError
-from uhi_sim.memory import LIMIT_ENV, MemoryEstimate, available_memory, estimate_peak, refusal
+from uhi_sim.memory import MemoryEstimate, estimate_peak, refusal
 from uhi_sim.output import grid_dataset, result_attrs, write_atomic
 from uhi_sim.plan import Views, make_plan, view_directions
-from uhi_sim.prepare import Scene, checked_ground, read_irradiance, read_trees, sun_path, weather_notes
+from uhi_sim.prepare import (
+    Scene,
+    checked_ground,
+    memory_available,
+    read_irradiance,
+    read_trees,
+    sun_path,
+    weather_notes,
+)
 from uhi_sim.provenance import input_hashes, scene_hash
 from uhi_sim.render.context import create_context
 from uhi_sim.runfolder import TILE_PARTS, add_checksum, damage, file_mode
@@ -280,10 +288,7 @@ def check_tile_memory(city: City) -> None:
     ------
     ConfigError
     """
-    try:
-        available, where = available_memory()
-    except ValueError as exc:
-        raise ConfigError(f"{LIMIT_ENV}: {exc}") from None
+    available, where = memory_available()
     live = [t for t in city.tiles if t.halo]
     if available is None or not live:
         return
