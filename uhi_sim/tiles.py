@@ -42,6 +42,7 @@ every tile (a tile's view clips them); instanced trees only to the tiles their c
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import os
 import resource
@@ -464,6 +465,14 @@ def process_context():
     return _CONTEXT[0]
 
 
+def release_heap() -> None:
+    """Give the freed heap back to the system after a task (glibc's ``malloc_trim``; elsewhere nothing):
+    a worker renders many tiles, and their freed arrays would otherwise keep its resident memory at
+    the largest it has been, and raise it further with fragmentation."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+
+
 @dataclass
 class TileDone:
     """What one task did: the tile, the configurations written, timings and memory."""
@@ -501,6 +510,7 @@ def compute_tile(city: City, tile: Tile, names: list[str], progress=None, ctx=No
         plan = make_plan(scene, confs, tile_views(city, scene, tile))
         done = compute(scene, plan, progress, sink=sink, lattice=city.lattice, ctx=ctx or process_context())
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    release_heap()
     return TileDone(tile.name, names, done, time.perf_counter() - t0, tile.rendered_cells if scene else 0,
                     tile.rows * tile.cols, rss, os.getpid())
 
