@@ -14,6 +14,7 @@ from pathlib import Path
 import netCDF4
 import numpy as np
 import pytest
+import rasterio
 import xarray as xr
 import yaml
 from _builders import REPO, X0, Y0, cli, cli_command, cli_env, dsm_file, one_error_line, snapshot, write_config
@@ -333,3 +334,25 @@ def test_a_tile_too_large_for_the_memory_is_refused_naming_a_smaller_tile(tmp_pa
         prepare_city(load_config(cfg))
     monkeypatch.setenv("UHI_SIM_MEMORY_LIMIT", "4G")
     assert len(prepare_city(load_config(cfg)).tiles) == 9
+
+
+def test_a_tile_of_nodata_renders_nothing_and_stays_nan(tmp_path):
+    dsm, pos = synthetic_city(tmp_path, 120)
+    with rasterio.open(dsm, "r+") as f:  # the north-west 60 x 60 cells: nodata
+        h = f.read(1)
+        h[:60, :60] = f.nodata
+        f.write(h, 1)
+    rows = pos.read_text().splitlines()
+    keep = [r for r in rows[1:] if not (float(r.split(",")[0]) < X0 + 62 and float(r.split(",")[1]) > Y0 - 62)]
+    pos.write_text("\n".join([rows[0], *keep]) + "\n")
+    cfg = city_config(tmp_path, dsm, pos, "tiled", tile={"size": 50})
+    city = prepare_city(load_config(cfg))
+    empty = [t.name for t in city.tiles if not t.halo]
+    assert empty == ["r0000c0000"]
+    s = quiet_run(cfg)
+    assert len(s.tile_tasks) == 9 and [d.rendered_cells for d in s.tile_tasks][0] == 0
+    quiet_run(city_config(tmp_path, dsm, pos, "untiled"))
+    n, differ, _ = compare(tmp_path / "untiled", tmp_path / "tiled", ["bare", "trees"], 2.0)
+    assert differ <= 0.002 * n
+    with xr.open_dataset(tmp_path / "tiled" / "bare.nc") as ds:
+        assert np.isnan(ds["sun_hours"].values[:60, :60]).all()
