@@ -124,7 +124,7 @@ def test_resolve_effects(block):
     v = fx(output={"variables": ["transmitted_irradiation"]})
     assert v.ordered == ("direct", "transmission") and v.variables == ("transmitted_irradiation",)
     with pytest.raises(ConfigError, match=r"effects\[0\]: Input should be 'direct', 'transmission', 'sky', 'global', "
-                       r"'reflected', 'longwave' or 'surface_temperature'"):
+                       r"'reflected', 'longwave', 'surface_temperature', 'tmrt' or 'utci'"):
         fx(effects=["diffuse"])
     # the thermal effects close over each other and over the shortwave they absorb
     for asked in (["longwave"], ["reflected", "surface_temperature"]):

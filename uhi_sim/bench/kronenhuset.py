@@ -211,6 +211,7 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
     err[FORMULA] = errors(formula_tmrt(meas).to_frame(), meas, ("Tmrt",))
     model = series["default"]
     table = model.join(meas[list(ALL)], how="inner", lsuffix="_model")
+    formula = formula_tmrt(meas).reindex(table.index).to_numpy()  # the reference row's Tmrt, hour by hour
     table.index = (table.index + pd.Timedelta(hours=TZ_HOURS + 1)).hour  # the measured hour label (local)
     table.index.name = "hour"
     table.to_csv(out / "kronenhuset.csv", float_format="%.1f")
@@ -236,7 +237,7 @@ def run_bench(data: Path, out: Path, echo=print, command: str = "uhi-sim bench k
              "Tmrt_rmse": e["Tmrt"]["rmse"] <= GOALS["Tmrt_rmse"],
              "Tmrt_abs_bias": abs(e["Tmrt"]["bias"]) <= GOALS["Tmrt_abs_bias"]}
     echo("goals: " + "; ".join(f"{k} {'met' if v else 'NOT met'} ({GOALS[k]:g})" for k, v in goals.items()))
-    _figure(table, e, out / "kronenhuset.png", formula_tmrt(meas).reindex(model.index).to_numpy())
+    _figure(table, e, out / "kronenhuset.png", formula)
     results = {"errors": err, "goals_met": goals, "solweig_published": SOLWEIG_PUBLISHED, "wall_s": wall,
                "hourly": {str(h): {c: float(v) for c, v in row.items()} for h, row in table[cols].iterrows()}}
     write_result(out / "kronenhuset.json", "kronenhuset",
@@ -256,11 +257,11 @@ def _figure(table: pd.DataFrame, err: dict, path: Path, formula: np.ndarray) -> 
         ax.plot(table.index, table[k], "o-", color="black", label="measured")
         ax.plot(table.index, table[f"{k}_model"], "s--", color="tab:red", label="uhi-sim")
         if k == "Tmrt":
-            ax.plot(table.index, formula[:len(table)], ":", color="tab:blue", label="formula, measured fluxes")
+            ax.plot(table.index, formula, ":", color="tab:blue", label="formula, measured fluxes")
             ax.legend(fontsize=7)
         e = err[k]
         ax.set_title(f"{k}: RMSE {e['rmse']:.1f}, bias {e['bias']:+.1f} {'K' if k == 'Tmrt' else unit} (SOLWEIG RMSE "
-                     f"{SOLWEIG_PUBLISHED[k]['rmse']})", fontsize=9)
+                     f"{SOLWEIG_PUBLISHED[k]['rmse']})", fontsize=8)
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
     ax = axes[1, 2]
