@@ -269,6 +269,6 @@ def test_the_ranking_picture_has_a_panel_per_area_and_needs_a_value(tmp_path):
     w2, w1 = matplotlib.image.imread(out).shape[1], matplotlib.image.imread(one).shape[1]
     assert w2 > 1.6 * w1  # a second panel
     assert plot_ranking(tmp_path, table({"park": -3.0, "street": -1.5}), out=tmp_path / "values.png") is not None
-    nothing = whole.assign(mean_sun_hours_h=float("nan"), mean_direct_irradiation_Wh_m2=float("nan"))
+    nothing = whole.assign(mean_sun_hours_h=float("nan"), mean_direct_irradiation_Wh_m2=float("nan"), value=float("nan"))
     assert plot_ranking(tmp_path, nothing, out=tmp_path / "none.png") is None  # a run without effect direct
     assert not (tmp_path / "none.png").exists()
