@@ -182,6 +182,16 @@ def test_a_run_with_a_dem_ranks_its_ground_and_counts_its_trees(tmp_path):
     assert g.loc["two", "per_tree"] == pytest.approx(g.loc["two", "change"] / 2, rel=1e-5)
     assert g.loc["said", "per_tree"] == pytest.approx(g.loc["said", "change"] / 5, rel=1e-5)
     assert f"ground (the DSM near the DEM), {int(want.sum())} cells:" in "\n".join(lines)
+    # uhi-sim rank without --metric ranks by the run's own ranking.metric (its run.json), as the run did
+    cfg2 = run_config(tmp_path / "by-sun", dsm, [{"name": "baseline"}, {"name": "two", "obj": [str(tree)]}],
+                      dem=str(dem), period={"start": "2026-06-21T00:00:00Z", "end": "2026-06-22T00:00:00Z",
+                                            "step": "2h"}, render={"pixel_size": 0.5},
+                      ranking={"metric": "sun_hours_mean"})
+    run(cfg2, progress=False, echo=lambda *a: None, warn=lambda *a: None)
+    r = CliRunner().invoke(cli_group, ["rank", str(tmp_path / "by-sun" / "out")])
+    assert r.exit_code == 0, r.output
+    assert "ranked by sun_hours_mean [h]" in r.output
+    assert set(pd.read_csv(tmp_path / "by-sun" / "out" / "ranking.csv")["metric"]) == {"sun_hours_mean"}
     with pytest.raises(ConfigError, match=r"ranking\.areas: .*'ground' is the name of a built-in region"):
         run_config(tmp_path, dsm, [{"name": "b"}], ranking={"areas": {"ground": str(dem)}},
                    period={"start": "2026-06-21T00:00:00Z", "end": "2026-06-22T00:00:00Z", "step": "2h"})

@@ -28,7 +28,7 @@ from uhi_sim.plan import make_plan, plan_views, run_warnings
 from uhi_sim.prepare import prepare
 from uhi_sim.ranking import format_rankings, rank_folder
 from uhi_sim.render.context import check_gl
-from uhi_sim.report import write_report
+from uhi_sim.report import read_record, write_report
 from uhi_sim.run import run as run_all
 from uhi_sim.scene.vector import LAYER_SEPARATOR, split_layer
 from uhi_sim.tiles import plan_lines, prepare_city, tile_scene, tile_views
@@ -279,13 +279,17 @@ def _area_option(values: tuple[str, ...]) -> dict[str, VectorFile]:
                    "with a warning each, files computed on another scene (DSM, site, period, effects, settings); "
                    "without it such a folder is refused.")
 @click.option("--metric", default=None, metavar="NAME",
-              help="Rank by this metric (listed below; default: surface_temperature_mean for results of the thermal "
-                   "effects, else direct_mean), or its change form NAME_change, NAME_change_pct or NAME_per_tree.")
+              help="Rank by this metric (listed below), or its change form NAME_change, NAME_change_pct or "
+                   "NAME_per_tree; default: the run's ranking.metric (FOLDER/run.json), else the first of "
+                   "strong_heat_stress_hours, tmrt_mean, surface_temperature_mean, direct_mean the results hold.")
 @reports_errors
 def rank(folder: Path, areas: tuple[str, ...], keep_matching: bool, metric: str | None) -> None:
     """Rank the configurations whose results (*.nc) are in FOLDER, over every valid cell (FOLDER/ranking.csv),
     the ground when the results hold it (ranking_ground.csv, config key dem) and each --area
     (ranking_NAME.csv), without re-running anything."""
+    if metric is None:  # the run's own choice, where its record says
+        rec = read_record(folder) or {}
+        metric = ((rec.get("settings") or {}).get("ranking") or {}).get("metric")
     if metric is not None:
         try:
             metric_named(metric)
