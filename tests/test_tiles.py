@@ -4,6 +4,7 @@ crash safety and resume, bad input."""
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
@@ -23,7 +24,9 @@ from click.testing import CliRunner
 from uhi_sim.cli import cli as cli_group
 from uhi_sim.config import load_config
 from uhi_sim.errors import ConfigError
+from uhi_sim.prepare import Scene
 from uhi_sim.run import run
+from uhi_sim.scene.mesh import TriangleMesh
 from uhi_sim.scene.dsm import read_dsm, summarise_heights
 from uhi_sim.tiles import MIN_HALO, compute_tile, part_path, prepare_city, tile_scene
 
@@ -158,6 +161,24 @@ def test_a_tile_scene_is_its_window_and_halo_read_by_window(tmp_path):
     n_all, n_tile = city.trees["trees"].instances.n, scene.trees["trees"].instances.n
     assert 0 < n_tile < n_all
     assert np.array_equal(scene.origin, city.origin)
+
+
+def test_a_task_leaves_nothing_of_its_tile_alive(tmp_path):
+    """A worker runs many tasks: each one's scene, meshes and plan (held together in reference cycles)
+    are freed when it ends, not at some later collection, so memory does not grow task by task."""
+    dsm, pos = synthetic_city(tmp_path, 120)
+    city = prepare_city(load_config(city_config(tmp_path, dsm, pos, "t", tile={"size": 50, "halo": 7})))
+    names = [c.name for c in city.config.configurations]
+    gc.collect()
+    gc.disable()  # only the task's own collection may free its cycles
+    try:
+        before = sum(isinstance(o, (Scene, TriangleMesh)) for o in gc.get_objects())
+        for t in city.tiles[:3]:
+            compute_tile(city, t, names)
+        after = sum(isinstance(o, (Scene, TriangleMesh)) for o in gc.get_objects())
+    finally:
+        gc.enable()
+    assert after == before
 
 
 # ------------------------------------------------------------------------------------------------

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import math
 import os
 import resource
@@ -491,8 +492,24 @@ def compute_tile(city: City, tile: Tile, names: list[str], progress=None, ctx=No
     """One task: render the configurations ``names`` over one tile and write their parts atomically.
 
     ``ctx``: a GL context to borrow (default: this process's, :func:`process_context`).
+
+    The tile's scene, plan and render state hang together in reference cycles, which only the
+    interpreter's oldest-generation collection frees: the task collects them as it ends (and gives
+    the heap back, :func:`release_heap`), or a long-lived worker's memory grows with every task it
+    runs (measured on a 1 km city in tiles of 250 cells: 30-50 MiB per task, to 1.27 GB after 24 tasks,
+    against a flat 0.53-0.56 GB with the collection).
     """
     t0 = time.perf_counter()
+    done, rendered = _render_tile(city, tile, names, progress, ctx)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    gc.collect()
+    release_heap()
+    return TileDone(tile.name, names, done, time.perf_counter() - t0, rendered, tile.rows * tile.cols, rss, os.getpid())
+
+
+def _render_tile(city: City, tile: Tile, names: list[str], progress, ctx) -> tuple:
+    """(what :func:`uhi_sim.compute.compute` returned or None, the cells rendered) of one task: its parts
+    written (an empty part for a tile without valid cells)."""
     config = city.config
     confs = [c for c in config.configurations if c.name in set(names)]
     scene = tile_scene(city, tile) if tile.halo else None
@@ -509,10 +526,7 @@ def compute_tile(city: City, tile: Tile, names: list[str], progress=None, ctx=No
     else:
         plan = make_plan(scene, confs, tile_views(city, scene, tile))
         done = compute(scene, plan, progress, sink=sink, lattice=city.lattice, ctx=ctx or process_context())
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    release_heap()
-    return TileDone(tile.name, names, done, time.perf_counter() - t0, tile.rendered_cells if scene else 0,
-                    tile.rows * tile.cols, rss, os.getpid())
+    return done, tile.rendered_cells if scene is not None else 0
 
 
 def write_part(city: City, name: str, tile: Tile, ds: xr.Dataset) -> None:
