@@ -177,7 +177,8 @@ def tiles(doc: dict) -> str:
             for r in doc["results"]["sizes"]]
     table = _table(["city", "cells", "trees", "tasks", "wall [s]", "per task [s]", "per render [ms]",
                     "rendered / written cells", "coordinator peak [MiB]", "workers' peaks [MiB]"], rows)
-    return intro + "\n\n" + table
+    note = f" {o['note']}" if o.get("note") else ""
+    return intro + note + "\n\n" + table
 
 
 def season_run(doc: dict) -> str:

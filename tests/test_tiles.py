@@ -172,10 +172,10 @@ def test_a_task_leaves_nothing_of_its_tile_alive(tmp_path):
     gc.collect()
     gc.disable()  # only the task's own collection may free its cycles
     try:
-        before = sum(isinstance(o, (Scene, TriangleMesh)) for o in gc.get_objects())
+        before = sum(issubclass(type(o), (Scene, TriangleMesh)) for o in gc.get_objects())  # type(): no proxy deref
         for t in city.tiles[:3]:
             compute_tile(city, t, names)
-        after = sum(isinstance(o, (Scene, TriangleMesh)) for o in gc.get_objects())
+        after = sum(issubclass(type(o), (Scene, TriangleMesh)) for o in gc.get_objects())
     finally:
         gc.enable()
     assert after == before
